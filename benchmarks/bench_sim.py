@@ -1,0 +1,75 @@
+"""Simulator throughput: frames/s with 1 and 2 render workers, and what a frame costs beyond the
+bare pybullet render call. Prints ratios measured in this one run; not a test.
+
+    python -m benchmarks.bench_sim [--frames 120] [--params params.yaml] [--renderer auto|egl|tiny]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from pipeline.params import load_params
+from ropose.sim.config import SimConfig
+from ropose.sim.planning import plan_random_split
+from ropose.sim.recorder import generate
+from ropose.sim.scene import Scene
+
+
+def bare_render_seconds(config: SimConfig, frames: int) -> tuple[float, str]:
+    """Mean seconds of Scene.render alone (state set beforehand, nothing written)."""
+    scene = Scene(config)
+    plans = plan_random_split(scene, "bench", frames)
+    total = 0.0
+    for plan in plans:
+        scene.set_robot(plan.joints)  # type: ignore[arg-type]
+        scene.set_humans(list(plan.humans))
+        for pose in plan.cameras:
+            start = time.perf_counter()
+            scene.render(pose, config.intrinsics)
+            total += time.perf_counter() - start
+    renderer = scene.renderer
+    scene.close()
+    return total / (frames * config.cameras_per_scene), renderer
+
+
+def generate_seconds(config: SimConfig, frames: int, workers: int) -> float:
+    """Wall seconds of a whole generate() call: planning, rendering, labels, PNG and JSON writes."""
+    cfg = config.model_copy(update={"workers": workers, "splits": {"bench": frames},
+                                    "sequences": config.sequences.model_copy(update={"count": 0})})
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        generate(cfg, Path(tmp))
+        return time.perf_counter() - start
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--renderer", choices=["auto", "egl", "tiny"], default=None)
+    args = ap.parse_args()
+    config = load_params(args.params).sim_config()
+    if args.renderer:
+        config = config.model_copy(update={"renderer": args.renderer})
+    k = config.intrinsics
+    render_s, renderer = bare_render_seconds(config, args.frames)
+    config = config.model_copy(update={"renderer": renderer})
+    one = generate_seconds(config, args.frames, 1)
+    two = generate_seconds(config, args.frames, 2)
+    per_frame = one / args.frames
+    print(f"sim benchmark: {args.frames} frames, {k.width}x{k.height}, renderer {renderer}, "
+          f"humans {config.humans.count[0]}-{config.humans.count[1]}")
+    print(f"{'measure':<40}{'value':>12}")
+    print(f"{'bare render call (ms/frame)':<40}{1000 * render_s:>12.1f}")
+    print(f"{'1 worker: total (ms/frame)':<40}{1000 * per_frame:>12.1f}")
+    print(f"{'1 worker: frames/s':<40}{args.frames / one:>12.2f}")
+    print(f"{'2 workers: frames/s':<40}{args.frames / two:>12.2f}")
+    print(f"{'speed-up 2 vs 1 workers (goal >= 1.7)':<40}{one / two:>12.2f}")
+    print(f"{'total / render, 1 worker (goal <= 1.3)':<40}{per_frame / render_s:>12.2f}")
+
+
+if __name__ == "__main__":
+    main()

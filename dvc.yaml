@@ -1,0 +1,21 @@
+# The ropose DAG. Every stage runs `ropose <stage>`: the same function as the CLI.
+# params.yaml is composed from params/ (Hydra); `dvc exp run -S profile=ci` picks a profile.
+stages:
+  sim:
+    cmd: ropose sim
+    deps:
+      - ropose/sim
+      - ropose/dataset
+      - ropose/structures.py
+      - ropose/geometry.py
+      - stages/sim.py
+    params:
+      - run.seed
+      - sim
+    outs:
+      # persist: an interrupted run resumes from the frames already written (same settings only)
+      - data/sim:
+          persist: true
+    metrics:
+      - reports/sim/metrics.json:
+          cache: false

@@ -1,0 +1,54 @@
+# Root of the Hydra config tree. `ropose compose --profile NAME` (or `dvc exp run -S profile=NAME`)
+# composes it into params.yaml, which every stage reads. Profiles override sizes, never code paths.
+defaults:
+  - _self_
+  - profile: default
+
+run:
+  profile: default
+  seed: 0
+  device: auto          # auto | cpu | cuda
+
+mlflow:
+  experiment: ropose
+
+sim:
+  robot: ur10           # any key of ropose.sim.robots.ROBOTS (ur10, ur5, ur3)
+  renderer: tiny        # tiny (CPU, measured fastest here) | egl | auto: EGL where its plugin loads, else tiny
+  workers: 2
+  intrinsics: {width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, distortion: []}
+  cameras_per_scene: 1
+  splits: {train: 4000, val: 400, test: 600}
+  camera:
+    radius: [2.0, 6.0]          # m, around the robot base (thesis: 2-8)
+    polar: [0.3, 1.65]          # rad from +z
+    azimuth: [0.0, 6.283185307179586]
+    lookat_height: 0.5          # m above the base
+    lookat_offset: 1.0          # m, max per axis (thesis: 2.0)
+    random_roll: true
+    min_joints_in_view: 5
+    max_tries: 200
+    near: 0.05
+    far: 50.0
+  humans:
+    count: [0, 2]
+    distance: [1.2, 3.5]
+    height: [1.55, 1.95]
+    pose_scale: 1.0
+    max_tries: 30
+  sequences:
+    count: 4
+    frames: 200
+    segment_frames: [15, 40]
+    dwell_frames: [0, 8]
+    waypoint_range: 1.5
+    max_joint_step: 0.12
+    fps: 10.0
+  appearance:
+    robot_rgba: [0.78, 0.80, 0.84, 1.0]
+    background_rgb: [0, 177, 64]
+  occlusion_tolerance_m: 0.12
+  occlusion_window_px: 2
+  floor_clearance_m: 0.02
+  self_collision: true
+  write_masks: true

@@ -1,0 +1,16 @@
+# @package _global_
+# Thesis scale, for a GPU machine: 1280x720 cameras, the thesis's sampling ranges.
+run:
+  profile: full
+sim:
+  workers: 8
+  renderer: auto        # EGL on a GPU machine
+  intrinsics: {width: 1280, height: 720, fx: 920.0, fy: 920.0, cx: 639.5, cy: 359.5, distortion: []}
+  splits: {train: 40000, val: 2000, test: 4000}
+  camera:
+    radius: [2.0, 8.0]
+    lookat_offset: 2.0
+    min_joints_in_view: 4
+  sequences:
+    count: 12
+    frames: 500

@@ -1,0 +1,68 @@
+"""The `ropose` command: one subcommand per pipeline stage, the same function dvc.yaml runs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from pipeline.paths import PARAMS_DIR, PARAMS_FILE, repo_root
+from ropose.errors import RoposeError
+
+app = typer.Typer(help="ropose: robot and human keypoints from RGB cameras, as a reproducible pipeline.",
+                  no_args_is_help=True, pretty_exceptions_enable=False)
+
+ParamsOpt = Annotated[Path, typer.Option("--params", help="params.yaml to read")]
+
+
+def _fail(exc: Exception) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(code=2)
+
+
+@app.command()
+def sim(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    out: Annotated[Path | None, typer.Option(help="output folder (default data/sim)")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="render processes (overrides sim.workers)")] = None,
+) -> None:
+    """Render simulated UR10 frames (and humans) on a green screen, with labels and masks."""
+    from stages import sim as stage
+
+    try:
+        metrics = stage.run(params, repo_root(), out_dir=out, workers=workers)
+    except RoposeError as exc:
+        _fail(exc)
+    typer.echo(f"sim: {int(metrics['frames_rendered'])} frames in {metrics['seconds']} s")
+
+
+@app.command()
+def compose(
+    profile: Annotated[str, typer.Option(help="ci, default or full")] = "default",
+    out: Annotated[Path, typer.Option(help="file to write")] = Path(PARAMS_FILE),
+    override: Annotated[list[str] | None, typer.Option(help="Hydra override key=value (repeatable)")] = None,
+) -> None:
+    """Compose params/ (Hydra) into params.yaml for a profile, validating the result."""
+    from pipeline.compose import compose as compose_params
+    from pipeline.compose import write_params
+    from pipeline.params import validate_params
+
+    try:
+        data = compose_params(repo_root() / PARAMS_DIR, profile, override or [])
+        validate_params(data, f"profile {profile}")
+    except RoposeError as exc:
+        _fail(exc)
+    except Exception as exc:  # Hydra's own errors (unknown profile, bad override)
+        _fail(RoposeError(f"cannot compose profile '{profile}': {exc}"))
+    write_params(data, out)
+    typer.echo(f"wrote {out} (profile {profile})")
+
+
+def main() -> None:
+    app(prog_name="ropose")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""params.yaml -> validated pydantic models. An unknown or ill-typed key is an error naming the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, Field, ValidationError
+
+from ropose.errors import ConfigError
+from ropose.sim.config import SimConfig
+from ropose.structures import Strict
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class RunParams(Strict):
+    profile: str = Field(description="Hydra profile that composed this file: ci, default, full")
+    seed: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+
+
+class MlflowParams(Strict):
+    experiment: str = "ropose"
+
+
+class Params(Strict):
+    run: RunParams
+    mlflow: MlflowParams = MlflowParams()
+    sim: SimConfig
+
+    def sim_config(self) -> SimConfig:
+        """The simulator's settings, seeded by the run's seed."""
+        return self.sim.model_copy(update={"seed": self.run.seed})
+
+
+def format_validation_error(source: str, exc: ValidationError) -> str:
+    lines = []
+    for err in exc.errors():
+        key = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        lines.append(f"{source}: {key}: {msg}")
+    return "\n".join(lines)
+
+
+def validate_params(data: object, source: str = "params") -> Params:
+    return _validate(Params, data, source)
+
+
+def _validate(model: type[M], data: object, source: str) -> M:
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(source, exc)) from None
+
+
+def load_params(path: Path) -> Params:
+    if not path.is_file():
+        raise ConfigError(f"{path}: params file not found (compose one with `ropose compose --profile default`)")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    return validate_params(data, str(path))

@@ -1,0 +1,22 @@
+"""Where things live, relative to the repository root (DVC outs are fixed paths, as in dvc.yaml)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PARAMS_FILE = "params.yaml"
+PARAMS_DIR = "params"
+SIM_DATA = "data/sim"
+REPORTS = "reports"
+MLFLOW_DB = "mlflow.db"
+MLFLOW_ARTIFACTS = "mlartifacts"
+
+
+def repo_root() -> Path:
+    """DVC_ROOT in queued experiments (they run in a temp copy), else the working directory."""
+    return Path(os.environ.get("DVC_ROOT") or Path.cwd()).resolve()
+
+
+def report_dir(stage: str, root: Path | None = None) -> Path:
+    return (root or repo_root()) / REPORTS / stage

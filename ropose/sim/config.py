@@ -1,0 +1,126 @@
+"""Settings of the simulated data generator (plain pydantic; the pipeline fills them from params.yaml)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, Field, field_validator, model_validator
+
+from ropose.structures import CameraIntrinsics, Strict
+
+
+def _ordered(v: tuple[float, float]) -> tuple[float, float]:
+    if v[0] > v[1]:
+        raise ValueError(f"range [{v[0]}, {v[1]}] has its low end above its high end")
+    return v
+
+
+Interval = Annotated[tuple[float, float], AfterValidator(_ordered)]
+IntInterval = Annotated[tuple[int, int], AfterValidator(_ordered)]
+
+
+class CameraSampling(Strict):
+    """Thesis 3.3.2.1: a camera on a sphere around the base, looking at a shifted point."""
+
+    radius: Interval = (2.0, 8.0)
+    polar: Interval = Field(default=(0.3, 1.7), description="from the +z axis, rad")
+    azimuth: Interval = (0.0, 2 * math.pi)
+    lookat_height: float = Field(default=0.5, description="look-at point above the base before the offset, m")
+    lookat_offset: float = Field(default=2.0, ge=0, description="max |offset| per axis of the look-at point, m")
+    random_roll: bool = Field(default=True, description="random up vector: random roll about the optical axis")
+    min_joints_in_view: int = Field(default=4, ge=0, description="resample the camera until this many fit")
+    max_tries: int = Field(default=200, ge=1)
+    near: float = Field(default=0.05, gt=0)
+    far: float = Field(default=50.0, gt=0)
+
+    @field_validator("radius")
+    @classmethod
+    def _positive_radius(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] <= 0:
+            raise ValueError(f"radius must be positive, got {v[0]}")
+        return v
+
+    @field_validator("polar")
+    @classmethod
+    def _polar_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] < 0 or v[1] > math.pi:
+            raise ValueError(f"polar angles must lie in [0, pi], got [{v[0]}, {v[1]}]")
+        return v
+
+
+class HumanSampling(Strict):
+    """Humanoid figures (pybullet_data's humanoid) standing around the robot."""
+
+    count: IntInterval = (0, 2)
+    distance: Interval = Field(default=(1.2, 3.5), description="from the robot base, m")
+    height: Interval = Field(default=(1.55, 1.95), description="standing height, m")
+    pose_scale: float = Field(default=1.0, ge=0, description="scales the random joint angles")
+    max_tries: int = Field(default=30, ge=1)
+
+
+class SequenceSampling(Strict):
+    """`seq_*` splits: a static camera and the arm moving smoothly between random waypoints."""
+
+    count: int = Field(default=2, ge=0)
+    frames: int = Field(default=100, ge=1)
+    segment_frames: IntInterval = Field(default=(15, 40), description="frames to move between waypoints")
+    dwell_frames: IntInterval = Field(default=(0, 6), description="frames standing still at a waypoint")
+    waypoint_range: float = Field(default=1.5, gt=0, description="max joint change to the next waypoint, rad")
+    max_joint_step: float = Field(default=0.12, gt=0, description="max joint change per frame, rad")
+    fps: float = Field(default=10.0, gt=0, description="frame rate of the recorded sequence")
+
+
+class Appearance(Strict):
+    robot_rgba: tuple[float, float, float, float] = (0.78, 0.80, 0.84, 1.0)
+    background_rgb: tuple[int, int, int] = Field(default=(0, 177, 64), description="chroma-key green")
+
+
+class SimConfig(Strict):
+    robot: str = "ur10"
+    seed: int = 0
+    renderer: Literal["auto", "egl", "tiny"] = "auto"
+    workers: int = Field(default=2, ge=1)
+    intrinsics: CameraIntrinsics = CameraIntrinsics(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)
+    cameras_per_scene: int = Field(default=1, ge=1)
+    splits: dict[str, int] = Field(default_factory=lambda: {"train": 100, "val": 20, "test": 20})
+    camera: CameraSampling = CameraSampling()
+    humans: HumanSampling = HumanSampling()
+    sequences: SequenceSampling = SequenceSampling()
+    appearance: Appearance = Appearance()
+    occlusion_tolerance_m: float = Field(default=0.12, ge=0, description="depth slack before a joint is hidden")
+    occlusion_window_px: int = Field(default=2, ge=0, description="half-size of the window searched for the joint")
+    floor_clearance_m: float = Field(default=0.02, description="links above the base must stay this high")
+    self_collision: bool = True
+    write_masks: bool = True
+
+    @field_validator("robot")
+    @classmethod
+    def _known_robot(cls, name: str) -> str:
+        from ropose.sim.robots import ROBOTS
+
+        if name not in ROBOTS:
+            raise ValueError(f"unknown robot '{name}'; known: {sorted(ROBOTS)}")
+        return name
+
+    @field_validator("splits")
+    @classmethod
+    def _split_names(cls, splits: dict[str, int]) -> dict[str, int]:
+        for name, n in splits.items():
+            if name.startswith("seq_"):
+                raise ValueError(f"split '{name}': seq_* splits come from 'sequences', not 'splits'")
+            if n < 0:
+                raise ValueError(f"split '{name}' has a negative frame count {n}")
+        return splits
+
+    @model_validator(mode="after")
+    def _far_beyond_near(self) -> SimConfig:
+        if self.camera.far <= self.camera.near:
+            raise ValueError("camera.far must exceed camera.near")
+        return self
+
+    def fingerprint(self, exclude: frozenset[str] = frozenset({"workers", "splits"})) -> str:
+        """Hash of what changes a frame's content (not how many frames, nor how many workers)."""
+        data = self.model_dump_json(exclude=set(exclude))
+        return hashlib.sha256(data.encode()).hexdigest()[:16]

@@ -1,0 +1,219 @@
+"""What each frame shows, decided before anything is rendered: joints, humans, cameras.
+
+Planning is cheap (collision checks, no rendering) and runs in one process, so the plan of a
+split depends only on the seed: any number of render workers gives identical labels.
+Every random split frame has its own random stream, seeded by (seed, split, index); a sequence
+draws from one stream in order, so a longer sequence starts with the frames of a shorter one.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ropose.errors import RoposeError
+from ropose.geometry import F64, look_at_rotation, make_transform, project_points, random_unit_vector
+from ropose.geometry import spherical_to_cartesian, transform_points, invert_transform
+from ropose.sim.config import SimConfig
+from ropose.sim.scene import HumanState, Scene
+
+# Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
+HUMAN_SPHERICAL_LIMITS = {
+    "chest": 0.35,
+    "neck": 0.4,
+    "right_shoulder": 1.4,
+    "left_shoulder": 1.4,
+    "right_hip": 0.5,
+    "left_hip": 0.5,
+    "right_ankle": 0.2,
+    "left_ankle": 0.2,
+}
+HUMAN_REVOLUTE_RANGES = {"right_elbow": (0.0, 2.0), "left_elbow": (0.0, 2.0), "right_knee": (-1.3, 0.0),
+                         "left_knee": (-1.3, 0.0)}
+_Y_UP_TO_Z_UP = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))  # +90 deg about x
+_MAX_CONFIG_TRIES = 500
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    index: int
+    joints: tuple[float, ...]
+    humans: tuple[HumanState, ...]
+    cameras: tuple[F64, ...]  # world_from_camera per camera
+    sequence: str | None = None
+    timestamp: float | None = None
+    redundant: bool = False
+
+
+def stream(seed: int, name: str, index: int) -> np.random.Generator:
+    """An independent random stream for (seed, name, index)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, zlib.crc32(name.encode()), index]))
+
+
+def sample_joints(scene: Scene, rng: np.random.Generator, near: F64 | None = None, radius: float = 0.0) -> F64:
+    """Uniform joint angles within the limits (and within ``radius`` of ``near`` if given),
+    rejecting self-collision and the floor."""
+    lo, hi = scene.joint_limits[:, 0], scene.joint_limits[:, 1]
+    if near is not None:
+        lo, hi = np.maximum(lo, near - radius), np.minimum(hi, near + radius)
+    for _ in range(_MAX_CONFIG_TRIES):
+        q = rng.uniform(lo, hi)
+        scene.set_robot(q)
+        if not scene.robot_in_collision():
+            return q
+    raise RoposeError(f"no collision-free joint configuration in {_MAX_CONFIG_TRIES} tries (check floor_clearance_m)")
+
+
+def _human_pose(scene: Scene, rng: np.random.Generator, scale: float) -> tuple[dict, dict]:
+    body = scene.humans[0][0]
+    names = {scene.client.getJointInfo(body, j)[1].decode(): j for j in range(scene.client.getNumJoints(body))}
+    spherical = {}
+    for name, limit in HUMAN_SPHERICAL_LIMITS.items():
+        axis = random_unit_vector(rng)
+        angle = rng.uniform(0, limit * scale)
+        s = math.sin(angle / 2)
+        spherical[names[name]] = (float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), math.cos(angle / 2))
+    revolute = {names[n]: float(rng.uniform(lo * scale, hi * scale)) for n, (lo, hi) in HUMAN_REVOLUTE_RANGES.items()}
+    return spherical, revolute
+
+
+def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ...]:
+    """Humanoids standing on the floor around the robot, touching neither it nor each other."""
+    cfg = scene.config.humans
+    wanted = int(rng.integers(cfg.count[0], cfg.count[1] + 1)) if scene.humans else 0
+    placed: list[HumanState] = []
+    bodies: list[int] = []
+    for slot in range(min(wanted, len(scene.humans))):
+        for _ in range(cfg.max_tries):
+            dist, az, yaw = rng.uniform(*cfg.distance), rng.uniform(0, 2 * math.pi), rng.uniform(0, 2 * math.pi)
+            scale_index = int(rng.integers(len(scene.human_scales)))
+            spherical, revolute = _human_pose(scene, rng, cfg.pose_scale)
+            yaw_q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+            state = HumanState((dist * math.cos(az), dist * math.sin(az), 0.0), _quat_mul(yaw_q, _Y_UP_TO_Z_UP),
+                               scale_index, spherical, revolute)
+            body = scene.human_body(slot, scale_index)
+            scene.pose_human(body, state)
+            lift = -scene.body_min_z(body)
+            state = HumanState((state.position[0], state.position[1], lift), state.orientation, scale_index,
+                               spherical, revolute)
+            scene.pose_human(body, state)
+            if scene.bodies_touch(scene.robot, body, 0.05) or any(scene.bodies_touch(b, body, 0.02) for b in bodies):
+                scene.client.resetBasePositionAndOrientation(body, (0, 0, -1000), (0, 0, 0, 1))
+                continue
+            placed.append(state)
+            bodies.append(body)
+            break
+    scene.set_humans(list(placed))
+    return tuple(placed)
+
+
+def joints_in_view(world_from_camera: F64, points_world: F64, scene: Scene) -> int:
+    k = scene.config.intrinsics
+    cam = transform_points(invert_transform(world_from_camera), points_world)
+    uv = project_points(cam, k.matrix())
+    inside = (cam[:, 2] > scene.config.camera.near) & (uv[:, 0] >= 0) & (uv[:, 0] < k.width)
+    inside &= (uv[:, 1] >= 0) & (uv[:, 1] < k.height)
+    return int(inside.sum())
+
+
+def sample_camera(scene: Scene, rng: np.random.Generator, robot_points: F64) -> F64:
+    """A camera pose on the sphere around the base that sees enough of the robot's joints."""
+    c = scene.config.camera
+    for _ in range(c.max_tries):
+        eye = spherical_to_cartesian(rng.uniform(*c.radius), rng.uniform(*c.polar), rng.uniform(*c.azimuth))
+        target = np.array([0.0, 0.0, c.lookat_height]) + rng.uniform(-c.lookat_offset, c.lookat_offset, 3)
+        up = random_unit_vector(rng) if c.random_roll else np.array([0.0, 0.0, 1.0])
+        try:
+            pose = make_transform(look_at_rotation(eye, target, up), eye)
+        except ValueError:
+            continue
+        if joints_in_view(pose, robot_points, scene) >= c.min_joints_in_view:
+            return pose
+    raise RoposeError(
+        f"no camera in {c.max_tries} tries sees {c.min_joints_in_view} robot joints: "
+        "loosen sim.camera.lookat_offset, sim.camera.radius or sim.camera.min_joints_in_view"
+    )
+
+
+def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
+    rng = stream(scene.config.seed, split, index)
+    q = sample_joints(scene, rng)
+    humans = place_humans(scene, rng)
+    scene.set_robot(q)
+    points = scene.robot_keypoints()
+    cameras = tuple(sample_camera(scene, rng, points) for _ in range(scene.config.cameras_per_scene))
+    return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras)
+
+
+def plan_random_split(scene: Scene, split: str, frames: int) -> list[FramePlan]:
+    return [plan_random_frame(scene, split, i) for i in range(frames)]
+
+
+def _segment(scene: Scene, q0: F64, q1: F64, n: int) -> list[F64] | None:
+    """Smooth (smoothstep) path q0 -> q1 in n steps, or None if any step collides."""
+    path = []
+    for t in np.arange(1, n + 1) / n:
+        s = t * t * (3 - 2 * t)
+        q = q0 + s * (q1 - q0)
+        scene.set_robot(q)
+        if scene.robot_in_collision() or any(scene.bodies_touch(scene.robot, b, 0.0) for b in scene.active_humans):
+            return None
+        path.append(q)
+    return path
+
+
+def _trajectory(scene: Scene, rng: np.random.Generator, q0: F64) -> Iterator[F64]:
+    """Endless joint trajectory: smooth moves between random waypoints, with pauses at them."""
+    s = scene.config.sequences
+    q = q0
+    yield q
+    while True:
+        for _ in range(_MAX_CONFIG_TRIES):
+            target = sample_joints(scene, rng, near=q, radius=s.waypoint_range)
+            n = int(rng.integers(s.segment_frames[0], s.segment_frames[1] + 1))
+            # smoothstep's peak speed is 1.5x the mean: keep every step under max_joint_step
+            n = max(n, math.ceil(1.5 * float(np.abs(target - q).max()) / s.max_joint_step))
+            path = _segment(scene, q, target, n)
+            if path is not None:
+                break
+        else:
+            raise RoposeError("no collision-free trajectory segment found")
+        yield from path
+        q = target
+        for _ in range(int(rng.integers(s.dwell_frames[0], s.dwell_frames[1] + 1))):
+            yield q
+
+
+def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
+    """Split seq_k: static camera(s) and humans, the arm moving along a random trajectory."""
+    name = f"seq_{k}"
+    cfg = scene.config.sequences
+    rng = stream(scene.config.seed, "seq", k)
+    q0 = sample_joints(scene, rng)
+    humans = place_humans(scene, rng)
+    scene.set_robot(q0)
+    cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
+    plans: list[FramePlan] = []
+    previous: F64 | None = None
+    for i, q in zip(range(cfg.frames), _trajectory(scene, rng, q0)):
+        scene.set_robot(q)
+        rounded = np.round(scene.robot_keypoints(), 3)
+        redundant = previous is not None and bool(np.array_equal(rounded, previous))
+        previous = rounded
+        plans.append(FramePlan(i, tuple(q.tolist()), humans, cameras, name, i / cfg.fps, redundant))
+    return plans

@@ -1,0 +1,205 @@
+"""Generate simulated splits: plan in this process, render in worker processes, write atomically.
+
+Resumable: a frame is done once its label file exists (written last); a rerun with the same
+settings renders only the missing frames and ends with the same files. Changed settings clear
+the split first.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import shutil
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from ropose import __version__
+from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata, Manifest, label_path
+from ropose.dataset.writer import SplitWriter, frame_paths
+from ropose.errors import DataError, RoposeError
+from ropose.io import read_json, read_model
+from ropose.sim.config import SimConfig
+from ropose.sim.labels import greenscreen, instance_label, instance_mask
+from ropose.sim.planning import FramePlan, plan_random_split, plan_sequence
+from ropose.sim.robots import HUMAN, ROBOTS
+from ropose.sim.scene import Scene
+from ropose.skeleton import get_skeleton
+from ropose.structures import Category, FrameLabel, Pose
+
+GENERATOR = "ropose.sim"
+Progress = Callable[[Iterable[list[FrameLabel]], int, str], Iterable[list[FrameLabel]]]
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    name: str
+    path: Path
+    manifest: Manifest
+    rendered: int
+    reused: int
+
+
+def camera_names(config: SimConfig) -> list[str]:
+    return [f"cam{i}" for i in range(config.cameras_per_scene)]
+
+
+def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLabel]:
+    """Render every camera of one planned frame, write image, mask and label; return the labels."""
+    cfg = scene.config
+    spec = ROBOTS[cfg.robot]
+    scene.set_robot(plan.joints)  # type: ignore[arg-type]
+    human_bodies = scene.set_humans(list(plan.humans))
+    robot_points = scene.robot_keypoints()
+    human_points = [scene.human_keypoints(b) for b in human_bodies]
+    k = cfg.intrinsics.matrix()
+    arm, person = get_skeleton(spec.skeleton), get_skeleton(HUMAN.skeleton)
+    writer = SplitWriter(split_dir)
+    labels = []
+    for cam_name, pose in zip(camera_names(cfg), plan.cameras, strict=True):
+        render = scene.render(pose, cfg.intrinsics)
+        common = dict(world_from_camera=pose, k=k, render=render, near=cfg.camera.near,
+                      tolerance=cfg.occlusion_tolerance_m, window=cfg.occlusion_window_px)
+        instances = [instance_label(instance_id=1, category=Category.ROBOT, model=spec.name, skeleton=arm.name,
+                                    names=arm.keypoints, points_world=robot_points, body=scene.robot,
+                                    joint_positions=plan.joints, **common)]
+        for i, (body, points) in enumerate(zip(human_bodies, human_points, strict=True)):
+            inst = instance_label(instance_id=i + 2, category=Category.PERSON, model=HUMAN.name,
+                                  skeleton=person.name, names=person.keypoints, points_world=points, body=body,
+                                  **common)
+            if inst.box is not None:  # a person entirely out of view is no instance of this image
+                instances.append(inst)
+        image, mask = frame_paths(plan.index, with_mask=cfg.write_masks)
+        label = FrameLabel(frame=plan.index, camera=cam_name, image=image, mask=mask, sequence=plan.sequence,
+                           timestamp=plan.timestamp, redundant=plan.redundant,
+                           camera_pose=Pose.from_matrix(pose), instances=instances)
+        # the mask numbers instances as the label does: robot 1, visible persons 2.. in label order
+        order = [scene.robot] + [human_bodies[i.instance_id - 2] for i in instances[1:]]
+        remap = {body: n + 1 for n, body in enumerate(order)}
+        relabelled = [label.instances[0]] + [
+            inst.model_copy(update={"instance_id": remap[human_bodies[inst.instance_id - 2]]})
+            for inst in label.instances[1:]
+        ]
+        label = label.model_copy(update={"instances": relabelled})
+        writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb),
+                           instance_mask(render, order) if cfg.write_masks else None)
+        labels.append(label)
+    return labels
+
+
+# --- worker processes ------------------------------------------------------------------------------
+_worker_scene: Scene | None = None
+
+
+def _init_worker(config: SimConfig) -> None:
+    global _worker_scene
+    _worker_scene = Scene(config)
+
+
+def _render_task(args: tuple[Path, FramePlan]) -> list[FrameLabel]:
+    assert _worker_scene is not None, "worker used before its initializer ran"
+    return render_frame(_worker_scene, *args)
+
+
+# --- splits ----------------------------------------------------------------------------------------
+def split_metadata(config: SimConfig, renderer: str, split: str) -> DatasetMetadata:
+    exclude = {"workers", "splits"} | (set() if split.startswith("seq_") else {"sequences"})
+    return DatasetMetadata(
+        robot_type=config.robot,
+        simulated=True,
+        greenscreened=True,
+        generator=GENERATOR,
+        generator_version=__version__,
+        seed=config.seed,
+        renderer=renderer,
+        cameras={c: config.intrinsics for c in camera_names(config)},
+        skeletons={Category.ROBOT.value: ROBOTS[config.robot].skeleton, Category.PERSON.value: HUMAN.skeleton},
+        config_hash=config.fingerprint(frozenset(exclude)),
+        settings={"split": split, "cameras_per_scene": config.cameras_per_scene},
+    )
+
+
+def prepare_split(split_dir: Path, metadata: DatasetMetadata, frames: int) -> None:
+    """Keep what an earlier run with the same settings wrote; clear it otherwise."""
+    meta_file = split_dir / METADATA_FILE
+    if meta_file.is_file():
+        try:
+            old = read_model(meta_file, DatasetMetadata)
+            same = old.model_dump(exclude={"generator_version"}) == metadata.model_dump(exclude={"generator_version"})
+        except DataError:
+            same = False
+        if not same:
+            shutil.rmtree(split_dir)
+    (split_dir / MANIFEST_FILE).unlink(missing_ok=True)
+    for cam in metadata.cameras:
+        labels = split_dir / cam / "labels"
+        for p in labels.glob("*.json") if labels.is_dir() else []:
+            if not p.stem.isdigit() or int(p.stem) >= frames:  # frames beyond a smaller count
+                p.unlink()
+    SplitWriter(split_dir, metadata).write_metadata()
+
+
+def _done_labels(split_dir: Path, cameras: list[str], index: int) -> list[FrameLabel] | None:
+    paths = [label_path(split_dir, cam, index) for cam in cameras]
+    if not all(p.is_file() for p in paths):
+        return None
+    try:
+        return [FrameLabel.model_validate(read_json(p)) for p in paths]
+    except Exception:  # a damaged label is redone, not trusted
+        return None
+
+
+def _check_writable(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RoposeError(f"output folder {out_dir} is not writable: {exc.strerror}") from None
+
+
+def _no_progress(it: Iterable[list[FrameLabel]], total: int, desc: str) -> Iterable[list[FrameLabel]]:
+    return it
+
+
+def generate(config: SimConfig, out_dir: Path, progress: Progress = _no_progress) -> list[SplitResult]:
+    """Plan, render and write every split of ``config`` into ``out_dir/<split>``."""
+    _check_writable(out_dir)
+    planner = Scene(config)  # also decides the renderer every worker will use
+    renderer = planner.renderer
+    worker_config = config.model_copy(update={"renderer": renderer})
+    plans: dict[str, list[FramePlan]] = {s: plan_random_split(planner, s, n) for s, n in config.splits.items()}
+    for k in range(config.sequences.count):
+        plans[f"seq_{k}"] = plan_sequence(planner, k)
+    for stale in out_dir.iterdir():
+        if stale.is_dir() and (stale / METADATA_FILE).is_file() and stale.name not in plans:
+            shutil.rmtree(stale)
+    cameras = camera_names(config)
+    pool = mp.get_context("spawn").Pool(config.workers, _init_worker, (worker_config,)) if config.workers > 1 else None
+    results = []
+    try:
+        for split, split_plans in plans.items():
+            split_dir = out_dir / split
+            metadata = split_metadata(config, renderer, split)
+            prepare_split(split_dir, metadata, len(split_plans))
+            labels: dict[int, list[FrameLabel]] = {}
+            todo = []
+            for plan in split_plans:
+                done = _done_labels(split_dir, cameras, plan.index)
+                if done is None:
+                    todo.append(plan)
+                else:
+                    labels[plan.index] = done
+            reused = len(labels)
+            tasks = [(split_dir, p) for p in todo]
+            it = pool.imap_unordered(_render_task, tasks) if pool else (render_frame(planner, *t) for t in tasks)
+            for frame_labels in progress(it, len(tasks), split):
+                labels[frame_labels[0].frame] = frame_labels
+            ordered = [lab for i in sorted(labels) for lab in labels[i]]
+            manifest = SplitWriter(split_dir, metadata).write_manifest(ordered)
+            results.append(SplitResult(split, split_dir, manifest, len(todo), reused))
+    finally:
+        if pool:
+            pool.terminate()
+        planner.close()
+    return results

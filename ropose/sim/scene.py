@@ -1,0 +1,252 @@
+"""A headless pybullet scene: one robot, a pool of humanoids, a camera that renders them.
+
+Each worker process owns one Scene (its own physics client). Renders use EGL where the plugin
+loads and TinyRenderer otherwise; ``Scene.renderer`` says which.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pkgutil
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from ropose.geometry import F64, invert_transform
+from ropose.sim.config import SimConfig
+from ropose.sim.robots import HUMAN, ROBOTS, human_urdf, resolved_urdf
+from ropose.structures import CameraIntrinsics
+
+PARKED = (0.0, 0.0, -1000.0)  # unused humanoids wait here, far beyond the far plane
+
+
+@dataclass(frozen=True)
+class HumanState:
+    """Where a humanoid stands and how it is posed."""
+
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    scale_index: int
+    spherical: dict[int, tuple[float, float, float, float]] = field(default_factory=dict)
+    revolute: dict[int, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Render:
+    rgb: np.ndarray  # (H,W,3) uint8
+    body: np.ndarray  # (H,W) int32 pybullet body id per pixel, -1 background
+    depth: np.ndarray  # (H,W) float32 distance along the optical axis, m
+
+
+def projection_matrix(k: CameraIntrinsics, near: float, far: float) -> list[float]:
+    """OpenGL projection (column-major) that reproduces u = fx X/Z + cx, v = fy Y/Z + cy exactly.
+
+    Pixel centres sit at integer coordinates (OpenCV); the image's top row is v = 0.
+    """
+    w, h = k.width, k.height
+    m = np.zeros((4, 4))
+    m[0, 0] = 2 * k.fx / w
+    m[0, 2] = 1 - (2 * k.cx + 1) / w
+    m[1, 1] = 2 * k.fy / h
+    m[1, 2] = (2 * k.cy + 1) / h - 1
+    m[2, 2] = -(far + near) / (far - near)
+    m[2, 3] = -2 * far * near / (far - near)
+    m[3, 2] = -1
+    return m.T.reshape(-1).tolist()
+
+
+_CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def view_matrix(world_from_camera: F64) -> list[float]:
+    """OpenGL view matrix (column-major) of an OpenCV camera pose."""
+    return (_CV_TO_GL @ invert_transform(world_from_camera)).T.reshape(-1).tolist()
+
+
+def _load_egl(client: BulletClient) -> bool:
+    loader = pkgutil.get_loader("eglRenderer")
+    if loader is None:
+        return False
+    with _quiet_stdout():
+        plugin = client.loadPlugin(loader.get_filename(), "_eglRendererPlugin")  # type: ignore[attr-defined]
+    return plugin >= 0
+
+
+@contextlib.contextmanager
+def _quiet_stdout():  # type: ignore[no-untyped-def]
+    """pybullet's C code prints to fd 1; keep the progress bar readable."""
+    fd = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(fd, 1)
+        os.close(fd)
+
+
+class Scene:
+    def __init__(self, config: SimConfig, max_humans: int | None = None, render: bool = True) -> None:
+        self.config = config
+        with _quiet_stdout():
+            self.client = BulletClient(connection_mode=pb.DIRECT)
+        self.renderer = "none"
+        if render:
+            self.renderer = self._choose_renderer(config.renderer)
+        spec = ROBOTS[config.robot]
+        flags = pb.URDF_USE_SELF_COLLISION if config.self_collision else 0
+        with _quiet_stdout():
+            self.robot = self.client.loadURDF(str(resolved_urdf(spec)), useFixedBase=True, flags=flags)
+        links = self._links(self.robot)
+        self.robot_keypoint_links = [links[name] for name in spec.keypoint_links]
+        self.robot_joints = [
+            j for j in range(self.client.getNumJoints(self.robot))
+            if self.client.getJointInfo(self.robot, j)[2] == pb.JOINT_REVOLUTE
+        ]
+        self.joint_limits = np.array(
+            [self.client.getJointInfo(self.robot, j)[8:10] for j in self.robot_joints], dtype=np.float64
+        )
+        # only links behind a revolute joint can reach the floor; the base stands on it
+        self.moving_links = self._moving_links(self.robot)
+        for link in range(-1, self.client.getNumJoints(self.robot)):
+            self.client.changeVisualShape(self.robot, link, rgbaColor=list(config.appearance.robot_rgba))
+        self.active_humans: list[int] = []
+        n_humans = config.humans.count[1] if max_humans is None else max_humans
+        self.human_scales = self._human_scales()
+        self.humans: list[list[int]] = [self._load_humans() for _ in range(n_humans)]
+        self.human_keypoint_links: list[int] = []
+        if self.humans:
+            hl = self._links(self.humans[0][0])
+            self.human_keypoint_links = [hl[link] for _, link in HUMAN.link_of]
+            self.human_spherical = [
+                j for j in range(self.client.getNumJoints(self.humans[0][0]))
+                if self.client.getJointInfo(self.humans[0][0], j)[2] == pb.JOINT_SPHERICAL
+            ]
+            self.human_revolute = {
+                j: tuple(self.client.getJointInfo(self.humans[0][0], j)[8:10])
+                for j in range(self.client.getNumJoints(self.humans[0][0]))
+                if self.client.getJointInfo(self.humans[0][0], j)[2] == pb.JOINT_REVOLUTE
+            }
+
+    # --- construction -------------------------------------------------------------------------
+    def _choose_renderer(self, wanted: str) -> str:
+        if wanted in ("auto", "egl") and _load_egl(self.client):
+            return "egl"
+        if wanted == "egl":
+            from ropose.errors import RoposeError
+
+            raise RoposeError("sim.renderer is 'egl' but pybullet's EGL plugin did not load on this machine")
+        return "tiny"
+
+    def _links(self, body: int) -> dict[str, int]:
+        out = {self.client.getBodyInfo(body)[0].decode(): -1}
+        for j in range(self.client.getNumJoints(body)):
+            out[self.client.getJointInfo(body, j)[12].decode()] = j
+        return out
+
+    def _moving_links(self, body: int) -> list[int]:
+        moving: list[int] = []
+        for j in range(self.client.getNumJoints(body)):  # parents come before children
+            info = self.client.getJointInfo(body, j)
+            if info[2] == pb.JOINT_REVOLUTE or info[16] in moving:
+                moving.append(j)
+        return moving
+
+    def _human_scales(self) -> list[float]:
+        """pybullet scales a body only at load time: keep a few sizes per humanoid slot."""
+        lo, hi = self.config.humans.height
+        return [h / HUMAN.nominal_height for h in np.linspace(lo, hi, 3)]
+
+    def _load_humans(self) -> list[int]:
+        bodies = []
+        for scale in self.human_scales:
+            with _quiet_stdout():
+                b = self.client.loadURDF(str(human_urdf()), PARKED, useFixedBase=True, globalScaling=scale)
+            bodies.append(b)
+        return bodies
+
+    # --- state ----------------------------------------------------------------------------------
+    def set_robot(self, q: F64) -> None:
+        for j, angle in zip(self.robot_joints, q, strict=True):
+            self.client.resetJointState(self.robot, j, float(angle))
+
+    def human_body(self, slot: int, scale_index: int) -> int:
+        return self.humans[slot][scale_index]
+
+    def set_humans(self, states: list[HumanState]) -> list[int]:
+        """Pose the first len(states) humanoid slots, park everything else; return the bodies used."""
+        used = []
+        for slot, bodies in enumerate(self.humans):
+            for si, body in enumerate(bodies):
+                state = states[slot] if slot < len(states) else None
+                if state is None or state.scale_index != si:
+                    self.client.resetBasePositionAndOrientation(body, PARKED, (0, 0, 0, 1))
+                    continue
+                self.pose_human(body, state)
+                used.append(body)
+        self.active_humans = used
+        return used
+
+    def pose_human(self, body: int, state: HumanState) -> None:
+        self.client.resetBasePositionAndOrientation(body, state.position, state.orientation)
+        for j, quat in state.spherical.items():
+            self.client.resetJointStateMultiDof(body, j, targetValue=list(quat))
+        for j, angle in state.revolute.items():
+            self.client.resetJointState(body, j, angle)
+
+    def link_frames(self, body: int, links: list[int]) -> F64:
+        """World positions of link frames (the URDF frames, not the centres of mass)."""
+        out = np.empty((len(links), 3))
+        for i, link in enumerate(links):
+            if link == -1:
+                out[i] = self.client.getBasePositionAndOrientation(body)[0]
+            else:
+                out[i] = self.client.getLinkState(body, link, computeForwardKinematics=True)[4]
+        return out
+
+    def robot_keypoints(self) -> F64:
+        return self.link_frames(self.robot, self.robot_keypoint_links)
+
+    def human_keypoints(self, body: int) -> F64:
+        return self.link_frames(body, self.human_keypoint_links)
+
+    def body_min_z(self, body: int, links: list[int] | None = None) -> float:
+        ids = range(-1, self.client.getNumJoints(body)) if links is None else links
+        return min(self.client.getAABB(body, link)[0][2] for link in ids)
+
+    # --- checks -----------------------------------------------------------------------------------
+    def robot_in_collision(self) -> bool:
+        """Self-collision, or a moving link below the floor."""
+        if self.body_min_z(self.robot, self.moving_links) < self.config.floor_clearance_m:
+            return True
+        if not self.config.self_collision:
+            return False
+        self.client.performCollisionDetection()
+        return len(self.client.getContactPoints(self.robot, self.robot)) > 0
+
+    def bodies_touch(self, a: int, b: int, margin: float) -> bool:
+        return len(self.client.getClosestPoints(a, b, distance=margin)) > 0
+
+    # --- rendering --------------------------------------------------------------------------------
+    def render(self, world_from_camera: F64, k: CameraIntrinsics) -> Render:
+        near, far = self.config.camera.near, self.config.camera.far
+        renderer = pb.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pb.ER_TINY_RENDERER
+        _, _, rgba, depth, seg = self.client.getCameraImage(
+            k.width,
+            k.height,
+            viewMatrix=view_matrix(world_from_camera),
+            projectionMatrix=projection_matrix(k, near, far),
+            renderer=renderer,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[:, :, :3].copy()
+        body = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)
+        d = np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
+        z = far * near / (far - (far - near) * d)
+        return Render(rgb=rgb, body=body, depth=z.astype(np.float32))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.disconnect()

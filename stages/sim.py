@@ -1,0 +1,46 @@
+"""DVC stage `sim`: simulated UR10 frames on a green screen -> data/sim/<split>/."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from pipeline.params import load_params
+from pipeline.paths import SIM_DATA, report_dir
+from pipeline.progress import tqdm_progress
+from pipeline.tracking import stage_run
+from ropose.io import atomic_write_json
+from ropose.sim.recorder import generate
+
+STAGE = "sim"
+
+
+def run(params_file: Path, root: Path, out_dir: Path | None = None, workers: int | None = None) -> dict[str, float]:
+    params = load_params(params_file)
+    config = params.sim_config()
+    if workers is not None:
+        config = config.model_copy(update={"workers": workers})
+    out = out_dir or root / SIM_DATA
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, {"sim": config.model_dump()}) as mlf:
+        start = time.perf_counter()
+        results = generate(config, out, progress=tqdm_progress)
+        seconds = time.perf_counter() - start
+        rendered = sum(r.rendered for r in results)
+        metrics: dict[str, float] = {"seconds": round(seconds, 2), "frames_rendered": rendered,
+                                     "frames_per_second": round(rendered / seconds, 3) if rendered else 0.0}
+        for r in results:
+            metrics[f"{r.name}.images"] = r.manifest.images
+            metrics[f"{r.name}.redundant_frames"] = r.manifest.redundant_frames
+            for category, n in r.manifest.instances.items():
+                metrics[f"{r.name}.instances.{category}"] = n
+        report = report_dir(STAGE, root)
+        atomic_write_json(report / "metrics.json", metrics)
+        mlf.log_metrics({k.replace(".", "/"): float(v) for k, v in metrics.items()})
+        mlf.set_tag("renderer", _renderer(out, [r.name for r in results]))
+    return metrics
+
+
+def _renderer(out: Path, splits: list[str]) -> str:
+    from ropose.dataset import open_split
+
+    return open_split(out / splits[0]).metadata.renderer or "unknown" if splits else "none"

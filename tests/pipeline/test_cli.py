@@ -1,0 +1,49 @@
+"""The `ropose` CLI: help, one subcommand per stage, errors as one line naming the cause."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.compose import compose
+
+runner = CliRunner()
+
+
+def test_help_lists_the_stages() -> None:
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for command in ("sim", "compose"):
+        assert command in result.output
+
+
+def test_sim_help() -> None:
+    result = runner.invoke(app, ["sim", "--help"])
+    assert result.exit_code == 0 and "--params" in result.output
+
+
+def test_bad_params_fail_before_any_work(repo_root: Path, tmp_path: Path) -> None:
+    data = compose(repo_root / "params", "ci", ["sim.camera.radius=[-2.0,3.0]"])
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sim", "--params", str(path), "--out", str(out)])
+    assert result.exit_code == 2
+    assert "sim.camera.radius" in result.output and "radius must be positive" in result.output
+    assert not out.exists()
+
+
+def test_compose_unknown_profile_is_an_error(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["compose", "--profile", "nope", "--out", str(tmp_path / "p.yaml")])
+    assert result.exit_code == 2 and "nope" in result.output
+    assert not (tmp_path / "p.yaml").exists()
+
+
+def test_compose_writes_a_valid_profile(tmp_path: Path) -> None:
+    out = tmp_path / "p.yaml"
+    result = runner.invoke(app, ["compose", "--profile", "ci", "--out", str(out)])
+    assert result.exit_code == 0
+    assert yaml.safe_load(out.read_text())["run"]["profile"] == "ci"

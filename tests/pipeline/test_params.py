@@ -1,0 +1,58 @@
+"""params/ (Hydra) composes into the committed params.yaml; bad values fail naming the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pipeline.compose import compose
+from pipeline.params import load_params, validate_params
+from ropose.errors import ConfigError
+
+
+def test_composing_params_reproduces_params_yaml(repo_root: Path) -> None:
+    committed = yaml.safe_load((repo_root / "params.yaml").read_text())
+    assert compose(repo_root / "params", "default") == committed
+
+
+@pytest.mark.parametrize("profile", ["ci", "default", "full"])
+def test_every_profile_validates(repo_root: Path, profile: str) -> None:
+    params = validate_params(compose(repo_root / "params", profile), profile)
+    assert params.run.profile == profile
+
+
+def test_ci_profile_is_smaller_than_default(repo_root: Path) -> None:
+    ci = validate_params(compose(repo_root / "params", "ci"))
+    default = validate_params(compose(repo_root / "params", "default"))
+    assert sum(ci.sim.splits.values()) < sum(default.sim.splits.values())
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        (["sim.camera.radius=[-1.0,3.0]"], "sim.camera.radius"),
+        (["sim.intrinsics.width=0"], "sim.intrinsics.width"),
+        (["sim.robot=r2d2"], "sim.robot"),
+        (["+sim.colour=red"], "sim.colour"),
+        (["sim.workers=two"], "sim.workers"),
+    ],
+)
+def test_invalid_params_name_the_key(repo_root: Path, tmp_path: Path, override: list[str], key: str) -> None:
+    data = compose(repo_root / "params", "ci", override)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_params(path)
+    assert f"{path}: {key}:" in str(err.value)
+
+
+def test_missing_params_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="params file not found"):
+        load_params(tmp_path / "nope.yaml")
+
+
+def test_run_seed_reaches_the_simulator(repo_root: Path) -> None:
+    params = validate_params(compose(repo_root / "params", "ci", ["run.seed=42"]))
+    assert params.sim_config().seed == 42

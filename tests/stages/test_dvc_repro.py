@@ -1,0 +1,74 @@
+"""End to end: `dvc repro` of the whole DAG on the ci profile, in a temporary copy of the repo."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline.compose import compose, write_params
+from pipeline.tracking import tracking_uri
+from ropose.dataset import open_split
+
+
+def _copy_repo(src: Path, dst: Path) -> None:
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"], cwd=src,
+                           capture_output=True, text=True, check=True).stdout.split("\0")
+    for rel in filter(None, files):
+        if (src / rel).is_file():
+            (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src / rel, dst / rel)
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def ci_repro(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    repo = Path(__file__).resolve().parents[2]
+    work = tmp_path_factory.mktemp("repo")
+    _copy_repo(repo, work)
+    write_params(compose(work / "params", "ci"), work / "params.yaml")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+           "MLFLOW_DISABLE_TELEMETRY": "true", "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+           "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    _run(["git", "init", "-q"], work, env)
+    _run(["git", "add", "-A"], work, env)
+    _run(["git", "commit", "-q", "-m", "ci copy"], work, env)
+    _run(["dvc", "repro"], work, env)
+    return work
+
+
+def test_repro_writes_every_split(ci_repro: Path) -> None:
+    for split in ("train", "val", "test", "seq_0"):
+        reader = open_split(ci_repro / "data/sim" / split)
+        assert len(reader) == reader.manifest.images > 0  # type: ignore[union-attr]
+        assert reader.metadata.cameras["cam0"].width == 320
+    assert (ci_repro / "dvc.lock").is_file()
+    assert (ci_repro / "reports/sim/metrics.json").is_file()
+
+
+def test_repro_logged_an_mlflow_run(ci_repro: Path) -> None:
+    import mlflow
+
+    mlflow.set_tracking_uri(tracking_uri(ci_repro))
+    runs = mlflow.search_runs(experiment_names=["ropose"], output_format="list")
+    sim_runs = [r for r in runs if r.data.tags.get("dvc.stage") == "sim"]
+    assert len(sim_runs) == 1
+    run = sim_runs[0]
+    assert run.data.tags["profile"] == "ci" and len(run.data.tags["git.commit"]) == 40
+    assert run.data.params["sim.robot"] == "ur10"
+    assert run.data.metrics["train/images"] == 48
+
+
+def test_second_repro_is_a_no_op(ci_repro: Path) -> None:
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    out = _run(["dvc", "repro"], ci_repro, env)
+    assert "didn't change" in out or "up to date" in out
