@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ropose.geometry import F64, invert_transform, project_points, transform_points
@@ -83,6 +84,9 @@ def instance_mask(render: Render, bodies: list[int]) -> np.ndarray:
 
 def greenscreen(render: Render, rgb_background: tuple[int, int, int]) -> np.ndarray:
     """The render with every background pixel set to the chroma-key colour."""
-    rgb = render.rgb.copy()
-    rgb[render.body < 0] = rgb_background
-    return rgb
+    out = render.rgb.copy()
+    fill = np.empty_like(out)
+    fill[:] = rgb_background
+    # cv2's masked copy is several times faster than numpy boolean indexing at 640x480
+    cv2.copyTo(fill, (render.body < 0).view(np.uint8), out)
+    return out

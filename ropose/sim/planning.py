@@ -16,9 +16,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ropose.errors import RoposeError
-from ropose.geometry import F64, look_at_rotation, make_transform, project_points, random_unit_vector
-from ropose.geometry import spherical_to_cartesian, transform_points, invert_transform
-from ropose.sim.config import SimConfig
+from ropose.geometry import (
+    F64,
+    invert_transform,
+    look_at_rotation,
+    make_transform,
+    project_points,
+    random_unit_vector,
+    spherical_to_cartesian,
+    transform_points,
+)
 from ropose.sim.scene import HumanState, Scene
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -210,7 +217,7 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
     cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
     plans: list[FramePlan] = []
     previous: F64 | None = None
-    for i, q in zip(range(cfg.frames), _trajectory(scene, rng, q0)):
+    for i, q in zip(range(cfg.frames), _trajectory(scene, rng, q0), strict=False):
         scene.set_robot(q)
         rounded = np.round(scene.robot_keypoints(), 3)
         redundant = previous is not None and bool(np.array_equal(rounded, previous))

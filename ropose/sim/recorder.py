@@ -11,6 +11,7 @@ import multiprocessing as mp
 import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from multiprocessing.pool import Pool
 from pathlib import Path
 
 from ropose import __version__
@@ -166,40 +167,45 @@ def generate(config: SimConfig, out_dir: Path, progress: Progress = _no_progress
     """Plan, render and write every split of ``config`` into ``out_dir/<split>``."""
     _check_writable(out_dir)
     planner = Scene(config)  # also decides the renderer every worker will use
-    renderer = planner.renderer
-    worker_config = config.model_copy(update={"renderer": renderer})
-    plans: dict[str, list[FramePlan]] = {s: plan_random_split(planner, s, n) for s, n in config.splits.items()}
-    for k in range(config.sequences.count):
-        plans[f"seq_{k}"] = plan_sequence(planner, k)
-    for stale in out_dir.iterdir():
-        if stale.is_dir() and (stale / METADATA_FILE).is_file() and stale.name not in plans:
-            shutil.rmtree(stale)
-    cameras = camera_names(config)
+    worker_config = config.model_copy(update={"renderer": planner.renderer})
+    # workers start (imports, scene loading) while this process plans
     pool = mp.get_context("spawn").Pool(config.workers, _init_worker, (worker_config,)) if config.workers > 1 else None
-    results = []
     try:
-        for split, split_plans in plans.items():
-            split_dir = out_dir / split
-            metadata = split_metadata(config, renderer, split)
-            prepare_split(split_dir, metadata, len(split_plans))
-            labels: dict[int, list[FrameLabel]] = {}
-            todo = []
-            for plan in split_plans:
-                done = _done_labels(split_dir, cameras, plan.index)
-                if done is None:
-                    todo.append(plan)
-                else:
-                    labels[plan.index] = done
-            reused = len(labels)
-            tasks = [(split_dir, p) for p in todo]
-            it = pool.imap_unordered(_render_task, tasks) if pool else (render_frame(planner, *t) for t in tasks)
-            for frame_labels in progress(it, len(tasks), split):
-                labels[frame_labels[0].frame] = frame_labels
-            ordered = [lab for i in sorted(labels) for lab in labels[i]]
-            manifest = SplitWriter(split_dir, metadata).write_manifest(ordered)
-            results.append(SplitResult(split, split_dir, manifest, len(todo), reused))
+        plans = {s: plan_random_split(planner, s, n) for s, n in config.splits.items()}
+        plans.update({f"seq_{k}": plan_sequence(planner, k) for k in range(config.sequences.count)})
+        _remove_stale_splits(out_dir, set(plans))
+        return [_write_split(config, planner, pool, out_dir / name, name, split_plans, progress)
+                for name, split_plans in plans.items()]
     finally:
         if pool:
             pool.terminate()
         planner.close()
-    return results
+
+
+def _remove_stale_splits(out_dir: Path, keep: set[str]) -> None:
+    for folder in out_dir.iterdir():
+        if folder.is_dir() and (folder / METADATA_FILE).is_file() and folder.name not in keep:
+            shutil.rmtree(folder)
+
+
+def _write_split(config: SimConfig, planner: Scene, pool: Pool | None, split_dir: Path, name: str,
+                 plans: list[FramePlan], progress: Progress) -> SplitResult:
+    metadata = split_metadata(config, planner.renderer, name)
+    prepare_split(split_dir, metadata, len(plans))
+    cameras = camera_names(config)
+    labels: dict[int, list[FrameLabel]] = {}
+    todo = []
+    for plan in plans:
+        done = _done_labels(split_dir, cameras, plan.index)
+        if done is None:
+            todo.append(plan)
+        else:
+            labels[plan.index] = done
+    reused = len(labels)
+    tasks = [(split_dir, p) for p in todo]
+    it = pool.imap_unordered(_render_task, tasks) if pool else (render_frame(planner, *t) for t in tasks)
+    for frame_labels in progress(it, len(tasks), name):
+        labels[frame_labels[0].frame] = frame_labels
+    ordered = [lab for i in sorted(labels) for lab in labels[i]]
+    manifest = SplitWriter(split_dir, metadata).write_manifest(ordered)
+    return SplitResult(name, split_dir, manifest, len(todo), reused)

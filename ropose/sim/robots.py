@@ -78,7 +78,7 @@ def robots_dir() -> Path:
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
-        raise RoposeError("the package 'example-robot-data' is not installed (pip install example-robot-data)") from None
+        raise RoposeError("package example-robot-data is not installed (pip install example-robot-data)") from None
     return Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
 
 

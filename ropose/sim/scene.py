@@ -11,6 +11,7 @@ import os
 import pkgutil
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
@@ -241,7 +242,7 @@ class Scene:
             projectionMatrix=projection_matrix(k, near, far),
             renderer=renderer,
         )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)[:, :, :3].copy()
+        rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4), cv2.COLOR_RGBA2RGB)
         body = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)
         d = np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
         z = far * near / (far - (far - near) * d)

@@ -3,8 +3,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ropose.geometry import invert_transform, look_at_rotation, make_transform, quat_xyzw_to_matrix
-from ropose.geometry import spherical_to_cartesian, transform_points
+from ropose.geometry import (
+    invert_transform,
+    look_at_rotation,
+    make_transform,
+    quat_xyzw_to_matrix,
+    spherical_to_cartesian,
+    transform_points,
+)
 from ropose.skeleton import ARM_7, HUMANOID_15, get_skeleton
 
 

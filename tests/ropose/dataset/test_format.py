@@ -10,8 +10,16 @@ import pytest
 
 from ropose.dataset import DatasetMetadata, SplitWriter, open_split
 from ropose.errors import DataError
-from ropose.structures import Box, CameraIntrinsics, Category, FrameLabel, InstanceLabel, KeypointLabel, Pose
-from ropose.structures import Visibility
+from ropose.structures import (
+    Box,
+    CameraIntrinsics,
+    Category,
+    FrameLabel,
+    InstanceLabel,
+    KeypointLabel,
+    Pose,
+    Visibility,
+)
 
 K = CameraIntrinsics(width=8, height=6, fx=10.0, fy=10.0, cx=3.5, cy=2.5)
 
@@ -75,7 +83,7 @@ def test_truncated_json_and_bad_image(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="not valid JSON"):
         open_split(tmp_path).frame("cam0", 0)
     (tmp_path / "cam0/rgb/000001.png").write_bytes(b"not a png")
-    with pytest.raises(DataError, match="000001.png: not a readable image"):
+    with pytest.raises(DataError, match=r"000001\.png: not a readable image"):
         open_split(tmp_path).frame("cam0", 1).rgb()
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -84,7 +85,7 @@ def test_sequence_moves_smoothly_with_a_static_camera(tmp_path: Path) -> None:
     assert np.abs(np.diff(q, axis=0)).max() <= cfg.sequences.max_joint_step + 1e-9
     redundant = [f.label.redundant for f in frames]
     assert any(redundant) and not redundant[0]
-    for prev, cur in zip(frames, frames[1:], strict=False):
+    for prev, cur in itertools.pairwise(frames):
         same = np.allclose(prev.label.instances[0].joints_world(), cur.label.instances[0].joints_world(), atol=5e-4)
         assert cur.label.redundant == same
     assert reader.manifest is not None and reader.manifest.redundant_frames == sum(redundant)
@@ -122,4 +123,4 @@ def test_split_metadata_records_renderer_and_seed(tmp_path: Path) -> None:
     meta = open_split(tmp_path / "train").metadata
     assert meta.renderer == "tiny" and meta.seed == 7 and meta.simulated and meta.greenscreened
     assert meta.robot_type == "ur10" and meta.cameras["cam0"].width == 160
-    assert recorder.GENERATOR == meta.generator
+    assert meta.generator == recorder.GENERATOR

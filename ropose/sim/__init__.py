@@ -1,0 +1,1 @@
+"""Simulated data generation with pybullet: scene, planning (joints, humans, cameras), labels, recorder."""
