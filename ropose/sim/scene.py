@@ -42,17 +42,20 @@ class Render:
     depth: np.ndarray  # (H,W) float32 distance along the optical axis, m
 
 
-def projection_matrix(k: CameraIntrinsics, near: float, far: float) -> list[float]:
+def projection_matrix(k: CameraIntrinsics, near: float, far: float, renderer: str = "egl") -> list[float]:
     """OpenGL projection (column-major) that reproduces u = fx X/Z + cx, v = fy Y/Z + cy exactly.
 
-    Pixel centres sit at integer coordinates (OpenCV); the image's top row is v = 0.
+    Pixel centres sit at integer coordinates (OpenCV); the image's top row is v = 0. OpenGL (EGL)
+    samples pixel centres; TinyRenderer samples pixel (c, r) at (c - 0.5, r + 0.5), so its
+    principal point is moved by (-0.5, +0.5) to compensate (measured: tests/ropose/sim/test_labels.py).
     """
     w, h = k.width, k.height
+    cx, cy = (k.cx - 0.5, k.cy + 0.5) if renderer == "tiny" else (k.cx, k.cy)
     m = np.zeros((4, 4))
     m[0, 0] = 2 * k.fx / w
-    m[0, 2] = 1 - (2 * k.cx + 1) / w
+    m[0, 2] = 1 - (2 * cx + 1) / w
     m[1, 1] = 2 * k.fy / h
-    m[1, 2] = (2 * k.cy + 1) / h - 1
+    m[1, 2] = (2 * cy + 1) / h - 1
     m[2, 2] = -(far + near) / (far - near)
     m[2, 3] = -2 * far * near / (far - near)
     m[3, 2] = -1
@@ -239,7 +242,7 @@ class Scene:
             k.width,
             k.height,
             viewMatrix=view_matrix(world_from_camera),
-            projectionMatrix=projection_matrix(k, near, far),
+            projectionMatrix=projection_matrix(k, near, far, self.renderer),
             renderer=renderer,
         )
         rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4), cv2.COLOR_RGBA2RGB)

@@ -414,13 +414,6 @@ def _matrix_to_quat_xyzw(r: np.ndarray) -> list[float]:
     return [x, y, z, w]
 
 
-TINY_HALF_PIXEL = (
-    "ropose/sim/scene.py projection_matrix: TinyRenderer samples pixel (c, r) at OpenCV (c - 0.5, r + 0.5), "
-    "not at the pixel centre the matrix assumes (EGL does), so tiny renders sit half a pixel off the 2D labels"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=TINY_HALF_PIXEL)
 @pytest.mark.parametrize(("intrinsics", "trials"), [(SMALL, 12), (HD, 2)], ids=["160x120", "1280x720"])
 def test_tiny_render_lines_up_with_the_projection(intrinsics: CameraIntrinsics, trials: int) -> None:
     """A thin rectangle facing the camera covers exactly the pixels whose centres its projection contains."""
