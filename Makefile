@@ -32,7 +32,7 @@ lint: install  ## ruff
 	$(VENV)/bin/ruff check .
 
 bench: install  ## benchmarks (print measured ratios)
-	$(PY) -m benchmarks.bench_sim
+	$(PY) -m benchmarks.bench_sim --out reports/bench/sim.md
 
 params: install  ## recompose params.yaml from params/ (PROFILE=default|ci|full)
 	ropose compose --profile $(or $(PROFILE),default)

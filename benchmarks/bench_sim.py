@@ -1,17 +1,19 @@
 """Simulator throughput: frames/s with 1 and 2 render workers, and what a frame costs beyond the
 bare pybullet render call. Prints ratios measured in this one run; not a test.
 
-    python -m benchmarks.bench_sim [--frames 120] [--params params.yaml] [--renderer auto|egl|tiny]
+    python -m benchmarks.bench_sim [--frames 200] [--params params.yaml] [--renderer auto|egl|tiny] [--out F]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 from pipeline.params import load_params
+from ropose.io import atomic_write_text
 from ropose.sim.config import SimConfig
 from ropose.sim.planning import plan_random_split
 from ropose.sim.recorder import generate
@@ -47,9 +49,10 @@ def generate_seconds(config: SimConfig, frames: int, workers: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--renderer", choices=["auto", "egl", "tiny"], default=None)
+    ap.add_argument("--out", type=Path, default=None, help="also write the table as Markdown here")
     args = ap.parse_args()
     config = load_params(args.params).sim_config()
     if args.renderer:
@@ -60,16 +63,22 @@ def main() -> None:
     one = generate_seconds(config, args.frames, 1)
     two = generate_seconds(config, args.frames, 2)
     per_frame = one / args.frames
-    print(f"sim benchmark: {args.frames} frames, {k.width}x{k.height}, renderer {renderer}, "
-          f"humans {config.humans.count[0]}-{config.humans.count[1]}")
-    print(f"{'measure':<40}{'value':>12}")
-    print(f"{'bare render call (ms/frame)':<40}{1000 * render_s:>12.1f}")
-    print(f"{'1 worker: total (ms/frame)':<40}{1000 * per_frame:>12.1f}")
-    print(f"{'1 worker: frames/s':<40}{args.frames / one:>12.2f}")
-    print(f"{'2 workers: frames/s':<40}{args.frames / two:>12.2f}")
-    print(f"{'speed-up 2 vs 1 workers (goal >= 1.7)':<40}{one / two:>12.2f}")
-    print(f"{'total / render, 1 worker (goal <= 1.3)':<40}{per_frame / render_s:>12.2f}")
-
+    rows = [
+        ("bare render call (ms/frame)", f"{1000 * render_s:.1f}"),
+        ("1 worker: total (ms/frame)", f"{1000 * per_frame:.1f}"),
+        ("1 worker: frames/s", f"{args.frames / one:.2f}"),
+        ("2 workers: frames/s", f"{args.frames / two:.2f}"),
+        ("speed-up 2 vs 1 workers (goal >= 1.7)", f"{one / two:.2f}"),
+        ("total / render, 1 worker (goal <= 1.3)", f"{per_frame / render_s:.2f}"),
+    ]
+    title = (f"sim benchmark: {args.frames} frames, {k.width}x{k.height}, renderer {renderer}, "
+             f"humans {config.humans.count[0]}-{config.humans.count[1]}, {os.cpu_count()} CPUs")
+    print(title)
+    for name, value in rows:
+        print(f"{name:<40}{value:>12}")
+    if args.out:
+        table = "\n".join([f"{title}\n", "| measure | value |", "|---|---|", *(f"| {n} | {v} |" for n, v in rows)])
+        atomic_write_text(args.out, f"<!-- written by `python -m benchmarks.bench_sim --out {args.out}` -->\n{table}\n")
 
 if __name__ == "__main__":
     main()

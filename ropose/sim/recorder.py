@@ -60,27 +60,21 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
         render = scene.render(pose, cfg.intrinsics)
         common = dict(world_from_camera=pose, k=k, render=render, near=cfg.camera.near,
                       tolerance=cfg.occlusion_tolerance_m, window=cfg.occlusion_window_px)
+        # a person with no visible pixel is no instance of this image; the mask numbers the
+        # instances as the label does: robot 1, visible persons 2.. in order
+        seen = [(b, pts) for b, pts in zip(human_bodies, human_points, strict=True) if (render.body == b).any()]
         instances = [instance_label(instance_id=1, category=Category.ROBOT, model=spec.name, skeleton=arm.name,
                                     names=arm.keypoints, points_world=robot_points, body=scene.robot,
                                     joint_positions=plan.joints, **common)]
-        for i, (body, points) in enumerate(zip(human_bodies, human_points, strict=True)):
-            inst = instance_label(instance_id=i + 2, category=Category.PERSON, model=HUMAN.name,
-                                  skeleton=person.name, names=person.keypoints, points_world=points, body=body,
-                                  **common)
-            if inst.box is not None:  # a person entirely out of view is no instance of this image
-                instances.append(inst)
+        instances += [instance_label(instance_id=i + 2, category=Category.PERSON, model=HUMAN.name,
+                                     skeleton=person.name, names=person.keypoints, points_world=pts, body=body,
+                                     **common)
+                      for i, (body, pts) in enumerate(seen)]
         image, mask = frame_paths(plan.index, with_mask=cfg.write_masks)
         label = FrameLabel(frame=plan.index, camera=cam_name, image=image, mask=mask, sequence=plan.sequence,
                            timestamp=plan.timestamp, redundant=plan.redundant,
                            camera_pose=Pose.from_matrix(pose), instances=instances)
-        # the mask numbers instances as the label does: robot 1, visible persons 2.. in label order
-        order = [scene.robot] + [human_bodies[i.instance_id - 2] for i in instances[1:]]
-        remap = {body: n + 1 for n, body in enumerate(order)}
-        relabelled = [label.instances[0]] + [
-            inst.model_copy(update={"instance_id": remap[human_bodies[inst.instance_id - 2]]})
-            for inst in label.instances[1:]
-        ]
-        label = label.model_copy(update={"instances": relabelled})
+        order = [scene.robot] + [b for b, _ in seen]
         writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb),
                            instance_mask(render, order) if cfg.write_masks else None)
         labels.append(label)
