@@ -69,10 +69,38 @@ sim:
     - 0.8
     - 0.84
     - 1.0
+    human_rgba:
+    - 0.8
+    - 0.72
+    - 0.64
+    - 1.0
     background_rgb:
     - 0
     - 177
     - 64
+    random_colors: 0.5
+    textures: 8
+    texture_probability: 0.25
+    light_direction:
+    - 0.4
+    - -0.3
+    - 1.0
+    light_ambient_default: 0.6
+    light_diffuse_default: 0.35
+    light_specular_default: 0.05
+    random_light: true
+    light_ambient:
+    - 0.45
+    - 0.75
+    light_diffuse:
+    - 0.2
+    - 0.6
+    light_specular:
+    - 0.0
+    - 0.3
+    excluded_hue_deg:
+    - 70.0
+    - 170.0
   occlusion_tolerance_m: 0.12
   occlusion_window_px: 2
   floor_clearance_m: 0.02

@@ -73,8 +73,23 @@ class SequenceSampling(Strict):
 
 
 class Appearance(Strict):
+    """Renderer-side randomisation against the sim-to-real gap (2D effects live in `composite`)."""
+
     robot_rgba: tuple[float, float, float, float] = (0.78, 0.80, 0.84, 1.0)
+    human_rgba: tuple[float, float, float, float] = (0.80, 0.72, 0.64, 1.0)
     background_rgb: tuple[int, int, int] = Field(default=(0, 177, 64), description="chroma-key green")
+    random_colors: float = Field(default=0.0, ge=0, le=1, description="chance of random link and human colours")
+    textures: int = Field(default=0, ge=0, description="procedural textures in the pool; 0 = none")
+    texture_probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot is textured")
+    light_direction: tuple[float, float, float] = Field(default=(0.4, -0.3, 1.0), description="fixed light")
+    light_ambient_default: float = Field(default=0.6, ge=0)
+    light_diffuse_default: float = Field(default=0.35, ge=0)
+    light_specular_default: float = Field(default=0.05, ge=0)
+    random_light: bool = Field(default=False, description="random light direction and strength per frame")
+    light_ambient: Interval = (0.45, 0.75)
+    light_diffuse: Interval = (0.2, 0.6)
+    light_specular: Interval = (0.0, 0.3)
+    excluded_hue_deg: Interval = Field(default=(70.0, 170.0), description="hues never drawn: the key's greens")
 
 
 class SimConfig(Strict):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,7 +26,8 @@ from ropose.geometry import (
     spherical_to_cartesian,
     transform_points,
 )
-from ropose.sim.scene import HumanState, Scene
+from ropose.sim.scene import HumanState, Light, Look, Scene
+from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
 HUMAN_SPHERICAL_LIMITS = {
@@ -51,6 +52,7 @@ class FramePlan:
     joints: tuple[float, ...]
     humans: tuple[HumanState, ...]
     cameras: tuple[F64, ...]  # world_from_camera per camera
+    look: Look
     sequence: str | None = None
     timestamp: float | None = None
     redundant: bool = False
@@ -157,6 +159,33 @@ def sample_camera(scene: Scene, rng: np.random.Generator, robot_points: F64) -> 
     )
 
 
+def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
+    """Colours, texture and light of a frame; drawn last, so they never change the geometry's draws."""
+    a = scene.config.appearance
+    look = scene.default_look()
+    if rng.random() < a.random_colors:
+        base = random_rgb(rng, a.excluded_hue_deg)
+        # links of one arm share a paint with small variations, as real arms do
+        robot = tuple(_rgba(np.clip(np.array(base) + rng.normal(0, 0.04, 3), 0, 1)) for _ in scene.robot_links)
+        humans = tuple(_rgba(random_rgb(rng, a.excluded_hue_deg)) for _ in scene.humans)
+        look = replace(look, robot_rgba=robot, human_rgba=humans)
+    if scene.textures and rng.random() < a.texture_probability:
+        look = replace(look, robot_texture=int(rng.integers(len(scene.textures))),
+                       robot_rgba=((1.0, 1.0, 1.0, 1.0),) * len(scene.robot_links))
+    if a.random_light:
+        d = random_unit_vector(rng)
+        d[2] = abs(d[2])  # light from above the floor
+        look = replace(look, light=Light(direction=(float(d[0]), float(d[1]), float(d[2])),
+                                         ambient=float(rng.uniform(*a.light_ambient)),
+                                         diffuse=float(rng.uniform(*a.light_diffuse)),
+                                         specular=float(rng.uniform(*a.light_specular))))
+    return look
+
+
+def _rgba(rgb: tuple[float, float, float] | np.ndarray) -> tuple[float, float, float, float]:
+    return (float(rgb[0]), float(rgb[1]), float(rgb[2]), 1.0)
+
+
 def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
     rng = stream(scene.config.seed, split, index)
     q = sample_joints(scene, rng)
@@ -164,7 +193,8 @@ def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
     scene.set_robot(q)
     points = scene.robot_keypoints()
     cameras = tuple(sample_camera(scene, rng, points) for _ in range(scene.config.cameras_per_scene))
-    return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras)
+    return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras,
+                     look=sample_look(scene, rng))
 
 
 def plan_random_split(scene: Scene, split: str, frames: int) -> list[FramePlan]:
@@ -215,6 +245,7 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
     humans = place_humans(scene, rng)
     scene.set_robot(q0)
     cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
+    look = sample_look(scene, rng)  # one look for the whole sequence: a robot does not repaint itself
     plans: list[FramePlan] = []
     previous: F64 | None = None
     for i, q in zip(range(cfg.frames), _trajectory(scene, rng, q0), strict=False):
@@ -222,5 +253,5 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
         rounded = np.round(scene.robot_keypoints(), 3)
         redundant = previous is not None and bool(np.array_equal(rounded, previous))
         previous = rounded
-        plans.append(FramePlan(i, tuple(q.tolist()), humans, cameras, name, i / cfg.fps, redundant))
+        plans.append(FramePlan(i, tuple(q.tolist()), humans, cameras, look, name, i / cfg.fps, redundant))
     return plans

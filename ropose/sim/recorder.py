@@ -50,6 +50,7 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
     spec = ROBOTS[cfg.robot]
     scene.set_robot(plan.joints)  # type: ignore[arg-type]
     human_bodies = scene.set_humans(list(plan.humans))
+    scene.apply_look(plan.look)
     robot_points = scene.robot_keypoints()
     human_points = [scene.human_keypoints(b) for b in human_bodies]
     k = cfg.intrinsics.matrix()

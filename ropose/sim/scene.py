@@ -19,6 +19,7 @@ from pybullet_utils.bullet_client import BulletClient
 from ropose.geometry import F64, invert_transform
 from ropose.sim.config import SimConfig
 from ropose.sim.robots import HUMAN, ROBOTS, human_urdf, resolved_urdf
+from ropose.sim.textures import write_textures
 from ropose.structures import CameraIntrinsics
 
 PARKED = (0.0, 0.0, -1000.0)  # unused humanoids wait here, far beyond the far plane
@@ -33,6 +34,27 @@ class HumanState:
     scale_index: int
     spherical: dict[int, tuple[float, float, float, float]] = field(default_factory=dict)
     revolute: dict[int, float] = field(default_factory=dict)
+
+
+RGBA = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Light:
+    direction: tuple[float, float, float]
+    ambient: float
+    diffuse: float
+    specular: float
+
+
+@dataclass(frozen=True)
+class Look:
+    """How a frame's bodies are coloured and lit (planned, so any worker renders the same)."""
+
+    robot_rgba: tuple[RGBA, ...]  # per robot link, base first
+    human_rgba: tuple[RGBA, ...]  # per human slot
+    light: Light  # always explicit: TinyRenderer keeps the last light it was given
+    robot_texture: int | None = None  # index into the scene's texture pool
 
 
 @dataclass(frozen=True)
@@ -115,8 +137,8 @@ class Scene:
         )
         # only links behind a revolute joint can reach the floor; the base stands on it
         self.moving_links = self._moving_links(self.robot)
-        for link in range(-1, self.client.getNumJoints(self.robot)):
-            self.client.changeVisualShape(self.robot, link, rgbaColor=list(config.appearance.robot_rgba))
+        self.robot_links = list(range(-1, self.client.getNumJoints(self.robot)))
+        self.textures = [self.client.loadTexture(str(p)) for p in write_textures(config)]
         self.active_humans: list[int] = []
         n_humans = config.humans.count[1] if max_humans is None else max_humans
         self.human_scales = self._human_scales()
@@ -134,6 +156,9 @@ class Scene:
                 for j in range(self.client.getNumJoints(self.humans[0][0]))
                 if self.client.getJointInfo(self.humans[0][0], j)[2] == pb.JOINT_REVOLUTE
             }
+
+        self.light = self.default_look().light
+        self.apply_look(self.default_look())
 
     # --- construction -------------------------------------------------------------------------
     def _choose_renderer(self, wanted: str) -> str:
@@ -176,6 +201,22 @@ class Scene:
     def set_robot(self, q: F64) -> None:
         for j, angle in zip(self.robot_joints, q, strict=True):
             self.client.resetJointState(self.robot, j, float(angle))
+
+    def default_look(self) -> Look:
+        a = self.config.appearance
+        return Look(robot_rgba=(a.robot_rgba,) * len(self.robot_links), human_rgba=(a.human_rgba,) * len(self.humans),
+                    light=Light(a.light_direction, a.light_ambient_default, a.light_diffuse_default,
+                                a.light_specular_default))
+
+    def apply_look(self, look: Look) -> None:
+        texture = -1 if look.robot_texture is None else self.textures[look.robot_texture]
+        for link, rgba in zip(self.robot_links, look.robot_rgba, strict=True):
+            self.client.changeVisualShape(self.robot, link, rgbaColor=list(rgba), textureUniqueId=texture)
+        for bodies, rgba in zip(self.humans, look.human_rgba, strict=False):
+            for body in bodies:
+                for link in range(-1, self.client.getNumJoints(body)):
+                    self.client.changeVisualShape(body, link, rgbaColor=list(rgba))
+        self.light = look.light
 
     def human_body(self, slot: int, scale_index: int) -> int:
         return self.humans[slot][scale_index]
@@ -244,12 +285,17 @@ class Scene:
             viewMatrix=view_matrix(world_from_camera),
             projectionMatrix=projection_matrix(k, near, far, self.renderer),
             renderer=renderer,
+            **self._light_args(),
         )
         rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4), cv2.COLOR_RGBA2RGB)
         body = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)
         d = np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
         z = far * near / (far - (far - near) * d)
         return Render(rgb=rgb, body=body, depth=z.astype(np.float32))
+
+    def _light_args(self) -> dict[str, object]:
+        return {"lightDirection": list(self.light.direction), "lightAmbientCoeff": self.light.ambient,
+                "lightDiffuseCoeff": self.light.diffuse, "lightSpecularCoeff": self.light.specular}
 
     def close(self) -> None:
         with contextlib.suppress(Exception):

@@ -26,7 +26,8 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 def test_same_seed_same_dataset_any_worker_count(tmp_path: Path) -> None:
-    cfg = small_sim_config(humans={"count": [1, 1]})
+    appearance = {"random_colors": 0.5, "textures": 3, "texture_probability": 0.5, "random_light": True}
+    cfg = small_sim_config(humans={"count": [1, 1]}, appearance=appearance, splits={"train": 6})
     generate(cfg, tmp_path / "a")
     generate(cfg.model_copy(update={"workers": 2}), tmp_path / "b")
     a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
