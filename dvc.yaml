@@ -19,3 +19,24 @@ stages:
     metrics:
       - reports/sim/metrics.json:
           cache: false
+
+  composite:
+    cmd: ropose composite
+    deps:
+      - data/sim
+      - ropose/composite
+      - ropose/dataset
+      - ropose/draw.py
+      - stages/composite.py
+    params:
+      - run.seed
+      - composite
+    outs:
+      - data/composite:
+          persist: true
+    metrics:
+      - reports/composite/metrics.json:
+          cache: false
+    plots:
+      - reports/composite/sheets:
+          cache: false

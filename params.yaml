@@ -99,10 +99,65 @@ sim:
     - 0.0
     - 0.3
     excluded_hue_deg:
-    - 70.0
-    - 170.0
+    - 60.0
+    - 180.0
   occlusion_tolerance_m: 0.12
   occlusion_window_px: 2
   floor_clearance_m: 0.02
   self_collision: true
   write_masks: true
+composite:
+  workers: 2
+  foreground: mask
+  chroma:
+    hsv_low:
+    - 35
+    - 60
+    - 40
+    hsv_high:
+    - 85
+    - 255
+    - 255
+    soft_edge_px: 1.0
+    despill: true
+    speck_px: 4
+  backgrounds:
+    folder: null
+    procedural: true
+    folder_weight: 0.5
+    scale:
+    - 1.0
+    - 1.6
+  clutter:
+    probability: 0.3
+    count:
+    - 1
+    - 2
+    scale:
+    - 0.5
+    - 1.2
+    front_probability: 0.4
+  photometric:
+    brightness:
+    - -0.15
+    - 0.15
+    contrast:
+    - 0.75
+    - 1.3
+    saturation:
+    - 0.7
+    - 1.3
+    hue_shift_deg:
+    - -10.0
+    - 10.0
+    blur_sigma:
+    - 0.0
+    - 1.2
+    noise_std:
+    - 0.0
+    - 6.0
+    jpeg_quality:
+    - 40
+    - 95
+    p: 0.8
+  sheet_frames: 16

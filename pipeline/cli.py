@@ -39,6 +39,23 @@ def sim(
 
 
 @app.command()
+def composite(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    source: Annotated[Path | None, typer.Option("--in", help="green-screen splits (default data/sim)")] = None,
+    out: Annotated[Path | None, typer.Option(help="output folder (default data/composite)")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="processes (overrides composite.workers)")] = None,
+) -> None:
+    """Replace the green screen with backgrounds, paste clutter robots, randomise appearance."""
+    from stages import composite as stage
+
+    try:
+        metrics = stage.run(params, repo_root(), in_dir=source, out_dir=out, workers=workers)
+    except RoposeError as exc:
+        _fail(exc)
+    typer.echo(f"composite: {int(metrics['images_composited'])} images in {metrics['seconds']} s")
+
+
+@app.command()
 def compose(
     profile: Annotated[str, typer.Option(help="ci, default or full")] = "default",
     out: Annotated[Path, typer.Option(help="file to write")] = Path(PARAMS_FILE),

@@ -8,6 +8,7 @@ from typing import Literal, TypeVar
 import yaml
 from pydantic import BaseModel, Field, ValidationError
 
+from ropose.composite.runner import CompositeConfig
 from ropose.errors import ConfigError
 from ropose.sim.config import SimConfig
 from ropose.structures import Strict
@@ -29,10 +30,14 @@ class Params(Strict):
     run: RunParams
     mlflow: MlflowParams = MlflowParams()
     sim: SimConfig
+    composite: CompositeConfig
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""
         return self.sim.model_copy(update={"seed": self.run.seed})
+
+    def composite_config(self) -> CompositeConfig:
+        return self.composite.model_copy(update={"seed": self.run.seed})
 
 
 def format_validation_error(source: str, exc: ValidationError) -> str:

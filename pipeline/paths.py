@@ -8,6 +8,7 @@ from pathlib import Path
 PARAMS_FILE = "params.yaml"
 PARAMS_DIR = "params"
 SIM_DATA = "data/sim"
+COMPOSITE_DATA = "data/composite"
 REPORTS = "reports"
 MLFLOW_DB = "mlflow.db"
 MLFLOW_ARTIFACTS = "mlartifacts"

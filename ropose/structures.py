@@ -7,7 +7,7 @@ stage, from simulation to tracking, speaks in them. Numbers are stored as number
 from __future__ import annotations
 
 from enum import IntEnum, StrEnum
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -108,6 +108,15 @@ class Box(Strict):
         lo, hi = uv.min(axis=0), uv.max(axis=0)
         return cls(x0=float(lo[0]), y0=float(lo[1]), x1=float(hi[0]), y1=float(hi[1]))
 
+    @classmethod
+    def from_mask(cls, pixels: np.ndarray) -> Box | None:
+        """Tight box around a boolean mask, pixel edges included (x1 = last column + 1); None if empty."""
+        rows = np.flatnonzero(pixels.any(axis=1))
+        if rows.size == 0:
+            return None
+        cols = np.flatnonzero(pixels.any(axis=0))
+        return cls(x0=float(cols[0]), y0=float(rows[0]), x1=float(cols[-1] + 1), y1=float(rows[-1] + 1))
+
     def clip(self, width: int, height: int) -> Box:
         return Box(
             x0=min(max(self.x0, 0.0), width),
@@ -127,7 +136,8 @@ class KeypointLabel(Strict):
 
 
 class InstanceLabel(Strict):
-    """One robot or person in a frame."""
+    """One robot or person in a frame. Keypoints of a robot pasted in 2D (composite clutter) have no
+    world/camera coordinates: they are not in this camera's 3D frame."""
 
     instance_id: int = Field(ge=1, description="value of this instance in the frame's mask")
     category: Category
@@ -162,6 +172,7 @@ class FrameLabel(Strict):
     redundant: bool = False
     camera_pose: Pose
     instances: list[InstanceLabel]
+    provenance: dict[str, Any] = Field(default_factory=dict, description="how the image was made (seeded choices)")
 
     def instances_of(self, category: Category) -> list[InstanceLabel]:
         return [i for i in self.instances if i.category == category]

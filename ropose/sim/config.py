@@ -89,7 +89,7 @@ class Appearance(Strict):
     light_ambient: Interval = (0.45, 0.75)
     light_diffuse: Interval = (0.2, 0.6)
     light_specular: Interval = (0.0, 0.3)
-    excluded_hue_deg: Interval = Field(default=(70.0, 170.0), description="hues never drawn: the key's greens")
+    excluded_hue_deg: Interval = Field(default=(60.0, 180.0), description="hues never drawn: the key's greens")
 
 
 class SimConfig(Strict):

@@ -30,15 +30,6 @@ def keypoint_visibility(
     return out
 
 
-def mask_box(pixels: np.ndarray) -> Box | None:
-    """Tight box around a boolean mask, pixel edges included (x1 = last column + 1)."""
-    rows = np.flatnonzero(pixels.any(axis=1))
-    if rows.size == 0:
-        return None
-    cols = np.flatnonzero(pixels.any(axis=0))
-    return Box(x0=float(cols[0]), y0=float(rows[0]), x1=float(cols[-1] + 1), y1=float(rows[-1] + 1))
-
-
 def instance_label(
     *,
     instance_id: int,
@@ -68,7 +59,7 @@ def instance_label(
         category=category,
         model=model,
         skeleton=skeleton,
-        box=mask_box(render.body == body),
+        box=Box.from_mask(render.body == body),
         keypoints=keypoints,
         joint_positions=list(joint_positions),
     )

@@ -165,8 +165,9 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
     look = scene.default_look()
     if rng.random() < a.random_colors:
         base = random_rgb(rng, a.excluded_hue_deg)
-        # links of one arm share a paint with small variations, as real arms do
-        robot = tuple(_rgba(np.clip(np.array(base) + rng.normal(0, 0.04, 3), 0, 1)) for _ in scene.robot_links)
+        # links of one arm share a paint with small variations, as real arms do; only the brightness
+        # varies, since jittering channels separately can turn a dull colour green
+        robot = tuple(_rgba(np.clip(np.array(base) * rng.uniform(0.85, 1.15), 0, 1)) for _ in scene.robot_links)
         humans = tuple(_rgba(random_rgb(rng, a.excluded_hue_deg)) for _ in scene.humans)
         look = replace(look, robot_rgba=robot, human_rgba=humans)
     if scene.textures and rng.random() < a.texture_probability:

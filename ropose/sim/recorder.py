@@ -15,10 +15,10 @@ from multiprocessing.pool import Pool
 from pathlib import Path
 
 from ropose import __version__
-from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata, Manifest, label_path
+from ropose.dataset.resume import check_writable, done_labels, prepare_split
+from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest
 from ropose.dataset.writer import SplitWriter, frame_paths
-from ropose.errors import DataError, RoposeError
-from ropose.io import read_json, read_model
+from ropose.fingerprint import combine, source_hash
 from ropose.sim.config import SimConfig
 from ropose.sim.labels import greenscreen, instance_label, instance_mask
 from ropose.sim.planning import FramePlan, plan_random_split, plan_sequence
@@ -28,6 +28,7 @@ from ropose.skeleton import get_skeleton
 from ropose.structures import Category, FrameLabel, Pose
 
 GENERATOR = "ropose.sim"
+SOURCES = ("sim", "dataset", "structures.py", "geometry.py", "io.py", "skeleton.py")
 Progress = Callable[[Iterable[list[FrameLabel]], int, str], Iterable[list[FrameLabel]]]
 
 
@@ -109,49 +110,10 @@ def split_metadata(config: SimConfig, renderer: str, split: str) -> DatasetMetad
         renderer=renderer,
         cameras={c: config.intrinsics for c in camera_names(config)},
         skeletons={Category.ROBOT.value: ROBOTS[config.robot].skeleton, Category.PERSON.value: HUMAN.skeleton},
-        config_hash=config.fingerprint(frozenset(exclude)),
+        # same settings and the same generator code, or the split is rebuilt
+        config_hash=combine(config.fingerprint(frozenset(exclude)), source_hash(*SOURCES)),
         settings={"split": split, "cameras_per_scene": config.cameras_per_scene},
     )
-
-
-def prepare_split(split_dir: Path, metadata: DatasetMetadata, frames: int) -> None:
-    """Keep what an earlier run with the same settings wrote; clear it otherwise."""
-    meta_file = split_dir / METADATA_FILE
-    if meta_file.is_file():
-        try:
-            old = read_model(meta_file, DatasetMetadata)
-            same = old.model_dump(exclude={"generator_version"}) == metadata.model_dump(exclude={"generator_version"})
-        except DataError:
-            same = False
-        if not same:
-            shutil.rmtree(split_dir)
-    (split_dir / MANIFEST_FILE).unlink(missing_ok=True)
-    for cam in metadata.cameras:
-        labels = split_dir / cam / "labels"
-        for p in labels.glob("*.json") if labels.is_dir() else []:
-            if not p.stem.isdigit() or int(p.stem) >= frames:  # frames beyond a smaller count
-                p.unlink()
-    SplitWriter(split_dir, metadata).write_metadata()
-
-
-def _done_labels(split_dir: Path, cameras: list[str], index: int) -> list[FrameLabel] | None:
-    paths = [label_path(split_dir, cam, index) for cam in cameras]
-    if not all(p.is_file() for p in paths):
-        return None
-    try:
-        return [FrameLabel.model_validate(read_json(p)) for p in paths]
-    except Exception:  # a damaged label is redone, not trusted
-        return None
-
-
-def _check_writable(out_dir: Path) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / ".write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise RoposeError(f"output folder {out_dir} is not writable: {exc.strerror}") from None
 
 
 def _no_progress(it: Iterable[list[FrameLabel]], total: int, desc: str) -> Iterable[list[FrameLabel]]:
@@ -160,7 +122,7 @@ def _no_progress(it: Iterable[list[FrameLabel]], total: int, desc: str) -> Itera
 
 def generate(config: SimConfig, out_dir: Path, progress: Progress = _no_progress) -> list[SplitResult]:
     """Plan, render and write every split of ``config`` into ``out_dir/<split>``."""
-    _check_writable(out_dir)
+    check_writable(out_dir)
     planner = Scene(config)  # also decides the renderer every worker will use
     worker_config = config.model_copy(update={"renderer": planner.renderer})
     # workers start (imports, scene loading) while this process plans
@@ -191,7 +153,7 @@ def _write_split(config: SimConfig, planner: Scene, pool: Pool | None, split_dir
     labels: dict[int, list[FrameLabel]] = {}
     todo = []
     for plan in plans:
-        done = _done_labels(split_dir, cameras, plan.index)
+        done = done_labels(split_dir, cameras, plan.index)
         if done is None:
             todo.append(plan)
         else:

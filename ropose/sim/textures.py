@@ -25,7 +25,9 @@ def random_rgb(rng: np.random.Generator, excluded_hue_deg: tuple[float, float]) 
 
 
 def _texture(rng: np.random.Generator, excluded: tuple[float, float]) -> np.ndarray:
-    a, b = (np.array(random_rgb(rng, excluded)) * 255 for _ in range(2))
+    # two tones of one hue: blending two different hues in RGB can pass through the key's green
+    a = np.array(random_rgb(rng, excluded)) * 255
+    b = a * rng.uniform(0.3, 0.7)
     yy, xx = np.mgrid[0:_SIZE, 0:_SIZE]
     kind = int(rng.integers(3))
     period = int(rng.integers(6, 32))

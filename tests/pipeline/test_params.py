@@ -37,6 +37,8 @@ def test_ci_profile_is_smaller_than_default(repo_root: Path) -> None:
         (["sim.robot=r2d2"], "sim.robot"),
         (["+sim.colour=red"], "sim.colour"),
         (["sim.workers=two"], "sim.workers"),
+        (["composite.chroma.hsv_low=[90,0,0]"], "composite.chroma"),
+        (["composite.clutter.probability=1.5"], "composite.clutter.probability"),
     ],
 )
 def test_invalid_params_name_the_key(repo_root: Path, tmp_path: Path, override: list[str], key: str) -> None:

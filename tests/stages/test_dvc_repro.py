@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -55,17 +56,32 @@ def test_repro_writes_every_split(ci_repro: Path) -> None:
     assert (ci_repro / "reports/sim/metrics.json").is_file()
 
 
-def test_repro_logged_an_mlflow_run(ci_repro: Path) -> None:
+def test_repro_composites_every_split(ci_repro: Path) -> None:
+    for split in ("train", "val", "test", "seq_0"):
+        reader = open_split(ci_repro / "data/composite" / split)
+        assert len(reader) == len(open_split(ci_repro / "data/sim" / split))
+        assert not reader.metadata.greenscreened
+        assert (ci_repro / f"reports/composite/sheets/{split}.png").is_file()
+    metrics = json.loads((ci_repro / "reports/composite/metrics.json").read_text())
+    assert metrics["chroma_key_iou"] >= 0.98
+
+
+def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     import mlflow
 
-    mlflow.set_tracking_uri(tracking_uri(ci_repro))
+    mlflow.set_tracking_uri(tracking_uri(root))
     runs = mlflow.search_runs(experiment_names=["ropose"], output_format="list")
-    sim_runs = [r for r in runs if r.data.tags.get("dvc.stage") == "sim"]
-    assert len(sim_runs) == 1
-    run = sim_runs[0]
-    assert run.data.tags["profile"] == "ci" and len(run.data.tags["git.commit"]) == 40
-    assert run.data.params["sim.robot"] == "ur10"
-    assert run.data.metrics["train/images"] == 48
+    return [r for r in runs if r.data.tags.get("dvc.stage") == stage]
+
+
+def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
+    (sim,) = _runs(ci_repro, "sim")
+    assert sim.data.tags["profile"] == "ci" and len(sim.data.tags["git.commit"]) == 40
+    assert sim.data.params["sim.robot"] == "ur10"
+    assert sim.data.metrics["train/images"] == 48
+    (composite,) = _runs(ci_repro, "composite")
+    assert composite.data.metrics["chroma_key_iou"] >= 0.98
+    assert composite.data.params["composite.foreground"] == "mask"
 
 
 def test_second_repro_is_a_no_op(ci_repro: Path) -> None:

@@ -1,0 +1,282 @@
+"""Composite simulated green-screen splits into training-ready ones, in worker processes.
+
+Per frame: the foreground (from the exact instance mask, or the chroma key as on real
+recordings), a background, other robots pasted behind or in front, then 2D photometric effects.
+Every choice is seeded by (seed, split, camera[, frame]); a `seq_*` split keeps one background
+and one clutter layout for all its frames (a video's scene does not change), with photometric
+effects per frame. Resumable and atomic like the sim stage.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import zlib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from multiprocessing.pool import Pool
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from ropose import __version__
+from ropose.composite.backgrounds import (
+    BackgroundConfig,
+    BackgroundSource,
+    FolderBackgrounds,
+    MixedBackgrounds,
+    make_backgrounds,
+)
+from ropose.composite.chroma import (
+    ChromaKeyConfig,
+    check_key_keeps_foreground,
+    composite_over,
+    despill,
+    key_alpha,
+    mask_iou,
+)
+from ropose.composite.clutter import ClutterConfig, Cutout, cut_instance, paste, sample_placement
+from ropose.composite.photometric import PhotometricConfig, apply_photometric
+from ropose.dataset.reader import Frame, RoposeSplitReader, open_split
+from ropose.dataset.resume import check_writable, done_labels, prepare_split
+from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest
+from ropose.dataset.writer import SplitWriter
+from ropose.errors import DataError, RoposeError
+from ropose.fingerprint import combine, source_hash
+from ropose.io import read_rgb
+from ropose.structures import Category, FrameLabel, Strict
+
+GENERATOR = "ropose.composite"
+SOURCES = ("composite", "dataset", "structures.py", "io.py")
+Progress = Callable[[Iterable[FrameLabel], int, str], Iterable[FrameLabel]]
+
+
+class CompositeConfig(Strict):
+    seed: int = 0
+    workers: int = Field(default=2, ge=1)
+    foreground: Literal["mask", "chroma"] = Field(default="mask", description="exact sim mask, or the chroma key")
+    chroma: ChromaKeyConfig = ChromaKeyConfig()
+    backgrounds: BackgroundConfig = BackgroundConfig()
+    clutter: ClutterConfig = ClutterConfig()
+    photometric: PhotometricConfig = PhotometricConfig()
+    sheet_frames: int = Field(default=16, ge=1, description="frames per split on the contact sheet")
+
+    def fingerprint(self) -> str:
+        return combine(self.model_dump_json(exclude={"workers", "sheet_frames"}), source_hash(*SOURCES))
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    name: str
+    path: Path
+    manifest: Manifest
+    rendered: int
+    reused: int
+
+
+def _stream(seed: int, *names: str | int) -> np.random.Generator:
+    parts = [seed, *(zlib.crc32(n.encode()) if isinstance(n, str) else n for n in names)]
+    return np.random.default_rng(np.random.SeedSequence(parts))
+
+
+# --- one frame -------------------------------------------------------------------------------------
+def foreground(rgb: np.ndarray, mask: np.ndarray, cfg: CompositeConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Foreground pixels and alpha: the exact mask, or the chroma key (despilled) as on real footage."""
+    if cfg.foreground == "mask":
+        return rgb, (mask > 0).astype(np.float32)
+    alpha = key_alpha(rgb, cfg.chroma)
+    return (despill(rgb, alpha) if cfg.chroma.despill else rgb), alpha
+
+
+def _cutouts(reader: RoposeSplitReader, camera: str, index: int, rng: np.random.Generator,
+             cfg: ClutterConfig) -> list[Cutout]:
+    indices = [i for i in reader.indices(camera) if i != index]
+    if not indices or rng.random() >= cfg.probability:
+        return []
+    cuts = []
+    for _ in range(int(rng.integers(cfg.count[0], cfg.count[1] + 1))):
+        donor = reader.frame(camera, indices[int(rng.integers(len(indices)))])
+        mask = _mask_of(donor)
+        robot = next(i for i in donor.label.instances if i.category == Category.ROBOT)
+        cut = cut_instance(donor.rgb(), mask, robot, f"{reader.root.name}/{camera}/{donor.label.frame}")
+        if cut is not None:
+            cuts.append(cut)
+    return cuts
+
+
+def _mask_of(frame: Frame) -> np.ndarray:
+    mask = frame.mask()
+    if mask is None:
+        raise DataError(frame.image_path, "composite needs the instance mask beside each image", field="mask")
+    return mask
+
+
+def composite_frame(reader: RoposeSplitReader, frame: Frame, backgrounds: BackgroundSource,
+                    cfg: CompositeConfig) -> tuple[np.ndarray, np.ndarray, FrameLabel]:
+    split, cam, index = reader.root.name, frame.label.camera, frame.label.frame
+    sequence = split.startswith("seq_")
+    scene_rng = _stream(cfg.seed, split, cam) if sequence else _stream(cfg.seed, split, cam, index)
+    frame_rng = _stream(cfg.seed, split, cam, index, 1)
+    rgb, mask = frame.rgb(), _mask_of(frame)
+    h, w = mask.shape
+    fg, alpha = foreground(rgb, mask, cfg)
+    image, bg_record = backgrounds.sample(scene_rng, w, h)
+    label = frame.label.model_copy(update={"provenance": {
+        **frame.label.provenance, "source": f"{split}/{cam}/{index}", "background": bg_record}})
+    cuts = [(c, sample_placement(scene_rng, c, w, h, cfg.clutter))
+            for c in _cutouts(reader, cam, index, scene_rng, cfg.clutter)]
+    for cut, place in cuts:  # behind the frame's own instances: pasted into the background
+        if not place.front:
+            image, mask, label = paste(image, mask, label, cut, place)
+    image = composite_over(fg, alpha, image)
+    for cut, place in cuts:
+        if place.front:
+            image, mask, label = paste(image, mask, label, cut, place)
+    image, photo = apply_photometric(image, frame_rng, cfg.photometric)
+    label = label.model_copy(update={"provenance": {**label.provenance, "photometric": photo}})
+    return image, mask, label
+
+
+# --- workers ---------------------------------------------------------------------------------------
+@dataclass
+class _Context:
+    cfg: CompositeConfig
+    backgrounds: BackgroundSource
+    out_dir: Path
+    readers: dict[Path, RoposeSplitReader]
+
+    def reader(self, split_dir: Path) -> RoposeSplitReader:
+        if split_dir not in self.readers:
+            self.readers[split_dir] = RoposeSplitReader(split_dir)
+        return self.readers[split_dir]
+
+
+_ctx: _Context | None = None
+
+
+def _init_worker(cfg: CompositeConfig, root: Path | None, out_dir: Path) -> None:
+    global _ctx
+    _ctx = _Context(cfg, make_backgrounds(cfg.backgrounds, root), out_dir, {})
+
+
+def _task(args: tuple[Path, str, int]) -> FrameLabel:
+    assert _ctx is not None, "worker used before its initializer ran"
+    return _do_frame(_ctx, *args)
+
+
+def _do_frame(ctx: _Context, split_dir: Path, camera: str, index: int) -> FrameLabel:
+    reader = ctx.reader(split_dir)
+    image, mask, label = composite_frame(reader, reader.frame(camera, index), ctx.backgrounds, ctx.cfg)
+    SplitWriter(ctx.out_dir / split_dir.name).write_frame(label, image, mask)
+    return label
+
+
+# --- splits ------------------------------------------------------------------------------------------
+def validate_backgrounds(source: BackgroundSource) -> None:
+    """Read every user background once before any work: a corrupt file fails now, naming itself."""
+    sources = source.sources if isinstance(source, MixedBackgrounds) else [source]
+    for s in sources:
+        if isinstance(s, FolderBackgrounds):
+            for name in s.files:
+                read_rgb(s.folder / name)
+
+
+def check_key(reader: RoposeSplitReader, cfg: CompositeConfig, frames: int = 3) -> None:
+    """Key a few frames first: a green range that removes the robot fails before any output."""
+    if cfg.foreground != "chroma":
+        return
+    for cam in reader.cameras:
+        for index in reader.indices(cam)[:frames]:
+            frame = reader.frame(cam, index)
+            check_key_keeps_foreground(key_alpha(frame.rgb(), cfg.chroma), _mask_of(frame) > 0,
+                                       str(frame.image_path), cfg=cfg.chroma)
+
+
+def output_metadata(source: DatasetMetadata, cfg: CompositeConfig, split: str) -> DatasetMetadata:
+    return source.model_copy(update={
+        "greenscreened": False,
+        "generator": GENERATOR,
+        "generator_version": __version__,
+        "seed": cfg.seed,
+        "config_hash": combine(source.config_hash or "", cfg.fingerprint()),
+        "settings": {**source.settings, "split": split, "composite": cfg.model_dump(mode="json", exclude={"workers"})},
+    })
+
+
+def input_splits(in_dir: Path) -> list[Path]:
+    splits = sorted(p for p in in_dir.iterdir() if p.is_dir() and (p / METADATA_FILE).is_file()) \
+        if in_dir.is_dir() else []
+    if not splits:
+        raise RoposeError(f"no dataset splits in {in_dir} (run the sim stage first)")
+    return splits
+
+
+def _no_progress(it: Iterable[FrameLabel], total: int, desc: str) -> Iterable[FrameLabel]:
+    return it
+
+
+def composite_dataset(cfg: CompositeConfig, in_dir: Path, out_dir: Path, root: Path | None = None,
+                      progress: Progress = _no_progress) -> list[SplitResult]:
+    """Composite every split of ``in_dir`` into ``out_dir/<split>``."""
+    readers = [RoposeSplitReader(p) for p in input_splits(in_dir)]
+    backgrounds = make_backgrounds(cfg.backgrounds, root)  # fails now on an empty or missing folder
+    validate_backgrounds(backgrounds)
+    for reader in readers:
+        check_key(reader, cfg)
+    check_writable(out_dir)
+    ctx = _Context(cfg, backgrounds, out_dir, {r.root: r for r in readers})
+    pool: Pool | None = None
+    if cfg.workers > 1:
+        pool = mp.get_context("spawn").Pool(cfg.workers, _init_worker, (cfg, root, out_dir))
+    try:
+        return [_composite_split(ctx, pool, reader, progress) for reader in readers]
+    finally:
+        if pool:
+            pool.terminate()
+
+
+def _composite_split(ctx: _Context, pool: Pool | None, reader: RoposeSplitReader,
+                     progress: Progress) -> SplitResult:
+    name = reader.root.name
+    split_dir = ctx.out_dir / name
+    metadata = output_metadata(reader.metadata, ctx.cfg, name)
+    n = max((max(reader.indices(c), default=-1) for c in reader.cameras), default=-1) + 1
+    prepare_split(split_dir, metadata, n)
+    labels: dict[tuple[str, int], FrameLabel] = {}
+    todo = []
+    for cam in reader.cameras:
+        for index in reader.indices(cam):
+            done = done_labels(split_dir, [cam], index)
+            if done is None:
+                todo.append((reader.root, cam, index))
+            else:
+                labels[(cam, index)] = done[0]
+    reused = len(labels)
+    it = pool.imap_unordered(_task, todo) if pool else (_do_frame(ctx, *t) for t in todo)
+    for label in progress(it, len(todo), name):
+        labels[(label.camera, label.frame)] = label
+    ordered = [labels[k] for k in sorted(labels)]
+    manifest = SplitWriter(split_dir, metadata).write_manifest(ordered)
+    return SplitResult(name, split_dir, manifest, len(todo), reused)
+
+
+# --- evidence ----------------------------------------------------------------------------------------
+def chroma_agreement(reader: RoposeSplitReader, cfg: ChromaKeyConfig) -> dict[str, float]:
+    """How well the chroma key matches the exact mask on green-screen frames (pooled IoU, worst frame)."""
+    inter = union = 0
+    worst = 1.0
+    for frame in reader:
+        key = key_alpha(frame.rgb(), cfg) >= 0.5
+        truth = _mask_of(frame) > 0
+        inter += int(np.count_nonzero(key & truth))
+        union += int(np.count_nonzero(key | truth))
+        worst = min(worst, mask_iou(key, truth))
+    return {"iou": inter / union if union else 1.0, "worst_frame_iou": worst, "frames": float(len(reader))}
+
+
+def sample_frames(split_dir: Path, n: int) -> list[Frame]:
+    reader = open_split(split_dir)
+    frames = [reader.frame(c, i) for c in reader.cameras for i in reader.indices(c)]
+    step = max(1, len(frames) // n)
+    return frames[::step][:n]

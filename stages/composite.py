@@ -1,0 +1,53 @@
+"""DVC stage `composite`: green-screen sim splits -> training-ready data/composite/<split>/."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from pipeline.params import load_params
+from pipeline.paths import COMPOSITE_DATA, SIM_DATA, report_dir
+from pipeline.progress import tqdm_progress
+from pipeline.tracking import stage_run
+from ropose.composite.runner import chroma_agreement, composite_dataset, sample_frames
+from ropose.dataset.reader import RoposeSplitReader
+from ropose.draw import contact_sheet, draw_label
+from ropose.io import atomic_write_json, write_png
+
+STAGE = "composite"
+AGREEMENT_SPLIT = "test"
+
+
+def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path | None = None,
+        workers: int | None = None) -> dict[str, float]:
+    params = load_params(params_file)
+    config = params.composite_config()
+    if workers is not None:
+        config = config.model_copy(update={"workers": workers})
+    source, out = in_dir or root / SIM_DATA, out_dir or root / COMPOSITE_DATA
+    report = report_dir(STAGE, root)
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile,
+                   {"composite": config.model_dump(mode="json")}) as mlf:
+        start = time.perf_counter()
+        results = composite_dataset(config, source, out, root=root, progress=tqdm_progress)
+        seconds = time.perf_counter() - start
+        done = sum(r.rendered for r in results)
+        metrics: dict[str, float] = {"seconds": round(seconds, 2), "images_composited": done,
+                                     "images_per_second": round(done / seconds, 3) if done else 0.0}
+        for r in results:
+            metrics[f"{r.name}.images"] = r.manifest.images
+            for category, n in r.manifest.instances.items():
+                metrics[f"{r.name}.instances.{category}"] = n
+        agreement_dir = source / AGREEMENT_SPLIT
+        if agreement_dir.is_dir():
+            agreement = chroma_agreement(RoposeSplitReader(agreement_dir), config.chroma)
+            metrics["chroma_key_iou"] = round(agreement["iou"], 5)
+            metrics["chroma_key_worst_frame_iou"] = round(agreement["worst_frame_iou"], 5)
+        sheets = report / "sheets"
+        for r in results:
+            frames = sample_frames(r.path, config.sheet_frames)
+            write_png(sheets / f"{r.name}.png", contact_sheet([draw_label(f.rgb(), f.label) for f in frames], 4, 320))
+        atomic_write_json(report / "metrics.json", metrics)
+        mlf.log_metrics({k.replace(".", "/"): float(v) for k, v in metrics.items()})
+        mlf.log_artifacts(str(sheets), artifact_path="sheets")
+    return metrics
