@@ -12,8 +12,8 @@ from ropose.composite.runner import CompositeConfig, chroma_agreement, composite
 from ropose.dataset import open_split
 from ropose.dataset.reader import RoposeSplitReader
 from ropose.errors import DataError, RoposeError
-from ropose.structures import Box, Visibility
 from ropose.sim.recorder import generate
+from ropose.structures import Box, Visibility
 from tests.helpers import small_sim_config
 
 PLAIN = {"photometric": {"brightness": None, "contrast": None, "saturation": None, "hue_shift_deg": None,
