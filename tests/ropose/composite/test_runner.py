@@ -116,7 +116,7 @@ def test_bad_backgrounds_fail_before_any_output(sim_dir: Path, tmp_path: Path) -
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "photo.png").write_bytes(b"this is not a png")
-    with pytest.raises(DataError, match="photo.png"):
+    with pytest.raises(DataError, match=r"photo\.png"):
         composite_dataset(_cfg(backgrounds={"folder": str(bad)}), sim_dir, out)
     assert not out.exists()
 
