@@ -10,7 +10,7 @@ from pipeline.paths import COMPOSITE_DATA, SIM_DATA, report_dir
 from pipeline.progress import tqdm_progress
 from pipeline.tracking import stage_run
 from ropose.composite.runner import chroma_agreement, composite_dataset, sample_frames
-from ropose.dataset.reader import RoposeSplitReader
+from ropose.dataset import open_split
 from ropose.draw import contact_sheet, draw_label
 from ropose.io import atomic_write_json, write_png
 
@@ -39,8 +39,8 @@ def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path
             for category, n in r.manifest.instances.items():
                 metrics[f"{r.name}.instances.{category}"] = n
         agreement_dir = source / AGREEMENT_SPLIT
-        if agreement_dir.is_dir():
-            agreement = chroma_agreement(RoposeSplitReader(agreement_dir), config.chroma)
+        if agreement_dir.is_dir() and open_split(agreement_dir).metadata.greenscreened:
+            agreement = chroma_agreement(open_split(agreement_dir), config.chroma)
             metrics["chroma_key_iou"] = round(agreement["iou"], 5)
             metrics["chroma_key_worst_frame_iou"] = round(agreement["worst_frame_iou"], 5)
         sheets = report / "sheets"

@@ -38,14 +38,14 @@ from ropose.composite.chroma import (
 )
 from ropose.composite.clutter import ClutterConfig, Cutout, cut_instance, paste, sample_placement
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
-from ropose.dataset.reader import Frame, RoposeSplitReader, open_split
+from ropose.dataset.reader import Frame, SplitReader, open_split
 from ropose.dataset.resume import check_writable, done_labels, prepare_split
-from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest
+from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest, mask_relpath, rgb_relpath
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import DataError, RoposeError
 from ropose.fingerprint import combine, source_hash
 from ropose.io import read_rgb
-from ropose.structures import Category, FrameLabel, Strict
+from ropose.structures import Box, Category, FrameLabel, Strict
 
 GENERATOR = "ropose.composite"
 SOURCES = ("composite", "dataset", "structures.py", "io.py")
@@ -89,43 +89,54 @@ def foreground(rgb: np.ndarray, mask: np.ndarray, cfg: CompositeConfig) -> tuple
     return (despill(rgb, alpha) if cfg.chroma.despill else rgb), alpha
 
 
-def _cutouts(reader: RoposeSplitReader, camera: str, index: int, rng: np.random.Generator,
-             cfg: ClutterConfig) -> list[Cutout]:
+def _cutouts(reader: SplitReader, camera: str, index: int, rng: np.random.Generator,
+             cfg: CompositeConfig) -> list[Cutout]:
     indices = [i for i in reader.indices(camera) if i != index]
-    if not indices or rng.random() >= cfg.probability:
+    if not indices or rng.random() >= cfg.clutter.probability:
         return []
     cuts = []
-    for _ in range(int(rng.integers(cfg.count[0], cfg.count[1] + 1))):
+    for _ in range(int(rng.integers(cfg.clutter.count[0], cfg.clutter.count[1] + 1))):
         donor = reader.frame(camera, indices[int(rng.integers(len(indices)))])
-        mask = _mask_of(donor)
+        rgb = donor.rgb()
+        mask = mask_of(donor, rgb, cfg)
         robot = next(i for i in donor.label.instances if i.category == Category.ROBOT)
-        cut = cut_instance(donor.rgb(), mask, robot, f"{reader.root.name}/{camera}/{donor.label.frame}")
+        robot = robot.model_copy(update={"box": Box.from_mask(mask == robot.instance_id)})
+        cut = cut_instance(rgb, mask, robot, f"{reader.root.name}/{camera}/{donor.label.frame}")
         if cut is not None:
             cuts.append(cut)
     return cuts
 
 
-def _mask_of(frame: Frame) -> np.ndarray:
+def mask_of(frame: Frame, rgb: np.ndarray, cfg: CompositeConfig) -> np.ndarray:
+    """The frame's instance mask; a keyed recording without one (the original RoPose sets) gets
+    the chroma key's foreground as the mask of its robot."""
     mask = frame.mask()
-    if mask is None:
-        raise DataError(frame.image_path, "composite needs the instance mask beside each image", field="mask")
-    return mask
+    if mask is not None:
+        return mask
+    if cfg.foreground != "chroma":
+        raise DataError(frame.image_path, "no instance mask beside the image: use composite.foreground: chroma",
+                        field="mask")
+    robot = next((i for i in frame.label.instances if i.category == Category.ROBOT), None)
+    keyed = key_alpha(rgb, cfg.chroma) >= 0.5
+    return (keyed * (robot.instance_id if robot else 1)).astype(np.uint8)
 
 
-def composite_frame(reader: RoposeSplitReader, frame: Frame, backgrounds: BackgroundSource,
+def composite_frame(reader: SplitReader, frame: Frame, backgrounds: BackgroundSource,
                     cfg: CompositeConfig) -> tuple[np.ndarray, np.ndarray, FrameLabel]:
     split, cam, index = reader.root.name, frame.label.camera, frame.label.frame
     sequence = split.startswith("seq_")
     scene_rng = _stream(cfg.seed, split, cam) if sequence else _stream(cfg.seed, split, cam, index)
     frame_rng = _stream(cfg.seed, split, cam, index, 1)
-    rgb, mask = frame.rgb(), _mask_of(frame)
+    rgb = frame.rgb()
+    mask = mask_of(frame, rgb, cfg)
     h, w = mask.shape
     fg, alpha = foreground(rgb, mask, cfg)
     image, bg_record = backgrounds.sample(scene_rng, w, h)
-    label = frame.label.model_copy(update={"provenance": {
-        **frame.label.provenance, "source": f"{split}/{cam}/{index}", "background": bg_record}})
+    label = frame.label.model_copy(update={
+        "image": rgb_relpath(index), "mask": mask_relpath(index),
+        "provenance": {**frame.label.provenance, "source": f"{split}/{cam}/{index}", "background": bg_record}})
     cuts = [(c, sample_placement(scene_rng, c, w, h, cfg.clutter))
-            for c in _cutouts(reader, cam, index, scene_rng, cfg.clutter)]
+            for c in _cutouts(reader, cam, index, scene_rng, cfg)]
     for cut, place in cuts:  # behind the frame's own instances: pasted into the background
         if not place.front:
             image, mask, label = paste(image, mask, label, cut, place)
@@ -144,11 +155,11 @@ class _Context:
     cfg: CompositeConfig
     backgrounds: BackgroundSource
     out_dir: Path
-    readers: dict[Path, RoposeSplitReader]
+    readers: dict[Path, SplitReader]
 
-    def reader(self, split_dir: Path) -> RoposeSplitReader:
+    def reader(self, split_dir: Path) -> SplitReader:
         if split_dir not in self.readers:
-            self.readers[split_dir] = RoposeSplitReader(split_dir)
+            self.readers[split_dir] = open_split(split_dir)
         return self.readers[split_dir]
 
 
@@ -182,15 +193,23 @@ def validate_backgrounds(source: BackgroundSource) -> None:
                 read_rgb(s.folder / name)
 
 
-def check_key(reader: RoposeSplitReader, cfg: CompositeConfig, frames: int = 3) -> None:
+def check_key(reader: SplitReader, cfg: CompositeConfig, frames: int = 3) -> None:
     """Key a few frames first: a green range that removes the robot fails before any output."""
     if cfg.foreground != "chroma":
         return
     for cam in reader.cameras:
         for index in reader.indices(cam)[:frames]:
             frame = reader.frame(cam, index)
-            check_key_keeps_foreground(key_alpha(frame.rgb(), cfg.chroma), _mask_of(frame) > 0,
-                                       str(frame.image_path), cfg=cfg.chroma)
+            rgb = frame.rgb()
+            expected = frame.mask()
+            if expected is None:  # no mask: the robot at least fills part of its box
+                expected = np.zeros(rgb.shape[:2], np.uint8)
+                for inst in frame.label.instances:
+                    if inst.box is not None:
+                        b = inst.box
+                        expected[int(b.y0) : int(b.y1), int(b.x0) : int(b.x1)] = 1
+            check_key_keeps_foreground(key_alpha(rgb, cfg.chroma), expected > 0, str(frame.image_path),
+                                       min_fraction=0.05 if frame.mask() is not None else 0.01, cfg=cfg.chroma)
 
 
 def output_metadata(source: DatasetMetadata, cfg: CompositeConfig, split: str) -> DatasetMetadata:
@@ -205,6 +224,9 @@ def output_metadata(source: DatasetMetadata, cfg: CompositeConfig, split: str) -
 
 
 def input_splits(in_dir: Path) -> list[Path]:
+    """The splits below ``in_dir``, or ``in_dir`` itself if it is one (e.g. an original RoPose set)."""
+    if (in_dir / METADATA_FILE).is_file():
+        return [in_dir]
     splits = sorted(p for p in in_dir.iterdir() if p.is_dir() and (p / METADATA_FILE).is_file()) \
         if in_dir.is_dir() else []
     if not splits:
@@ -219,7 +241,7 @@ def _no_progress(it: Iterable[FrameLabel], total: int, desc: str) -> Iterable[Fr
 def composite_dataset(cfg: CompositeConfig, in_dir: Path, out_dir: Path, root: Path | None = None,
                       progress: Progress = _no_progress) -> list[SplitResult]:
     """Composite every split of ``in_dir`` into ``out_dir/<split>``."""
-    readers = [RoposeSplitReader(p) for p in input_splits(in_dir)]
+    readers = [open_split(p) for p in input_splits(in_dir)]
     backgrounds = make_backgrounds(cfg.backgrounds, root)  # fails now on an empty or missing folder
     validate_backgrounds(backgrounds)
     for reader in readers:
@@ -236,7 +258,7 @@ def composite_dataset(cfg: CompositeConfig, in_dir: Path, out_dir: Path, root: P
             pool.terminate()
 
 
-def _composite_split(ctx: _Context, pool: Pool | None, reader: RoposeSplitReader,
+def _composite_split(ctx: _Context, pool: Pool | None, reader: SplitReader,
                      progress: Progress) -> SplitResult:
     name = reader.root.name
     split_dir = ctx.out_dir / name
@@ -262,13 +284,16 @@ def _composite_split(ctx: _Context, pool: Pool | None, reader: RoposeSplitReader
 
 
 # --- evidence ----------------------------------------------------------------------------------------
-def chroma_agreement(reader: RoposeSplitReader, cfg: ChromaKeyConfig) -> dict[str, float]:
+def chroma_agreement(reader: SplitReader, cfg: ChromaKeyConfig) -> dict[str, float]:
     """How well the chroma key matches the exact mask on green-screen frames (pooled IoU, worst frame)."""
     inter = union = 0
     worst = 1.0
     for frame in reader:
         key = key_alpha(frame.rgb(), cfg) >= 0.5
-        truth = _mask_of(frame) > 0
+        mask = frame.mask()
+        if mask is None:
+            raise DataError(frame.image_path, "chroma agreement needs the instance mask", field="mask")
+        truth = mask > 0
         inter += int(np.count_nonzero(key & truth))
         union += int(np.count_nonzero(key | truth))
         worst = min(worst, mask_iou(key, truth))

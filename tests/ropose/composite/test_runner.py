@@ -15,6 +15,7 @@ from ropose.errors import DataError, RoposeError
 from ropose.sim.recorder import generate
 from ropose.structures import Box, Visibility
 from tests.helpers import small_sim_config
+from tests.ropose.dataset.test_original import HEIGHT, WIDTH, write_original_set
 
 PLAIN = {"photometric": {"brightness": None, "contrast": None, "saturation": None, "hue_shift_deg": None,
                          "blur_sigma": None, "noise_std": None, "jpeg_quality": None},
@@ -131,3 +132,25 @@ def test_green_range_that_keys_everything_is_an_error(sim_dir: Path, tmp_path: P
 def test_missing_input(tmp_path: Path) -> None:
     with pytest.raises(RoposeError, match="run the sim stage first"):
         composite_dataset(_cfg(), tmp_path / "nothing", tmp_path / "out")
+
+
+def test_original_green_screen_set_without_masks(tmp_path: Path) -> None:
+    """A keyed recording in the original RoPose format: the chroma key gives the foreground and mask."""
+    from ropose.dataset.original import OriginalSplitReader
+
+    write_original_set(tmp_path / "set")
+    reader = OriginalSplitReader(tmp_path / "set")
+    for frame in reader:  # a grey robot blob around the in-image joints on a green screen
+        image = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+        image[:] = (20, 170, 70)
+        for a, b in zip(frame.label.instances[0].uv()[:-1], frame.label.instances[0].uv()[1:], strict=True):
+            cv2.line(image, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), (150, 150, 160), 5)
+        cv2.imwrite(str(frame.image_path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    composite_dataset(_cfg(foreground="chroma", **PLAIN), tmp_path / "set", tmp_path / "out")
+    out = open_split(tmp_path / "out/set")
+    assert len(out) == len(reader) and not out.metadata.greenscreened
+    for frame in out:
+        mask, rgb = frame.mask(), frame.rgb()
+        assert mask is not None and (mask == 1).sum() > 20
+        green = (rgb[:, :, 1].astype(int) - np.maximum(rgb[:, :, 0], rgb[:, :, 2])) > 60
+        assert green.mean() < 0.05  # the screen is gone
