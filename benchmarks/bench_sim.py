@@ -1,7 +1,8 @@
 """Simulator throughput: frames/s with 1 and 2 render workers, and what a frame costs beyond the
 bare pybullet render call. Prints ratios measured in this one run; not a test.
 
-    python -m benchmarks.bench_sim [--frames 200] [--params params.yaml] [--renderer auto|egl|tiny] [--out F]
+    python -m benchmarks.bench_sim [--frames 200] [--repeat 3] [--params params.yaml]
+                                   [--renderer auto|egl|tiny] [--out F]
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def generate_seconds(config: SimConfig, frames: int, workers: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs per measure")
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--renderer", choices=["auto", "egl", "tiny"], default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the table as Markdown here")
@@ -58,10 +60,11 @@ def main() -> None:
     if args.renderer:
         config = config.model_copy(update={"renderer": args.renderer})
     k = config.intrinsics
-    render_s, renderer = bare_render_seconds(config, args.frames)
+    # best of --repeat runs each: the least disturbed by whatever else the machine is doing
+    render_s, renderer = min(bare_render_seconds(config, args.frames) for _ in range(args.repeat))
     config = config.model_copy(update={"renderer": renderer})
-    one = generate_seconds(config, args.frames, 1)
-    two = generate_seconds(config, args.frames, 2)
+    one = min(generate_seconds(config, args.frames, 1) for _ in range(args.repeat))
+    two = min(generate_seconds(config, args.frames, 2) for _ in range(args.repeat))
     per_frame = one / args.frames
     rows = [
         ("bare render call (ms/frame)", f"{1000 * render_s:.1f}"),
@@ -71,7 +74,7 @@ def main() -> None:
         ("speed-up 2 vs 1 workers (goal >= 1.7)", f"{one / two:.2f}"),
         ("total / render, 1 worker (goal <= 1.3)", f"{per_frame / render_s:.2f}"),
     ]
-    title = (f"sim benchmark: {args.frames} frames, {k.width}x{k.height}, renderer {renderer}, "
+    title = (f"sim benchmark: {args.frames} frames (best of {args.repeat}), {k.width}x{k.height}, renderer {renderer}, "
              f"humans {config.humans.count[0]}-{config.humans.count[1]}, {os.cpu_count()} CPUs")
     print(title)
     for name, value in rows:

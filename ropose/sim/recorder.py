@@ -125,8 +125,10 @@ def generate(config: SimConfig, out_dir: Path, progress: Progress = _no_progress
     check_writable(out_dir)
     planner = Scene(config)  # also decides the renderer every worker will use
     worker_config = config.model_copy(update={"renderer": planner.renderer})
-    # workers start (imports, scene loading) while this process plans
-    pool = mp.get_context("spawn").Pool(config.workers, _init_worker, (worker_config,)) if config.workers > 1 else None
+    # workers start (scene loading) while this process plans. Fork skips the re-imports (measured:
+    # 2-worker speed-up 1.60 -> 1.74 over 200 frames); a process holding an EGL context is not forked.
+    method = "fork" if planner.renderer == "tiny" else "spawn"
+    pool = mp.get_context(method).Pool(config.workers, _init_worker, (worker_config,)) if config.workers > 1 else None
     try:
         plans = {s: plan_random_split(planner, s, n) for s, n in config.splits.items()}
         plans.update({f"seq_{k}": plan_sequence(planner, k) for k in range(config.sequences.count)})
