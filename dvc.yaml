@@ -40,3 +40,50 @@ stages:
     plots:
       - reports/composite/sheets:
           cache: false
+
+  train_pose:
+    cmd: ropose train-pose
+    deps:
+      - data/composite/train
+      - data/composite/val
+      - ropose/pose
+      - ropose/evaluate/keypoints.py
+      - stages/train_pose.py
+    params:
+      - run
+      - pose.model
+      - pose.data
+      - pose.train
+    outs:
+      # persist: an interrupted training resumes from its last checkpoint (same settings only)
+      - models/pose_robot:
+          persist: true
+    metrics:
+      - reports/train_pose/metrics.json:
+          cache: false
+
+  evaluate:
+    cmd: ropose evaluate
+    deps:
+      - data/composite/test
+      - data/composite/train
+      - models/pose_robot/model.pt
+      - ropose/evaluate
+      - stages/evaluate.py
+    params:
+      - pose
+    metrics:
+      - reports/evaluate/metrics.json:
+          cache: false
+    plots:
+      - reports/evaluate/plots/pck_curve.json:
+          cache: false
+          x: alpha
+          y: combined
+          title: PCK over alpha (test split, ground-truth boxes)
+      - reports/evaluate/plots/pck_curves.png:
+          cache: false
+      - reports/evaluate/plots/pixel_errors.png:
+          cache: false
+      - reports/evaluate/plots/methods.png:
+          cache: false

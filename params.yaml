@@ -161,3 +161,45 @@ composite:
     - 95
     p: 0.8
   sheet_frames: 16
+pose:
+  model:
+    backbone: resnet18
+    num_joints: 7
+    background_map: true
+    deconv_channels: 256
+    deconv_layers: 3
+    input_size:
+    - 256
+    - 192
+    pretrained_weights: null
+  data:
+    category: robot
+    stride: 4
+    sigma: 2.0
+    box_enlarge: 0.2
+    min_visible: 2
+    background_map: true
+    augment:
+      enabled: true
+      scale: 0.1
+      rotation_deg: 180.0
+      translation: 0.1
+      flip: 0.5
+    photometric: null
+  train:
+    epochs: 8
+    batch_size: 32
+    optimizer: adam
+    lr: 0.001
+    lr_decay: 0.1
+    momentum: 0.9
+    weight_decay: 0.0
+    workers: 2
+    bf16: true
+    channels_last: true
+    grad_clip: null
+  decode:
+    upsample: bicubic
+    upsample_to: input
+    refine: quarter
+    threshold: 0.7

@@ -86,3 +86,35 @@ composite:
     jpeg_quality: [40, 95]
     p: 0.8
   sheet_frames: 16
+
+pose:                   # the robot keypoint network (thesis 3.3.3)
+  model:
+    backbone: resnet18  # resnet18 | resnet34 | resnet50 (the thesis model: resnet50, 256x192)
+    num_joints: 7
+    background_map: true
+    deconv_channels: 256
+    deconv_layers: 3
+    input_size: [256, 192]          # (H, W); the data crops follow it
+    pretrained_weights: null        # a local torchvision ResNet state dict, if you have one
+  data:
+    category: robot
+    stride: 4
+    sigma: 2.0
+    box_enlarge: 0.2                # each side by 0.2 x the box diagonal (the original)
+    min_visible: 2
+    background_map: true
+    augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
+    photometric: null               # per-sample 2D effects on the crop (composite already applied them)
+  train:
+    epochs: 8
+    batch_size: 32
+    optimizer: adam                 # adam | sgd (the thesis: sgd, lr 1e-3, k 1e-3, 400 epochs)
+    lr: 0.001
+    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch), eq. 3.14
+    momentum: 0.9
+    weight_decay: 0.0
+    workers: 2
+    bf16: true
+    channels_last: true
+    grad_clip: null
+  decode: {upsample: bicubic, upsample_to: input, refine: quarter, threshold: 0.7}

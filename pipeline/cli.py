@@ -55,6 +55,42 @@ def composite(
     typer.echo(f"composite: {int(metrics['images_composited'])} images in {metrics['seconds']} s")
 
 
+@app.command("train-pose")
+def train_pose(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="folder with train/ and val/ (default data/composite)")] = None,
+    out: Annotated[Path | None, typer.Option(help="model folder (default models/pose_robot)")] = None,
+    resume: Annotated[bool, typer.Option(help="continue an interrupted run with the same settings")] = True,
+) -> None:
+    """Train the robot keypoint network (simple baseline on a ResNet); runs under torchrun too."""
+    from stages import train_pose as stage
+
+    try:
+        metrics = stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume)
+    except RoposeError as exc:
+        _fail(exc)
+    typer.echo(f"train-pose: best epoch {int(metrics['best_epoch'])}")
+
+
+@app.command()
+def evaluate(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="test split: any dataset folder, ours or original RoPose")] = None,
+    model: Annotated[Path | None, typer.Option(help="trained model (default models/pose_robot/model.pt)")] = None,
+    out: Annotated[Path | None, typer.Option(help="report folder (default reports/evaluate)")] = None,
+    train_data: Annotated[Path | None, typer.Option(help="training split for the mean-pose baseline")] = None,
+) -> None:
+    """Measure the pose network: PCK, pixel errors, decoding methods, baselines."""
+    from stages import evaluate as stage
+
+    try:
+        metrics = stage.run(params, repo_root(), data=data, model_file=model, out_dir=out, train_data=train_data)
+    except RoposeError as exc:
+        _fail(exc)
+    typer.echo(f"evaluate: PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
+               f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
+
+
 @app.command()
 def compose(
     profile: Annotated[str, typer.Option(help="ci, default or full")] = "default",

@@ -10,6 +10,10 @@ from pydantic import BaseModel, Field, ValidationError
 
 from ropose.composite.runner import CompositeConfig
 from ropose.errors import ConfigError
+from ropose.pose.data import PoseDataConfig
+from ropose.pose.decode import DecodeConfig
+from ropose.pose.model import PoseModelConfig
+from ropose.pose.train import TrainConfig
 from ropose.sim.config import SimConfig
 from ropose.structures import Strict
 
@@ -26,11 +30,19 @@ class MlflowParams(Strict):
     experiment: str = "ropose"
 
 
+class PoseParams(Strict):
+    model: PoseModelConfig
+    data: PoseDataConfig
+    train: TrainConfig
+    decode: DecodeConfig
+
+
 class Params(Strict):
     run: RunParams
     mlflow: MlflowParams = MlflowParams()
     sim: SimConfig
     composite: CompositeConfig
+    pose: PoseParams
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""
@@ -38,6 +50,13 @@ class Params(Strict):
 
     def composite_config(self) -> CompositeConfig:
         return self.composite.model_copy(update={"seed": self.run.seed})
+
+    def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, TrainConfig]:
+        """Model, data and training settings; the crops follow the model's input, the run sets seed and device."""
+        p = self.pose
+        data = p.data.model_copy(update={"input_size": p.model.input_size})
+        train = p.train.model_copy(update={"seed": self.run.seed, "device": self.run.device})
+        return p.model, data, train
 
 
 def format_validation_error(source: str, exc: ValidationError) -> str:

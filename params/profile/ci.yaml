@@ -4,9 +4,19 @@ run:
   profile: ci
 sim:
   intrinsics: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, distortion: []}
-  splits: {train: 48, val: 12, test: 12}
+  splits: {train: 160, val: 16, test: 24}
+  camera:
+    radius: [2.0, 4.0]
   humans:
     count: [0, 1]
   sequences:
     count: 1
     frames: 30
+pose:
+  model:
+    input_size: [128, 96]
+  train:
+    epochs: 12
+    batch_size: 16
+    lr: 0.002
+    lr_decay: 0.03

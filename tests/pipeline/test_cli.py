@@ -16,7 +16,7 @@ runner = CliRunner()
 def test_help_lists_the_stages() -> None:
     result = runner.invoke(app, ["--help"])
     assert result.exit_code == 0
-    for command in ("sim", "composite", "compose"):
+    for command in ("sim", "composite", "train-pose", "evaluate", "compose"):
         assert command in result.output
 
 

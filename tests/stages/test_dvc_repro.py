@@ -66,6 +66,17 @@ def test_repro_composites_every_split(ci_repro: Path) -> None:
     assert metrics["chroma_key_iou"] >= 0.98
 
 
+def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
+    assert (ci_repro / "models/pose_robot/model.pt").is_file()
+    metrics = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
+    # learned: the test-split heatmap loss is far below the same network's, untrained
+    assert metrics["loss"] < 0.5 * metrics["baseline.untrained.loss"]
+    assert metrics["px_median"] < metrics["baseline.untrained.px_median"]
+    for plot in ("pck_curves.png", "pixel_errors.png", "methods.png", "pck_curve.json"):
+        assert (ci_repro / "reports/evaluate/plots" / plot).is_file()
+    assert "A_dark" in (ci_repro / "reports/evaluate/methods.md").read_text()
+
+
 def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     import mlflow
 
@@ -78,10 +89,14 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     (sim,) = _runs(ci_repro, "sim")
     assert sim.data.tags["profile"] == "ci" and len(sim.data.tags["git.commit"]) == 40
     assert sim.data.params["sim.robot"] == "ur10"
-    assert sim.data.metrics["train/images"] == 48
+    assert sim.data.metrics["train/images"] == 160
     (composite,) = _runs(ci_repro, "composite")
     assert composite.data.metrics["chroma_key_iou"] >= 0.98
     assert composite.data.params["composite.foreground"] == "mask"
+    (train,) = _runs(ci_repro, "train_pose")
+    assert train.data.metrics["val_loss"] > 0 and "pose.model.backbone" in train.data.params
+    (evaluate,) = _runs(ci_repro, "evaluate")
+    assert "pck_0.2" in evaluate.data.metrics
 
 
 def test_second_repro_is_a_no_op(ci_repro: Path) -> None:

@@ -1,0 +1,1 @@
+"""Metrics and plots: keypoints (PCK, pixel errors), later boxes and tracks."""

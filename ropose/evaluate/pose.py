@@ -1,0 +1,90 @@
+"""Evaluating a keypoint network on a dataset: every decoding method of thesis table 5.5 from one
+forward pass, and the baselines a trained model must beat (an untrained network, the mean pose)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from ropose.dataset.reader import SplitReader
+from ropose.evaluate.keypoints import KeypointErrors
+from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
+from ropose.pose.data import PoseDataConfig, PoseDataset, index_instances
+from ropose.pose.decode import DecodeConfig
+from ropose.pose.train import TrainConfig, input_to_image, predict_batches, resolve_device
+
+# Thesis table 5.5: where the maps are upsampled before the peak search, plus sub-pixel refinement.
+METHODS: dict[str, DecodeConfig] = {
+    "A_argmax_64x48": DecodeConfig(upsample="none", refine="none"),
+    "B_bilinear_input": DecodeConfig(upsample="bilinear", upsample_to="input", refine="none"),
+    "C_bicubic_input": DecodeConfig(upsample="bicubic", upsample_to="input", refine="none"),
+    "D_bilinear_crop": DecodeConfig(upsample="bilinear", upsample_to="crop", refine="none"),
+    "E_bicubic_crop": DecodeConfig(upsample="bicubic", upsample_to="crop", refine="none"),
+    "A_quarter_offset": DecodeConfig(upsample="none", refine="quarter"),
+    "A_dark": DecodeConfig(upsample="none", refine="dark"),
+    "C_bicubic_input_quarter": DecodeConfig(upsample="bicubic", upsample_to="input", refine="quarter"),
+}
+
+
+@dataclass(frozen=True)
+class PoseEvaluation:
+    errors: dict[str, KeypointErrors]  # per decoding method
+    scores: dict[str, np.ndarray]  # (N, K) peak values per method
+    visibility_valid: np.ndarray  # (N, K) joints inside the image
+    loss: float
+
+
+def evaluate_model(model: nn.Module, dataset: PoseDataset, train_cfg: TrainConfig, input_size: tuple[int, int],
+                   methods: dict[str, DecodeConfig]) -> PoseEvaluation:
+    device = resolve_device(train_cfg.device)
+    model = model.to(device)
+    if train_cfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    loader = DataLoader(dataset, batch_size=train_cfg.batch_size, num_workers=train_cfg.workers)
+    raw = predict_batches(model, loader, device, train_cfg, methods, input_size)
+    errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
+              for name in methods}
+    return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, raw["valid"], float(raw["loss"]))
+
+
+def _instance_transforms(readers: Sequence[SplitReader], cfg: PoseDataConfig):  # type: ignore[no-untyped-def]
+    """(input-space keypoints, visibility, crop transform) of every usable instance, unaugmented."""
+    for r, cam, frame_index, pos in index_instances(readers, cfg.category, cfg.min_visible):
+        frame = readers[r].frame(cam, frame_index)
+        inst = frame.label.instances[pos]
+        w, h = frame.intrinsics.width, frame.intrinsics.height
+        box = keypoint_box(inst, w, h)
+        assert box is not None  # index_instances keeps only instances with a box
+        t = crop_transform(enlarge_box(box, cfg.box_enlarge, w, h), cfg.input_size)
+        yield t.to_input(inst.uv()), inst.visibility(), t
+
+
+def mean_pose(readers: Sequence[SplitReader], cfg: PoseDataConfig) -> np.ndarray:
+    """Mean keypoint position (K,2) in network-input pixels over the training instances' crops."""
+    total, count = None, None
+    for uv, vis, _ in _instance_transforms(readers, cfg):
+        ok = (vis > 0)[:, None]
+        total = np.where(ok, uv, 0.0) + (0.0 if total is None else total)
+        count = ok.astype(float) + (0.0 if count is None else count)
+    assert total is not None and count is not None
+    return total / np.maximum(count, 1.0)
+
+
+def mean_pose_errors(mean_input: np.ndarray, dataset: PoseDataset) -> KeypointErrors:
+    """The mean pose placed in every test crop, mapped back to image pixels."""
+    preds, gts, valid, refs = [], [], [], []
+    for item in DataLoader(dataset, batch_size=64, num_workers=0):
+        m = item["matrix"]
+        n = m.shape[0]
+        guess = torch.as_tensor(mean_input, dtype=torch.float64).expand(n, -1, -1)
+        preds.append(input_to_image(guess, m).numpy())
+        gts.append(input_to_image(item["keypoints"], m).numpy())
+        valid.append((item["visibility"] > 0).numpy())
+        refs.append(item["ref_length"].numpy())
+    return KeypointErrors.compute(np.concatenate(preds), np.concatenate(gts), np.concatenate(valid),
+                                  np.concatenate(refs))

@@ -1,0 +1,1 @@
+"""The RoPose keypoint network: model, targets, crops, data, decoding, training."""

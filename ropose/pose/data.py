@@ -1,0 +1,197 @@
+"""Training and evaluation samples: one instance per item, cropped, augmented and turned into targets.
+
+The index holds labels only; images are read in `__getitem__`, so the dataset is cheap to copy
+into DataLoader workers. Every item carries the crop's affine matrix, so a prediction in input
+pixels maps back to the image exactly (`CropTransform.to_image`).
+
+Augmentation is deterministic: item i of epoch e draws from ``default_rng([seed, e, i])``,
+whatever worker loads it. Call `set_epoch` before iterating a DataLoader; workers copy the
+dataset when an epoch starts, so with ``persistent_workers=True`` they would keep the old epoch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import Field, model_validator
+
+from ropose.composite.photometric import PhotometricConfig, apply_photometric
+from ropose.dataset.reader import SplitReader
+from ropose.errors import DataError, RoposeError
+from ropose.pose.crop import (
+    AugmentConfig,
+    CropTransform,
+    augmented_transform,
+    crop_transform,
+    enlarge_box,
+    flip_keypoints,
+    input_to_heatmap,
+    keypoint_box,
+)
+from ropose.pose.targets import pose_targets
+from ropose.skeleton import Skeleton
+from ropose.structures import Category, InstanceLabel, Strict, Visibility
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+PERSON_REFERENCE = ("left_shoulder", "right_shoulder")
+
+InstanceRef = tuple[int, str, int, int]  # reader index, camera, frame index, position in label.instances
+
+
+class PoseDataConfig(Strict):
+    category: Literal["robot", "person"] = "robot"
+    input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W)")
+    stride: int = Field(default=4, ge=1, description="input pixels per heatmap pixel")
+    sigma: float = Field(default=2.0, gt=0, description="Gaussian of the keypoint maps, heatmap pixels")
+    box_enlarge: float = Field(default=0.2, ge=0, description="each side out by this x the box diagonal")
+    min_visible: int = Field(default=2, ge=1, description="instances with fewer joints in the image are skipped")
+    augment: AugmentConfig = AugmentConfig()
+    photometric: PhotometricConfig | None = Field(default=None, description="applied to the crop when training")
+    background_map: bool = True
+
+    @model_validator(mode="after")
+    def _divisible(self) -> PoseDataConfig:
+        h, w = self.input_size
+        if h <= 0 or w <= 0 or h % self.stride or w % self.stride:
+            raise ValueError(f"input_size {self.input_size} must be positive multiples of stride {self.stride}")
+        return self
+
+    @property
+    def heatmap_size(self) -> tuple[int, int]:
+        return self.input_size[0] // self.stride, self.input_size[1] // self.stride
+
+
+def in_image_count(instance: InstanceLabel) -> int:
+    return int((instance.visibility() != Visibility.OUTSIDE).sum())
+
+
+def index_instances(
+    readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2
+) -> list[InstanceRef]:
+    """Every instance of ``category`` with at least ``min_visible`` joints in the image (labels only)."""
+    category = Category(category)
+    out: list[InstanceRef] = []
+    for r, reader in enumerate(readers):
+        for camera in reader.cameras:
+            size = reader.metadata.cameras[camera]
+            for index in reader.indices(camera):
+                label = reader.frame(camera, index).label
+                out += [(r, camera, index, pos) for pos, inst in enumerate(label.instances)
+                        if inst.category == category and in_image_count(inst) >= min_visible
+                        and keypoint_box(inst, size.width, size.height) is not None]
+    if not out:
+        folders = ", ".join(str(r.root) for r in readers) or "(no folders)"
+        raise RoposeError(f"no usable {category} instances (>= {min_visible} joints in the image) in: {folders}")
+    return out
+
+
+def reference_length(instance: InstanceLabel, category: Category, skeleton: Skeleton, width: int,
+                     height: int) -> float:
+    """PCK's reference length in image pixels: J0-J1 for a robot, the shoulders for a person; the box
+    diagonal where those are missing (outside the image and not known to be in front of the camera)."""
+    names = skeleton.keypoints
+    if category == Category.PERSON:
+        pair = tuple(names.index(n) for n in PERSON_REFERENCE) if set(PERSON_REFERENCE) <= set(names) else None
+    else:
+        pair = (0, 1) if len(names) >= 2 else None
+    if pair is not None and all(_projected(instance, i) for i in pair):
+        uv = instance.uv()
+        length = float(np.linalg.norm(uv[pair[0]] - uv[pair[1]]))
+        if math.isfinite(length) and length > 0:
+            return length
+    box = instance.box or keypoint_box(instance, width, height)
+    return 0.0 if box is None else math.hypot(box.width, box.height)
+
+
+def _projected(instance: InstanceLabel, i: int) -> bool:
+    """Whether keypoint i's 2D label is a real projection: in the image, or in front of the camera."""
+    kp = instance.keypoints[i]
+    return kp.visibility != Visibility.OUTSIDE or (kp.camera is not None and kp.camera[2] > 0)
+
+
+def normalise(rgb: np.ndarray) -> torch.Tensor:
+    """uint8 (H, W, 3) -> float32 (3, H, W), ImageNet mean/std normalised."""
+    x = (rgb.astype(np.float32) / np.float32(255.0) - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
+
+
+def inside_input(uv: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
+    """(N,) bool: the point lies on the input's pixels (centre convention: [-0.5, W - 0.5))."""
+    h, w = input_size
+    x, y = uv[:, 0], uv[:, 1]
+    return np.isfinite(uv).all(axis=1) & (x >= -0.5) & (x < w - 0.5) & (y >= -0.5) & (y < h - 0.5)
+
+
+class PoseDataset(torch.utils.data.Dataset):
+    """One cropped instance per item; ``train`` switches augmentation and photometric effects on."""
+
+    def __init__(self, readers: Sequence[SplitReader], cfg: PoseDataConfig, skeleton: Skeleton, train: bool,
+                 seed: int) -> None:
+        self.readers = list(readers)
+        self.cfg = cfg
+        self.skeleton = skeleton
+        self.train = train
+        self.seed = seed
+        self.epoch = 0
+        self.category = Category(cfg.category)
+        self.index = index_instances(self.readers, self.category, cfg.min_visible)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _instance(self, i: int) -> tuple[np.ndarray, InstanceLabel, int, int]:
+        r, camera, frame_index, pos = self.index[i]
+        frame = self.readers[r].frame(camera, frame_index)
+        inst = frame.label.instances[pos]
+        if len(inst.keypoints) != self.skeleton.num_keypoints:
+            raise DataError(frame.image_path, f"instance {inst.instance_id} has {len(inst.keypoints)} keypoints, "
+                            f"skeleton {self.skeleton.name} has {self.skeleton.num_keypoints}")
+        return frame.rgb(), inst, frame.intrinsics.width, frame.intrinsics.height
+
+    def transform(self, inst: InstanceLabel, width: int, height: int,
+                  rng: np.random.Generator | None) -> tuple[CropTransform, bool]:
+        """The crop of one instance: the enlarged keypoint box, augmented when an rng is given."""
+        box = keypoint_box(inst, width, height)
+        if box is None:  # the index only holds instances with a box
+            raise RoposeError(f"instance {inst.instance_id} has no box to crop")
+        box = enlarge_box(box, self.cfg.box_enlarge, width, height)
+        if rng is None:
+            return crop_transform(box, self.cfg.input_size), False
+        return augmented_transform(box, self.cfg.input_size, rng, self.cfg.augment)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor | int | float]:
+        cfg = self.cfg
+        rgb, inst, width, height = self._instance(i)
+        rng = np.random.default_rng([self.seed, self.epoch, i]) if self.train else None
+        tf, flipped = self.transform(inst, width, height, rng)
+        crop = tf.warp(rgb)
+        if rng is not None and cfg.photometric is not None:
+            crop, _ = apply_photometric(crop, rng, cfg.photometric)
+        keypoints, visibility = tf.to_input(inst.uv()), inst.visibility()
+        if flipped:
+            keypoints, visibility = flip_keypoints(keypoints, visibility, self.skeleton)
+        valid = (visibility != Visibility.OUTSIDE) & inside_input(keypoints, cfg.input_size)
+        # a joint off the input has no target; its coordinates must still be finite for the maps
+        points = np.where(valid[:, None], input_to_heatmap(keypoints, cfg.stride), 0.0)
+        target = pose_targets(torch.from_numpy(points).float(), torch.from_numpy(valid), self.skeleton.edges,
+                              cfg.heatmap_size, cfg.sigma, cfg.background_map)
+        return {
+            "image": normalise(crop),
+            "target": target,
+            "target_weight": torch.from_numpy(valid.astype(np.float32)),
+            "keypoints": torch.from_numpy(keypoints.astype(np.float64)),
+            "visibility": torch.from_numpy(visibility.astype(np.int64)),
+            "matrix": torch.tensor(tf.matrix, dtype=torch.float64),
+            "crop_size": torch.tensor(tf.crop_size, dtype=torch.float64),
+            "ref_length": reference_length(inst, self.category, self.skeleton, width, height),
+            "flipped": flipped,
+            "index": i,
+        }

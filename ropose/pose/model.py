@@ -1,0 +1,156 @@
+"""The simple baseline of Xiao et al. 2018 (as used by RoPose): ResNet up to C5, three deconvolutions, 1x1 conv.
+
+Nothing is ever downloaded: backbones start from torchvision's default init unless a local state dict is given.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal
+
+import torch
+from pydantic import Field, field_validator
+from torch import nn
+from torchvision.models import ResNet, resnet18, resnet34, resnet50
+
+from ropose.errors import DataError
+from ropose.structures import Strict
+
+BackboneName = Literal["resnet18", "resnet34", "resnet50"]
+
+_BACKBONES: dict[str, Callable[..., ResNet]] = {
+    "resnet18": resnet18,
+    "resnet34": resnet34,
+    "resnet50": resnet50,
+}
+
+# torchvision's ResNet children up to C5 (stride 32); avgpool and fc are dropped. Keeping the names keeps
+# the backbone's state-dict keys identical to torchvision's, so its checkpoints load as they are.
+_C5_LAYERS = ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")
+_BACKBONE_STRIDE = 32
+
+
+class PoseModelConfig(Strict):
+    backbone: BackboneName = "resnet18"
+    num_joints: int = Field(default=7, ge=1)
+    background_map: bool = Field(default=True, description="one extra output map: 1 off the skeleton, 0 on it")
+    deconv_channels: int = Field(default=256, ge=1)
+    deconv_layers: int = Field(default=3, ge=1, le=5, description="each doubles the resolution of C5")
+    input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W), multiples of 32")
+    pretrained_weights: str | None = Field(default=None, description="local .pth state dict of the backbone")
+
+    @field_validator("input_size")
+    @classmethod
+    def _multiple_of_stride(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if any(s <= 0 or s % _BACKBONE_STRIDE for s in v):
+            raise ValueError(f"input_size (H, W) must be positive multiples of {_BACKBONE_STRIDE}, got {v}")
+        return v
+
+    @property
+    def num_maps(self) -> int:
+        return self.num_joints + int(self.background_map)
+
+    @property
+    def heatmap_size(self) -> tuple[int, int]:
+        """(h, w) of the output maps: H/4, W/4 with the default three deconvolutions."""
+        scale = 2**self.deconv_layers
+        return (self.input_size[0] // _BACKBONE_STRIDE * scale, self.input_size[1] // _BACKBONE_STRIDE * scale)
+
+
+def _resnet_c5(name: str) -> tuple[nn.Sequential, int]:
+    net = _BACKBONES[name](weights=None)
+    body = nn.Sequential(OrderedDict((layer, getattr(net, layer)) for layer in _C5_LAYERS))
+    return body, net.fc.in_features
+
+
+def _deconv_head(in_channels: int, channels: int, layers: int) -> nn.Sequential:
+    blocks: list[nn.Module] = []
+    for i in range(layers):
+        blocks += [
+            nn.ConvTranspose2d(
+                in_channels if i == 0 else channels,
+                channels,
+                kernel_size=4,
+                stride=2,
+                padding=1,
+                output_padding=0,
+                bias=False,
+            ),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+        ]
+    return nn.Sequential(*blocks)
+
+
+class SimpleBaseline(nn.Module):
+    """ResNet C5 -> deconvolutions -> linear 1x1 conv to one heatmap per joint (+ background)."""
+
+    def __init__(self, cfg: PoseModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.backbone, c5_channels = _resnet_c5(cfg.backbone)
+        self.deconv = _deconv_head(c5_channels, cfg.deconv_channels, cfg.deconv_layers)
+        self.final = nn.Conv2d(cfg.deconv_channels, cfg.num_maps, kernel_size=1)
+        self._init_head()
+
+    def _init_head(self) -> None:
+        # As in the original code: tiny deconv/final weights so training starts from near-zero heatmaps.
+        for m in self.deconv.modules():
+            if isinstance(m, nn.ConvTranspose2d):
+                nn.init.normal_(m.weight, std=0.001)
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+        nn.init.normal_(self.final.weight, std=0.001)
+        nn.init.zeros_(self.final.bias)
+
+    @property
+    def num_maps(self) -> int:
+        return self.cfg.num_maps
+
+    @property
+    def heatmap_size(self) -> tuple[int, int]:
+        return self.cfg.heatmap_size
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, num_maps, H/4, W/4)."""
+        return self.final(self.deconv(self.backbone(x)))
+
+
+def load_backbone_weights(model: SimpleBaseline, path: str | Path) -> None:
+    """Load a torchvision-style ResNet state dict into the backbone; a classifier head (fc.*) is ignored."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "pretrained backbone weights not found")
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:  # any unreadable file: corrupt, not a torch file, pickled objects refused
+        raise DataError(path, f"cannot read as a state dict: {e}") from e
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise DataError(path, "not a state dict (a mapping of names to tensors)")
+    state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+    own = model.backbone.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    mismatched = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or mismatched:
+        raise DataError(
+            path,
+            f"does not fit backbone {model.cfg.backbone}: missing keys {_few(missing)}, "
+            f"unexpected keys {_few(unexpected)}, shape mismatches {_few(mismatched)}",
+        )
+    model.backbone.load_state_dict(state)
+
+
+def _few(keys: list[str], n: int = 5) -> str:
+    shown = ", ".join(keys[:n]) + (f", ... ({len(keys)} in all)" if len(keys) > n else "")
+    return f"[{shown}]"
+
+
+def build_pose_model(cfg: PoseModelConfig) -> SimpleBaseline:
+    model = SimpleBaseline(cfg)
+    if cfg.pretrained_weights is not None:
+        load_backbone_weights(model, cfg.pretrained_weights)
+    return model

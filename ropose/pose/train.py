@@ -1,0 +1,311 @@
+"""Training the keypoint network: weighted heatmap MSE (eq. 3.13), SGD or Adam with the exponential
+decay of eq. 3.14, bf16 autocast and channels_last on CPU where supported, atomic checkpoints
+every epoch, resume, and a NaN guard that stops and keeps the last good checkpoint.
+
+Runs in one process or under `torchrun` (DDP: gloo on CPU, nccl on CUDA); only rank 0 validates,
+writes checkpoints and reports.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from pydantic import Field
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+
+from ropose.errors import RoposeError
+from ropose.evaluate.keypoints import KeypointErrors
+from ropose.pose.decode import DecodeConfig, decode_heatmaps
+from ropose.pose.model import PoseModelConfig, build_pose_model
+from ropose.structures import Strict
+
+CHECKPOINT_LAST = "last.pt"
+CHECKPOINT_BEST = "best.pt"
+
+
+class TrainConfig(Strict):
+    epochs: int = Field(default=10, ge=1)
+    batch_size: int = Field(default=32, ge=1)
+    optimizer: Literal["sgd", "adam"] = "adam"
+    lr: float = Field(default=1e-3, gt=0)
+    lr_decay: float = Field(default=1e-3, ge=0, description="k of lr = lr0 exp(-k epoch) (eq. 3.14)")
+    momentum: float = Field(default=0.9, ge=0)
+    weight_decay: float = Field(default=0.0, ge=0)
+    workers: int = Field(default=2, ge=0, description="DataLoader worker processes")
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    bf16: bool = Field(default=True, description="bf16 autocast where the device supports it")
+    channels_last: bool = True
+    seed: int = 0
+    grad_clip: float | None = Field(default=None, gt=0)
+
+
+class TrainingDiverged(RoposeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+@dataclass(frozen=True)
+class EpochResult:
+    epoch: int
+    train_loss: float
+    val_loss: float
+    val_pck: dict[str, float]
+    lr: float
+    seconds: float
+    images_per_second: float
+
+
+@dataclass
+class TrainResult:
+    epochs: list[EpochResult] = field(default_factory=list)
+    best_epoch: int = -1
+    checkpoint: Path | None = None
+
+
+# --- device and precision ------------------------------------------------------------------------
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RoposeError("device is 'cuda' but no CUDA device is available")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def bf16_supported(device: torch.device) -> bool:
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
+def autocast(device: torch.device, enabled: bool) -> torch.autocast:
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled and bf16_supported(device))
+
+
+# --- loss ------------------------------------------------------------------------------------------
+def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, joint_weight: torch.Tensor) -> torch.Tensor:
+    """MSE over all maps; a joint's map counts only where its label does (the background map always)."""
+    b, maps = pred.shape[:2]
+    w = torch.ones((b, maps), dtype=torch.float32, device=pred.device)
+    w[:, : joint_weight.shape[1]] = joint_weight
+    return (((pred.float() - target) ** 2).mean(dim=(2, 3)) * w).mean()
+
+
+# --- checkpoints -----------------------------------------------------------------------------------
+def save_checkpoint(path: Path, model: nn.Module, optimizer: torch.optim.Optimizer | None, epoch: int,
+                    model_cfg: PoseModelConfig, extra: dict[str, Any]) -> None:
+    """Atomic: written to a temporary file, then renamed over the old one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    state = {"model": _unwrap(model).state_dict(), "epoch": epoch, "model_config": model_cfg.model_dump(),
+             "optimizer": optimizer.state_dict() if optimizer is not None else None, **extra}
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict[str, Any]:
+    """Load with weights_only=True; a checkpoint of another architecture or joint count is refused."""
+    if not path.is_file():
+        raise RoposeError(f"checkpoint not found: {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise RoposeError(f"{path}: not a loadable checkpoint ({exc})") from None
+    if not isinstance(state, dict) or "model" not in state or "model_config" not in state:
+        raise RoposeError(f"{path}: not a ropose pose checkpoint (no model or model_config)")
+    if expected is not None:
+        found = PoseModelConfig.model_validate(state["model_config"])
+        for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers"):
+            if getattr(found, key) != getattr(expected, key):
+                raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
+                                  f"the configuration asks for {getattr(expected, key)!r}")
+    return state
+
+
+def load_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[nn.Module, PoseModelConfig]:
+    state = load_checkpoint(path, expected)
+    cfg = PoseModelConfig.model_validate(state["model_config"]).model_copy(update={"pretrained_weights": None})
+    model = build_pose_model(cfg)
+    model.load_state_dict(state["model"])
+    return model.eval(), cfg
+
+
+def _unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+# --- distributed -----------------------------------------------------------------------------------
+def _init_distributed(device: torch.device) -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
+
+
+# --- the loop --------------------------------------------------------------------------------------
+def _optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+def learning_rate(cfg: TrainConfig, epoch: int) -> float:
+    return cfg.lr * math.exp(-cfg.lr_decay * epoch)
+
+
+def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """Map (B,K,2) network-input points back to image pixels through each sample's (B,2,3) affine."""
+    a, t = matrix[:, :, :2].double(), matrix[:, :, 2].double()
+    return torch.linalg.solve(a, (coords.double() - t[:, None, :]).transpose(1, 2)).transpose(1, 2)
+
+
+@torch.no_grad()
+def predict_batches(model: nn.Module, loader: DataLoader, device: torch.device, train_cfg: TrainConfig,
+                    decodes: dict[str, DecodeConfig], input_size: tuple[int, int]) -> dict[str, np.ndarray]:
+    """Run the model once over a loader and decode with every given method.
+
+    Returns ground truth and, per method name, predictions in image pixels (``pred/<name>``,
+    ``score/<name>``), plus the mean loss.
+    """
+    model.eval()
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("gt", "valid", "ref", "index")}
+    for name in decodes:
+        out[f"pred/{name}"], out[f"score/{name}"] = [], []
+    losses = []
+    for batch in loader:
+        x = batch["image"].to(device)
+        if train_cfg.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with autocast(device, train_cfg.bf16):
+            heat = model(x)
+        heat = heat.float()
+        losses.append(float(heatmap_loss(heat, batch["target"].to(device), batch["target_weight"].to(device))))
+        heat = heat[:, : batch["keypoints"].shape[1]].cpu()  # joint maps only, not the background
+        matrix = batch["matrix"]
+        for name, decode in decodes.items():
+            coords, scores, _ = decode_heatmaps(heat, decode, input_size, crop_sizes=batch["crop_size"])
+            out[f"pred/{name}"].append(input_to_image(coords, matrix).numpy())
+            out[f"score/{name}"].append(scores.numpy())
+        out["gt"].append(input_to_image(batch["keypoints"], matrix).numpy())
+        out["valid"].append((batch["visibility"] > 0).numpy())
+        out["ref"].append(batch["ref_length"].numpy())
+        out["index"].append(batch["index"].numpy())
+    result = {k: np.concatenate(v) for k, v in out.items()}
+    result["loss"] = np.array(float(np.mean(losses)) if losses else float("nan"))
+    return result
+
+
+def validation_pck(pred: dict[str, np.ndarray], name: str) -> dict[str, float]:
+    errors = KeypointErrors.compute(pred[f"pred/{name}"], pred["gt"], pred["valid"], pred["ref"])
+    return {f"pck_{a}": errors.pck(a)[1] for a in (0.2, 0.5, 0.8)}
+
+
+def _loader(dataset: Dataset, cfg: TrainConfig, shuffle: bool, sampler: DistributedSampler | None = None,
+            drop_last: bool = False) -> DataLoader:
+    # workers are not persistent: each epoch's workers must see the dataset's new epoch (augmentation)
+    return DataLoader(dataset, batch_size=cfg.batch_size, shuffle=shuffle and sampler is None, sampler=sampler,
+                      num_workers=cfg.workers, drop_last=drop_last, generator=torch.Generator().manual_seed(cfg.seed))
+
+
+def train_pose(
+    model_cfg: PoseModelConfig,
+    cfg: TrainConfig,
+    train_set: Dataset,
+    val_set: Dataset,
+    out_dir: Path,
+    resume: bool = False,
+    on_epoch: Callable[[EpochResult], None] | None = None,
+    fingerprint: str = "",
+) -> TrainResult:
+    """Train, validating and checkpointing every epoch into ``out_dir`` (last.pt, best.pt).
+
+    With ``resume``, training continues from last.pt if it was written by a run with the same
+    ``fingerprint`` (settings and data; the epoch count may grow); otherwise it starts afresh.
+    """
+    device = resolve_device(cfg.device)
+    rank, world = _init_distributed(device)
+    torch.manual_seed(cfg.seed)
+    model = build_pose_model(model_cfg).to(device)
+    if cfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    optimizer = _optimizer(model, cfg)
+    result = TrainResult()
+    start_epoch, best = 0, -1.0
+    last = out_dir / CHECKPOINT_LAST
+    state = load_checkpoint(last, model_cfg) if resume and last.is_file() else None
+    if state is not None and state.get("fingerprint") != fingerprint:
+        state = None  # another run's checkpoint: never continue it with these settings
+    if state is not None:
+        model.load_state_dict(state["model"])
+        if state.get("optimizer"):
+            optimizer.load_state_dict(state["optimizer"])
+        start_epoch, best = int(state["epoch"]) + 1, float(state.get("best_pck", -1.0))
+        result.best_epoch = int(state.get("best_epoch", -1))
+    if world > 1:
+        ids = [device.index] if device.type == "cuda" else None
+        model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, seed=cfg.seed) if world > 1 else None
+    n_train = len(train_set)  # type: ignore[arg-type]
+    train_loader = _loader(train_set, cfg, True, sampler, drop_last=n_train >= 2 * cfg.batch_size * world)
+    val_loader = _loader(val_set, cfg, False)
+    decode = {"val": DecodeConfig(upsample="none", refine="quarter")}  # cheap, good enough to rank epochs
+    for epoch in range(start_epoch, cfg.epochs):
+        lr = learning_rate(cfg, epoch)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        if hasattr(train_set, "set_epoch"):
+            train_set.set_epoch(epoch)
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        loss, seconds, seen = _train_epoch(model, train_loader, optimizer, device, cfg, epoch, last)
+        if rank == 0:
+            val = predict_batches(_unwrap(model), val_loader, device, cfg, decode, model_cfg.input_size)
+            pck = validation_pck(val, "val")
+            if pck["pck_0.2"] > best:
+                best, result.best_epoch = pck["pck_0.2"], epoch
+                save_checkpoint(out_dir / CHECKPOINT_BEST, model, None, epoch, model_cfg, {"val_pck": pck})
+            save_checkpoint(last, model, optimizer, epoch, model_cfg, {"best_pck": best, "val_pck": pck,
+                            "best_epoch": result.best_epoch, "fingerprint": fingerprint})
+            er = EpochResult(epoch, loss, float(val["loss"]), pck, lr, seconds, seen * world / seconds)
+            result.epochs.append(er)
+            if on_epoch:
+                on_epoch(er)
+        if world > 1:
+            dist.barrier()
+    result.checkpoint = out_dir / CHECKPOINT_BEST
+    return result
+
+
+def _train_epoch(model: nn.Module, loader: DataLoader, optimizer: torch.optim.Optimizer, device: torch.device,
+                 cfg: TrainConfig, epoch: int, last: Path) -> tuple[float, float, int]:
+    model.train()
+    start = time.perf_counter()
+    total, seen = 0.0, 0
+    for step, batch in enumerate(loader):
+        x = batch["image"].to(device, non_blocking=True)
+        if cfg.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with autocast(device, cfg.bf16):
+            pred = model(x)
+        loss = heatmap_loss(pred, batch["target"].to(device), batch["target_weight"].to(device))
+        if not torch.isfinite(loss.detach()):
+            kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
+            raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "
+                                   f"stopped, {kept} (lower the learning rate?)")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip:
+            nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        optimizer.step()
+        total += float(loss.detach()) * x.shape[0]
+        seen += x.shape[0]
+    seconds = time.perf_counter() - start
+    return total / max(seen, 1), seconds, seen

@@ -1,0 +1,60 @@
+"""Write the README's results table from the pipeline's own outputs (metrics.json files, dvc.lock's
+profile), so that no number in it is typed by hand.
+
+    python -m scripts.results_table [--readme README.md]   # rewrites the block between the markers
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import yaml
+
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+ROWS = [  # (report, key, what it is, goal)
+    ("sim", "frames_per_second", "sim: frames/s, whole stage (2 workers)", ""),
+    ("composite", "chroma_key_iou", "composite: chroma key vs mask IoU, test split", ">= 0.98"),
+    ("composite", "images_per_second", "composite: images/s (2 workers)", ""),
+    ("train_pose", "train_images_per_second", "train_pose: training img/s, last epoch", ""),
+    ("train_pose", "final_val_pck_0.2", "train_pose: val PCK@0.2, last epoch", ""),
+    ("evaluate", "pck_0.2", "evaluate: test PCK@0.2 (GT boxes)", "> 0.498 (thesis)"),
+    ("evaluate", "pck_0.5", "evaluate: test PCK@0.5", "> 0.798 (thesis)"),
+    ("evaluate", "pck_0.8", "evaluate: test PCK@0.8", "0.858 (thesis)"),
+    ("evaluate", "px_median", "evaluate: median pixel error", ""),
+    ("evaluate", "baseline.untrained.pck_0.5", "baseline: untrained network PCK@0.5", ""),
+    ("evaluate", "baseline.mean_pose.pck_0.5", "baseline: mean pose PCK@0.5", ""),
+]
+
+
+def table(root: Path) -> str:
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    lines = [f"Profile `{params['run']['profile']}`, from `reports/*/metrics.json` of the last `dvc repro` "
+             "(regenerate: `python -m scripts.results_table`).", "", "| measure | value | goal |", "|---|---|---|"]
+    for report, key, what, goal in ROWS:
+        path = root / "reports" / report / "metrics.json"
+        if not path.is_file():
+            continue
+        value = json.loads(path.read_text()).get(key)
+        if value is not None:
+            lines.append(f"| {what} | {value} | {goal} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--readme", type=Path, default=Path("README.md"))
+    args = ap.parse_args()
+    text = args.readme.read_text()
+    if START not in text or END not in text:
+        raise SystemExit(f"{args.readme}: markers {START} ... {END} not found")
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    args.readme.write_text(f"{head}{START}\n{table(args.readme.parent.resolve())}\n{END}{tail}")
+    print(f"updated the results table in {args.readme}")
+
+
+if __name__ == "__main__":
+    main()

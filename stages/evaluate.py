@@ -1,0 +1,101 @@
+"""DVC stage `evaluate`: the pose network on the held-out test split with ground-truth boxes.
+
+PCK (per joint, combined, curves), pixel errors, the decoding comparison of thesis table 5.5, and
+the baselines the model must beat: the same network untrained, and the mean training pose.
+`ropose evaluate --data DIR --model FILE` runs the same report on any dataset folder (this
+project's format or the original RoPose format).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.params import load_params
+from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
+from pipeline.tracking import stage_run
+from ropose.dataset import open_split
+from ropose.evaluate import plots
+from ropose.evaluate.keypoints import THRESHOLDS, KeypointErrors, summary
+from ropose.evaluate.pose import METHODS, evaluate_model, mean_pose, mean_pose_errors
+from ropose.io import atomic_write_json, atomic_write_text
+from ropose.pose.data import PoseDataset
+from ropose.pose.model import build_pose_model
+from ropose.pose.train import load_model
+from ropose.skeleton import get_skeleton
+from stages.train_pose import MODEL_FILE
+
+STAGE = "evaluate"
+ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
+
+
+def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...]) -> str:
+    head = "| method | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
+    return head + "".join(f"| {m} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |\n" for m, r in rows.items())
+
+
+def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
+        out_dir: Path | None = None, train_data: Path | None = None) -> dict[str, float]:
+    params = load_params(params_file)
+    model_cfg, data_cfg, train_cfg = params.pose_configs()
+    test_dir = data or root / COMPOSITE_DATA / "test"
+    train_dir = train_data or root / COMPOSITE_DATA / "train"
+    report = out_dir or report_dir(STAGE, root)
+    model, model_cfg = load_model(model_file or root / POSE_MODEL / MODEL_FILE, model_cfg)
+    data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
+    test_reader = open_split(test_dir)
+    skeleton = get_skeleton(test_reader.metadata.skeletons.get(data_cfg.category, "arm7"))
+    test_set = PoseDataset([test_reader], data_cfg, skeleton, train=False, seed=train_cfg.seed)
+    methods = {"primary": params.pose.decode, **METHODS}
+    logged = {"data": str(test_dir), "pose.decode": params.pose.decode.model_dump(mode="json"),
+              "test_instances": len(test_set)}
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
+        trained = evaluate_model(model, test_set, train_cfg, model_cfg.input_size, methods)
+        torch.manual_seed(train_cfg.seed)
+        untrained = evaluate_model(build_pose_model(model_cfg.model_copy(update={"pretrained_weights": None})),
+                                   test_set, train_cfg, model_cfg.input_size, {"primary": params.pose.decode})
+        baselines: dict[str, KeypointErrors] = {"untrained": untrained.errors["primary"]}
+        if train_dir.is_dir():
+            baselines["mean_pose"] = mean_pose_errors(mean_pose([open_split(train_dir)], data_cfg), test_set)
+        primary = trained.errors["primary"]
+        metrics = summary(primary, skeleton.keypoints)
+        metrics["test_instances"] = len(test_set)
+        metrics["loss"] = round(trained.loss, 7)
+        metrics["baseline.untrained.loss"] = round(untrained.loss, 7)
+        for name, errors in baselines.items():
+            for alpha in THRESHOLDS:
+                metrics[f"baseline.{name}.pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
+            metrics[f"baseline.{name}.px_median"] = round(float(errors.pixel_stats()["all_median"]), 3)
+        comparison = {m: {f"pck_{a}": e.pck(a)[1] for a in THRESHOLDS} | {"px_median": float(
+            e.pixel_stats()["all_median"])} for m, e in trained.errors.items()}
+        for m, row in comparison.items():
+            for k, v in row.items():
+                metrics[f"method.{m}.{k}"] = round(v, 5)
+        _plots(report, primary, comparison, skeleton.keypoints, baselines)
+        keys = (*tuple(f"pck_{a}" for a in THRESHOLDS), "px_median")
+        atomic_write_text(report / "methods.md", "# Decoding methods (thesis table 5.5), test split\n\n"
+                          + _table(comparison, keys))
+        atomic_write_json(report / "metrics.json", metrics)
+        mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
+        mlf.log_artifacts(str(report / "plots"), artifact_path="plots")
+        mlf.log_artifact(str(report / "methods.md"))
+    return metrics
+
+
+def _plots(report: Path, primary: KeypointErrors, comparison: dict[str, dict[str, float]],
+           names: tuple[str, ...], baselines: dict[str, KeypointErrors]) -> None:
+    out = report / "plots"
+    per_joint, combined = primary.pck_curve(ALPHAS)
+    plots.pck_curves(ALPHAS, per_joint, combined, names, out / "pck_curves.png", "PCK over alpha (test, GT boxes)")
+    rows = [{"alpha": float(a), "combined": float(c), **{n: float(v) for n, v in zip(names, pj, strict=True)}}
+            for a, c, pj in zip(ALPHAS, combined, per_joint, strict=True)]
+    for name, errors in baselines.items():
+        _, base = errors.pck_curve(ALPHAS)
+        for row, value in zip(rows, base, strict=True):
+            row[f"baseline_{name}"] = float(value)
+    atomic_write_json(out / "pck_curve.json", rows)
+    plots.error_violins(primary.distance, names, out / "pixel_errors.png", "absolute pixel error per joint")
+    plots.method_bars({m: {k: v for k, v in r.items() if k.startswith("pck")} for m, r in comparison.items()},
+                      tuple(f"pck_{a}" for a in THRESHOLDS), out / "methods.png", "decoding methods (table 5.5)")

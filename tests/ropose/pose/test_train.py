@@ -1,0 +1,139 @@
+"""Training: the model learns, the NaN guard keeps the last good checkpoint, resume, DDP."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torch.utils.data import Dataset
+
+from ropose.dataset import open_split
+from ropose.errors import RoposeError
+from ropose.pose.crop import AugmentConfig
+from ropose.pose.data import PoseDataConfig, PoseDataset
+from ropose.pose.model import PoseModelConfig
+from ropose.pose.train import (
+    CHECKPOINT_LAST,
+    TrainConfig,
+    TrainingDiverged,
+    load_checkpoint,
+    load_model,
+    train_pose,
+)
+from ropose.sim.recorder import generate
+from ropose.skeleton import ARM_7
+from tests.helpers import small_sim_config
+
+MODEL = PoseModelConfig(input_size=(64, 64))
+DATA = PoseDataConfig(input_size=(64, 64), augment=AugmentConfig(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def split(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    generate(small_sim_config(splits={"train": 12}, sequences={"count": 0}, humans={"count": [0, 0]}), out)
+    return out / "train"
+
+
+def _data(split: Path) -> PoseDataset:
+    return PoseDataset([open_split(split)], DATA, ARM_7, train=False, seed=0)
+
+
+def _cfg(**kw: object) -> TrainConfig:
+    return TrainConfig.model_validate({"epochs": 2, "batch_size": 4, "workers": 0, "lr": 2e-3, "lr_decay": 0.0,
+                                       **kw})
+
+
+def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    result = train_pose(MODEL, _cfg(epochs=12), ds, ds, tmp_path)
+    first, last = result.epochs[0], result.epochs[-1]
+    untrained = train_pose(MODEL, _cfg(epochs=1, lr=1e-12), ds, ds, tmp_path / "untrained").epochs[0]
+    assert last.val_loss < 0.5 * untrained.val_loss
+    assert last.train_loss < 0.5 * first.train_loss
+    model, cfg = load_model(tmp_path / "best.pt", MODEL)
+    assert cfg.backbone == "resnet18" and not model.training
+
+
+class _NaNAfter(Dataset):
+    """Yields NaN images from the given epoch on: the loss must turn NaN there."""
+
+    def __init__(self, base: PoseDataset, epoch: int) -> None:
+        self.base, self.bad_from, self.epoch = base, epoch, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        item = self.base[i]
+        if self.epoch >= self.bad_from:
+            item["image"] = torch.full_like(item["image"], float("nan"))
+        return item
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    with pytest.raises(TrainingDiverged, match="epoch 1") as err:
+        train_pose(MODEL, _cfg(epochs=3), _NaNAfter(ds, 1), ds, tmp_path)
+    assert str(tmp_path / CHECKPOINT_LAST) in str(err.value)
+    state = load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL)
+    assert state["epoch"] == 0
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+
+
+def test_resume_continues_only_the_same_run(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, fingerprint="a")
+    resumed = train_pose(MODEL, _cfg(epochs=2), ds, ds, tmp_path, resume=True, fingerprint="a")
+    assert [e.epoch for e in resumed.epochs] == [1]
+    other = train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="b")
+    assert [e.epoch for e in other.epochs] == [0]
+
+
+def test_checkpoint_of_another_architecture_is_refused(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path)
+    with pytest.raises(RoposeError, match="backbone"):
+        load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"backbone": "resnet34"}))
+    with pytest.raises(RoposeError, match="num_joints"):
+        load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"num_joints": 15}))
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(RoposeError, match=r"junk\.pt"):
+        load_checkpoint(tmp_path / "junk.pt")
+
+
+DDP_SCRIPT = """
+import sys
+from pathlib import Path
+from ropose.dataset import open_split
+from ropose.pose.train import train_pose
+from tests.ropose.pose.test_train import DATA, MODEL, _cfg
+from ropose.pose.data import PoseDataset
+from ropose.skeleton import ARM_7
+import torch.distributed as dist
+ds = PoseDataset([open_split(sys.argv[1])], DATA, ARM_7, train=True, seed=0)
+result = train_pose(MODEL, _cfg(epochs=1), ds, ds, Path(sys.argv[2]))
+rank = dist.get_rank()
+(Path(sys.argv[2]) / f"rank{rank}.txt").write_text(f"{dist.get_world_size()} {len(result.epochs)}")
+"""
+
+
+def test_ddp_with_two_cpu_processes(split: Path, tmp_path: Path) -> None:
+    script = tmp_path / "ddp_train.py"
+    script.write_text(DDP_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[3]), "OMP_NUM_THREADS": "1"}
+    # --standalone: a local rendezvous on a free port (a fixed port can still be in TIME_WAIT)
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                           str(script), str(split), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    # both ranks trained; only rank 0 validates and reports epochs
+    assert (tmp_path / "out/rank0.txt").read_text() == "2 1" and (tmp_path / "out/rank1.txt").read_text() == "2 0"
+    assert (tmp_path / "out" / CHECKPOINT_LAST).is_file()
