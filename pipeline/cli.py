@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -17,9 +18,17 @@ app = typer.Typer(help="ropose: robot and human keypoints from RGB cameras, as a
 ParamsOpt = Annotated[Path, typer.Option("--params", help="params.yaml to read")]
 
 
-def _fail(exc: Exception) -> None:
+def _fail(exc: Exception) -> NoReturn:
     typer.echo(f"error: {exc}", err=True)
     raise typer.Exit(code=2)
+
+
+def _run(stage: Callable[[], dict[str, float]]) -> dict[str, float]:
+    """Run a stage; its deliberate errors become one line on stderr and exit code 2."""
+    try:
+        return stage()
+    except RoposeError as exc:
+        _fail(exc)
 
 
 @app.command()
@@ -31,10 +40,7 @@ def sim(
     """Render simulated UR10 frames (and humans) on a green screen, with labels and masks."""
     from stages import sim as stage
 
-    try:
-        metrics = stage.run(params, repo_root(), out_dir=out, workers=workers)
-    except RoposeError as exc:
-        _fail(exc)
+    metrics = _run(lambda: stage.run(params, repo_root(), out_dir=out, workers=workers))
     typer.echo(f"sim: {int(metrics['frames_rendered'])} frames in {metrics['seconds']} s")
 
 
@@ -48,10 +54,7 @@ def composite(
     """Replace the green screen with backgrounds, paste clutter robots, randomise appearance."""
     from stages import composite as stage
 
-    try:
-        metrics = stage.run(params, repo_root(), in_dir=source, out_dir=out, workers=workers)
-    except RoposeError as exc:
-        _fail(exc)
+    metrics = _run(lambda: stage.run(params, repo_root(), in_dir=source, out_dir=out, workers=workers))
     typer.echo(f"composite: {int(metrics['images_composited'])} images in {metrics['seconds']} s")
 
 
@@ -65,10 +68,7 @@ def train_pose(
     """Train the robot keypoint network (simple baseline on a ResNet); runs under torchrun too."""
     from stages import train_pose as stage
 
-    try:
-        metrics = stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume)
-    except RoposeError as exc:
-        _fail(exc)
+    metrics = _run(lambda: stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume))
     typer.echo(f"train-pose: best epoch {int(metrics['best_epoch'])}")
 
 
@@ -83,10 +83,8 @@ def evaluate(
     """Measure the pose network: PCK, pixel errors, decoding methods, baselines."""
     from stages import evaluate as stage
 
-    try:
-        metrics = stage.run(params, repo_root(), data=data, model_file=model, out_dir=out, train_data=train_data)
-    except RoposeError as exc:
-        _fail(exc)
+    metrics = _run(lambda: stage.run(params, repo_root(), data=data, model_file=model, out_dir=out,
+                                     train_data=train_data))
     typer.echo(f"evaluate: PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
                f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
 

@@ -97,6 +97,17 @@ HUMANOID_15 = Skeleton(
     flip_pairs=((3, 6), (4, 7), (5, 8), (9, 12), (10, 13), (11, 14)),
 )
 
+# The links of a Universal Robots arm whose URDF frames are J0..J6 (the original's linkOrder).
+UR_KEYPOINT_LINKS: tuple[str, ...] = (
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+
 SKELETONS: dict[str, Skeleton] = {s.name: s for s in (ARM_7, HUMANOID_15)}
 
 

@@ -39,8 +39,8 @@ from ropose.composite.chroma import (
 from ropose.composite.clutter import ClutterConfig, Cutout, cut_instance, paste, sample_placement
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
 from ropose.dataset.reader import Frame, SplitReader, open_split
-from ropose.dataset.resume import check_writable, done_labels, prepare_split
-from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest, mask_relpath, rgb_relpath
+from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
+from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, mask_relpath, rgb_relpath
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import DataError, RoposeError
 from ropose.fingerprint import combine, source_hash
@@ -64,15 +64,6 @@ class CompositeConfig(Strict):
 
     def fingerprint(self) -> str:
         return combine(self.model_dump_json(exclude={"workers", "sheet_frames"}), source_hash(*SOURCES))
-
-
-@dataclass(frozen=True)
-class SplitResult:
-    name: str
-    path: Path
-    manifest: Manifest
-    rendered: int
-    reused: int
 
 
 def _stream(seed: int, *names: str | int) -> np.random.Generator:

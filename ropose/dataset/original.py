@@ -31,7 +31,7 @@ from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
 from ropose.errors import DataError
 from ropose.geometry import F64, invert_transform, make_transform, project_points, quat_xyzw_to_matrix
 from ropose.io import read_model
-from ropose.skeleton import ARM_7
+from ropose.skeleton import ARM_7, UR_KEYPOINT_LINKS
 from ropose.structures import (
     Box,
     CameraIntrinsics,
@@ -49,17 +49,8 @@ RGB_DIR = "rgb"
 CAMERA_INFO_FILE = "CameraInfo.json"
 GENERATOR = "ropose-original"
 
-# Keypoints J0..J6 are the origins of these UR links, in this order (the original's linkOrder).
-ARM_LINKS: tuple[str, ...] = (
-    "base_link",
-    "shoulder_link",
-    "upper_arm_link",
-    "forearm_link",
-    "wrist_1_link",
-    "wrist_2_link",
-    "wrist_3_link",
-)
-assert len(ARM_LINKS) == ARM_7.num_keypoints
+# Keypoints J0..J6 are the origins of the UR links in UR_KEYPOINT_LINKS, in that order.
+assert len(UR_KEYPOINT_LINKS) == ARM_7.num_keypoints
 
 _FRAME_FILE = re.compile(r"dataset_(\d+)\.json")
 
@@ -185,7 +176,7 @@ class RawTransforms(BaseModel):
 
     def arm(self) -> list[RawLinkPose]:
         """The seven keypoint links in skeleton order (J0..J6)."""
-        return [getattr(self, name) for name in ARM_LINKS]
+        return [getattr(self, name) for name in UR_KEYPOINT_LINKS]
 
     def joints(self) -> F64:
         """(7,3) link origins in this file's frame."""

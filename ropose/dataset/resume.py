@@ -3,13 +3,25 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
-from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata, label_path
+from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata, Manifest, label_path
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import DataError, RoposeError
 from ropose.io import read_json, read_model
 from ropose.structures import FrameLabel
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    """What a generating stage did to one split: frames made now, frames kept from an earlier run."""
+
+    name: str
+    path: Path
+    manifest: Manifest
+    rendered: int
+    reused: int
 
 
 def prepare_split(split_dir: Path, metadata: DatasetMetadata, frames: int) -> None:

@@ -47,6 +47,7 @@ class TrainConfig(Strict):
     channels_last: bool = True
     seed: int = 0
     grad_clip: float | None = Field(default=None, gt=0)
+    foreground_weight: float = Field(default=0.0, ge=0, description="extra loss weight on the heatmap peaks")
 
 
 class TrainingDiverged(RoposeError):
@@ -91,12 +92,19 @@ def autocast(device: torch.device, enabled: bool) -> torch.autocast:
 
 
 # --- loss ------------------------------------------------------------------------------------------
-def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, joint_weight: torch.Tensor) -> torch.Tensor:
-    """MSE over all maps; a joint's map counts only where its label does (the background map always)."""
+def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, joint_weight: torch.Tensor,
+                 foreground_weight: float = 0.0) -> torch.Tensor:
+    """MSE over all maps (eq. 3.13); a joint's map counts only where its label does (the background
+    map always). ``foreground_weight`` > 0 weighs each joint-map pixel by 1 + fw * target: the peaks
+    cover ~3 % of a map, and from scratch plain MSE first learns to predict zeros everywhere."""
     b, maps = pred.shape[:2]
+    k = joint_weight.shape[1]
+    err = (pred.float() - target) ** 2
+    if foreground_weight > 0:
+        err = torch.cat([err[:, :k] * (1 + foreground_weight * target[:, :k]), err[:, k:]], dim=1)
     w = torch.ones((b, maps), dtype=torch.float32, device=pred.device)
-    w[:, : joint_weight.shape[1]] = joint_weight
-    return (((pred.float() - target) ** 2).mean(dim=(2, 3)) * w).mean()
+    w[:, :k] = joint_weight
+    return (err.mean(dim=(2, 3)) * w).mean()
 
 
 # --- checkpoints -----------------------------------------------------------------------------------
@@ -295,7 +303,8 @@ def _train_epoch(model: nn.Module, loader: DataLoader, optimizer: torch.optim.Op
             x = x.contiguous(memory_format=torch.channels_last)
         with autocast(device, cfg.bf16):
             pred = model(x)
-        loss = heatmap_loss(pred, batch["target"].to(device), batch["target_weight"].to(device))
+        loss = heatmap_loss(pred, batch["target"].to(device), batch["target_weight"].to(device),
+                            cfg.foreground_weight)
         if not torch.isfinite(loss.detach()):
             kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
             raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "

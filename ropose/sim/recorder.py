@@ -10,13 +10,12 @@ from __future__ import annotations
 import multiprocessing as mp
 import shutil
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from multiprocessing.pool import Pool
 from pathlib import Path
 
 from ropose import __version__
-from ropose.dataset.resume import check_writable, done_labels, prepare_split
-from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, Manifest
+from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
+from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.fingerprint import combine, source_hash
 from ropose.sim.config import SimConfig
@@ -30,15 +29,6 @@ from ropose.structures import Category, FrameLabel, Pose
 GENERATOR = "ropose.sim"
 SOURCES = ("sim", "dataset", "structures.py", "geometry.py", "io.py", "skeleton.py")
 Progress = Callable[[Iterable[list[FrameLabel]], int, str], Iterable[list[FrameLabel]]]
-
-
-@dataclass(frozen=True)
-class SplitResult:
-    name: str
-    path: Path
-    manifest: Manifest
-    rendered: int
-    reused: int
 
 
 def camera_names(config: SimConfig) -> list[str]:

@@ -12,16 +12,7 @@ from pathlib import Path
 import pybullet_data
 
 from ropose.errors import RoposeError
-
-UR_LINKS = (
-    "base_link",
-    "shoulder_link",
-    "upper_arm_link",
-    "forearm_link",
-    "wrist_1_link",
-    "wrist_2_link",
-    "wrist_3_link",
-)
+from ropose.skeleton import UR_KEYPOINT_LINKS
 
 
 @dataclass(frozen=True)
@@ -63,9 +54,9 @@ class HumanSpec:
 
 
 ROBOTS: dict[str, RobotSpec] = {
-    "ur10": RobotSpec("ur10", "ur_description/urdf/ur10_robot.urdf", UR_LINKS),
-    "ur5": RobotSpec("ur5", "ur_description/urdf/ur5_robot.urdf", UR_LINKS),
-    "ur3": RobotSpec("ur3", "ur_description/urdf/ur3_robot.urdf", UR_LINKS),
+    "ur10": RobotSpec("ur10", "ur_description/urdf/ur10_robot.urdf", UR_KEYPOINT_LINKS),
+    "ur5": RobotSpec("ur5", "ur_description/urdf/ur5_robot.urdf", UR_KEYPOINT_LINKS),
+    "ur3": RobotSpec("ur3", "ur_description/urdf/ur3_robot.urdf", UR_KEYPOINT_LINKS),
 }
 
 HUMAN = HumanSpec()

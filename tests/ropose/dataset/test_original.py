@@ -10,10 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from ropose.dataset.original import ARM_LINKS, OriginalSplitReader
+from ropose.dataset.original import OriginalSplitReader
 from ropose.dataset.reader import open_split
 from ropose.errors import DataError
 from ropose.geometry import F64, quat_xyzw_to_matrix, transform_points
+from ropose.skeleton import UR_KEYPOINT_LINKS
 from ropose.structures import Box, Category, Visibility
 
 CAMERA = "depthcam1"
@@ -79,7 +80,7 @@ def _to_camera(origin: F64, quat: F64) -> tuple[F64, F64]:
 
 def _transforms_json(links: list[tuple[F64, F64]], ros_time: str, redundant: bool) -> dict[str, Any]:
     out: dict[str, Any] = {"ros_time": ros_time}
-    out.update({name: _pose_json(t, q) for name, (t, q) in zip(ARM_LINKS, links, strict=True)})
+    out.update({name: _pose_json(t, q) for name, (t, q) in zip(UR_KEYPOINT_LINKS, links, strict=True)})
     out[f"{CAMERA}_link"] = _pose_json(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))  # ignored extra
     out["redundant"] = "true" if redundant else "false"
     return out

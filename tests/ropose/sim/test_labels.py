@@ -27,9 +27,9 @@ from ropose.dataset.reader import Frame, open_split
 from ropose.geometry import look_at_rotation, make_transform
 from ropose.sim.config import CameraSampling, HumanSampling, SequenceSampling, SimConfig
 from ropose.sim.recorder import generate
-from ropose.sim.robots import ROBOTS, UR_LINKS, resolved_urdf
+from ropose.sim.robots import ROBOTS, resolved_urdf
 from ropose.sim.scene import Scene
-from ropose.skeleton import ARM_7, HUMANOID_15
+from ropose.skeleton import ARM_7, HUMANOID_15, UR_KEYPOINT_LINKS
 from ropose.structures import CameraIntrinsics, Category, InstanceLabel, Visibility
 
 SMALL = CameraIntrinsics(width=160, height=120, fx=131.25, fy=131.25, cx=79.5, cy=59.5)
@@ -256,7 +256,7 @@ def _distance_to_line(p: np.ndarray, origin: np.ndarray, direction: np.ndarray) 
 
 def test_robot_world_keypoints_are_the_urdf_link_frames(robot_frames: list[Frame], ur10: UrdfChain) -> None:
     spec = ROBOTS["ur10"]
-    assert spec.keypoint_links == UR_LINKS
+    assert spec.keypoint_links == UR_KEYPOINT_LINKS
     joint_names = ur10.revolute_chain("wrist_3_link")
     assert joint_names == [
         "shoulder_pan_joint",
