@@ -47,6 +47,8 @@ stages:
       - data/composite/train
       - data/composite/val
       - ropose/pose
+      - ropose/dataset
+      - ropose/runtime.py
       - ropose/evaluate/keypoints.py
       - stages/train_pose.py
     params:
@@ -62,13 +64,61 @@ stages:
       - reports/train_pose/metrics.json:
           cache: false
 
+  train_detector:
+    cmd: ropose train-detector
+    deps:
+      - data/composite/train
+      - data/composite/val
+      - ropose/detect
+      - ropose/dataset
+      - ropose/runtime.py
+      - ropose/evaluate/boxes.py
+      - stages/train_detector.py
+    params:
+      - run
+      - detector
+    outs:
+      # persist: an interrupted training resumes from its last checkpoint (same settings only)
+      - models/detector:
+          persist: true
+    metrics:
+      - reports/train_detector/metrics.json:
+          cache: false
+
+  evaluate_detector:
+    cmd: ropose evaluate-detector
+    deps:
+      - data/composite/test
+      - models/detector/model.pt
+      - ropose/detect
+      - ropose/evaluate/boxes.py
+      - ropose/evaluate/plots.py
+      - stages/evaluate_detector.py
+    params:
+      - detector
+    metrics:
+      - reports/evaluate_detector/metrics.json:
+          cache: false
+    plots:
+      - reports/evaluate_detector/plots/f1_over_iou.json:
+          cache: false
+          x: iou
+          y: f1
+          title: detector F1 over the IoU threshold (test split)
+      - reports/evaluate_detector/plots/pr_curves.png:
+          cache: false
+      - reports/evaluate_detector/plots/f1_over_iou.png:
+          cache: false
+
   evaluate:
     cmd: ropose evaluate
     deps:
       - data/composite/test
       - data/composite/train
       - models/pose_robot/model.pt
+      - models/detector/model.pt
       - ropose/evaluate
+      - ropose/detect
       - stages/evaluate.py
     params:
       - pose

@@ -3,6 +3,7 @@ run:
   profile: default
   seed: 0
   device: auto
+  cache_gb: 8.0
 mlflow:
   experiment: ropose
 sim:
@@ -172,11 +173,13 @@ pose:
     - 256
     - 192
     pretrained_weights: null
+    skips: true
   data:
     category: robot
     stride: 4
     sigma: 2.0
     box_enlarge: 0.2
+    detection_enlarge: 0.1
     min_visible: 2
     background_map: true
     augment:
@@ -198,8 +201,42 @@ pose:
     bf16: true
     channels_last: true
     grad_clip: null
+    foreground_weight: 20.0
   decode:
     upsample: bicubic
     upsample_to: input
     refine: quarter
     threshold: 0.7
+detector:
+  model:
+    family: fcos_resnet18
+    input_size:
+    - 288
+    - 384
+    fpn_channels: 128
+    head_convs: 2
+    score_threshold: 0.3
+    nms_iou: 0.5
+    max_detections: 20
+    pretrained_backbone: null
+  data:
+    min_box_side: 2.0
+    augment:
+      enabled: true
+      scale: 0.25
+      translation: 0.1
+      flip: 0.5
+  train:
+    epochs: 3
+    batch_size: 8
+    optimizer: adamw
+    lr: 0.001
+    lr_decay: 0.2
+    warmup_steps: 100
+    momentum: 0.9
+    weight_decay: 0.0001
+    grad_clip: 10.0
+    freeze: none
+    workers: 2
+    bf16: true
+    channels_last: true

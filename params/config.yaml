@@ -8,6 +8,7 @@ run:
   profile: default
   seed: 0
   device: auto          # auto | cpu | cuda
+  cache_gb: 8.0         # decoded training frames kept in memory up to this size (0: decode every time)
 
 mlflow:
   experiment: ropose
@@ -96,11 +97,13 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     deconv_layers: 3
     input_size: [256, 192]          # (H, W); the data crops follow it
     pretrained_weights: null        # a local torchvision ResNet state dict, if you have one
+    skips: true                     # lateral C4/C3/C2 connections into the deconvolutions (the thesis: false)
   data:
     category: robot
     stride: 4
     sigma: 2.0
     box_enlarge: 0.2                # each side by 0.2 x the box diagonal (the original)
+    detection_enlarge: 0.1          # a detector box (whole body, not just the joints) at inference
     min_visible: 2
     background_map: true
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
@@ -117,4 +120,33 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     bf16: true
     channels_last: true
     grad_clip: null
+    foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
   decode: {upsample: bicubic, upsample_to: input, refine: quarter, threshold: 0.7}
+
+detector:               # the robot and person pre-detector (thesis 3.3.5)
+  model:
+    family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
+    input_size: [288, 384]          # (H, W); images are scaled to fit, aspect kept
+    fpn_channels: 128
+    head_convs: 2
+    score_threshold: 0.3
+    nms_iou: 0.5                    # the original: 0.1
+    max_detections: 20
+    pretrained_backbone: null       # a local torchvision state dict of the backbone, if you have one
+  data:
+    min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)
+    augment: {enabled: true, scale: 0.25, translation: 0.1, flip: 0.5}
+  train:
+    epochs: 3
+    batch_size: 8
+    optimizer: adamw                # adamw | sgd
+    lr: 0.001
+    lr_decay: 0.2                   # k of lr = lr0 exp(-k epoch), eq. 3.14
+    warmup_steps: 100
+    momentum: 0.9
+    weight_decay: 0.0001
+    grad_clip: 10.0
+    freeze: none                    # none | backbone (only the detection heads train: the finetune)
+    workers: 2
+    bf16: true
+    channels_last: true

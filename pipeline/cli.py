@@ -72,6 +72,36 @@ def train_pose(
     typer.echo(f"train-pose: best epoch {int(metrics['best_epoch'])}")
 
 
+@app.command("train-detector")
+def train_detector(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="folder with train/ and val/ (default data/composite)")] = None,
+    out: Annotated[Path | None, typer.Option(help="model folder (default models/detector)")] = None,
+    resume: Annotated[bool, typer.Option(help="continue an interrupted run with the same settings")] = True,
+) -> None:
+    """Train the robot and person detector (torchvision, from scratch)."""
+    from stages import train_detector as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume))
+    typer.echo(f"train-detector: best epoch {int(metrics['best_epoch'])}, "
+               f"val robot AP50 {metrics.get('val_robot.ap_50', float('nan')):.3f}")
+
+
+@app.command("evaluate-detector")
+def evaluate_detector(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="test split: any dataset folder in this project's format")] = None,
+    model: Annotated[Path | None, typer.Option(help="trained detector (default models/detector/model.pt)")] = None,
+    out: Annotated[Path | None, typer.Option(help="report folder (default reports/evaluate_detector)")] = None,
+) -> None:
+    """Measure the detector: COCO AP, PR over IoU, F1, mIoU per class."""
+    from stages import evaluate_detector as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), data=data, model_file=model, out_dir=out))
+    typer.echo(f"evaluate-detector: robot AP50 {metrics['robot.ap_50']:.3f}, F1@0.5 {metrics['robot.f1_0.5']:.3f}; "
+               f"person AP50 {metrics['person.ap_50']:.3f}")
+
+
 @app.command()
 def evaluate(
     params: ParamsOpt = Path(PARAMS_FILE),
@@ -79,12 +109,14 @@ def evaluate(
     model: Annotated[Path | None, typer.Option(help="trained model (default models/pose_robot/model.pt)")] = None,
     out: Annotated[Path | None, typer.Option(help="report folder (default reports/evaluate)")] = None,
     train_data: Annotated[Path | None, typer.Option(help="training split for the mean-pose baseline")] = None,
+    detector: Annotated[Path | None, typer.Option(help="detector for the end-to-end numbers (default "
+                                                       "models/detector/model.pt, skipped if absent)")] = None,
 ) -> None:
     """Measure the pose network: PCK, pixel errors, decoding methods, baselines."""
     from stages import evaluate as stage
 
     metrics = _run(lambda: stage.run(params, repo_root(), data=data, model_file=model, out_dir=out,
-                                     train_data=train_data))
+                                     train_data=train_data, detector_file=detector))
     typer.echo(f"evaluate: PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
                f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
 

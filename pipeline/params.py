@@ -9,6 +9,9 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError
 
 from ropose.composite.runner import CompositeConfig
+from ropose.detect.data import DetectDataConfig
+from ropose.detect.model import DetectorConfig
+from ropose.detect.train import DetectTrainConfig
 from ropose.errors import ConfigError
 from ropose.pose.data import PoseDataConfig
 from ropose.pose.decode import DecodeConfig
@@ -24,6 +27,7 @@ class RunParams(Strict):
     profile: str = Field(description="Hydra profile that composed this file: ci, default, full")
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    cache_gb: float = Field(default=8.0, ge=0, description="decoded training frames kept in memory up to this size")
 
 
 class MlflowParams(Strict):
@@ -37,12 +41,19 @@ class PoseParams(Strict):
     decode: DecodeConfig
 
 
+class DetectorParams(Strict):
+    model: DetectorConfig
+    data: DetectDataConfig
+    train: DetectTrainConfig
+
+
 class Params(Strict):
     run: RunParams
     mlflow: MlflowParams = MlflowParams()
     sim: SimConfig
     composite: CompositeConfig
     pose: PoseParams
+    detector: DetectorParams
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""
@@ -57,6 +68,14 @@ class Params(Strict):
         data = p.data.model_copy(update={"input_size": p.model.input_size})
         train = p.train.model_copy(update={"seed": self.run.seed, "device": self.run.device})
         return p.model, data, train
+
+    def detector_configs(self) -> tuple[DetectorConfig, DetectDataConfig, DetectTrainConfig]:
+        d = self.detector
+        return d.model, d.data, d.train.model_copy(update={"seed": self.run.seed, "device": self.run.device})
+
+    @property
+    def cache_bytes(self) -> int:
+        return int(self.run.cache_gb * (1 << 30))
 
 
 def format_validation_error(source: str, exc: ValidationError) -> str:

@@ -126,6 +126,14 @@ class Box(Strict):
         )
 
 
+class Detection(Strict):
+    """A detector's finding in image pixels: a box, what it holds, and how sure the detector is."""
+
+    box: Box
+    category: Category
+    score: float = Field(ge=0, le=1)
+
+
 class KeypointLabel(Strict):
     name: str
     u: float

@@ -26,6 +26,16 @@ ROWS = [  # (report, key, what it is, goal)
     ("evaluate", "px_median", "evaluate: median pixel error", ""),
     ("evaluate", "baseline.untrained.pck_0.5", "baseline: untrained network PCK@0.5", ""),
     ("evaluate", "baseline.mean_pose.pck_0.5", "baseline: mean pose PCK@0.5", ""),
+    ("train_detector", "train_images_per_second", "train_detector: training img/s, last epoch", ""),
+    ("evaluate_detector", "robot.ap_50", "evaluate_detector: robot AP50 (area under PR, IoU 0.5)", ">= 0.90"),
+    ("evaluate_detector", "robot.coco_AP", "evaluate_detector: robot COCO AP@[.5:.95]", "0.724 (thesis AP)"),
+    ("evaluate_detector", "robot.f1_0.5", "evaluate_detector: robot F1@0.5", ">= 0.90 (thesis 0.82)"),
+    ("evaluate_detector", "robot.miou", "evaluate_detector: robot mIoU (misses = 0)", "0.418 (thesis)"),
+    ("evaluate_detector", "person.ap_50", "evaluate_detector: person AP50", ""),
+    ("evaluate_detector", "person.f1_0.5", "evaluate_detector: person F1@0.5", ""),
+    ("evaluate", "e2e.found_fraction", "evaluate: robots the detector found (test)", ""),
+    ("evaluate", "e2e.pck_0.2", "evaluate: end-to-end PCK@0.2 (detector boxes, misses wrong)", ""),
+    ("evaluate", "e2e.pck_0.5", "evaluate: end-to-end PCK@0.5", ""),
 ]
 
 

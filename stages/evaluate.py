@@ -1,4 +1,5 @@
-"""DVC stage `evaluate`: the pose network on the held-out test split with ground-truth boxes.
+"""DVC stage `evaluate`: the pose network on the held-out test split, with ground-truth boxes and,
+where a detector is trained, end to end with the detector's boxes.
 
 PCK (per joint, combined, curves), pixel errors, the decoding comparison of thesis table 5.5, and
 the baselines the model must beat: the same network untrained, and the mean training pose.
@@ -14,17 +15,22 @@ import numpy as np
 import torch
 
 from pipeline.params import load_params
-from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
+from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, POSE_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
+from ropose.detect.predict import detect_frames
+from ropose.detect.train import load_detector
 from ropose.evaluate import plots
 from ropose.evaluate.keypoints import THRESHOLDS, KeypointErrors, summary
-from ropose.evaluate.pose import METHODS, evaluate_model, mean_pose, mean_pose_errors
+from ropose.evaluate.pose import METHODS, PoseEvaluation, evaluate_model, match_detections, mean_pose, mean_pose_errors
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.pose.data import PoseDataset
+from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import build_pose_model
-from ropose.pose.train import load_model
+from ropose.pose.train import TrainConfig, load_model
+from ropose.runtime import resolve_device
 from ropose.skeleton import get_skeleton
+from stages.train_detector import MODEL_FILE as DETECTOR_FILE
 from stages.train_pose import MODEL_FILE
 
 STAGE = "evaluate"
@@ -37,7 +43,8 @@ def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...]) -> str:
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
-        out_dir: Path | None = None, train_data: Path | None = None) -> dict[str, float]:
+        out_dir: Path | None = None, train_data: Path | None = None, detector_file: Path | None = None,
+        ) -> dict[str, float]:
     params = load_params(params_file)
     model_cfg, data_cfg, train_cfg = params.pose_configs()
     test_dir = data or root / COMPOSITE_DATA / "test"
@@ -73,6 +80,10 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         for m, row in comparison.items():
             for k, v in row.items():
                 metrics[f"method.{m}.{k}"] = round(v, 5)
+        detector_file = detector_file or root / DETECTOR_MODEL / DETECTOR_FILE
+        if detector_file.is_file():
+            metrics |= _end_to_end(model, test_set, trained, detector_file, params.pose.decode, train_cfg,
+                                   model_cfg.input_size)
         _plots(report, primary, comparison, skeleton.keypoints, baselines)
         keys = (*tuple(f"pck_{a}" for a in THRESHOLDS), "px_median")
         atomic_write_text(report / "methods.md", "# Decoding methods (thesis table 5.5), test split\n\n"
@@ -82,6 +93,33 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         mlf.log_artifacts(str(report / "plots"), artifact_path="plots")
         mlf.log_artifact(str(report / "methods.md"))
     return metrics
+
+
+def _end_to_end(model: torch.nn.Module, test_set: PoseDataset, gt_boxes: PoseEvaluation, detector_file: Path,
+                decode: DecodeConfig, train_cfg: TrainConfig, input_size: tuple[int, int]) -> dict[str, float]:
+    """The pose network on the detector's boxes. A robot the detector missed counts all its joints
+    as wrong in ``e2e.pck_*``; ``e2e.found.*`` covers only the robots it found."""
+    detector, det_cfg = load_detector(detector_file)
+    device = resolve_device(train_cfg.device)
+    detections = detect_frames(detector.to(device), test_set.readers, det_cfg.input_size, device, train_cfg.bf16,
+                               train_cfg.batch_size)
+    boxes = match_detections(test_set, detections)
+    found = np.array([b is not None for b in boxes])
+    counted = gt_boxes.errors["primary"].distance
+    missed_joints = int(np.isfinite(counted[~found]).sum())
+    out: dict[str, float] = {"e2e.found_fraction": round(float(found.mean()), 5) if len(found) else 0.0}
+    if found.any():
+        errors = evaluate_model(model, test_set.with_boxes(boxes), train_cfg, input_size,
+                                {"primary": decode}).errors["primary"]
+        n = errors.counted()
+        for alpha in THRESHOLDS:
+            hits = float(np.nansum(errors.correct(alpha)))
+            out[f"e2e.pck_{alpha}"] = round(hits / max(n + missed_joints, 1), 5)
+            out[f"e2e.found.pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
+        out["e2e.found.px_median"] = round(float(errors.pixel_stats()["all_median"]), 3)
+    else:
+        out |= {f"e2e.pck_{alpha}": 0.0 for alpha in THRESHOLDS}
+    return out
 
 
 def _plots(report: Path, primary: KeypointErrors, comparison: dict[str, dict[str, float]],

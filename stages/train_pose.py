@@ -46,6 +46,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     data_dir = data_dir or root / COMPOSITE_DATA
     out = out_dir or root / POSE_MODEL
     train_set, val_set = datasets(params, data_dir)
+    train_set.preload(params.cache_bytes)
+    val_set.preload(params.cache_bytes)
     # the epoch count may grow without losing a resumable run; anything else starts afresh
     fingerprint = combine(model_cfg.model_dump_json(), data_cfg.model_dump_json(),
                           train_cfg.model_dump_json(exclude={"epochs", "workers"}), _data_fingerprint(data_dir))

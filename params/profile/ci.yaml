@@ -20,3 +20,14 @@ pose:
     batch_size: 16
     lr: 0.002
     lr_decay: 0.03
+detector:
+  model:
+    input_size: [192, 256]
+    fpn_channels: 64
+    score_threshold: 0.2
+  train:
+    epochs: 10
+    batch_size: 8
+    lr: 0.002
+    lr_decay: 0.05
+    warmup_steps: 20

@@ -14,3 +14,20 @@ sim:
   sequences:
     count: 12
     frames: 500
+pose:
+  model:
+    backbone: resnet50  # the thesis model at 256x192 (with lateral skips; skips: false is the thesis's exact head)
+  train:
+    epochs: 140
+    batch_size: 64
+    workers: 8
+detector:
+  model:
+    family: fcos_resnet34
+    input_size: [512, 896]
+    fpn_channels: 256
+    head_convs: 4
+  train:
+    epochs: 60
+    batch_size: 16
+    workers: 8

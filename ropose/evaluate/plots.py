@@ -62,3 +62,26 @@ def method_bars(table: dict[str, dict[str, float]], keys: tuple[str, ...], path:
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def pr_curves(curves: dict[str, tuple[np.ndarray, np.ndarray, float]], path: Path, title: str) -> None:
+    """Precision over recall per class: ``curves[name] = (precision, recall, ap)``."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for name, (precision, recall, ap) in curves.items():
+        ax.plot(np.concatenate([[0.0], recall]), np.concatenate([[1.0], precision]), lw=1.5,
+                label=f"{name} (AP {ap:.3f})")
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1.02), ylim=(0, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    _save(fig, path)
+
+
+def over_iou(iou: np.ndarray, series: dict[str, np.ndarray], path: Path, title: str) -> None:
+    """Precision / recall / F1 over the IoU threshold (the thesis's detector figures)."""
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for name, values in series.items():
+        ax.plot(iou, values, lw=1.5, label=name)
+    ax.set(xlabel="IoU threshold", ylim=(0, 1.02), xlim=(iou[0], iou[-1]), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    _save(fig, path)

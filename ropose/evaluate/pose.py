@@ -3,20 +3,24 @@ forward pass, and the baselines a trained model must beat (an untrained network,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.optimize import linear_sum_assignment
 from torch import nn
 from torch.utils.data import DataLoader
 
+from ropose.dataset.cache import FrameKey
 from ropose.dataset.reader import SplitReader
+from ropose.evaluate.boxes import iou_matrix
 from ropose.evaluate.keypoints import KeypointErrors
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
 from ropose.pose.data import PoseDataConfig, PoseDataset, index_instances
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.train import TrainConfig, input_to_image, predict_batches, resolve_device
+from ropose.structures import Box, Detection
 
 # Thesis table 5.5: where the maps are upsampled before the peak search, plus sub-pixel refinement.
 METHODS: dict[str, DecodeConfig] = {
@@ -88,3 +92,26 @@ def mean_pose_errors(mean_input: np.ndarray, dataset: PoseDataset) -> KeypointEr
         refs.append(item["ref_length"].numpy())
     return KeypointErrors.compute(np.concatenate(preds), np.concatenate(gts), np.concatenate(valid),
                                   np.concatenate(refs))
+
+
+def match_detections(dataset: PoseDataset, detections: Mapping[FrameKey, Sequence[Detection]],
+                     min_iou: float = 0.1) -> list[Box | None]:
+    """The detection that crops each instance of ``dataset``: per frame, a maximum-IoU one-to-one
+    assignment of the category's detections to the instances' label boxes (IoU >= ``min_iou``);
+    None where the detector missed the instance."""
+    out: list[Box | None] = [None] * len(dataset.index)
+    by_frame: dict[FrameKey, list[int]] = {}
+    for i, (r, camera, frame_index, _) in enumerate(dataset.index):
+        by_frame.setdefault((r, camera, frame_index), []).append(i)
+    for key, items in by_frame.items():
+        dets = [d for d in detections.get(key, ()) if d.category == dataset.category]
+        labels = dataset.readers[key[0]].frame(key[1], key[2]).label.instances
+        gt = [labels[dataset.index[i][3]].box for i in items]
+        if not dets or all(b is None for b in gt):
+            continue
+        gt_xyxy = np.array([b.as_xyxy() if b is not None else (0, 0, 0, 0) for b in gt], dtype=np.float64)
+        iou = iou_matrix(gt_xyxy, np.array([d.box.as_xyxy() for d in dets]))
+        for row, col in zip(*linear_sum_assignment(-iou), strict=True):
+            if iou[row, col] >= min_iou:
+                out[items[row]] = dets[col].box
+    return out

@@ -161,9 +161,15 @@ def crop_transform(box: Box, input_size: tuple[int, int]) -> CropTransform:
 
 
 def augmented_transform(
-    box: Box, input_size: tuple[int, int], rng: np.random.Generator, aug: AugmentConfig
+    box: Box, input_size: tuple[int, int], rng: np.random.Generator, aug: AugmentConfig,
+    points: F64 | None = None, enlarge: float = 0.0,
 ) -> tuple[CropTransform, bool]:
     """`crop_transform` with random zoom, rotation, shift and mirror folded in; also whether it mirrors.
+
+    With ``points`` (the instance's joints in the image), the crop is fitted to the rotated joints:
+    their tight box in the rotated frame, each side out by ``enlarge`` x its diagonal, as
+    `enlarge_box` does for an upright crop. Without them a rotated crop is the upright box turned,
+    which cuts off the corners of an instance that fills it.
 
     All five numbers are drawn in a fixed order even where a range is zero, so changing one range
     does not reshuffle the others for the same seed.
@@ -175,10 +181,27 @@ def augmented_transform(
     angle = rng.uniform(-aug.rotation_deg, aug.rotation_deg)
     shift = rng.uniform(-aug.translation, aug.translation, size=2)
     flipped = bool(rng.random() < aug.flip)
+    if points is not None and len(points) >= 2:
+        box = _rotated_box(np.asarray(points, dtype=np.float64) + 0.5, angle, enlarge)
     cw, ch = _padded_size(box, input_size)
     centre = ((box.x0 + box.x1) / 2 + shift[0] * box.width, (box.y0 + box.y1) / 2 + shift[1] * box.height)
     m = _similarity(centre, zoom * input_size[1] / cw, angle, flipped, input_size)
     return CropTransform(m[:2], input_size, (cw / zoom, ch / zoom)), flipped
+
+
+def _rotated_box(edge_points: F64, angle_deg: float, enlarge: float) -> Box:
+    """The box, in image edge coordinates, whose rotation by ``angle_deg`` about its centre is the
+    enlarged tight box of the rotated points: a rotated crop then frames the points as an upright
+    crop frames them upright. Only its centre and size matter to `_similarity`."""
+    a = math.radians(angle_deg)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    turned = edge_points @ rot.T
+    lo, hi = turned.min(axis=0), turned.max(axis=0)
+    size = hi - lo
+    margin = enlarge * math.hypot(*size)
+    cx, cy = rot.T @ ((lo + hi) / 2)  # the centre, turned back into the image
+    w, h = size + 2 * margin
+    return Box(x0=cx - w / 2, y0=cy - h / 2, x1=cx + w / 2, y1=cy + h / 2)
 
 
 def flip_keypoints(uv: F64, vis: np.ndarray, skeleton: Skeleton) -> tuple[F64, np.ndarray]:

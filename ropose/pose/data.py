@@ -11,6 +11,7 @@ dataset when an epoch starts, so with ``persistent_workers=True`` they would kee
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from typing import Literal
@@ -20,6 +21,7 @@ import torch
 from pydantic import Field, model_validator
 
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
+from ropose.dataset.cache import FrameCache
 from ropose.dataset.reader import SplitReader
 from ropose.errors import DataError, RoposeError
 from ropose.pose.crop import (
@@ -34,7 +36,7 @@ from ropose.pose.crop import (
 )
 from ropose.pose.targets import pose_targets
 from ropose.skeleton import Skeleton
-from ropose.structures import Category, InstanceLabel, Strict, Visibility
+from ropose.structures import Box, Category, InstanceLabel, Strict, Visibility
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
@@ -50,6 +52,8 @@ class PoseDataConfig(Strict):
     sigma: float = Field(default=2.0, gt=0, description="Gaussian of the keypoint maps, heatmap pixels")
     box_enlarge: float = Field(default=0.2, ge=0, description="each side out by this x the box diagonal")
     min_visible: int = Field(default=2, ge=1, description="instances with fewer joints in the image are skipped")
+    detection_enlarge: float = Field(default=0.1, ge=0, description="a detector box's sides out by this x its "
+                                     "diagonal (detector boxes hold the whole body, keypoint boxes only the joints)")
     augment: AugmentConfig = AugmentConfig()
     photometric: PhotometricConfig | None = Field(default=None, description="applied to the crop when training")
     background_map: bool = True
@@ -140,6 +144,24 @@ class PoseDataset(torch.utils.data.Dataset):
         self.epoch = 0
         self.category = Category(cfg.category)
         self.index = index_instances(self.readers, self.category, cfg.min_visible)
+        self.cache = FrameCache()
+        self.boxes: list[Box] | None = None  # detector boxes replacing the labels' boxes, aligned with index
+
+    def with_boxes(self, boxes: Sequence[Box | None]) -> PoseDataset:
+        """A copy that crops the given boxes (one per item, e.g. the detector's), unaugmented; items
+        without a box are left out."""
+        if len(boxes) != len(self.index):
+            raise ValueError(f"{len(boxes)} boxes for {len(self.index)} instances")
+        out = copy.copy(self)
+        out.train = False
+        out.index = [ref for ref, b in zip(self.index, boxes, strict=True) if b is not None]
+        out.boxes = [b for b in boxes if b is not None]
+        return out
+
+    def preload(self, max_bytes: int, threads: int = 2) -> bool:
+        """Decode every frame into memory once if they fit in ``max_bytes`` (see `FrameCache`); call it
+        before a DataLoader starts its workers."""
+        return self.cache.load(self.readers, ((r, c, i) for r, c, i, _ in self.index), max_bytes, threads)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -154,24 +176,32 @@ class PoseDataset(torch.utils.data.Dataset):
         if len(inst.keypoints) != self.skeleton.num_keypoints:
             raise DataError(frame.image_path, f"instance {inst.instance_id} has {len(inst.keypoints)} keypoints, "
                             f"skeleton {self.skeleton.name} has {self.skeleton.num_keypoints}")
-        return frame.rgb(), inst, frame.intrinsics.width, frame.intrinsics.height
+        cached = self.cache.get((r, camera, frame_index))
+        rgb = cached if cached is not None else frame.rgb()
+        return rgb, inst, frame.intrinsics.width, frame.intrinsics.height
 
     def transform(self, inst: InstanceLabel, width: int, height: int,
-                  rng: np.random.Generator | None) -> tuple[CropTransform, bool]:
-        """The crop of one instance: the enlarged keypoint box, augmented when an rng is given."""
+                  rng: np.random.Generator | None, given: Box | None = None) -> tuple[CropTransform, bool]:
+        """The crop of one instance: the enlarged keypoint box, augmented when an rng is given, or
+        the enlarged ``given`` box (a detector's)."""
+        if given is not None:
+            return crop_transform(enlarge_box(given, self.cfg.detection_enlarge, width, height),
+                                  self.cfg.input_size), False
         box = keypoint_box(inst, width, height)
         if box is None:  # the index only holds instances with a box
             raise RoposeError(f"instance {inst.instance_id} has no box to crop")
-        box = enlarge_box(box, self.cfg.box_enlarge, width, height)
         if rng is None:
-            return crop_transform(box, self.cfg.input_size), False
-        return augmented_transform(box, self.cfg.input_size, rng, self.cfg.augment)
+            return crop_transform(enlarge_box(box, self.cfg.box_enlarge, width, height), self.cfg.input_size), False
+        uv = inst.uv()
+        inside = (inst.visibility() != Visibility.OUTSIDE) & np.isfinite(uv).all(axis=1)
+        return augmented_transform(enlarge_box(box, self.cfg.box_enlarge, width, height), self.cfg.input_size, rng,
+                                   self.cfg.augment, points=uv[inside], enlarge=self.cfg.box_enlarge)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor | int | float]:
         cfg = self.cfg
         rgb, inst, width, height = self._instance(i)
         rng = np.random.default_rng([self.seed, self.epoch, i]) if self.train else None
-        tf, flipped = self.transform(inst, width, height, rng)
+        tf, flipped = self.transform(inst, width, height, rng, self.boxes[i] if self.boxes is not None else None)
         crop = tf.warp(rgb)
         if rng is not None and cfg.photometric is not None:
             crop, _ = apply_photometric(crop, rng, cfg.photometric)

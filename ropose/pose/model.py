@@ -30,6 +30,9 @@ _BACKBONES: dict[str, Callable[..., ResNet]] = {
 # the backbone's state-dict keys identical to torchvision's, so its checkpoints load as they are.
 _C5_LAYERS = ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")
 _BACKBONE_STRIDE = 32
+# Lateral sources of the deconvolutions' outputs at stride 16, 8, 4 (FPN / U-Net style). From scratch
+# and on a small budget, the plain head must carry every location through the stride-32 bottleneck.
+_SKIP_SOURCES = ("layer3", "layer2", "layer1")
 
 
 class PoseModelConfig(Strict):
@@ -40,6 +43,7 @@ class PoseModelConfig(Strict):
     deconv_layers: int = Field(default=3, ge=1, le=5, description="each doubles the resolution of C5")
     input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W), multiples of 32")
     pretrained_weights: str | None = Field(default=None, description="local .pth state dict of the backbone")
+    skips: bool = Field(default=False, description="lateral 1x1 connections from C4, C3, C2 into the deconvolutions")
 
     @field_validator("input_size")
     @classmethod
@@ -93,6 +97,11 @@ class SimpleBaseline(nn.Module):
         self.backbone, c5_channels = _resnet_c5(cfg.backbone)
         self.deconv = _deconv_head(c5_channels, cfg.deconv_channels, cfg.deconv_layers)
         self.final = nn.Conv2d(cfg.deconv_channels, cfg.num_maps, kernel_size=1)
+        self.laterals = nn.ModuleList(
+            nn.Sequential(nn.Conv2d(_channels(self.backbone, name), cfg.deconv_channels, 1, bias=False),
+                          nn.BatchNorm2d(cfg.deconv_channels))
+            for name in (_SKIP_SOURCES[: cfg.deconv_layers] if cfg.skips else ())
+        )
         self._init_head()
 
     def _init_head(self) -> None:
@@ -116,7 +125,26 @@ class SimpleBaseline(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) -> (B, num_maps, H/4, W/4)."""
-        return self.final(self.deconv(self.backbone(x)))
+        if not self.laterals:
+            return self.final(self.deconv(self.backbone(x)))
+        features = {}
+        for name, layer in self.backbone.named_children():
+            x = features[name] = layer(x)
+        for i, block in enumerate(_chunks(self.deconv, 3)):
+            x = block(x)
+            if i < len(self.laterals):
+                x = x + self.laterals[i](features[_SKIP_SOURCES[i]])
+        return self.final(x)
+
+
+def _chunks(seq: nn.Sequential, n: int) -> list[nn.Sequential]:
+    return [seq[i : i + n] for i in range(0, len(seq), n)]
+
+
+def _channels(backbone: nn.Sequential, layer: str) -> int:
+    """Output channels of a ResNet stage (its last block's last BatchNorm)."""
+    norms = [m for m in getattr(backbone, layer).modules() if isinstance(m, nn.BatchNorm2d)]
+    return norms[-1].num_features
 
 
 def load_backbone_weights(model: SimpleBaseline, path: str | Path) -> None:

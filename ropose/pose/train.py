@@ -9,7 +9,6 @@ writes checkpoints and reports.
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,6 +26,17 @@ from ropose.errors import RoposeError
 from ropose.evaluate.keypoints import KeypointErrors
 from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.model import PoseModelConfig, build_pose_model
+from ropose.runtime import (  # noqa: F401  (TrainingDiverged, bf16_supported: part of this module's API)
+    TrainingDiverged,
+    autocast,
+    bf16_supported,
+    check_finite,
+    init_distributed,
+    load_state,
+    resolve_device,
+    save_state,
+    unwrap,
+)
 from ropose.structures import Strict
 
 CHECKPOINT_LAST = "last.pt"
@@ -50,10 +60,6 @@ class TrainConfig(Strict):
     foreground_weight: float = Field(default=0.0, ge=0, description="extra loss weight on the heatmap peaks")
 
 
-class TrainingDiverged(RoposeError):
-    """The loss became NaN or infinite; the last good checkpoint is kept."""
-
-
 @dataclass(frozen=True)
 class EpochResult:
     epoch: int
@@ -70,25 +76,6 @@ class TrainResult:
     epochs: list[EpochResult] = field(default_factory=list)
     best_epoch: int = -1
     checkpoint: Path | None = None
-
-
-# --- device and precision ------------------------------------------------------------------------
-def resolve_device(name: str) -> torch.device:
-    if name == "cuda" and not torch.cuda.is_available():
-        raise RoposeError("device is 'cuda' but no CUDA device is available")
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
-def bf16_supported(device: torch.device) -> bool:
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
-
-
-def autocast(device: torch.device, enabled: bool) -> torch.autocast:
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled and bf16_supported(device))
 
 
 # --- loss ------------------------------------------------------------------------------------------
@@ -111,27 +98,16 @@ def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, joint_weight: torch.T
 def save_checkpoint(path: Path, model: nn.Module, optimizer: torch.optim.Optimizer | None, epoch: int,
                     model_cfg: PoseModelConfig, extra: dict[str, Any]) -> None:
     """Atomic: written to a temporary file, then renamed over the old one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    state = {"model": _unwrap(model).state_dict(), "epoch": epoch, "model_config": model_cfg.model_dump(),
-             "optimizer": optimizer.state_dict() if optimizer is not None else None, **extra}
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    save_state(path, {"model": unwrap(model).state_dict(), "epoch": epoch, "model_config": model_cfg.model_dump(),
+                      "optimizer": optimizer.state_dict() if optimizer is not None else None, **extra})
 
 
 def load_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict[str, Any]:
     """Load with weights_only=True; a checkpoint of another architecture or joint count is refused."""
-    if not path.is_file():
-        raise RoposeError(f"checkpoint not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise RoposeError(f"{path}: not a loadable checkpoint ({exc})") from None
-    if not isinstance(state, dict) or "model" not in state or "model_config" not in state:
-        raise RoposeError(f"{path}: not a ropose pose checkpoint (no model or model_config)")
+    state = load_state(path, ("model", "model_config"), "pose")
     if expected is not None:
         found = PoseModelConfig.model_validate(state["model_config"])
-        for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers"):
+        for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips"):
             if getattr(found, key) != getattr(expected, key):
                 raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
                                   f"the configuration asks for {getattr(expected, key)!r}")
@@ -144,18 +120,6 @@ def load_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[nn.
     model = build_pose_model(cfg)
     model.load_state_dict(state["model"])
     return model.eval(), cfg
-
-
-def _unwrap(model: nn.Module) -> nn.Module:
-    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
-
-
-# --- distributed -----------------------------------------------------------------------------------
-def _init_distributed(device: torch.device) -> tuple[int, int]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
-    return (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
 
 
 # --- the loop --------------------------------------------------------------------------------------
@@ -239,7 +203,7 @@ def train_pose(
     ``fingerprint`` (settings and data; the epoch count may grow); otherwise it starts afresh.
     """
     device = resolve_device(cfg.device)
-    rank, world = _init_distributed(device)
+    rank, world = init_distributed(device)
     torch.manual_seed(cfg.seed)
     model = build_pose_model(model_cfg).to(device)
     if cfg.channels_last:
@@ -275,7 +239,7 @@ def train_pose(
             sampler.set_epoch(epoch)
         loss, seconds, seen = _train_epoch(model, train_loader, optimizer, device, cfg, epoch, last)
         if rank == 0:
-            val = predict_batches(_unwrap(model), val_loader, device, cfg, decode, model_cfg.input_size)
+            val = predict_batches(unwrap(model), val_loader, device, cfg, decode, model_cfg.input_size)
             pck = validation_pck(val, "val")
             if pck["pck_0.2"] > best:
                 best, result.best_epoch = pck["pck_0.2"], epoch
@@ -305,10 +269,7 @@ def _train_epoch(model: nn.Module, loader: DataLoader, optimizer: torch.optim.Op
             pred = model(x)
         loss = heatmap_loss(pred, batch["target"].to(device), batch["target_weight"].to(device),
                             cfg.foreground_weight)
-        if not torch.isfinite(loss.detach()):
-            kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
-            raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "
-                                   f"stopped, {kept} (lower the learning rate?)")
+        check_finite(loss, epoch, step, last)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip:

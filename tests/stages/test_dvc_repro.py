@@ -77,6 +77,19 @@ def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
     assert "A_dark" in (ci_repro / "reports/evaluate/methods.md").read_text()
 
 
+def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
+    assert (ci_repro / "models/detector/model.pt").is_file()
+    metrics = json.loads((ci_repro / "reports/evaluate_detector/metrics.json").read_text())
+    # an untrained detector finds nothing (AP 0); the ci one must have learned to find robots
+    assert metrics["robot.ap_50"] > 0.3, metrics
+    for key in ("robot.coco_AP", "robot.f1_0.5", "robot.miou", "person.ap_50"):
+        assert key in metrics
+    for plot in ("pr_curves.png", "f1_over_iou.png", "f1_over_iou.json"):
+        assert (ci_repro / "reports/evaluate_detector/plots" / plot).is_file()
+    pose = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
+    assert 0 < pose["e2e.found_fraction"] <= 1 and "e2e.pck_0.5" in pose
+
+
 def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     import mlflow
 
@@ -97,6 +110,10 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     assert train.data.metrics["val_loss"] > 0 and "pose.model.backbone" in train.data.params
     (evaluate,) = _runs(ci_repro, "evaluate")
     assert "pck_0.2" in evaluate.data.metrics
+    (detector,) = _runs(ci_repro, "train_detector")
+    assert "val_robot.ap_50" in detector.data.metrics and detector.data.params["detector.model.family"]
+    (evaluate_detector,) = _runs(ci_repro, "evaluate_detector")
+    assert "robot.coco_AP" in evaluate_detector.data.metrics
 
 
 def test_second_repro_is_a_no_op(ci_repro: Path) -> None:

@@ -1,0 +1,139 @@
+"""Detector families from torchvision, built from scratch for two classes (robot, person).
+
+A registry maps a family name to its builder. Every family takes the same `DetectorConfig`, returns
+a torchvision detection model (list of float images in [0, 1] in; boxes, labels, scores out) and
+names the parameters that are its detection heads, so finetuning can freeze the rest.
+
+Backbones use trainable BatchNorm: torchvision's default FrozenBatchNorm2d is meant for pretrained
+weights, and frozen at its initial values it would make a from-scratch backbone unnormalised.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Literal
+
+import torch
+from pydantic import Field, field_validator
+from torch import nn
+from torchvision.models import resnet18, resnet34
+from torchvision.models.detection import FCOS, ssdlite320_mobilenet_v3_large
+from torchvision.models.detection.backbone_utils import BackboneWithFPN
+from torchvision.models.detection.fcos import FCOSHead
+from torchvision.models.detection.ssd import SSD
+from torchvision.ops.feature_pyramid_network import LastLevelP6P7
+
+from ropose.errors import DataError
+from ropose.structures import Category, Strict
+
+DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3"]
+# Label 0 is the background in torchvision's detection models.
+CLASSES: tuple[Category, ...] = (Category.ROBOT, Category.PERSON)
+
+
+class DetectorConfig(Strict):
+    family: DetectorFamily = "fcos_resnet18"
+    input_size: tuple[int, int] = Field(default=(288, 384), description="network input (H, W); images are resized")
+    fpn_channels: int = Field(default=128, ge=8, description="FPN and head width (FCOS)")
+    head_convs: int = Field(default=2, ge=1, description="conv layers per FCOS head branch (torchvision: 4)")
+    score_threshold: float = Field(default=0.3, ge=0, le=1)
+    nms_iou: float = Field(default=0.5, gt=0, le=1)
+    max_detections: int = Field(default=20, ge=1)
+    pretrained_backbone: str | None = Field(default=None, description="local .pth state dict of the backbone")
+
+    @field_validator("input_size")
+    @classmethod
+    def _positive(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if any(s <= 0 or s % 32 for s in v):
+            raise ValueError(f"input_size (H, W) must be positive multiples of 32, got {v}")
+        return v
+
+    @property
+    def num_classes(self) -> int:
+        return len(CLASSES) + 1
+
+
+@dataclass(frozen=True)
+class Family:
+    build: Callable[[DetectorConfig], nn.Module]
+    head_prefixes: tuple[str, ...]  # parameter-name prefixes of the detection heads
+    backbone_attr: str  # the module a pretrained backbone state dict loads into
+
+
+def _fcos(depth: Callable[..., nn.Module], cfg: DetectorConfig) -> nn.Module:
+    body = depth(weights=None, norm_layer=nn.BatchNorm2d)
+    in_channels = [body.inplanes // 4, body.inplanes // 2, body.inplanes]  # C3, C4, C5
+    backbone = BackboneWithFPN(body, {"layer2": "0", "layer3": "1", "layer4": "2"}, in_channels, cfg.fpn_channels,
+                               extra_blocks=LastLevelP6P7(cfg.fpn_channels, cfg.fpn_channels))
+    head = FCOSHead(cfg.fpn_channels, num_anchors=1, num_classes=cfg.num_classes, num_convs=cfg.head_convs)
+    h, w = cfg.input_size
+    return FCOS(backbone, cfg.num_classes, min_size=min(h, w), max_size=max(h, w), head=head,
+                score_thresh=cfg.score_threshold, nms_thresh=cfg.nms_iou, detections_per_img=cfg.max_detections)
+
+
+def _ssdlite(cfg: DetectorConfig) -> nn.Module:
+    model: SSD = ssdlite320_mobilenet_v3_large(weights=None, weights_backbone=None, num_classes=cfg.num_classes,
+                                               score_thresh=cfg.score_threshold, nms_thresh=cfg.nms_iou,
+                                               detections_per_img=cfg.max_detections,
+                                               norm_layer=partial(nn.BatchNorm2d, eps=0.001, momentum=0.03))
+    # SSD resizes every image to one fixed size; its default boxes are relative, so any size works.
+    h, w = cfg.input_size
+    model.size = (h, w)
+    model.transform.fixed_size = (h, w)
+    model.transform.min_size = (min(h, w),)
+    model.transform.max_size = max(h, w)
+    return model
+
+
+FAMILIES: dict[str, Family] = {
+    "fcos_resnet18": Family(partial(_fcos, resnet18), ("head.",), "backbone.body"),
+    "fcos_resnet34": Family(partial(_fcos, resnet34), ("head.",), "backbone.body"),
+    "ssdlite_mobilenet_v3": Family(_ssdlite, ("head.",), "backbone.features"),
+}
+
+
+def build_detector(cfg: DetectorConfig) -> nn.Module:
+    model = FAMILIES[cfg.family].build(cfg)
+    if cfg.pretrained_backbone is not None:
+        _load_backbone(model, cfg)
+    return model
+
+
+@contextmanager
+def score_threshold(model: nn.Module, threshold: float) -> Iterator[None]:
+    """Temporarily keep detections down to ``threshold`` (a PR curve needs the low-scoring ones too)."""
+    old = model.score_thresh
+    model.score_thresh = threshold
+    try:
+        yield
+    finally:
+        model.score_thresh = old
+
+
+def head_parameter_names(model: nn.Module, cfg: DetectorConfig) -> list[str]:
+    prefixes = FAMILIES[cfg.family].head_prefixes
+    return [n for n, _ in model.named_parameters() if n.startswith(prefixes)]
+
+
+def _load_backbone(model: nn.Module, cfg: DetectorConfig) -> None:
+    path = Path(cfg.pretrained_backbone or "")
+    if not path.is_file():
+        raise DataError(path, "pretrained backbone weights not found")
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:  # corrupt, not a torch file, or pickled objects (refused)
+        raise DataError(path, f"cannot read as a state dict: {e}") from e
+    target: nn.Module = model
+    for part in FAMILIES[cfg.family].backbone_attr.split("."):
+        target = getattr(target, part)
+    own = target.state_dict()
+    state = {k: v for k, v in state.items() if k in own} if isinstance(state, dict) else {}
+    mismatched = [k for k, v in state.items() if getattr(v, "shape", None) != own[k].shape]
+    if not state or mismatched:
+        raise DataError(path, f"does not fit the {cfg.family} backbone (matching keys: {len(state)}, "
+                              f"shape mismatches: {mismatched[:5]})")
+    target.load_state_dict(state, strict=False)

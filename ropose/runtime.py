@@ -1,0 +1,77 @@
+"""What every training loop shares: the device, bf16 autocast, DDP set-up, atomic checkpoint files
+and the error that stops a diverged run."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from ropose.errors import RoposeError
+
+
+class TrainingDiverged(RoposeError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RoposeError("device is 'cuda' but no CUDA device is available")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def bf16_supported(device: torch.device) -> bool:
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
+def autocast(device: torch.device, enabled: bool) -> torch.autocast:
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled and bf16_supported(device))
+
+
+def check_finite(loss: torch.Tensor, epoch: int, step: int, last: Path) -> None:
+    """Stop on a NaN or infinite loss, naming the checkpoint that is kept."""
+    if not torch.isfinite(loss.detach()):
+        kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
+        raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "
+                               f"stopped, {kept} (lower the learning rate?)")
+
+
+def unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+def init_distributed(device: torch.device) -> tuple[int, int]:
+    """(rank, world size); joins the process group when started by torchrun with WORLD_SIZE > 1."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
+
+
+def save_state(path: Path, state: dict[str, Any]) -> None:
+    """Atomic: written to a temporary file, then renamed over the old one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, Any]:
+    """A checkpoint loaded with weights_only=True (no pickled code runs); it must hold ``required``."""
+    if not path.is_file():
+        raise RoposeError(f"checkpoint not found: {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise RoposeError(f"{path}: not a loadable checkpoint ({exc})") from None
+    if not isinstance(state, dict) or any(k not in state for k in required):
+        raise RoposeError(f"{path}: not a ropose {what} checkpoint (needs {', '.join(required)})")
+    return state

@@ -1,0 +1,71 @@
+"""DVC stage `evaluate_detector`: the detector on the held-out test split.
+
+Per class: COCO AP (pycocotools), AP as the area under the PR curve at IoU 0.5, precision / recall /
+F1 at IoU 0.2, 0.5, 0.8 at the detector's score threshold, mIoU with misses at 0; PR curves and
+F1 over IoU. `ropose evaluate-detector --data DIR --model FILE` runs it on any dataset folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.params import load_params
+from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
+from pipeline.tracking import stage_run
+from ropose.dataset import open_split
+from ropose.detect.data import DetectionDataset, label_of
+from ropose.detect.model import CLASSES
+from ropose.detect.predict import detect_dataset
+from ropose.detect.train import load_detector
+from ropose.evaluate import plots
+from ropose.evaluate.boxes import FrameBoxes, box_report, f1_over_iou, pr_curve
+from ropose.io import atomic_write_json
+from ropose.runtime import resolve_device
+from ropose.structures import Detection
+from stages.train_detector import MODEL_FILE
+
+STAGE = "evaluate_detector"
+
+
+def class_frames(dataset: DetectionDataset, detections: list[list[Detection]]) -> dict[str, list[FrameBoxes]]:
+    return {c.value: [FrameBoxes.of(boxes[labels == label_of(c)], dets, c)
+                      for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)] for c in CLASSES}
+
+
+def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
+        out_dir: Path | None = None) -> dict[str, float]:
+    params = load_params(params_file)
+    _, data_cfg, train_cfg = params.detector_configs()
+    test_dir = data or root / COMPOSITE_DATA / "test"
+    report = out_dir or report_dir(STAGE, root)
+    model, cfg = load_detector(model_file or root / DETECTOR_MODEL / MODEL_FILE,
+                               {"score_threshold": 0.01})  # low scores too: the PR curve needs them
+    dataset = DetectionDataset([open_split(test_dir)], data_cfg, cfg.input_size, train=False, seed=0)
+    threshold = params.detector.model.score_threshold
+    logged = {"data": str(test_dir), "test_frames": len(dataset), "score_threshold": threshold}
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
+        device = resolve_device(train_cfg.device)
+        detections = detect_dataset(model.to(device), dataset, device, train_cfg.bf16, train_cfg.batch_size)
+        frames = class_frames(dataset, detections)
+        metrics: dict[str, float] = {"test_frames": len(dataset),
+                                     **{f"skipped_{k}": v for k, v in sorted(dataset.skipped.items())}}
+        curves, f1_series, pr_rows = {}, {}, []
+        for name, fs in frames.items():
+            metrics |= {f"{name}.{k}": round(v, 5) for k, v in box_report(fs, threshold).items()}
+            precision, recall, _, ap = pr_curve(fs, 0.5)
+            curves[name] = (precision, recall, ap)
+            iou, p, r, f1 = f1_over_iou(fs, threshold)
+            f1_series |= {f"{name} F1": f1, f"{name} precision": p, f"{name} recall": r}
+            pr_rows += [{"class": name, "iou": float(t), "precision": float(a), "recall": float(b), "f1": float(c)}
+                        for t, a, b, c in zip(iou, p, r, f1, strict=True)]
+        out = report / "plots"
+        plots.pr_curves(curves, out / "pr_curves.png", "precision-recall at IoU 0.5 (test)")
+        plots.over_iou(np.array(sorted({row["iou"] for row in pr_rows})), f1_series, out / "f1_over_iou.png",
+                       f"at score >= {threshold} (test)")
+        atomic_write_json(out / "f1_over_iou.json", pr_rows)
+        atomic_write_json(report / "metrics.json", metrics)
+        mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
+        mlf.log_artifacts(str(out), artifact_path="plots")
+    return metrics

@@ -1,0 +1,89 @@
+"""Detector training: it learns (against the untrained model), resumes, and stops on a NaN loss."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from ropose.dataset import open_split
+from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
+from ropose.detect.model import DetectorConfig
+from ropose.detect.train import CHECKPOINT_LAST, DetectTrainConfig, load_detector, load_detector_state, train_detector
+from ropose.errors import RoposeError
+from ropose.runtime import TrainingDiverged
+from ropose.sim.recorder import generate
+from stages.train_detector import evaluate_boxes
+from tests.helpers import small_sim_config
+
+MODEL = DetectorConfig(input_size=(96, 128), score_threshold=0.05, fpn_channels=64)
+DATA = DetectDataConfig(augment=DetectAugmentConfig(enabled=False))
+
+
+@pytest.fixture(scope="module")
+def split(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    generate(small_sim_config(splits={"train": 16}, sequences={"count": 0}, humans={"count": [0, 0]}), out)
+    return out / "train"
+
+
+def _data(split: Path) -> DetectionDataset:
+    return DetectionDataset([open_split(split)], DATA, MODEL.input_size, train=True, seed=0)
+
+
+def _cfg(**kw: object) -> DetectTrainConfig:
+    return DetectTrainConfig.model_validate({"epochs": 2, "batch_size": 4, "workers": 0, "lr": 2e-3,
+                                             "lr_decay": 0.0, "warmup_steps": 4, **kw})
+
+
+def _validate(ds: DetectionDataset):  # type: ignore[no-untyped-def]
+    return lambda model: evaluate_boxes(model, ds, MODEL.score_threshold, "cpu", True, 8)
+
+
+def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    untrained = train_detector(MODEL, _cfg(epochs=1, lr=1e-12), ds, tmp_path / "untrained", _validate(ds),
+                               "robot.ap_50").epochs[0]
+    result = train_detector(MODEL, _cfg(epochs=25), ds, tmp_path, _validate(ds), "robot.ap_50")
+    best = max(e.val["robot.ap_50"] for e in result.epochs)
+    assert best > untrained.val["robot.ap_50"] + 0.3, (best, untrained.val["robot.ap_50"])
+    assert result.epochs[-1].train_loss < 0.7 * result.epochs[0].train_loss
+    model, cfg = load_detector(tmp_path / "best.pt")
+    assert cfg.family == "fcos_resnet18" and not model.training
+
+
+def test_resume_continues_from_the_last_epoch(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", fingerprint="a")
+    again = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+                           fingerprint="a")
+    assert [e.epoch for e in again.epochs] == [1]
+    assert load_detector_state(tmp_path / CHECKPOINT_LAST)["epoch"] == 1
+
+
+class _Poison(DetectionDataset):
+    """From the second epoch on, every image is NaN: the loss goes NaN."""
+
+    def __getitem__(self, i: int):  # type: ignore[no-untyped-def]
+        image, target = super().__getitem__(i)
+        return (image.float() * float("nan") if self.epoch >= 1 else image), target
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
+    ds = _Poison([open_split(split)], DATA, MODEL.input_size, train=True, seed=0)
+    with pytest.raises(TrainingDiverged, match="last good checkpoint"):
+        train_detector(MODEL, _cfg(epochs=3), ds, tmp_path, _validate(_data(split)), "robot.ap_50")
+    state = load_detector_state(tmp_path / CHECKPOINT_LAST)
+    assert state["epoch"] == 0
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
+
+
+def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50")
+    other = MODEL.model_copy(update={"family": "ssdlite_mobilenet_v3"})
+    with pytest.raises(RoposeError, match="family"):
+        load_detector_state(tmp_path / CHECKPOINT_LAST, other)
+
+
