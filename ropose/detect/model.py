@@ -38,7 +38,8 @@ CLASSES: tuple[Category, ...] = (Category.ROBOT, Category.PERSON)
 class DetectorConfig(Strict):
     family: DetectorFamily = "fcos_resnet18"
     input_size: tuple[int, int] = Field(default=(288, 384), description="network input (H, W); images are resized")
-    fpn_channels: int = Field(default=128, ge=8, description="FPN and head width (FCOS)")
+    fpn_channels: int = Field(default=128, ge=64, multiple_of=32,
+                              description="FPN and head width (FCOS; its heads use GroupNorm with 32 groups)")
     head_convs: int = Field(default=2, ge=1, description="conv layers per FCOS head branch (torchvision: 4)")
     score_threshold: float = Field(default=0.3, ge=0, le=1)
     nms_iou: float = Field(default=0.5, gt=0, le=1)

@@ -23,6 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from ropose.detect.data import collate
 from ropose.detect.model import DetectorConfig, build_detector, head_parameter_names
+from ropose.errors import RoposeError
 from ropose.runtime import autocast, check_finite, load_state, resolve_device, save_state
 from ropose.structures import Strict
 
@@ -95,14 +96,16 @@ def load_detector_state(path: Path, expected: DetectorConfig | None = None) -> d
     """weights_only=True; a checkpoint of another family or width is refused by name."""
     state = load_state(path, ("model", "detector_config"), "detector")
     if expected is not None:
-        found = DetectorConfig.model_validate(state["detector_config"])
-        for key in ("family", "fpn_channels", "head_convs"):
-            if getattr(found, key) != getattr(expected, key):
-                from ropose.errors import RoposeError
-
-                raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
-                                  f"the configuration asks for {getattr(expected, key)!r}")
+        check_family(path, state, expected)
     return state
+
+
+def check_family(path: Path, state: dict[str, Any], expected: DetectorConfig) -> None:
+    found = DetectorConfig.model_validate(state["detector_config"])
+    for key in ("family", "fpn_channels", "head_convs"):
+        if getattr(found, key) != getattr(expected, key):
+            raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
+                              f"the configuration asks for {getattr(expected, key)!r}")
 
 
 def load_detector(path: Path, overrides: dict[str, Any] | None = None) -> tuple[nn.Module, DetectorConfig]:
@@ -174,8 +177,11 @@ def train_detector(
     result = DetectTrainResult()
     start_epoch, best, step = 0, -math.inf, 0
     last = out_dir / CHECKPOINT_LAST
-    state = load_detector_state(last, model_cfg) if resume and last.is_file() else None
+    # another run's checkpoint (other settings, maybe another family) is never continued: compare
+    # fingerprints before the family check, which would refuse it
+    state = load_detector_state(last) if resume and last.is_file() else None
     if state is not None and state.get("fingerprint") == fingerprint:
+        check_family(last, state, model_cfg)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         start_epoch, best = int(state["epoch"]) + 1, float(state.get("best_score", -math.inf))

@@ -106,12 +106,16 @@ def load_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict
     """Load with weights_only=True; a checkpoint of another architecture or joint count is refused."""
     state = load_state(path, ("model", "model_config"), "pose")
     if expected is not None:
-        found = PoseModelConfig.model_validate(state["model_config"])
-        for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips"):
-            if getattr(found, key) != getattr(expected, key):
-                raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
-                                  f"the configuration asks for {getattr(expected, key)!r}")
+        check_architecture(path, state, expected)
     return state
+
+
+def check_architecture(path: Path, state: dict[str, Any], expected: PoseModelConfig) -> None:
+    found = PoseModelConfig.model_validate(state["model_config"])
+    for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips"):
+        if getattr(found, key) != getattr(expected, key):
+            raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
+                              f"the configuration asks for {getattr(expected, key)!r}")
 
 
 def load_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[nn.Module, PoseModelConfig]:
@@ -212,9 +216,13 @@ def train_pose(
     result = TrainResult()
     start_epoch, best = 0, -1.0
     last = out_dir / CHECKPOINT_LAST
-    state = load_checkpoint(last, model_cfg) if resume and last.is_file() else None
+    # another run's checkpoint (other settings, maybe another architecture) is never continued:
+    # compare fingerprints before the architecture check, which would refuse it
+    state = load_checkpoint(last) if resume and last.is_file() else None
     if state is not None and state.get("fingerprint") != fingerprint:
-        state = None  # another run's checkpoint: never continue it with these settings
+        state = None
+    if state is not None:
+        check_architecture(last, state, model_cfg)  # same fingerprint, same model: this refuses a forged one
     if state is not None:
         model.load_state_dict(state["model"])
         if state.get("optimizer"):

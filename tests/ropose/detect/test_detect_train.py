@@ -79,6 +79,16 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path
     assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
 
 
+def test_resume_over_another_familys_checkpoint_starts_afresh(split: Path, tmp_path: Path) -> None:
+    ds = _data(split)
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", fingerprint="old")
+    other = MODEL.model_copy(update={"fpn_channels": 96})
+    again = train_detector(other, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+                           fingerprint="new")
+    assert [e.epoch for e in again.epochs] == [0]
+    assert load_detector_state(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+
+
 def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
     train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50")

@@ -39,3 +39,12 @@ def test_report_without_predictions_is_zero_not_an_error() -> None:
     f = FrameBoxes(np.array([[0, 0, 10, 10]]), np.zeros((0, 4)), np.zeros(0))
     r = box_report([f], 0.5)
     assert r["ap_50"] == 0 and r["f1_0.5"] == 0 and r["miou"] == 0 and r["coco_AP"] == 0
+
+
+def test_f1_over_iou_falls_as_the_threshold_rises() -> None:
+    from ropose.evaluate.boxes import f1_over_iou
+
+    gt = np.array([[0, 0, 10, 10], [20, 20, 30, 30]])
+    f = FrameBoxes(gt, np.array([[0, 0, 10, 10], [21, 21, 31, 31]], dtype=float), np.array([0.9, 0.8]))
+    iou, _, _, f1 = f1_over_iou([f], 0.5)
+    assert f1[0] == 1.0 and f1[-1] == 0.5 and (np.diff(f1) <= 0).all()

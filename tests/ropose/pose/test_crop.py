@@ -146,3 +146,27 @@ def test_heatmap_coordinates() -> None:
     img = np.array([[20.0, 30.0]])
     hm = img @ tf.heatmap_matrix(4)[:, :2].T + tf.heatmap_matrix(4)[:, 2]
     assert np.allclose(hm, input_to_heatmap(tf.to_input(img), 4))
+
+
+def test_rotated_crop_is_fitted_to_the_rotated_joints() -> None:
+    # a long diagonal arm: an upright crop turned by 45 degrees would cut off its ends
+    uv = np.array([[100.0, 100.0], [200.0, 180.0], [300.0, 260.0], [400.0, 340.0]])
+    box = Box.from_points(uv + 0.5)
+    aug = AugmentConfig(scale=0.0, translation=0.0, flip=0.0)
+    for seed in range(30):
+        fitted, _ = augmented_transform(box, INPUT, np.random.default_rng(seed), aug, points=uv, enlarge=0.1)
+        p = fitted.to_input(uv)
+        h, w = INPUT
+        assert (p[:, 0] > 0).all() and (p[:, 0] < w - 1).all() and (p[:, 1] > 0).all() and (p[:, 1] < h - 1).all()
+        # and it is tight: along one axis the joints span the input minus the margins
+        span = (p.max(axis=0) - p.min(axis=0)) / np.array([w, h])
+        assert span.max() > 0.75
+
+
+def test_rotation_fit_without_rotation_is_the_enlarged_box() -> None:
+    uv = np.array([[100.0, 100.0], [160.0, 220.0]])
+    box = Box.from_points(uv + 0.5)
+    aug = AugmentConfig(scale=0.0, rotation_deg=0.0, translation=0.0, flip=0.0)
+    fitted, _ = augmented_transform(box, INPUT, np.random.default_rng(0), aug, points=uv, enlarge=0.2)
+    plain = crop_transform(enlarge_box(box, 0.2, 10_000, 10_000), INPUT)
+    np.testing.assert_allclose(fitted.matrix, plain.matrix, atol=1e-9)

@@ -148,3 +148,31 @@ def test_dataloader_workers_match_direct_items(reader: SplitReader) -> None:
     direct = ds[3]
     assert torch.equal(batches[1]["image"][1], direct["image"])
     assert torch.equal(batches[1]["target"][1], direct["target"])
+
+
+def test_preloaded_frames_give_identical_items(reader: SplitReader) -> None:
+    ds = PoseDataset([reader], CFG, ARM_7, train=True, seed=1)
+    before = [ds[i] for i in range(len(ds))]
+    assert ds.preload(1 << 30) and len(ds.cache) == len({r[:3] for r in ds.index})
+    for i, item in enumerate(before):
+        assert torch.equal(ds[i]["image"], item["image"]) and torch.equal(ds[i]["target"], item["target"])
+
+
+def test_preload_refuses_what_does_not_fit(reader: SplitReader) -> None:
+    ds = PoseDataset([reader], CFG, ARM_7, train=False, seed=0)
+    assert not ds.preload(1000) and len(ds.cache) == 0
+    assert ds[0]["image"].shape == (3, *CFG.input_size)  # still reads from disk
+
+
+def test_given_boxes_replace_the_label_boxes(reader: SplitReader) -> None:
+    from ropose.structures import Box
+
+    ds = PoseDataset([reader], CFG, ARM_7, train=False, seed=0)
+    boxes = [Box(x0=0, y0=0, x1=160, y1=120) if i % 2 == 0 else None for i in range(len(ds))]
+    sub = ds.with_boxes(boxes)
+    assert len(sub) == (len(ds) + 1) // 2 and sub.index == ds.index[::2]
+    item = sub[0]
+    # the given box, enlarged (clipped to the 160x120 image) and padded to the input's 3:4
+    assert item["crop_size"].tolist() == pytest.approx([160.0, 160.0 * 128 / 96])
+    with pytest.raises(ValueError, match="boxes for"):
+        ds.with_boxes(boxes[:-1])

@@ -97,6 +97,16 @@ def test_resume_continues_only_the_same_run(split: Path, tmp_path: Path) -> None
     assert [e.epoch for e in other.epochs] == [0]
 
 
+def test_resume_over_another_architectures_checkpoint_starts_afresh(split: Path, tmp_path: Path) -> None:
+    # the out folder persists under DVC: a changed architecture must retrain, not fail on the old file
+    ds = _data(split)
+    train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, fingerprint="old")
+    other = MODEL.model_copy(update={"skips": not MODEL.skips})
+    result = train_pose(other, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="new")
+    assert [e.epoch for e in result.epochs] == [0]
+    assert load_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+
+
 def test_checkpoint_of_another_architecture_is_refused(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
     train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path)
