@@ -60,6 +60,8 @@ def main() -> None:
     device = resolve_device(train_cfg.device)
     reader = open_split(args.data)
     dataset = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons["robot"]), train=True, seed=0)
+    decoding = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons["robot"]), train=True, seed=0)
+    cached = dataset.preload(load_params(args.params).cache_bytes)  # what train_pose does
     sample = dataset[0]
     b = train_cfg.batch_size
     synthetic = {k: sample[k].unsqueeze(0).expand(b, *sample[k].shape).contiguous()
@@ -69,14 +71,15 @@ def main() -> None:
         while True:
             yield synthetic
 
-    def loader():  # type: ignore[no-untyped-def]
+    def loader(ds: PoseDataset):  # type: ignore[no-untyped-def]
         while True:
-            yield from DataLoader(dataset, batch_size=b, shuffle=True, num_workers=train_cfg.workers, drop_last=True)
+            yield from DataLoader(ds, batch_size=b, shuffle=True, num_workers=train_cfg.workers, drop_last=True)
 
     fast = train_cfg
     fp32 = train_cfg.model_copy(update={"bf16": False, "channels_last": False})
     model_only = images_per_second(fast, model_cfg, forever(), args.steps, device)
-    with_loader = images_per_second(fast, model_cfg, loader(), args.steps, device)
+    with_loader = images_per_second(fast, model_cfg, loader(dataset), args.steps, device)
+    decoding_loader = images_per_second(fast, model_cfg, loader(decoding), args.steps, device)
     plain = images_per_second(fp32, model_cfg, forever(), args.steps, device)
     h, w = model_cfg.input_size
     print(f"pose training benchmark: {model_cfg.backbone} {h}x{w}, batch {b}, {train_cfg.workers} loader workers, "
@@ -84,9 +87,11 @@ def main() -> None:
     print(f"{'measure':<48}{'img/s':>10}")
     print(f"{'model alone, fp32':<48}{plain:>10.1f}")
     print(f"{'model alone, channels_last + bf16':<48}{model_only:>10.1f}")
-    print(f"{'real loader, channels_last + bf16':<48}{with_loader:>10.1f}")
+    print(f"{'real loader, frames preloaded' + ('' if cached else ' (did NOT fit)'):<48}{with_loader:>10.1f}")
+    print(f"{'real loader, decoding every item':<48}{decoding_loader:>10.1f}")
     print(f"{'speed-up bf16+channels_last vs fp32':<48}{model_only / plain:>10.2f}")
-    print(f"{'loader cost (1 - loader/model; goal <= 0.10)':<48}{1 - with_loader / model_only:>10.2f}")
+    print(f"{'loader cost, preloaded (goal <= 0.10)':<48}{1 - with_loader / model_only:>10.2f}")
+    print(f"{'loader cost, decoding every item':<48}{1 - decoding_loader / model_only:>10.2f}")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ run:
   profile: ci
 sim:
   intrinsics: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, distortion: []}
-  splits: {train: 160, val: 16, test: 24}
+  splits: {train: 400, val: 16, test: 60}
   camera:
     radius: [2.0, 4.0]
   humans:
@@ -16,7 +16,7 @@ pose:
   model:
     input_size: [128, 96]
   train:
-    epochs: 12
+    epochs: 16
     batch_size: 16
     lr: 0.002
     lr_decay: 0.03
@@ -26,7 +26,7 @@ detector:
     fpn_channels: 64
     score_threshold: 0.2
   train:
-    epochs: 10
+    epochs: 12
     batch_size: 8
     lr: 0.002
     lr_decay: 0.05

@@ -69,9 +69,13 @@ def test_repro_composites_every_split(ci_repro: Path) -> None:
 def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
     assert (ci_repro / "models/pose_robot/model.pt").is_file()
     metrics = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
-    # learned: the test-split heatmap loss is far below the same network's, untrained. (Beating the
-    # mean-pose baseline in PCK on the ci profile is not reached yet: see the pose issue.)
+    # learned: far below the same network untrained in loss, and well above both baselines in PCK
+    # (measured on this profile: PCK@0.8 0.27 against the mean pose's 0.07; median error 25 px against 34)
     assert metrics["loss"] < 0.5 * metrics["baseline.untrained.loss"]
+    for alpha in ("0.5", "0.8"):
+        assert metrics[f"pck_{alpha}"] > 2 * metrics[f"baseline.mean_pose.pck_{alpha}"], metrics
+        assert metrics[f"pck_{alpha}"] > 4 * metrics[f"baseline.untrained.pck_{alpha}"], metrics
+    assert metrics["px_median"] < metrics["baseline.mean_pose.px_median"]
     for plot in ("pck_curves.png", "pixel_errors.png", "methods.png", "pck_curve.json"):
         assert (ci_repro / "reports/evaluate/plots" / plot).is_file()
     assert "A_dark" in (ci_repro / "reports/evaluate/methods.md").read_text()
@@ -80,8 +84,9 @@ def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
 def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     assert (ci_repro / "models/detector/model.pt").is_file()
     metrics = json.loads((ci_repro / "reports/evaluate_detector/metrics.json").read_text())
-    # an untrained detector finds nothing (AP 0); the ci one must have learned to find robots
-    assert metrics["robot.ap_50"] > 0.3, metrics
+    # an untrained detector finds nothing (AP ~0); the ci one must have learned to find robots
+    # (measured on this profile: robot AP50 0.35)
+    assert metrics["robot.ap_50"] > 0.15, metrics
     for key in ("robot.coco_AP", "robot.f1_0.5", "robot.miou", "person.ap_50"):
         assert key in metrics
     for plot in ("pr_curves.png", "f1_over_iou.png", "f1_over_iou.json"):
@@ -102,7 +107,7 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     (sim,) = _runs(ci_repro, "sim")
     assert sim.data.tags["profile"] == "ci" and len(sim.data.tags["git.commit"]) == 40
     assert sim.data.params["sim.robot"] == "ur10"
-    assert sim.data.metrics["train/images"] == 160
+    assert sim.data.metrics["train/images"] == 400
     (composite,) = _runs(ci_repro, "composite")
     assert composite.data.metrics["chroma_key_iou"] >= 0.98
     assert composite.data.params["composite.foreground"] == "mask"

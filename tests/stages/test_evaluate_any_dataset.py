@@ -23,7 +23,7 @@ def test_evaluate_reads_the_original_format(repo_root: Path, tmp_path: Path, mon
     for frame in OriginalSplitReader(tmp_path / "set"):
         image = np.random.default_rng(frame.label.frame).integers(0, 255, (HEIGHT, WIDTH, 3), dtype=np.uint8)
         cv2.imwrite(str(frame.image_path), image)
-    cfg = PoseModelConfig(input_size=(64, 64))
+    cfg = PoseModelConfig(input_size=(64, 64), skips=True)  # the architecture params.yaml names
     save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, cfg, {})
     params = compose(repo_root / "params", "ci", ["pose.model.input_size=[64,64]", "pose.train.workers=0"])
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))

@@ -46,5 +46,5 @@ def test_f1_over_iou_falls_as_the_threshold_rises() -> None:
 
     gt = np.array([[0, 0, 10, 10], [20, 20, 30, 30]])
     f = FrameBoxes(gt, np.array([[0, 0, 10, 10], [21, 21, 31, 31]], dtype=float), np.array([0.9, 0.8]))
-    iou, _, _, f1 = f1_over_iou([f], 0.5)
+    _, _, _, f1 = f1_over_iou([f], 0.5)
     assert f1[0] == 1.0 and f1[-1] == 0.5 and (np.diff(f1) <= 0).all()
