@@ -88,16 +88,15 @@ def test_state_dict_round_trip(tmp_path: Path) -> None:
         assert torch.equal(a(x), b(x))
 
 
-def test_lateral_skips_keep_the_output_and_reach_the_early_layers() -> None:
+def test_lateral_skips_are_part_of_the_output() -> None:
     model = build_pose_model(PoseModelConfig(skips=True)).eval()
     plain = build_pose_model(PoseModelConfig(skips=False))
     assert len(model.laterals) == 3
     assert sum(p.numel() for p in model.parameters()) > sum(p.numel() for p in plain.parameters())
-    x = torch.randn(1, 3, 256, 192, requires_grad=True)
-    out = model(x)
-    assert out.shape == (1, 8, 64, 48)
-    # with skips the stride-4 C2 features feed the output directly: a gradient reaches layer1 from a
-    # single output pixel's neighbourhood only (a local receptive path), here just check it flows
-    out[0, 0, 32, 24].backward()
-    assert model.backbone.layer1[0].conv1.weight.grad is not None
-    assert model.laterals[2][0].weight.grad is not None
+    x = torch.randn(1, 3, 256, 192)
+    with torch.no_grad():
+        out = model(x)
+        assert out.shape == (1, 8, 64, 48)
+        # the stride-4 lateral (from layer1) feeds the output: silencing it changes the maps
+        model.laterals[2][0].weight.zero_()
+        assert not torch.allclose(model(x), out)
