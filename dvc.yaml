@@ -100,11 +100,16 @@ stages:
       - reports/evaluate_detector/metrics.json:
           cache: false
     plots:
-      - reports/evaluate_detector/plots/f1_over_iou.json:
+      - reports/evaluate_detector/plots/f1_over_iou_robot.json:
           cache: false
           x: iou
           y: f1
-          title: detector F1 over the IoU threshold (test split)
+          title: detector F1 over the IoU threshold (robot, test split)
+      - reports/evaluate_detector/plots/f1_over_iou_person.json:
+          cache: false
+          x: iou
+          y: f1
+          title: detector F1 over the IoU threshold (person, test split)
       - reports/evaluate_detector/plots/pr_curves.png:
           cache: false
       - reports/evaluate_detector/plots/f1_over_iou.png:

@@ -167,11 +167,11 @@ pose:
     backbone: resnet18
     num_joints: 7
     background_map: true
-    deconv_channels: 256
+    deconv_channels: 128
     deconv_layers: 3
     input_size:
-    - 256
-    - 192
+    - 224
+    - 160
     pretrained_weights: null
     skips: true
   data:
@@ -190,11 +190,11 @@ pose:
       flip: 0.5
     photometric: null
   train:
-    epochs: 8
+    epochs: 13
     batch_size: 32
     optimizer: adam
     lr: 0.001
-    lr_decay: 0.1
+    lr_decay: 0.2
     momentum: 0.9
     weight_decay: 0.0
     workers: 2
@@ -227,16 +227,17 @@ detector:
       translation: 0.1
       flip: 0.5
   train:
-    epochs: 3
+    epochs: 6
     batch_size: 8
     optimizer: adamw
     lr: 0.001
-    lr_decay: 0.2
+    lr_decay: 0.3
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001
     grad_clip: 10.0
     freeze: none
+    tune_threshold: true
     workers: 2
     bf16: true
     channels_last: true

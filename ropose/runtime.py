@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 import torch.distributed as dist
+from pydantic import BaseModel
 from torch import nn
 
 from ropose.errors import RoposeError
@@ -62,6 +63,14 @@ def save_state(path: Path, state: dict[str, Any]) -> None:
     tmp = path.with_suffix(f".{os.getpid()}.tmp")
     torch.save(state, tmp)
     os.replace(tmp, path)
+
+
+def check_config(path: Path, found: BaseModel, expected: BaseModel, keys: tuple[str, ...]) -> None:
+    """Refuse a checkpoint whose configuration differs from the expected one in ``keys`` (its architecture)."""
+    for key in keys:
+        if getattr(found, key) != getattr(expected, key):
+            raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
+                              f"the configuration asks for {getattr(expected, key)!r}")
 
 
 def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, Any]:

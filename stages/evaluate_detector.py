@@ -15,23 +15,15 @@ from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
-from ropose.detect.data import DetectionDataset, label_of
-from ropose.detect.model import CLASSES
-from ropose.detect.predict import detect_dataset
-from ropose.detect.train import load_detector
+from ropose.detect.data import DetectionDataset
+from ropose.detect.train import load_detector, load_detector_state
 from ropose.evaluate import plots
-from ropose.evaluate.boxes import FrameBoxes, box_report, f1_over_iou, pr_curve
+from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_curve
 from ropose.io import atomic_write_json
 from ropose.runtime import resolve_device
-from ropose.structures import Detection
-from stages.train_detector import MODEL_FILE
+from stages.train_detector import LOWEST_SCORE, MODEL_FILE, class_frames
 
 STAGE = "evaluate_detector"
-
-
-def class_frames(dataset: DetectionDataset, detections: list[list[Detection]]) -> dict[str, list[FrameBoxes]]:
-    return {c.value: [FrameBoxes.of(boxes[labels == label_of(c)], dets, c)
-                      for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)] for c in CLASSES}
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
@@ -40,31 +32,30 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     _, data_cfg, train_cfg = params.detector_configs()
     test_dir = data or root / COMPOSITE_DATA / "test"
     report = out_dir or report_dir(STAGE, root)
-    model, cfg = load_detector(model_file or root / DETECTOR_MODEL / MODEL_FILE,
-                               {"score_threshold": 0.01})  # low scores too: the PR curve needs them
+    model_file = model_file or root / DETECTOR_MODEL / MODEL_FILE
+    threshold = float(load_detector_state(model_file)["detector_config"]["score_threshold"])  # tuned on val
+    model, cfg = load_detector(model_file, {"score_threshold": LOWEST_SCORE})  # the PR curve needs low scores
     dataset = DetectionDataset([open_split(test_dir)], data_cfg, cfg.input_size, train=False, seed=0)
-    threshold = params.detector.model.score_threshold
     logged = {"data": str(test_dir), "test_frames": len(dataset), "score_threshold": threshold}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
-        device = resolve_device(train_cfg.device)
-        detections = detect_dataset(model.to(device), dataset, device, train_cfg.bf16, train_cfg.batch_size)
-        frames = class_frames(dataset, detections)
+        model = model.to(resolve_device(train_cfg.device))
+        frames = class_frames(model, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
         metrics: dict[str, float] = {"test_frames": len(dataset),
                                      **{f"skipped_{k}": v for k, v in sorted(dataset.skipped.items())}}
-        curves, f1_series, pr_rows = {}, {}, []
+        curves, f1_series = {}, {}
+        out = report / "plots"
         for name, fs in frames.items():
             metrics |= {f"{name}.{k}": round(v, 5) for k, v in box_report(fs, threshold).items()}
             precision, recall, _, ap = pr_curve(fs, 0.5)
             curves[name] = (precision, recall, ap)
             iou, p, r, f1 = f1_over_iou(fs, threshold)
             f1_series |= {f"{name} F1": f1, f"{name} precision": p, f"{name} recall": r}
-            pr_rows += [{"class": name, "iou": float(t), "precision": float(a), "recall": float(b), "f1": float(c)}
-                        for t, a, b, c in zip(iou, p, r, f1, strict=True)]
-        out = report / "plots"
+            # one file per class: `dvc plots show` draws one series per file
+            atomic_write_json(out / f"f1_over_iou_{name}.json",
+                              [{"iou": float(t), "precision": float(a), "recall": float(b), "f1": float(c)}
+                               for t, a, b, c in zip(iou, p, r, f1, strict=True)])
         plots.pr_curves(curves, out / "pr_curves.png", "precision-recall at IoU 0.5 (test)")
-        plots.over_iou(np.array(sorted({row["iou"] for row in pr_rows})), f1_series, out / "f1_over_iou.png",
-                       f"at score >= {threshold} (test)")
-        atomic_write_json(out / "f1_over_iou.json", pr_rows)
+        plots.over_iou(np.array(IOU_THRESHOLDS), f1_series, out / "f1_over_iou.png", f"at score >= {threshold} (test)")
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(out), artifact_path="plots")

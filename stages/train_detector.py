@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import shutil
+import math
 from pathlib import Path
 
 from torch import nn
@@ -14,16 +14,17 @@ from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.model import CLASSES, score_threshold
 from ropose.detect.predict import detect_dataset
-from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, train_detector
-from ropose.evaluate.boxes import FrameBoxes, box_report
+from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, load_detector_state, train_detector
+from ropose.evaluate.boxes import FrameBoxes, best_f1_threshold, box_report
 from ropose.fingerprint import combine
 from ropose.io import atomic_write_json
-from ropose.runtime import resolve_device
+from ropose.runtime import resolve_device, save_state
 
 STAGE = "train_detector"
 MODEL_FILE = "model.pt"
 REGISTERED_NAME = "ropose-detector"
 SCORE_KEY = "robot.ap_50"
+LOWEST_SCORE = 0.01
 
 
 def datasets(params: Params, data_dir: Path) -> tuple[DetectionDataset, DetectionDataset]:
@@ -33,18 +34,36 @@ def datasets(params: Params, data_dir: Path) -> tuple[DetectionDataset, Detectio
     return train, val
 
 
+def class_frames(model: nn.Module, dataset: DetectionDataset, device: str = "auto", bf16: bool = True,
+                 batch_size: int = 8) -> dict[str, list[FrameBoxes]]:
+    """Per class, every frame's ground truth and detections down to score 0.01 (the PR curve needs them)."""
+    with score_threshold(model, LOWEST_SCORE):
+        detections = detect_dataset(model, dataset, resolve_device(device), bf16, batch_size)
+    return {category.value: [FrameBoxes.of(boxes[labels == c], dets, category)
+                             for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)]
+            for c, category in enumerate(CLASSES, start=1)}
+
+
 def evaluate_boxes(model: nn.Module, dataset: DetectionDataset, threshold: float, device: str = "auto",
                    bf16: bool = True, batch_size: int = 8) -> dict[str, float]:
     """Per class, `box_report` of the model on an unaugmented dataset (keys like robot.f1_0.5); AP
-    from every detection down to score 0.01, F1 and mIoU at ``score_threshold``."""
-    with score_threshold(model, min(0.01, threshold)):
-        detections = detect_dataset(model, dataset, resolve_device(device), bf16, batch_size)
-    out: dict[str, float] = {}
-    for c, category in enumerate(CLASSES, start=1):
-        frames = [FrameBoxes.of(boxes[labels == c], dets, category)
-                  for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)]
-        out |= {f"{category.value}.{k}": v for k, v in box_report(frames, threshold).items()}
-    return out
+    from every detection down to score 0.01, F1 and mIoU at ``threshold``."""
+    return {f"{name}.{k}": v for name, frames in class_frames(model, dataset, device, bf16, batch_size).items()
+            for k, v in box_report(frames, threshold).items()}
+
+
+def tuned_threshold(frames: dict[str, list[FrameBoxes]]) -> float:
+    """The score cut maximising the robot's F1@0.5 on val: chosen there, the test split never sees it."""
+    cut, f1 = best_f1_threshold(frames[SCORE_KEY.split(".")[0]], 0.5)
+    print(f"score threshold {cut:.4f}: robot F1@0.5 {f1:.3f} on val", flush=True)
+    return max(LOWEST_SCORE, math.floor(cut * 1e4) / 1e4)  # floored: the cut keeps its own detection
+
+
+def write_model(best: Path, target: Path, threshold: float) -> None:
+    """The best checkpoint, without optimiser state, with the score threshold the model will run at."""
+    state = load_detector_state(best)
+    state["detector_config"] = {**state["detector_config"], "score_threshold": threshold}
+    save_state(target, state)
 
 
 def _data_fingerprint(data_dir: Path) -> str:
@@ -61,7 +80,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
     fingerprint = combine(model_cfg.model_dump_json(), data_cfg.model_dump_json(),
-                          train_cfg.model_dump_json(exclude={"epochs", "workers"}), _data_fingerprint(data_dir))
+                          train_cfg.model_dump_json(exclude={"epochs", "workers", "tune_threshold"}),
+                          _data_fingerprint(data_dir))
     counts = train_set.instance_counts()
     logged = {"detector": params.detector.model_dump(mode="json"), "train_frames": len(train_set),
               "val_frames": len(val_set), **{f"train_{k}": v for k, v in counts.items()}}
@@ -81,20 +101,20 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
 
         result = train_detector(model_cfg, train_cfg, train_set, out / "checkpoints", validate, SCORE_KEY,
                                 resume=resume, on_epoch=on_epoch, fingerprint=fingerprint)
-        tmp = out / f".{MODEL_FILE}.tmp"
-        shutil.copyfile(out / "checkpoints" / CHECKPOINT_BEST, tmp)
-        tmp.replace(out / MODEL_FILE)
-        model, _ = load_detector(out / MODEL_FILE)
-        best = next((e for e in result.epochs if e.epoch == result.best_epoch), None)
-        metrics: dict[str, float] = {"best_epoch": result.best_epoch, "train_frames": len(train_set),
-                                     **{f"train_{k}": v for k, v in counts.items()},
+        model, _ = load_detector(out / "checkpoints" / CHECKPOINT_BEST)
+        frames = class_frames(model, val_set, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+        threshold = tuned_threshold(frames) if train_cfg.tune_threshold else model_cfg.score_threshold
+        write_model(out / "checkpoints" / CHECKPOINT_BEST, out / MODEL_FILE, threshold)
+        model, model_cfg = load_detector(out / MODEL_FILE)
+        metrics: dict[str, float] = {"best_epoch": result.best_epoch, "score_threshold": threshold,
+                                     "train_frames": len(train_set), **{f"train_{k}": v for k, v in counts.items()},
                                      **{f"skipped_{k}": v for k, v in sorted(train_set.skipped.items())}}
         if result.epochs:
             metrics["train_images_per_second"] = round(result.epochs[-1].images_per_second, 2)
             metrics["final_train_loss"] = round(result.epochs[-1].train_loss, 5)
-        if best is not None:
-            metrics |= {f"val_{k}": round(v, 5) for k, v in best.val.items()
-                        if k.split(".")[-1] in ("ap_50", "coco_AP", "f1_0.5", "miou")}
+        for name, fs in frames.items():  # the saved model on val, at the threshold it runs at
+            metrics |= {f"val_{name}.{k}": round(v, 5) for k, v in box_report(fs, threshold).items()
+                        if k in ("ap_50", "coco_AP", "f1_0.5", "precision_0.5", "recall_0.5", "miou")}
         card = {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
                 "train": train_cfg.model_dump(mode="json"), "classes": [c.value for c in CLASSES],
                 "best_epoch": result.best_epoch, "fingerprint": fingerprint,

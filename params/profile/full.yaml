@@ -17,6 +17,8 @@ sim:
 pose:
   model:
     backbone: resnet50  # the thesis model at 256x192 (with lateral skips; skips: false is the thesis's exact head)
+    input_size: [256, 192]
+    deconv_channels: 256
   train:
     epochs: 140
     batch_size: 64

@@ -162,7 +162,7 @@ class DetectionDataset(torch.utils.data.Dataset):
         keep = ((boxes[:, 2] - boxes[:, 0]) >= 1) & ((boxes[:, 3] - boxes[:, 1]) >= 1)  # zoomed off the canvas
         image = torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1)))  # uint8; scaled in the loop
         return image, {"boxes": torch.from_numpy(boxes[keep]), "labels": torch.from_numpy(labels[keep]),
-                       "index": torch.tensor(i), "scale": torch.tensor(m[1, 1], dtype=torch.float64)}
+                       "scale": torch.tensor(m[1, 1], dtype=torch.float64)}
 
 
 def collate(batch: list[tuple[torch.Tensor, dict[str, torch.Tensor]]]) -> tuple[list[torch.Tensor], list[dict]]:

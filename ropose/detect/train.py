@@ -23,8 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from ropose.detect.data import collate
 from ropose.detect.model import DetectorConfig, build_detector, head_parameter_names
-from ropose.errors import RoposeError
-from ropose.runtime import autocast, check_finite, load_state, resolve_device, save_state
+from ropose.runtime import autocast, check_config, check_finite, load_state, resolve_device, save_state
 from ropose.structures import Strict
 
 CHECKPOINT_LAST = "last.pt"
@@ -43,6 +42,8 @@ class DetectTrainConfig(Strict):
     weight_decay: float = Field(default=1e-4, ge=0)
     grad_clip: float | None = Field(default=10.0, gt=0)
     freeze: Freeze = Field(default="none", description="none: train all layers; backbone: only the heads")
+    tune_threshold: bool = Field(default=True, description="after training, run at the score threshold that "
+                                 "maximises the robot F1@0.5 on val (else the model's score_threshold)")
     workers: int = Field(default=2, ge=0)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     bf16: bool = True
@@ -101,11 +102,8 @@ def load_detector_state(path: Path, expected: DetectorConfig | None = None) -> d
 
 
 def check_family(path: Path, state: dict[str, Any], expected: DetectorConfig) -> None:
-    found = DetectorConfig.model_validate(state["detector_config"])
-    for key in ("family", "fpn_channels", "head_convs"):
-        if getattr(found, key) != getattr(expected, key):
-            raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
-                              f"the configuration asks for {getattr(expected, key)!r}")
+    check_config(path, DetectorConfig.model_validate(state["detector_config"]), expected, ("family", "fpn_channels",
+                                                                                          "head_convs"))
 
 
 def load_detector(path: Path, overrides: dict[str, Any] | None = None) -> tuple[nn.Module, DetectorConfig]:

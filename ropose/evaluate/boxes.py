@@ -86,6 +86,20 @@ def pr_curve(frames: Sequence[FrameBoxes], threshold: float) -> tuple[np.ndarray
     return precision, recall, scores, float(np.sum((r[1:] - r[:-1]) * envelope))
 
 
+def best_f1_threshold(frames: Sequence[FrameBoxes], threshold: float = 0.5) -> tuple[float, float]:
+    """The score cut that maximises F1 at IoU ``threshold``, and that F1 (0.0, 0.0 without predictions).
+    Exact from the PR curve: greedy matching runs in score order, so a cut's true positives are the
+    curve's prefix. A cut falls only after the last of equal scores (``score >= cut`` keeps ties)."""
+    precision, recall, scores, _ = pr_curve(frames, threshold)
+    if len(scores) == 0:
+        return 0.0, 0.0
+    with np.errstate(invalid="ignore"):
+        f1 = np.where(precision + recall > 0, 2 * precision * recall / (precision + recall), 0.0)
+    at_cut = np.r_[scores[1:] != scores[:-1], True]
+    i = int(np.argmax(np.where(at_cut, f1, -1.0)))
+    return float(scores[i]), float(f1[i])
+
+
 def prf(frames: Sequence[FrameBoxes], threshold: float) -> tuple[float, float, float]:
     """Precision, recall, F1 of the predictions as given (already cut at the score threshold)."""
     tp = sum(int(greedy_match(f, threshold).sum()) for f in frames)

@@ -24,7 +24,7 @@ from ropose.structures import Box, Detection
 
 # Thesis table 5.5: where the maps are upsampled before the peak search, plus sub-pixel refinement.
 METHODS: dict[str, DecodeConfig] = {
-    "A_argmax_64x48": DecodeConfig(upsample="none", refine="none"),
+    "A_argmax_heatmap": DecodeConfig(upsample="none", refine="none"),
     "B_bilinear_input": DecodeConfig(upsample="bilinear", upsample_to="input", refine="none"),
     "C_bicubic_input": DecodeConfig(upsample="bicubic", upsample_to="input", refine="none"),
     "D_bilinear_crop": DecodeConfig(upsample="bilinear", upsample_to="crop", refine="none"),

@@ -22,7 +22,6 @@ from pydantic import Field
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from ropose.errors import RoposeError
 from ropose.evaluate.keypoints import KeypointErrors
 from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.model import PoseModelConfig, build_pose_model
@@ -30,6 +29,7 @@ from ropose.runtime import (  # noqa: F401  (TrainingDiverged, bf16_supported: p
     TrainingDiverged,
     autocast,
     bf16_supported,
+    check_config,
     check_finite,
     init_distributed,
     load_state,
@@ -110,12 +110,11 @@ def load_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict
     return state
 
 
+ARCHITECTURE_KEYS = ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips")
+
+
 def check_architecture(path: Path, state: dict[str, Any], expected: PoseModelConfig) -> None:
-    found = PoseModelConfig.model_validate(state["model_config"])
-    for key in ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips"):
-        if getattr(found, key) != getattr(expected, key):
-            raise RoposeError(f"{path}: checkpoint has {key}={getattr(found, key)!r}, "
-                              f"the configuration asks for {getattr(expected, key)!r}")
+    check_config(path, PoseModelConfig.model_validate(state["model_config"]), expected, ARCHITECTURE_KEYS)
 
 
 def load_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[nn.Module, PoseModelConfig]:

@@ -48,3 +48,26 @@ def test_f1_over_iou_falls_as_the_threshold_rises() -> None:
     f = FrameBoxes(gt, np.array([[0, 0, 10, 10], [21, 21, 31, 31]], dtype=float), np.array([0.9, 0.8]))
     _, _, _, f1 = f1_over_iou([f], 0.5)
     assert f1[0] == 1.0 and f1[-1] == 0.5 and (np.diff(f1) <= 0).all()
+
+
+def test_best_f1_threshold_agrees_with_prf_at_every_cut() -> None:
+    from ropose.evaluate.boxes import best_f1_threshold, prf
+
+    rng = np.random.default_rng(0)
+    frames = []
+    for _ in range(20):
+        xy = rng.uniform(0, 50, (2, 2))
+        gt = np.hstack([xy, xy + 10])
+        pred = np.vstack([gt, gt]) + rng.normal(0, 3, (4, 4))  # some hits, some misses, duplicates
+        frames.append(FrameBoxes(gt, pred, np.round(rng.uniform(0, 1, 4), 1)))  # rounded: ties
+    cut, f1 = best_f1_threshold(frames)
+    by_prf = {float(s): prf([f.above(s) for f in frames], 0.5)[2] for s in np.unique(np.concatenate(
+        [f.scores for f in frames]))}
+    assert f1 == pytest.approx(max(by_prf.values()))
+    assert by_prf[cut] == pytest.approx(f1)
+
+
+def test_best_f1_threshold_without_predictions() -> None:
+    from ropose.evaluate.boxes import best_f1_threshold
+
+    assert best_f1_threshold([FrameBoxes(np.array([[0, 0, 10, 10]]), np.zeros((0, 4)), np.zeros(0))]) == (0.0, 0.0)
