@@ -102,7 +102,7 @@ def _end_to_end(model: torch.nn.Module, test_set: PoseDataset, gt_boxes: PoseEva
     detector, det_cfg = load_detector(detector_file)
     device = resolve_device(train_cfg.device)
     detections = detect_frames(detector.to(device), test_set.readers, det_cfg.input_size, device, train_cfg.bf16,
-                               train_cfg.batch_size)
+                               train_cfg.batch_size, det_cfg.min_scores())
     boxes = match_detections(test_set, detections)
     found = np.array([b is not None for b in boxes])
     counted = gt_boxes.errors["primary"].distance

@@ -1,7 +1,7 @@
 """DVC stage `evaluate_detector`: the detector on the held-out test split.
 
 Per class: COCO AP (pycocotools), AP as the area under the PR curve at IoU 0.5, precision / recall /
-F1 at IoU 0.2, 0.5, 0.8 at the detector's score threshold, mIoU with misses at 0; PR curves and
+F1 at IoU 0.2, 0.5, 0.8 at each class's score threshold (tuned on val), mIoU with misses at 0; PR curves and
 F1 over IoU. `ropose evaluate-detector --data DIR --model FILE` runs it on any dataset folder.
 """
 
@@ -16,6 +16,7 @@ from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
+from ropose.detect.model import DetectorConfig
 from ropose.detect.train import load_detector, load_detector_state
 from ropose.evaluate import plots
 from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_curve
@@ -33,10 +34,13 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     test_dir = data or root / COMPOSITE_DATA / "test"
     report = out_dir or report_dir(STAGE, root)
     model_file = model_file or root / DETECTOR_MODEL / MODEL_FILE
-    threshold = float(load_detector_state(model_file)["detector_config"]["score_threshold"])  # tuned on val
+    # what the model runs at (each class's threshold tuned on val); detections down to 0.01 for the PR curves
+    min_scores = DetectorConfig.model_validate(load_detector_state(model_file)["detector_config"]).min_scores()
+    thresholds = {c.value: t for c, t in min_scores.items()}
     model, cfg = load_detector(model_file, {"score_threshold": LOWEST_SCORE})  # the PR curve needs low scores
     dataset = DetectionDataset([open_split(test_dir)], data_cfg, cfg.input_size, train=False, seed=0)
-    logged = {"data": str(test_dir), "test_frames": len(dataset), "score_threshold": threshold}
+    logged = {"data": str(test_dir), "test_frames": len(dataset),
+              **{f"score_threshold.{k}": v for k, v in thresholds.items()}}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
         model = model.to(resolve_device(train_cfg.device))
         frames = class_frames(model, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
@@ -45,17 +49,18 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         curves, f1_series = {}, {}
         out = report / "plots"
         for name, fs in frames.items():
-            metrics |= {f"{name}.{k}": round(v, 5) for k, v in box_report(fs, threshold).items()}
+            metrics |= {f"{name}.{k}": round(v, 5) for k, v in box_report(fs, thresholds[name]).items()}
             precision, recall, _, ap = pr_curve(fs, 0.5)
             curves[name] = (precision, recall, ap)
-            iou, p, r, f1 = f1_over_iou(fs, threshold)
+            iou, p, r, f1 = f1_over_iou(fs, thresholds[name])
             f1_series |= {f"{name} F1": f1, f"{name} precision": p, f"{name} recall": r}
             # one file per class: `dvc plots show` draws one series per file
             atomic_write_json(out / f"f1_over_iou_{name}.json",
                               [{"iou": float(t), "precision": float(a), "recall": float(b), "f1": float(c)}
                                for t, a, b, c in zip(iou, p, r, f1, strict=True)])
         plots.pr_curves(curves, out / "pr_curves.png", "precision-recall at IoU 0.5 (test)")
-        plots.over_iou(np.array(IOU_THRESHOLDS), f1_series, out / "f1_over_iou.png", f"at score >= {threshold} (test)")
+        plots.over_iou(np.array(IOU_THRESHOLDS), f1_series, out / "f1_over_iou.png",
+                       "at each class's score threshold (test)")
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(out), artifact_path="plots")

@@ -52,17 +52,21 @@ def evaluate_boxes(model: nn.Module, dataset: DetectionDataset, threshold: float
             for k, v in box_report(frames, threshold).items()}
 
 
-def tuned_threshold(frames: dict[str, list[FrameBoxes]]) -> float:
-    """The score cut maximising the robot's F1@0.5 on val: chosen there, the test split never sees it."""
-    cut, f1 = best_f1_threshold(frames[SCORE_KEY.split(".")[0]], 0.5)
-    print(f"score threshold {cut:.4f}: robot F1@0.5 {f1:.3f} on val", flush=True)
-    return max(LOWEST_SCORE, math.floor(cut * 1e4) / 1e4)  # floored: the cut keeps its own detection
+def tuned_thresholds(frames: dict[str, list[FrameBoxes]]) -> dict[str, float]:
+    """Per class, the score cut maximising F1@0.5 on val: chosen there, the test split never sees it."""
+    out = {}
+    for name, fs in frames.items():
+        cut, f1 = best_f1_threshold(fs, 0.5)
+        out[name] = max(LOWEST_SCORE, math.floor(cut * 1e4) / 1e4)  # floored: the cut keeps its own detection
+        print(f"{name}: score threshold {out[name]:.4f}, F1@0.5 {f1:.3f} on val", flush=True)
+    return out
 
 
-def write_model(best: Path, target: Path, threshold: float) -> None:
-    """The best checkpoint, without optimiser state, with the score threshold the model will run at."""
+def write_model(best: Path, target: Path, thresholds: dict[str, float]) -> None:
+    """The best checkpoint, without optimiser state, with the class score thresholds it will run at."""
     state = load_detector_state(best)
-    state["detector_config"] = {**state["detector_config"], "score_threshold": threshold}
+    state["detector_config"] = {**state["detector_config"], "score_threshold": min(thresholds.values()),
+                                "class_thresholds": thresholds}
     save_state(target, state)
 
 
@@ -79,7 +83,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set, val_set = datasets(params, data_dir)
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
-    fingerprint = combine(model_cfg.model_dump_json(), data_cfg.model_dump_json(),
+    # class_thresholds are set after training: they must not make a finished run look like another one
+    fingerprint = combine(model_cfg.model_dump_json(exclude={"class_thresholds"}), data_cfg.model_dump_json(),
                           train_cfg.model_dump_json(exclude={"epochs", "workers", "tune_threshold"}),
                           _data_fingerprint(data_dir))
     counts = train_set.instance_counts()
@@ -103,17 +108,19 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
                                 resume=resume, on_epoch=on_epoch, fingerprint=fingerprint)
         model, _ = load_detector(out / "checkpoints" / CHECKPOINT_BEST)
         frames = class_frames(model, val_set, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
-        threshold = tuned_threshold(frames) if train_cfg.tune_threshold else model_cfg.score_threshold
-        write_model(out / "checkpoints" / CHECKPOINT_BEST, out / MODEL_FILE, threshold)
+        thresholds = tuned_thresholds(frames) if train_cfg.tune_threshold else {
+            c.value: t for c, t in model_cfg.min_scores().items()}
+        write_model(out / "checkpoints" / CHECKPOINT_BEST, out / MODEL_FILE, thresholds)
         model, model_cfg = load_detector(out / MODEL_FILE)
-        metrics: dict[str, float] = {"best_epoch": result.best_epoch, "score_threshold": threshold,
-                                     "train_frames": len(train_set), **{f"train_{k}": v for k, v in counts.items()},
+        metrics: dict[str, float] = {"best_epoch": result.best_epoch, "train_frames": len(train_set),
+                                     **{f"score_threshold.{k}": v for k, v in thresholds.items()},
+                                     **{f"train_{k}": v for k, v in counts.items()},
                                      **{f"skipped_{k}": v for k, v in sorted(train_set.skipped.items())}}
         if result.epochs:
             metrics["train_images_per_second"] = round(result.epochs[-1].images_per_second, 2)
             metrics["final_train_loss"] = round(result.epochs[-1].train_loss, 5)
-        for name, fs in frames.items():  # the saved model on val, at the threshold it runs at
-            metrics |= {f"val_{name}.{k}": round(v, 5) for k, v in box_report(fs, threshold).items()
+        for name, fs in frames.items():  # the saved model on val, at the thresholds it runs at
+            metrics |= {f"val_{name}.{k}": round(v, 5) for k, v in box_report(fs, thresholds[name]).items()
                         if k in ("ap_50", "coco_AP", "f1_0.5", "precision_0.5", "recall_0.5", "miou")}
         card = {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
                 "train": train_cfg.model_dump(mode="json"), "classes": [c.value for c in CLASSES],

@@ -45,6 +45,22 @@ class DetectorConfig(Strict):
     nms_iou: float = Field(default=0.5, gt=0, le=1)
     max_detections: int = Field(default=20, ge=1)
     pretrained_backbone: str | None = Field(default=None, description="local .pth state dict of the backbone")
+    class_thresholds: dict[str, float] = Field(
+        default_factory=dict, description="a class's own score cut, above score_threshold (train_detector tunes "
+        "them on val); a class not named uses score_threshold")
+
+    @field_validator("class_thresholds")
+    @classmethod
+    def _known_classes(cls, v: dict[str, float]) -> dict[str, float]:
+        names = [c.value for c in CLASSES]
+        for name, t in v.items():
+            if name not in names or not 0 <= t <= 1:
+                raise ValueError(f"class_thresholds: {name}={t} (classes {names}, thresholds in [0, 1])")
+        return v
+
+    def min_scores(self) -> dict[Category, float]:
+        """The score each class's detections must reach (the model itself cuts at score_threshold)."""
+        return {c: max(self.score_threshold, self.class_thresholds.get(c.value, 0.0)) for c in CLASSES}
 
     @field_validator("input_size")
     @classmethod

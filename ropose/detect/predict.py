@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -16,21 +16,27 @@ from ropose.detect.data import DetectDataConfig, DetectionDataset, collate, inpu
 from ropose.detect.model import CLASSES
 from ropose.detect.train import to_model_input
 from ropose.runtime import autocast
-from ropose.structures import Box, Detection
+from ropose.structures import Box, Category, Detection
+
+MinScores = Mapping[Category, float]
 
 
-def to_detections(output: dict[str, torch.Tensor], scale: float) -> list[Detection]:
-    """One image's torchvision output (input pixels) -> detections in image pixels."""
+def to_detections(output: dict[str, torch.Tensor], scale: float, min_scores: MinScores | None = None
+                  ) -> list[Detection]:
+    """One image's torchvision output (input pixels) -> detections in image pixels, each class cut at
+    its ``min_scores`` (`DetectorConfig.min_scores`; None keeps what the model returned)."""
     boxes = (output["boxes"].float().cpu().numpy() / scale).astype(np.float64)
     labels = output["labels"].cpu().numpy()
     scores = output["scores"].float().clamp(0, 1).cpu().numpy()
-    return [Detection(box=Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), category=CLASSES[int(c) - 1], score=float(s))
-            for b, c, s in zip(boxes, labels, scores, strict=True) if 1 <= int(c) <= len(CLASSES)]
+    out = [Detection(box=Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), category=CLASSES[int(c) - 1], score=float(s))
+           for b, c, s in zip(boxes, labels, scores, strict=True) if 1 <= int(c) <= len(CLASSES)]
+    return out if min_scores is None else [d for d in out if d.score >= min_scores.get(d.category, 0.0)]
 
 
 @torch.no_grad()
 def detect_dataset(model: nn.Module, dataset: DetectionDataset, device: torch.device, bf16: bool = True,
-                   batch_size: int = 8, workers: int = 0) -> list[list[Detection]]:
+                   batch_size: int = 8, workers: int = 0, min_scores: MinScores | None = None
+                   ) -> list[list[Detection]]:
     """Detections of every frame of an (unaugmented) dataset, in its order."""
     model.eval()
     out: list[list[Detection]] = []
@@ -38,13 +44,14 @@ def detect_dataset(model: nn.Module, dataset: DetectionDataset, device: torch.de
     for images, targets in loader:
         with autocast(device, bf16):
             outputs = model(to_model_input(images, device))
-        out += [to_detections(o, float(t["scale"])) for o, t in zip(outputs, targets, strict=True)]
+        out += [to_detections(o, float(t["scale"]), min_scores) for o, t in zip(outputs, targets, strict=True)]
     return out
 
 
 @torch.no_grad()
 def detect_images(model: nn.Module, images: Sequence[np.ndarray], input_size: tuple[int, int],
-                  device: torch.device, bf16: bool = True, batch_size: int = 8) -> list[list[Detection]]:
+                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None
+                  ) -> list[list[Detection]]:
     """Detections of RGB uint8 images of any size (a video's frames, a user's photos)."""
     model.eval()
     out: list[list[Detection]] = []
@@ -56,12 +63,14 @@ def detect_images(model: nn.Module, images: Sequence[np.ndarray], input_size: tu
         tensors = [torch.from_numpy(np.ascontiguousarray(r.transpose(2, 0, 1))) for r in resized]
         with autocast(device, bf16):
             outputs = model(to_model_input(tensors, device))
-        out += [to_detections(o, s) for o, s in zip(outputs, scales, strict=True)]
+        out += [to_detections(o, s, min_scores) for o, s in zip(outputs, scales, strict=True)]
     return out
 
 
 def detect_frames(model: nn.Module, readers: Sequence[SplitReader], input_size: tuple[int, int],
-                  device: torch.device, bf16: bool = True, batch_size: int = 8) -> dict[FrameKey, list[Detection]]:
+                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None
+                  ) -> dict[FrameKey, list[Detection]]:
     """Detections of every frame of the readers, keyed like the datasets key frames."""
     dataset = DetectionDataset(readers, DetectDataConfig(), input_size, train=False, seed=0)
-    return dict(zip(dataset.keys, detect_dataset(model, dataset, device, bf16, batch_size), strict=True))
+    detections = detect_dataset(model, dataset, device, bf16, batch_size, min_scores=min_scores)
+    return dict(zip(dataset.keys, detections, strict=True))

@@ -89,12 +89,14 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     assert metrics["robot.ap_50"] > 0.15, metrics
     for key in ("robot.coco_AP", "robot.f1_0.5", "robot.miou", "person.ap_50"):
         assert key in metrics
-    # the model runs at the score threshold tuned on val, and the test report uses that one
-    tuned = json.loads((ci_repro / "reports/train_detector/metrics.json").read_text())["score_threshold"]
-    assert 0.01 <= tuned < 1
+    # the model runs at each class's score threshold tuned on val
+    trained = json.loads((ci_repro / "reports/train_detector/metrics.json").read_text())
     from ropose.detect.train import load_detector
 
-    assert load_detector(ci_repro / "models/detector/model.pt")[1].score_threshold == tuned
+    cfg = load_detector(ci_repro / "models/detector/model.pt")[1]
+    for name in ("robot", "person"):
+        assert 0.01 <= trained[f"score_threshold.{name}"] < 1
+        assert cfg.class_thresholds[name] == trained[f"score_threshold.{name}"]
     for plot in ("pr_curves.png", "f1_over_iou.png", "f1_over_iou_robot.json", "f1_over_iou_person.json"):
         assert (ci_repro / "reports/evaluate_detector/plots" / plot).is_file()
     pose = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())

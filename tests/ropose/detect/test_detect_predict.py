@@ -19,6 +19,22 @@ def test_outputs_scale_back_to_image_pixels() -> None:
     assert d.score == pytest.approx(0.7)
 
 
+def test_each_class_is_cut_at_its_own_threshold() -> None:
+    cfg = DetectorConfig(score_threshold=0.2, class_thresholds={"robot": 0.6})
+    assert cfg.min_scores() == {Category.ROBOT: 0.6, Category.PERSON: 0.2}
+    out = {"boxes": torch.tensor([[0.0, 0, 10, 10]] * 4), "labels": torch.tensor([1, 1, 2, 2]),
+           "scores": torch.tensor([0.7, 0.5, 0.5, 0.1])}
+    kept = to_detections(out, 1.0, cfg.min_scores())
+    assert [(d.category, round(d.score, 2)) for d in kept] == [(Category.ROBOT, 0.7), (Category.PERSON, 0.5)]
+
+
+def test_class_thresholds_name_known_classes() -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="class_thresholds: forklift"):
+        DetectorConfig(class_thresholds={"forklift": 0.5})
+
+
 def test_detect_images_of_any_size_in_batches() -> None:
     torch.manual_seed(0)
     model = build_detector(DetectorConfig(input_size=(96, 128), fpn_channels=64))
