@@ -147,7 +147,7 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     weight_decay: 0.0001
     grad_clip: 10.0
     freeze: none                    # none | backbone (only the detection heads train: the finetune)
-    tune_threshold: true            # then run at the val robot F1@0.5-maximising score (model.score_threshold: before)
+    tune_threshold: true            # then cut each class at its val F1@0.5-maximising score
     workers: 2
     bf16: true
     channels_last: true

@@ -42,8 +42,8 @@ class DetectTrainConfig(Strict):
     weight_decay: float = Field(default=1e-4, ge=0)
     grad_clip: float | None = Field(default=10.0, gt=0)
     freeze: Freeze = Field(default="none", description="none: train all layers; backbone: only the heads")
-    tune_threshold: bool = Field(default=True, description="after training, run at the score threshold that "
-                                 "maximises the robot F1@0.5 on val (else the model's score_threshold)")
+    tune_threshold: bool = Field(default=True, description="after training, cut each class at the score that "
+                                 "maximises its F1@0.5 on val (else at the model's score_threshold)")
     workers: int = Field(default=2, ge=0)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     bf16: bool = True
