@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -184,6 +184,7 @@ def train_detector(
         optimizer.load_state_dict(state["optimizer"])
         start_epoch, best = int(state["epoch"]) + 1, float(state.get("best_score", -math.inf))
         result.best_epoch, step = int(state.get("best_epoch", -1)), int(state.get("step", 0))
+        result.epochs = [DetectEpoch(**h) for h in state.get("history", [])]
     loader = _loader(train_set, cfg, shuffle=True)
     for epoch in range(start_epoch, cfg.epochs):
         if hasattr(train_set, "set_epoch"):
@@ -195,11 +196,13 @@ def train_detector(
         if score > best or result.best_epoch < 0:
             best, result.best_epoch = score, epoch
             save_detector(out_dir / CHECKPOINT_BEST, model, None, epoch, model_cfg, {"val": val})
-        save_detector(last, model, optimizer, epoch, model_cfg, {"best_score": best, "best_epoch": result.best_epoch,
-                                                                  "step": step, "fingerprint": fingerprint})
         er = DetectEpoch(epoch, losses.pop("total"), losses, val, learning_rate(cfg, epoch, step), seconds,
                          seen / max(seconds, 1e-9))
         result.epochs.append(er)
+        # the history travels with the checkpoint: a resumed run still reports every epoch
+        save_detector(last, model, optimizer, epoch, model_cfg, {"best_score": best, "best_epoch": result.best_epoch,
+                                                                  "step": step, "fingerprint": fingerprint,
+                                                                  "history": [asdict(e) for e in result.epochs]})
         if on_epoch:
             on_epoch(er)
     result.checkpoint = out_dir / CHECKPOINT_BEST

@@ -58,8 +58,11 @@ def test_resume_continues_from_the_last_epoch(split: Path, tmp_path: Path) -> No
     train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", fingerprint="a")
     again = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
                            fingerprint="a")
-    assert [e.epoch for e in again.epochs] == [1]
+    assert [e.epoch for e in again.epochs] == [0, 1]  # epoch 0's record comes back from the checkpoint
     assert load_detector_state(tmp_path / CHECKPOINT_LAST)["epoch"] == 1
+    finished = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+                              fingerprint="a")
+    assert [e.epoch for e in finished.epochs] == [0, 1] and finished.epochs[1] == again.epochs[1]
 
 
 class _Poison(DetectionDataset):
