@@ -16,13 +16,12 @@ from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import DetectorConfig
-from ropose.detect.train import load_detector, load_detector_state
+from ropose.detect.train import load_detector
 from ropose.evaluate import plots
 from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_curve
 from ropose.io import atomic_write_json
 from ropose.runtime import resolve_device
-from stages.train_detector import LOWEST_SCORE, MODEL_FILE, class_frames
+from stages.train_detector import MODEL_FILE, class_frames
 
 STAGE = "evaluate_detector"
 
@@ -34,10 +33,8 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     test_dir = data or root / COMPOSITE_DATA / "test"
     report = out_dir or report_dir(STAGE, root)
     model_file = model_file or root / DETECTOR_MODEL / MODEL_FILE
-    # what the model runs at (each class's threshold tuned on val); detections down to 0.01 for the PR curves
-    min_scores = DetectorConfig.model_validate(load_detector_state(model_file)["detector_config"]).min_scores()
-    thresholds = {c.value: t for c, t in min_scores.items()}
-    model, cfg = load_detector(model_file, {"score_threshold": LOWEST_SCORE})  # the PR curve needs low scores
+    model, cfg = load_detector(model_file)
+    thresholds = {c.value: t for c, t in cfg.min_scores().items()}  # what it runs at (tuned on val)
     dataset = DetectionDataset([open_split(test_dir)], data_cfg, cfg.input_size, train=False, seed=0)
     logged = {"data": str(test_dir), "test_frames": len(dataset),
               **{f"score_threshold.{k}": v for k, v in thresholds.items()}}
