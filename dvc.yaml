@@ -91,6 +91,8 @@ stages:
       - data/composite/test
       - models/detector/model.pt
       - ropose/detect
+      - ropose/dataset
+      - ropose/runtime.py
       - ropose/evaluate/boxes.py
       - ropose/evaluate/plots.py
       - stages/evaluate_detector.py
@@ -123,7 +125,10 @@ stages:
       - models/pose_robot/model.pt
       - models/detector/model.pt
       - ropose/evaluate
+      - ropose/pose
       - ropose/detect
+      - ropose/dataset
+      - ropose/runtime.py
       - stages/evaluate.py
     params:
       - pose

@@ -207,12 +207,13 @@ pose:
     upsample_to: input
     refine: quarter
     threshold: 0.7
+    flip_test: true
 detector:
   model:
     family: fcos_resnet18
     input_size:
-    - 288
-    - 384
+    - 192
+    - 256
     fpn_channels: 128
     head_convs: 2
     score_threshold: 0.3
@@ -227,11 +228,11 @@ detector:
       translation: 0.1
       flip: 0.5
   train:
-    epochs: 6
+    epochs: 9
     batch_size: 8
     optimizer: adamw
     lr: 0.001
-    lr_decay: 0.3
+    lr_decay: 0.25
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001

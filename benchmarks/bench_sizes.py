@@ -3,7 +3,7 @@ widths and input sizes, for choosing the default profile's sizes on a CPU budget
 (deconvolution channels x input) and detector (input size). Measured in this one run; not a test.
 Writes reports/bench/sizes.md.
 
-    python -m benchmarks.bench_sizes [--params params.yaml] [--steps 4]
+    python -m benchmarks.bench_sizes [--params params.yaml] [--steps 6] [--rounds 2]
 """
 
 from __future__ import annotations
@@ -31,6 +31,15 @@ def steps_per_second(step: Callable[[], None], steps: int) -> float:
     for _ in range(steps):
         step()
     return steps / (time.perf_counter() - start)
+
+
+def best_of(rounds: int, measures: list[Callable[[], float]]) -> list[float]:
+    """Each measure's best rate over interleaved rounds: a slow first round (allocator, caches) or a
+    background burst then does not favour whichever variant ran at another moment."""
+    best = [0.0] * len(measures)
+    for _ in range(rounds):
+        best = [max(b, m()) for b, m in zip(best, measures, strict=True)]
+    return best
 
 
 def pose_rate(cfg: PoseModelConfig, batch: int, steps: int, device: torch.device) -> float:
@@ -71,7 +80,8 @@ def detector_rate(cfg, batch: int, steps: int, device: torch.device) -> float:  
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved repeats; the best rate counts")
     ap.add_argument("--out", type=Path, default=Path("reports/bench/sizes.md"))
     args = ap.parse_args()
     params = load_params(args.params)
@@ -82,21 +92,18 @@ def main() -> None:
              "(`python -m benchmarks.bench_sizes`)\n",
              f"Pose network {pose_cfg.backbone}, skips {pose_cfg.skips}, batch {pose_train.batch_size}:\n",
              "| deconv channels | input (HxW) | img/s | vs first row |", "|---|---|---|---|"]
-    base = None
-    for channels, size in POSE_VARIANTS:
-        rate = pose_rate(pose_cfg.model_copy(update={"deconv_channels": channels, "input_size": size}),
-                         pose_train.batch_size, args.steps, device)
-        base = base or rate
-        lines.append(f"| {channels} | {size[0]}x{size[1]} | {rate:.1f} | {rate / base:.2f} |")
+    rates = best_of(args.rounds, [lambda c=c, s=s: pose_rate(pose_cfg.model_copy(
+        update={"deconv_channels": c, "input_size": s}), pose_train.batch_size, args.steps, device)
+        for c, s in POSE_VARIANTS])
+    lines += [f"| {c} | {s[0]}x{s[1]} | {r:.1f} | {r / rates[0]:.2f} |" for (c, s), r in zip(POSE_VARIANTS, rates,
+                                                                                             strict=True)]
     lines += ["", f"Detector {det_cfg.family}, FPN {det_cfg.fpn_channels}, batch {det_train.batch_size}, "
               "two boxes per image:\n",
               "| input (HxW) | img/s | vs first row |", "|---|---|---|"]
-    base = None
-    for size in DETECTOR_SIZES:
-        cfg = det_cfg.model_copy(update={"input_size": size})
-        rate = detector_rate(cfg, det_train.batch_size, args.steps, device)
-        base = base or rate
-        lines.append(f"| {size[0]}x{size[1]} | {rate:.1f} | {rate / base:.2f} |")
+    rates = best_of(args.rounds, [lambda s=s: detector_rate(det_cfg.model_copy(update={"input_size": s}),
+                                                            det_train.batch_size, args.steps, device)
+                                  for s in DETECTOR_SIZES])
+    lines += [f"| {s[0]}x{s[1]} | {r:.1f} | {r / rates[0]:.2f} |" for s, r in zip(DETECTOR_SIZES, rates, strict=True)]
     atomic_write_text(args.out, "\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -3,6 +3,8 @@ tensors of the same shape (goal: the loader costs <= 10 %), and fp32 against cha
 Prints ratios measured in this one run; not a test.
 
     python -m benchmarks.bench_train [--data data/composite/train] [--steps 20] [--params params.yaml]
+
+Writes reports/bench/train.md.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from torch.utils.data import DataLoader
 
 from pipeline.params import load_params
 from ropose.dataset import open_split
+from ropose.io import atomic_write_text
 from ropose.pose.data import PoseDataset
 from ropose.pose.model import build_pose_model
 from ropose.pose.train import TrainConfig, autocast, bf16_supported, heatmap_loss, resolve_device
@@ -55,6 +58,7 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("data/composite/train"))
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--out", type=Path, default=Path("reports/bench/train.md"))
     args = ap.parse_args()
     model_cfg, data_cfg, train_cfg = load_params(args.params).pose_configs()
     device = resolve_device(train_cfg.device)
@@ -82,16 +86,20 @@ def main() -> None:
     decoding_loader = images_per_second(fast, model_cfg, loader(decoding), args.steps, device)
     plain = images_per_second(fp32, model_cfg, forever(), args.steps, device)
     h, w = model_cfg.input_size
-    print(f"pose training benchmark: {model_cfg.backbone} {h}x{w}, batch {b}, {train_cfg.workers} loader workers, "
-          f"{torch.get_num_threads()} torch threads, bf16 supported: {bf16_supported(device)}, device {device}")
-    print(f"{'measure':<48}{'img/s':>10}")
-    print(f"{'model alone, fp32':<48}{plain:>10.1f}")
-    print(f"{'model alone, channels_last + bf16':<48}{model_only:>10.1f}")
-    print(f"{'real loader, frames preloaded' + ('' if cached else ' (did NOT fit)'):<48}{with_loader:>10.1f}")
-    print(f"{'real loader, decoding every item':<48}{decoding_loader:>10.1f}")
-    print(f"{'speed-up bf16+channels_last vs fp32':<48}{model_only / plain:>10.2f}")
-    print(f"{'loader cost, preloaded (goal <= 0.10)':<48}{1 - with_loader / model_only:>10.2f}")
-    print(f"{'loader cost, decoding every item':<48}{1 - decoding_loader / model_only:>10.2f}")
+    rows = [("model alone, fp32", f"{plain:.1f}"),
+            ("model alone, channels_last + bf16", f"{model_only:.1f}"),
+            ("real loader, frames preloaded" + ("" if cached else " (did NOT fit)"), f"{with_loader:.1f}"),
+            ("real loader, decoding every item", f"{decoding_loader:.1f}"),
+            ("speed-up bf16+channels_last vs fp32", f"{model_only / plain:.2f}x"),
+            ("loader cost, preloaded (goal <= 0.10)", f"{1 - with_loader / model_only:.2f}"),
+            ("loader cost, decoding every item", f"{1 - decoding_loader / model_only:.2f}")]
+    text = (f"# Pose training throughput (`python -m benchmarks.bench_train`)\n\n{model_cfg.backbone} {h}x{w}, "
+            f"{model_cfg.deconv_channels} deconvolution channels, batch {b}, {train_cfg.workers} loader workers, "
+            f"{torch.get_num_threads()} torch threads, bf16 supported: {bf16_supported(device)}, device {device}, "
+            f"{args.steps} steps per row\n\n| measure | img/s or ratio |\n|---|---|\n"
+            + "".join(f"| {k} | {v} |\n" for k, v in rows))
+    atomic_write_text(args.out, text)
+    print(text)
 
 
 if __name__ == "__main__":

@@ -15,9 +15,10 @@ from pathlib import Path
 from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
+from ropose.detect.thresholds import evaluate_boxes
 from ropose.detect.train import train_detector
 from ropose.io import atomic_write_text
-from stages.train_detector import SCORE_KEY, evaluate_boxes
+from stages.train_detector import SCORE_KEY
 
 CANDIDATES = {
     "fcos_resnet18": {"family": "fcos_resnet18"},

@@ -12,10 +12,10 @@ from pathlib import Path
 
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import best_f1_threshold, pr_curve
 from ropose.io import atomic_write_text
-from stages.train_detector import class_frames
 
 NMS_IOUS = (0.6, 0.5, 0.4, 0.3, 0.2)
 

@@ -121,12 +121,12 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     channels_last: true
     grad_clip: null
     foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
-  decode: {upsample: bicubic, upsample_to: input, refine: quarter, threshold: 0.7}
+  decode: {upsample: bicubic, upsample_to: input, refine: quarter, threshold: 0.7, flip_test: true}
 
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:
     family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
-    input_size: [288, 384]          # (H, W); images are scaled to fit, aspect kept
+    input_size: [192, 256]          # (H, W); images are scaled to fit, aspect kept (288x384: 1.56x slower to train)
     fpn_channels: 128
     head_convs: 2
     score_threshold: 0.3
@@ -137,11 +137,11 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)
     augment: {enabled: true, scale: 0.25, translation: 0.1, flip: 0.5}
   train:
-    epochs: 6
+    epochs: 9
     batch_size: 8
     optimizer: adamw                # adamw | sgd
     lr: 0.001
-    lr_decay: 0.3                   # k of lr = lr0 exp(-k epoch), eq. 3.14
+    lr_decay: 0.25                  # k of lr = lr0 exp(-k epoch), eq. 3.14: the last epoch at 0.14 x lr
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001

@@ -18,8 +18,7 @@ from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, POSE_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
-from ropose.detect.predict import detect_frames
-from ropose.detect.train import load_detector
+from ropose.detect.predict import Detector
 from ropose.evaluate import plots
 from ropose.evaluate.keypoints import THRESHOLDS, KeypointErrors, summary
 from ropose.evaluate.pose import METHODS, PoseEvaluation, evaluate_model, match_detections, mean_pose, mean_pose_errors
@@ -28,7 +27,6 @@ from ropose.pose.data import PoseDataset
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import build_pose_model
 from ropose.pose.train import TrainConfig, load_model
-from ropose.runtime import resolve_device
 from ropose.skeleton import get_skeleton
 from stages.train_detector import MODEL_FILE as DETECTOR_FILE
 from stages.train_pose import MODEL_FILE
@@ -99,10 +97,8 @@ def _end_to_end(model: torch.nn.Module, test_set: PoseDataset, gt_boxes: PoseEva
                 decode: DecodeConfig, train_cfg: TrainConfig, input_size: tuple[int, int]) -> dict[str, float]:
     """The pose network on the detector's boxes. A robot the detector missed counts all its joints
     as wrong in ``e2e.pck_*``; ``e2e.found.*`` covers only the robots it found."""
-    detector, det_cfg = load_detector(detector_file)
-    device = resolve_device(train_cfg.device)
-    detections = detect_frames(detector.to(device), test_set.readers, det_cfg.input_size, device, train_cfg.bf16,
-                               train_cfg.batch_size, det_cfg.min_scores())
+    detector = Detector.load(detector_file, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+    detections = detector.frames(test_set.readers)
     boxes = match_detections(test_set, detections)
     found = np.array([b is not None for b in boxes])
     counted = gt_boxes.errors["primary"].distance

@@ -16,12 +16,13 @@ from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
+from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate import plots
 from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_curve
 from ropose.io import atomic_write_json
 from ropose.runtime import resolve_device
-from stages.train_detector import MODEL_FILE, class_frames
+from stages.train_detector import MODEL_FILE
 
 STAGE = "evaluate_detector"
 

@@ -81,7 +81,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
                 "best_epoch": result.best_epoch, "epochs": [e.__dict__ for e in result.epochs],
                 "fingerprint": fingerprint}
         atomic_write_json(out / "card.json", card)
-        atomic_write_json(report_dir(STAGE, root) / "metrics.json", metrics)
+        # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
+        atomic_write_json((report_dir(STAGE, root) if out_dir is None else out) / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items()})
         import mlflow.pytorch
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,9 +15,9 @@ from torch.utils.data import DataLoader
 from ropose.dataset.cache import FrameKey
 from ropose.dataset.reader import SplitReader
 from ropose.detect.data import DetectDataConfig, DetectionDataset, collate, input_scale
-from ropose.detect.model import CLASSES
-from ropose.detect.train import to_model_input
-from ropose.runtime import autocast
+from ropose.detect.model import CLASSES, DetectorConfig
+from ropose.detect.train import load_detector, to_model_input
+from ropose.runtime import autocast, resolve_device
 from ropose.structures import Box, Category, Detection
 
 MinScores = Mapping[Category, float]
@@ -74,3 +76,29 @@ def detect_frames(model: nn.Module, readers: Sequence[SplitReader], input_size: 
     dataset = DetectionDataset(readers, DetectDataConfig(), input_size, train=False, seed=0)
     detections = detect_dataset(model, dataset, device, bf16, batch_size, min_scores=min_scores)
     return dict(zip(dataset.keys, detections, strict=True))
+
+
+@dataclass
+class Detector:
+    """A trained detector with the settings it runs at: its input size, and each class cut at its
+    own score threshold (`DetectorConfig.min_scores`). What the evaluation and the streaming app use."""
+
+    model: nn.Module
+    cfg: DetectorConfig
+    device: torch.device
+    bf16: bool = True
+    batch_size: int = 8
+
+    @classmethod
+    def load(cls, path: Path, device: str = "auto", bf16: bool = True, batch_size: int = 8) -> Detector:
+        model, cfg = load_detector(path)
+        dev = resolve_device(device)
+        return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)
+
+    def images(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
+        return detect_images(self.model, images, self.cfg.input_size, self.device, self.bf16, self.batch_size,
+                             self.cfg.min_scores())
+
+    def frames(self, readers: Sequence[SplitReader]) -> dict[FrameKey, list[Detection]]:
+        return detect_frames(self.model, readers, self.cfg.input_size, self.device, self.bf16, self.batch_size,
+                             self.cfg.min_scores())

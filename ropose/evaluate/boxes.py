@@ -158,10 +158,11 @@ IOU_THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.05, 0.96, 0.05))
 
 
 def box_report(frames: Sequence[FrameBoxes], score_threshold: float) -> dict[str, float]:
-    """Every number of one category: COCO AP, AP as the area under the PR curve at IoU 0.5, and at the
-    detector's score threshold precision/recall/F1 at IoU 0.2/0.5/0.8 and mIoU."""
+    """Every number of one category: COCO AP, AP as the area under the PR curve at IoU 0.5, the best
+    F1@0.5 over all score cuts, and at ``score_threshold`` precision/recall/F1 at IoU 0.2/0.5/0.8 and mIoU."""
     out = {f"coco_{k}": v for k, v in coco_ap(frames).items()}
     out["ap_50"] = pr_curve(frames, 0.5)[3]
+    out["best_f1_0.5"] = best_f1_threshold(frames, 0.5)[1]  # at the best cut: comparable across epochs
     cut = [f.above(score_threshold) for f in frames]
     for t in (0.2, 0.5, 0.8):
         p, r, f1 = prf(cut, t)

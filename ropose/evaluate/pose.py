@@ -32,6 +32,9 @@ METHODS: dict[str, DecodeConfig] = {
     "A_quarter_offset": DecodeConfig(upsample="none", refine="quarter"),
     "A_dark": DecodeConfig(upsample="none", refine="dark"),
     "C_bicubic_input_quarter": DecodeConfig(upsample="bicubic", upsample_to="input", refine="quarter"),
+    # not in the thesis: the same, on the maps averaged with the mirrored crop's
+    "C_bicubic_input_quarter_flip": DecodeConfig(upsample="bicubic", upsample_to="input", refine="quarter",
+                                                 flip_test=True),
 }
 
 

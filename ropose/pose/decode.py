@@ -31,6 +31,9 @@ class DecodeConfig(Strict):
     dark_blur_sigma: float = Field(
         default=2.0, ge=0, description="DARK's Gaussian smoothing, heatmap pixels (0 = none); 2 is its 11x11 kernel"
     )
+    flip_test: bool = Field(
+        default=False, description="average the maps with those of the mirrored crop (twice the network's cost)"
+    )
 
 
 def _gaussian_blur(maps: torch.Tensor, sigma: float) -> torch.Tensor:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -143,6 +143,18 @@ def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
+def forward_maps(model: nn.Module, x: torch.Tensor, device: torch.device, bf16: bool,
+                 mirrored: bool = False) -> torch.Tensor:
+    """The network's float32 maps of a batch; ``mirrored``: of the left-right mirrored inputs, mirrored
+    back. No shift is needed after the mirror: map pixel j and input pixel x flip together (decode.py's
+    convention), and a robot's joints have no left/right pairs to swap."""
+    with autocast(device, bf16):
+        out = model(x.flip(-1) if mirrored else x)
+    out = out.float()
+    return out.flip(-1) if mirrored else out
+
+
+@torch.no_grad()
 def predict_batches(model: nn.Module, loader: DataLoader, device: torch.device, train_cfg: TrainConfig,
                     decodes: dict[str, DecodeConfig], input_size: tuple[int, int]) -> dict[str, np.ndarray]:
     """Run the model once over a loader and decode with every given method.
@@ -155,18 +167,22 @@ def predict_batches(model: nn.Module, loader: DataLoader, device: torch.device, 
     for name in decodes:
         out[f"pred/{name}"], out[f"score/{name}"] = [], []
     losses = []
+    flip = any(d.flip_test for d in decodes.values())
     for batch in loader:
         x = batch["image"].to(device)
         if train_cfg.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        with autocast(device, train_cfg.bf16):
-            heat = model(x)
-        heat = heat.float()
+        heat = forward_maps(model, x, device, train_cfg.bf16)
         losses.append(float(heatmap_loss(heat, batch["target"].to(device), batch["target_weight"].to(device))))
-        heat = heat[:, : batch["keypoints"].shape[1]].cpu()  # joint maps only, not the background
+        k = batch["keypoints"].shape[1]  # joint maps only, not the background
+        maps = {False: heat[:, :k].cpu()}
+        if flip:
+            mirrored = forward_maps(model, x, device, train_cfg.bf16, mirrored=True)
+            maps[True] = (0.5 * (heat[:, :k] + mirrored[:, :k])).cpu()
         matrix = batch["matrix"]
         for name, decode in decodes.items():
-            coords, scores, _ = decode_heatmaps(heat, decode, input_size, crop_sizes=batch["crop_size"])
+            coords, scores, _ = decode_heatmaps(maps[decode.flip_test], decode, input_size,
+                                                crop_sizes=batch["crop_size"])
             out[f"pred/{name}"].append(input_to_image(coords, matrix).numpy())
             out[f"score/{name}"].append(scores.numpy())
         out["gt"].append(input_to_image(batch["keypoints"], matrix).numpy())
@@ -228,6 +244,7 @@ def train_pose(
             optimizer.load_state_dict(state["optimizer"])
         start_epoch, best = int(state["epoch"]) + 1, float(state.get("best_pck", -1.0))
         result.best_epoch = int(state.get("best_epoch", -1))
+        result.epochs = [EpochResult(**h) for h in state.get("history", [])]
     if world > 1:
         ids = [device.index] if device.type == "cuda" else None
         model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
@@ -251,10 +268,12 @@ def train_pose(
             if pck["pck_0.2"] > best:
                 best, result.best_epoch = pck["pck_0.2"], epoch
                 save_checkpoint(out_dir / CHECKPOINT_BEST, model, None, epoch, model_cfg, {"val_pck": pck})
-            save_checkpoint(last, model, optimizer, epoch, model_cfg, {"best_pck": best, "val_pck": pck,
-                            "best_epoch": result.best_epoch, "fingerprint": fingerprint})
             er = EpochResult(epoch, loss, float(val["loss"]), pck, lr, seconds, seen * world / seconds)
             result.epochs.append(er)
+            # the history travels with the checkpoint: a resumed run still reports every epoch
+            save_checkpoint(last, model, optimizer, epoch, model_cfg, {
+                "best_pck": best, "val_pck": pck, "best_epoch": result.best_epoch, "fingerprint": fingerprint,
+                "history": [asdict(e) for e in result.epochs]})
             if on_epoch:
                 on_epoch(er)
         if world > 1:

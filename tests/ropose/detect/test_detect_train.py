@@ -10,11 +10,11 @@ import torch
 from ropose.dataset import open_split
 from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
 from ropose.detect.model import DetectorConfig
+from ropose.detect.thresholds import evaluate_boxes
 from ropose.detect.train import CHECKPOINT_LAST, DetectTrainConfig, load_detector, load_detector_state, train_detector
 from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
-from stages.train_detector import evaluate_boxes
 from tests.helpers import small_sim_config
 
 MODEL = DetectorConfig(input_size=(96, 128), score_threshold=0.05, fpn_channels=64)

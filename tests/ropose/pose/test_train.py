@@ -92,7 +92,9 @@ def test_resume_continues_only_the_same_run(split: Path, tmp_path: Path) -> None
     ds = _data(split)
     train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, fingerprint="a")
     resumed = train_pose(MODEL, _cfg(epochs=2), ds, ds, tmp_path, resume=True, fingerprint="a")
-    assert [e.epoch for e in resumed.epochs] == [1]
+    assert [e.epoch for e in resumed.epochs] == [0, 1]  # epoch 0's record comes back from the checkpoint
+    finished = train_pose(MODEL, _cfg(epochs=2), ds, ds, tmp_path, resume=True, fingerprint="a")
+    assert finished.epochs == resumed.epochs  # a finished run resumed trains nothing and reports everything
     other = train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="b")
     assert [e.epoch for e in other.epochs] == [0]
 

@@ -1,0 +1,60 @@
+"""Per-class score cuts chosen on validation data, and the exported model that runs at them.
+
+Training picks the best epoch; this module measures that model's PR curve on val, cuts each class
+where its F1@0.5 peaks, and writes the checkpoint users load (train_detector, and the finetune).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from torch import nn
+
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import CLASSES, DetectorConfig, score_threshold
+from ropose.detect.predict import detect_dataset
+from ropose.detect.train import load_detector_state
+from ropose.evaluate.boxes import FrameBoxes, best_f1_threshold, box_report
+from ropose.runtime import resolve_device, save_state
+
+LOWEST_SCORE = 0.01  # the PR curves are drawn from every detection down to this score
+
+
+def class_frames(model: nn.Module, dataset: DetectionDataset, device: str = "auto", bf16: bool = True,
+                 batch_size: int = 8) -> dict[str, list[FrameBoxes]]:
+    """Per class, every frame's ground truth and detections down to LOWEST_SCORE."""
+    with score_threshold(model, LOWEST_SCORE):
+        detections = detect_dataset(model, dataset, resolve_device(device), bf16, batch_size)
+    return {category.value: [FrameBoxes.of(boxes[labels == c], dets, category)
+                             for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)]
+            for c, category in enumerate(CLASSES, start=1)}
+
+
+def evaluate_boxes(model: nn.Module, dataset: DetectionDataset, threshold: float, device: str = "auto",
+                   bf16: bool = True, batch_size: int = 8) -> dict[str, float]:
+    """Per class, `box_report` of the model on an unaugmented dataset (keys like robot.f1_0.5); AP
+    from every detection down to LOWEST_SCORE, F1 and mIoU at ``threshold``."""
+    return {f"{name}.{k}": v for name, frames in class_frames(model, dataset, device, bf16, batch_size).items()
+            for k, v in box_report(frames, threshold).items()}
+
+
+def tuned_thresholds(frames: dict[str, list[FrameBoxes]]) -> dict[str, tuple[float, float]]:
+    """Per class, (score cut, its F1@0.5): the cut maximising F1@0.5 on these (val) frames."""
+    out = {}
+    for name, fs in frames.items():
+        cut, f1 = best_f1_threshold(fs, 0.5)
+        out[name] = (max(LOWEST_SCORE, math.floor(cut * 1e4) / 1e4), f1)  # floored: the cut keeps its own box
+    return out
+
+
+def export_detector(best: Path, target: Path, thresholds: dict[str, float]) -> DetectorConfig:
+    """Write the ``best`` checkpoint, without optimiser state, as ``target`` with the class score
+    thresholds it will run at; returns the exported model's config."""
+    state = load_detector_state(best)
+    state["optimizer"] = None
+    state["detector_config"] = {**state["detector_config"], "score_threshold": min(thresholds.values()),
+                                "class_thresholds": thresholds}
+    cfg = DetectorConfig.model_validate(state["detector_config"])
+    save_state(target, state)
+    return cfg

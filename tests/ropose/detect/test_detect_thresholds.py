@@ -1,0 +1,50 @@
+"""Per-class score cuts: tuned where F1@0.5 peaks, exported with the model, applied by `Detector`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ropose.detect.model import DetectorConfig, build_detector
+from ropose.detect.predict import Detector
+from ropose.detect.thresholds import LOWEST_SCORE, export_detector, tuned_thresholds
+from ropose.detect.train import load_detector_state, save_detector
+from ropose.evaluate.boxes import FrameBoxes
+from ropose.structures import Category
+
+BOX = np.array([[10.0, 10.0, 50.0, 50.0]])
+
+
+def _frame(score: float, hit: bool) -> FrameBoxes:
+    pred = BOX if hit else BOX + 200.0
+    return FrameBoxes(BOX, pred, np.array([score]))
+
+
+def test_the_cut_falls_where_f1_peaks() -> None:
+    # one robot per frame; a miss is a box elsewhere (a false positive and a false negative)
+    frames = [_frame(s, hit) for s, hit in ((0.9, True), (0.8, True), (0.6, False), (0.5, False), (0.3, True),
+                                            (0.2, False))]
+    # F1 down to 0.8: 0.5, 0.6: 0.444, 0.5: 0.4, 0.3: 0.545 (3 of 5 kept are right, 3 of 6 found), 0.2: 0.5
+    ((cut, f1),) = tuned_thresholds({"robot": frames}).values()
+    assert abs(cut - 0.3) < 1e-9 and abs(f1 - 6 / 11) < 1e-9
+    assert tuned_thresholds({"robot": [_frame(0.004, True)]})["robot"][0] == LOWEST_SCORE  # never below it
+
+
+def test_exported_model_runs_at_its_class_thresholds(tmp_path: Path) -> None:
+    cfg = DetectorConfig(input_size=(96, 128), fpn_channels=64, score_threshold=0.3)
+    torch.manual_seed(0)
+    model = build_detector(cfg)
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    save_detector(tmp_path / "best.pt", model, opt, 3, cfg, {})
+    out = export_detector(tmp_path / "best.pt", tmp_path / "model.pt", {"robot": 0.02, "person": 0.05})
+    assert out.class_thresholds == {"robot": 0.02, "person": 0.05} and out.score_threshold == 0.02
+    state = load_detector_state(tmp_path / "model.pt")
+    assert state["optimizer"] is None and state["epoch"] == 3
+    detector = Detector.load(tmp_path / "model.pt", "cpu")
+    assert detector.cfg.min_scores() == {Category.ROBOT: 0.02, Category.PERSON: 0.05}
+    images = [np.random.default_rng(i).integers(0, 255, (120, 160, 3), dtype=np.uint8) for i in range(3)]
+    for frame in detector.images(images):
+        for d in frame:
+            assert d.score >= detector.cfg.min_scores()[d.category]
