@@ -21,7 +21,15 @@ from ropose.dataset import open_split
 from ropose.detect.predict import Detector
 from ropose.evaluate import plots
 from ropose.evaluate.keypoints import THRESHOLDS, KeypointErrors, summary
-from ropose.evaluate.pose import METHODS, PoseEvaluation, evaluate_model, match_detections, mean_pose, mean_pose_errors
+from ropose.evaluate.pose import (
+    METHODS,
+    PoseEvaluation,
+    evaluate_model,
+    match_detections,
+    mean_pose,
+    mean_pose_errors,
+    pck_by_reference,
+)
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.pose.data import PoseDataset
 from ropose.pose.decode import DecodeConfig
@@ -36,7 +44,7 @@ ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
 
 
 def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...]) -> str:
-    head = "| method | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
+    head = "| | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
     return head + "".join(f"| {m} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |\n" for m, r in rows.items())
 
 
@@ -78,6 +86,10 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         for m, row in comparison.items():
             for k, v in row.items():
                 metrics[f"method.{m}.{k}"] = round(v, 5)
+        by_ref = pck_by_reference(primary, THRESHOLDS)
+        metrics["ref_px_median"] = round(float(np.median(primary.ref_length[primary.ref_length > 0])), 3)
+        for i, row in enumerate(by_ref):
+            metrics |= {f"ref_bin{i}.{k}": round(v, 5) for k, v in row.items()}
         detector_file = detector_file or root / DETECTOR_MODEL / DETECTOR_FILE
         if detector_file.is_file():
             metrics |= _end_to_end(model, test_set, trained, detector_file, params.pose.decode, train_cfg,
@@ -86,10 +98,14 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         keys = (*tuple(f"pck_{a}" for a in THRESHOLDS), "px_median")
         atomic_write_text(report / "methods.md", "# Decoding methods (thesis table 5.5), test split\n\n"
                           + _table(comparison, keys))
+        bins = _table({f"bin {i}": r for i, r in enumerate(by_ref)}, ("ref_min_px", "ref_max_px", "instances", *keys))
+        atomic_write_text(report / "reference_bins.md", "# PCK by reference length (J0-J1 in pixels; quartiles of "
+                          "the test instances, primary decoding)\n\n" + bins)
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(report / "plots"), artifact_path="plots")
         mlf.log_artifact(str(report / "methods.md"))
+        mlf.log_artifact(str(report / "reference_bins.md"))
     return metrics
 
 

@@ -3,6 +3,7 @@ forward pass, and the baselines a trained model must beat (an untrained network,
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -118,3 +119,23 @@ def match_detections(dataset: PoseDataset, detections: Mapping[FrameKey, Sequenc
             if iou[row, col] >= min_iou:
                 out[items[row]] = dets[col].box
     return out
+
+
+def pck_by_reference(errors: KeypointErrors, alphas: Sequence[float] = (0.2, 0.5, 0.8), bins: int = 4
+                     ) -> list[dict[str, float]]:
+    """PCK in quantile bins of the reference length, shortest first. The robot's base segment J0-J1 is
+    12.7 cm on a UR10 and foreshortened in views from above, so alpha x reference can be a pixel or two:
+    this shows how much of a PCK figure is the resolution limit of short references."""
+    ref = errors.ref_length
+    counted = np.isfinite(errors.distance).any(axis=1) & (ref > 0)
+    if not counted.any():
+        return []
+    edges = np.quantile(ref[counted], np.linspace(0.0, 1.0, bins + 1))
+    rows = []
+    for i, (lo, hi) in enumerate(itertools.pairwise(edges)):
+        sel = counted & (ref >= lo) & ((ref < hi) if i < bins - 1 else (ref <= hi))
+        part = KeypointErrors(errors.distance[sel], ref[sel])
+        row = {"ref_min_px": float(lo), "ref_max_px": float(hi), "instances": float(sel.sum()),
+               "px_median": float(part.pixel_stats()["all_median"]) if sel.any() else float("nan")}
+        rows.append(row | {f"pck_{a}": part.pck(a)[1] if sel.any() else float("nan") for a in alphas})
+    return rows
