@@ -45,7 +45,10 @@ ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
 
 def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...]) -> str:
     head = "| | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
-    return head + "".join(f"| {m} | " + " | ".join(f"{r[k]:.4f}" for k in keys) + " |\n" for m, r in rows.items())
+    def cell(v: float) -> str:
+        return f"{v:.4f}" if isinstance(v, float) else str(v)
+
+    return head + "".join(f"| {m} | " + " | ".join(cell(r[k]) for k in keys) + " |\n" for m, r in rows.items())
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,

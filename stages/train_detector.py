@@ -8,6 +8,7 @@ from torch import nn
 
 from pipeline.params import Params, load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
+from pipeline.resume import training_fingerprint
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
@@ -15,7 +16,6 @@ from ropose.detect.model import CLASSES
 from ropose.detect.thresholds import class_frames, evaluate_boxes, export_detector, tuned_thresholds
 from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, train_detector
 from ropose.evaluate.boxes import box_report
-from ropose.fingerprint import combine
 from ropose.io import atomic_write_json
 
 STAGE = "train_detector"
@@ -31,10 +31,6 @@ def datasets(params: Params, data_dir: Path) -> tuple[DetectionDataset, Detectio
     return train, val
 
 
-def _data_fingerprint(data_dir: Path) -> str:
-    return combine(*(open_split(data_dir / s).metadata.config_hash or "" for s in ("train", "val")))
-
-
 def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Path | None = None,
         resume: bool = True) -> dict[str, float]:
     params = load_params(params_file)
@@ -45,9 +41,9 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
     # class_thresholds are set after training: they must not make a finished run look like another one
-    fingerprint = combine(model_cfg.model_dump_json(exclude={"class_thresholds"}), data_cfg.model_dump_json(),
-                          train_cfg.model_dump_json(exclude={"epochs", "workers", "tune_threshold"}),
-                          _data_fingerprint(data_dir))
+    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"class_thresholds"}),
+                                       data_cfg.model_dump_json(),
+                                       train_cfg.model_dump_json(exclude={"epochs", "workers", "tune_threshold"}))
     counts = train_set.instance_counts()
     logged = {"detector": params.detector.model_dump(mode="json"), "train_frames": len(train_set),
               "val_frames": len(val_set), **{f"train_{k}": v for k, v in counts.items()}}

@@ -9,9 +9,9 @@ import numpy as np
 
 from pipeline.params import Params, load_params
 from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
+from pipeline.resume import training_fingerprint
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
-from ropose.fingerprint import combine
 from ropose.io import atomic_write_json
 from ropose.pose.data import PoseDataset
 from ropose.pose.train import CHECKPOINT_BEST, EpochResult, load_model, train_pose
@@ -35,10 +35,6 @@ def datasets(params: Params, data_dir: Path) -> tuple[PoseDataset, PoseDataset]:
             PoseDataset([val_reader], data_cfg, skeleton, train=False, seed=train_cfg.seed))
 
 
-def _data_fingerprint(data_dir: Path) -> str:
-    return combine(*(open_split(data_dir / s).metadata.config_hash or "" for s in ("train", "val")))
-
-
 def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Path | None = None,
         resume: bool = True) -> dict[str, float]:
     params = load_params(params_file)
@@ -49,8 +45,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
     # the epoch count may grow without losing a resumable run; anything else starts afresh
-    fingerprint = combine(model_cfg.model_dump_json(), data_cfg.model_dump_json(),
-                          train_cfg.model_dump_json(exclude={"epochs", "workers"}), _data_fingerprint(data_dir))
+    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(), data_cfg.model_dump_json(),
+                                       train_cfg.model_dump_json(exclude={"epochs", "workers"}))
     logged = {"pose": params.pose.model_dump(mode="json"), "train_instances": len(train_set),
               "val_instances": len(val_set)}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:

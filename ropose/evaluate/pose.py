@@ -135,7 +135,7 @@ def pck_by_reference(errors: KeypointErrors, alphas: Sequence[float] = (0.2, 0.5
     for i, (lo, hi) in enumerate(itertools.pairwise(edges)):
         sel = counted & (ref >= lo) & ((ref < hi) if i < bins - 1 else (ref <= hi))
         part = KeypointErrors(errors.distance[sel], ref[sel])
-        row = {"ref_min_px": float(lo), "ref_max_px": float(hi), "instances": float(sel.sum()),
+        row = {"ref_min_px": float(lo), "ref_max_px": float(hi), "instances": int(sel.sum()),
                "px_median": float(part.pixel_stats()["all_median"]) if sel.any() else float("nan")}
         rows.append(row | {f"pck_{a}": part.pck(a)[1] if sel.any() else float("nan") for a in alphas})
     return rows

@@ -14,7 +14,7 @@ def test_bins_partition_the_instances_and_show_the_short_references() -> None:
     dist = np.full((8, 3), 3.0)
     dist[7] = np.nan  # no joint counts
     rows = pck_by_reference(KeypointErrors(dist, ref), alphas=(0.2,), bins=2)
-    assert [r["instances"] for r in rows] == [3.0, 3.0]  # ref 2, 4, 10 | 20, 40, 80
+    assert [r["instances"] for r in rows] == [3, 3]  # ref 2, 4, 10 | 20, 40, 80
     assert rows[0]["pck_0.2"] == 0.0 and rows[1]["pck_0.2"] == 1.0
     assert rows[0]["ref_min_px"] == 2.0 and rows[1]["ref_max_px"] == 80.0
     assert rows[0]["px_median"] == 3.0
