@@ -1,0 +1,64 @@
+"""Heatmap decoding on val: PCK of the trained pose network under decoding variants (upsampling,
+sub-pixel refinement, DARK's smoothing, the flip test), to choose `pose.decode` on val, never on test.
+One forward pass per flip setting; measured in this one run; not a test. Writes reports/bench/decode.md.
+
+    python -m benchmarks.sweep_decode [--model models/pose_robot/model.pt] [--data data/composite/val]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pipeline.params import load_params
+from ropose.dataset import open_split
+from ropose.evaluate.keypoints import THRESHOLDS
+from ropose.evaluate.pose import evaluate_model
+from ropose.io import atomic_write_text
+from ropose.pose.data import PoseDataset
+from ropose.pose.decode import DecodeConfig
+from ropose.pose.train import load_model
+from ropose.skeleton import get_skeleton
+
+VARIANTS: dict[str, DecodeConfig] = {
+    "argmax": DecodeConfig(upsample="none", refine="none"),
+    "quarter": DecodeConfig(upsample="none", refine="quarter"),
+    "dark_blur0": DecodeConfig(upsample="none", refine="dark", dark_blur_sigma=0.0),
+    "dark_blur1": DecodeConfig(upsample="none", refine="dark", dark_blur_sigma=1.0),
+    "dark_blur2": DecodeConfig(upsample="none", refine="dark", dark_blur_sigma=2.0),
+    "bicubic_input": DecodeConfig(upsample="bicubic", refine="none"),
+    "bicubic_input_quarter": DecodeConfig(upsample="bicubic", refine="quarter"),
+    "bicubic_input_dark_blur1": DecodeConfig(upsample="bicubic", refine="dark", dark_blur_sigma=1.0),
+    "bicubic_crop_quarter": DecodeConfig(upsample="bicubic", upsample_to="crop", refine="quarter"),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--model", type=Path, default=Path("models/pose_robot/model.pt"))
+    ap.add_argument("--data", type=Path, default=Path("data/composite/val"))
+    ap.add_argument("--out", type=Path, default=Path("reports/bench/decode.md"))
+    args = ap.parse_args()
+    params = load_params(args.params)
+    model_cfg, data_cfg, train_cfg = params.pose_configs()
+    model, model_cfg = load_model(args.model, model_cfg)
+    data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
+    reader = open_split(args.data)
+    dataset = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons[data_cfg.category]),
+                          train=False, seed=0)
+    methods = {f"{name}{'_flip' if flip else ''}": cfg.model_copy(update={"flip_test": flip})
+               for flip in (False, True) for name, cfg in VARIANTS.items()}
+    errors = evaluate_model(model, dataset, train_cfg, model_cfg.input_size, methods).errors
+    keys = [f"pck_{a}" for a in THRESHOLDS]
+    lines = [f"# Heatmap decoding on {args.data} ({args.model}; `python -m benchmarks.sweep_decode`)\n",
+             "| decoding | " + " | ".join(keys) + " | px median |", "|---|" + "---|" * (len(keys) + 1)]
+    for name, e in sorted(errors.items(), key=lambda kv: -kv[1].pck(0.2)[1]):
+        lines.append(f"| {name} | " + " | ".join(f"{e.pck(a)[1]:.4f}" for a in THRESHOLDS)
+                     + f" | {float(e.pixel_stats()['all_median']):.3f} |")
+    atomic_write_text(args.out, "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
