@@ -205,7 +205,8 @@ pose:
   decode:
     upsample: bicubic
     upsample_to: input
-    refine: quarter
+    refine: dark
+    dark_blur_sigma: 1.0
     threshold: 0.7
     flip_test: true
 detector:

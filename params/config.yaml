@@ -121,7 +121,8 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     channels_last: true
     grad_clip: null
     foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
-  decode: {upsample: bicubic, upsample_to: input, refine: quarter, threshold: 0.7, flip_test: true}
+  # chosen on val by `python -m benchmarks.sweep_decode` (reports/bench/decode.md), never on test
+  decode: {upsample: bicubic, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true}
 
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:

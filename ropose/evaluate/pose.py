@@ -36,6 +36,8 @@ METHODS: dict[str, DecodeConfig] = {
     # not in the thesis: the same, on the maps averaged with the mirrored crop's
     "C_bicubic_input_quarter_flip": DecodeConfig(upsample="bicubic", upsample_to="input", refine="quarter",
                                                  flip_test=True),
+    "C_bicubic_input_dark_flip": DecodeConfig(upsample="bicubic", upsample_to="input", refine="dark",
+                                              dark_blur_sigma=1.0, flip_test=True),
 }
 
 
