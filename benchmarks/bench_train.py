@@ -2,7 +2,7 @@
 tensors of the same shape (goal: the loader costs <= 10 %), and fp32 against channels_last + bf16.
 Prints ratios measured in this one run; not a test.
 
-    python -m benchmarks.bench_train [--data data/composite/train] [--steps 20] [--params params.yaml]
+    python -m benchmarks.bench_train [--data data/composite/train] [--steps 40] [--params params.yaml]
 
 Writes reports/bench/train.md.
 """
@@ -57,7 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--data", type=Path, default=Path("data/composite/train"))
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=40)  # at 20, worker start-up still shows
     ap.add_argument("--out", type=Path, default=Path("reports/bench/train.md"))
     args = ap.parse_args()
     model_cfg, data_cfg, train_cfg = load_params(args.params).pose_configs()
