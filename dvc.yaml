@@ -94,6 +94,7 @@ stages:
       - ropose/dataset
       - ropose/runtime.py
       - ropose/evaluate/boxes.py
+      - ropose/evaluate/groups.py
       - ropose/evaluate/plots.py
       - stages/evaluate_detector.py
     params:

@@ -1,0 +1,24 @@
+"""Recall per group of ground truths counts each group's own boxes only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropose.evaluate.boxes import FrameBoxes
+from ropose.evaluate.groups import recall_by_group
+
+
+def test_recall_per_group() -> None:
+    gt = np.array([[0.0, 0, 10, 10], [20, 20, 30, 30], [50, 50, 60, 60]])
+    # the first box found, the second found by a low-scoring box only, the third missed
+    frame = FrameBoxes(gt, np.array([[0.0, 0, 10, 10], [20, 20, 30, 30]]), np.array([0.9, 0.2]))
+    groups = {"all": [np.ones(3, bool)], "first": [np.array([True, False, False])],
+              "rest": [np.array([False, True, True])], "none": [np.zeros(3, bool)]}
+    out = recall_by_group([frame], groups, score_cut=0.5)
+    assert out["all"] == {"instances": 3, "recall": pytest.approx(1 / 3)}
+    assert out["first"]["recall"] == 1.0 and out["rest"]["recall"] == 0.0
+    assert recall_by_group([frame], groups, score_cut=0.1)["rest"]["recall"] == 0.5
+    assert out["none"]["instances"] == 0 and np.isnan(out["none"]["recall"])
+    with pytest.raises(ValueError, match="group 'all'"):
+        recall_by_group([frame, frame], {"all": groups["all"]}, 0.5)
