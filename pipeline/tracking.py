@@ -53,3 +53,17 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
         for i in range(0, len(items), 100):  # MLflow takes at most 100 params per call
             mlflow.log_params(dict(items[i : i + 100]))
         yield mlflow
+
+
+PIPELINE_ALIAS = "pipeline"
+
+
+def log_registered_model(mlf: Any, model: Any, name: str, pipeline: bool, **kwargs: Any) -> str:
+    """Log ``model`` to the open run and register it as a new version of ``name``; the version the
+    DVC pipeline produced (``pipeline``: not an ablation into another --out folder) also gets the
+    alias `pipeline`, so the registry tells it from experiments. Returns the version."""
+    info = mlf.pytorch.log_model(model, name="model", registered_model_name=name, **kwargs)
+    version = str(info.registered_model_version)
+    if pipeline:
+        mlf.MlflowClient().set_registered_model_alias(name, PIPELINE_ALIAS, version)
+    return version

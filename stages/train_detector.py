@@ -9,7 +9,7 @@ from torch import nn
 from pipeline.params import Params, load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.resume import training_fingerprint
-from pipeline.tracking import stage_run
+from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.model import CLASSES
@@ -89,10 +89,9 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
         # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
         atomic_write_json((report_dir(STAGE, root) if out_dir is None else out) / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items()})
-        import mlflow.pytorch
+        import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
         model, _ = load_detector(out / MODEL_FILE)
         # pickled, not pt2: a detector takes a list of images of any size, which torch.export cannot trace
-        mlflow.pytorch.log_model(model, name="model", registered_model_name=REGISTERED_NAME,
-                                 serialization_format="pickle")
+        log_registered_model(mlf, model, REGISTERED_NAME, out_dir is None, serialization_format="pickle")
     return metrics

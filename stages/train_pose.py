@@ -10,7 +10,7 @@ import numpy as np
 from pipeline.params import Params, load_params
 from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
 from pipeline.resume import training_fingerprint
-from pipeline.tracking import stage_run
+from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.io import atomic_write_json
 from ropose.pose.data import PoseDataset
@@ -80,8 +80,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
         # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
         atomic_write_json((report_dir(STAGE, root) if out_dir is None else out) / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items()})
-        import mlflow.pytorch
+        import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
         example = np.zeros((1, 3, *model_cfg.input_size), dtype=np.float32)
-        mlflow.pytorch.log_model(model, name="model", registered_model_name=REGISTERED_NAME, input_example=example)
+        log_registered_model(mlf, model, REGISTERED_NAME, out_dir is None, input_example=example)
     return metrics
