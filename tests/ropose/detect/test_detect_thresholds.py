@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ropose.detect.model import DetectorConfig, build_detector
-from ropose.detect.predict import Detector
+from ropose.detect.model import DetectorConfig, build_detector, score_threshold
+from ropose.detect.predict import Detector, detect_images
 from ropose.detect.thresholds import LOWEST_SCORE, export_detector, tuned_thresholds
 from ropose.detect.train import load_detector_state, save_detector
 from ropose.evaluate.boxes import FrameBoxes
@@ -45,6 +45,13 @@ def test_exported_model_runs_at_its_class_thresholds(tmp_path: Path) -> None:
     detector = Detector.load(tmp_path / "model.pt", "cpu")
     assert detector.cfg.min_scores() == {Category.ROBOT: 0.02, Category.PERSON: 0.05}
     images = [np.random.default_rng(i).integers(0, 255, (120, 160, 3), dtype=np.uint8) for i in range(3)]
-    for frame in detector.images(images):
-        for d in frame:
-            assert d.score >= detector.cfg.min_scores()[d.category]
+    with score_threshold(detector.model, 0.0):  # every box the untrained model has, uncut
+        raw = detect_images(detector.model, images, cfg.input_size, torch.device("cpu"))
+    cuts = {Category.ROBOT: float(np.median([d.score for f in raw for d in f if d.category == Category.ROBOT])),
+            Category.PERSON: 1.0}
+    detector.cfg = detector.cfg.model_copy(update={"score_threshold": 0.0, "class_thresholds": {
+        c.value: t for c, t in cuts.items()}})
+    with score_threshold(detector.model, 0.0):
+        cut = detector.images(images)
+    expected = [[d for d in f if d.score >= cuts[d.category]] for f in raw]
+    assert cut == expected and any(cut) and sum(map(len, cut)) < sum(map(len, raw))  # some kept, some cut
