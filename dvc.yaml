@@ -6,6 +6,7 @@ stages:
     deps:
       - ropose/sim
       - ropose/dataset
+      - ropose/io.py
       - ropose/structures.py
       - ropose/geometry.py
       - stages/sim.py
@@ -26,6 +27,7 @@ stages:
       - data/sim
       - ropose/composite
       - ropose/dataset
+      - ropose/io.py
       - ropose/draw.py
       - stages/composite.py
     params:
@@ -46,8 +48,10 @@ stages:
     deps:
       - data/composite/train
       - data/composite/val
+      - models/detector/backbone.pt   # pose.model.pretrained_weights: the pose backbone starts from it
       - ropose/pose
       - ropose/dataset
+      - ropose/io.py
       - ropose/runtime.py
       - ropose/evaluate/keypoints.py
       - stages/train_pose.py
@@ -71,6 +75,7 @@ stages:
       - data/composite/val
       - ropose/detect
       - ropose/dataset
+      - ropose/io.py
       - ropose/runtime.py
       - ropose/evaluate/boxes.py
       - stages/train_detector.py
@@ -92,6 +97,7 @@ stages:
       - models/detector/model.pt
       - ropose/detect
       - ropose/dataset
+      - ropose/io.py
       - ropose/runtime.py
       - ropose/evaluate/boxes.py
       - ropose/evaluate/groups.py
@@ -129,6 +135,7 @@ stages:
       - ropose/pose
       - ropose/detect
       - ropose/dataset
+      - ropose/io.py
       - ropose/runtime.py
       - stages/evaluate.py
     params:

@@ -172,7 +172,7 @@ pose:
     input_size:
     - 224
     - 160
-    pretrained_weights: null
+    pretrained_weights: models/detector/backbone.pt
     skips: true
   data:
     category: robot

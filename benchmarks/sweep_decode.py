@@ -1,6 +1,7 @@
 """Heatmap decoding on val: PCK of the trained pose network under decoding variants (upsampling,
-sub-pixel refinement, DARK's smoothing, the flip test), to choose `pose.decode` on val, never on test.
-One forward pass per flip setting; measured in this one run; not a test. Writes reports/bench/decode.md.
+sub-pixel refinement, DARK's smoothing, the test-time views: mirrored and turned by 180 degrees), to
+choose `pose.decode` on val, never on test. One forward pass per view; measured in this one run; not a
+test. Writes reports/bench/decode.md.
 
     python -m benchmarks.sweep_decode [--model models/pose_robot/model.pt] [--data data/composite/val]
 """
@@ -47,8 +48,9 @@ def main() -> None:
     reader = open_split(args.data)
     dataset = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons[data_cfg.category]),
                           train=False, seed=0)
-    methods = {f"{name}{'_flip' if flip else ''}": cfg.model_copy(update={"flip_test": flip})
-               for flip in (False, True) for name, cfg in VARIANTS.items()}
+    methods = {f"{name}{'_flip' if flip else ''}{'_rot' if rot else ''}":
+               cfg.model_copy(update={"flip_test": flip, "rotate_test": rot})
+               for flip in (False, True) for rot in (False, True) for name, cfg in VARIANTS.items()}
     errors = evaluate_model(model, dataset, train_cfg, model_cfg.input_size, methods).errors
     keys = [f"pck_{a}" for a in THRESHOLDS]
     lines = [f"# Heatmap decoding on {args.data} ({args.model}; `python -m benchmarks.sweep_decode`)\n",

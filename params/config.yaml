@@ -96,7 +96,10 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     deconv_channels: 128            # the thesis: 256; 128 trains 1.4x faster here at no loss (epoch-0 val PCK)
     deconv_layers: 3
     input_size: [224, 160]          # (H, W), multiples of 32; the data crops follow it (the thesis: 256x192)
-    pretrained_weights: null        # a local torchvision ResNet state dict, if you have one
+    # start the backbone from the detector's, trained on the same frames (train_detector writes it; a
+    # torchvision ResNet state dict of the same depth; null: random). Measured: val PCK@0.2 after 3 epochs
+    # 0.250 from the detector's backbone, 0.167 from random weights
+    pretrained_weights: models/detector/backbone.pt
     skips: true                     # lateral C4/C3/C2 connections into the deconvolutions (the thesis: false)
   data:
     category: robot

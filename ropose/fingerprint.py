@@ -24,3 +24,12 @@ def source_hash(*subpaths: str) -> str:
 
 def combine(*parts: str) -> str:
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
+
+def file_hash(path: Path) -> str:
+    """Hash of one file's bytes (e.g. weights a training starts from)."""
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()[:16]

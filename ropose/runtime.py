@@ -3,6 +3,7 @@ and the error that stops a diverged run."""
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from pydantic import BaseModel
 from torch import nn
 
 from ropose.errors import RoposeError
+from ropose.io import atomic_write_bytes
 
 
 class TrainingDiverged(RoposeError):
@@ -58,11 +60,11 @@ def init_distributed(device: torch.device) -> tuple[int, int]:
 
 
 def save_state(path: Path, state: dict[str, Any]) -> None:
-    """Atomic: written to a temporary file, then renamed over the old one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    """Atomic (a temporary file renamed over the old one) and byte-for-byte reproducible: saved through
+    a buffer, because torch.save names the archive inside after the file it writes to, and DVC hashes bytes."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def check_config(path: Path, found: BaseModel, expected: BaseModel, keys: tuple[str, ...]) -> None:

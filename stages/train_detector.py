@@ -12,14 +12,17 @@ from pipeline.resume import training_fingerprint
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import CLASSES
+from ropose.detect.model import CLASSES, backbone_state
 from ropose.detect.thresholds import class_frames, evaluate_boxes, export_detector, tuned_thresholds
 from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, train_detector
 from ropose.evaluate.boxes import box_report
 from ropose.io import atomic_write_json
+from ropose.runtime import save_state
 
 STAGE = "train_detector"
 MODEL_FILE = "model.pt"
+# the trained backbone alone, under torchvision ResNet names: what train_pose starts its backbone from
+BACKBONE_FILE = "backbone.pt"
 REGISTERED_NAME = "ropose-detector"
 SCORE_KEY = "robot.ap_50"
 
@@ -71,6 +74,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
             thresholds = {name: cut for name, (cut, _) in tuned.items()}
             print("score thresholds: " + ", ".join(f"{k} {c:.4f} (val F1@0.5 {f:.3f})" for k, (c, f) in tuned.items()))
         model_cfg = export_detector(best, out / MODEL_FILE, thresholds)
+        model, _ = load_detector(out / MODEL_FILE)
+        save_state(out / BACKBONE_FILE, backbone_state(model, model_cfg))
         metrics: dict[str, float] = {"best_epoch": result.best_epoch, "train_frames": len(train_set),
                                      **{f"score_threshold.{k}": v for k, v in thresholds.items()},
                                      **{f"train_{k}": v for k, v in counts.items()},
@@ -91,7 +96,6 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
         mlf.log_metrics({k: float(v) for k, v in metrics.items()})
         import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
-        model, _ = load_detector(out / MODEL_FILE)
         # pickled, not pt2: a detector takes a list of images of any size, which torch.export cannot trace
         log_registered_model(mlf, model, REGISTERED_NAME, out_dir is None, serialization_format="pickle")
     return metrics

@@ -12,8 +12,11 @@ from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
 from pipeline.resume import training_fingerprint
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
+from ropose.errors import ConfigError, DataError
+from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_json
 from ropose.pose.data import PoseDataset
+from ropose.pose.model import PoseModelConfig
 from ropose.pose.train import CHECKPOINT_BEST, EpochResult, load_model, train_pose
 from ropose.skeleton import get_skeleton
 
@@ -27,12 +30,24 @@ def datasets(params: Params, data_dir: Path) -> tuple[PoseDataset, PoseDataset]:
     train_reader, val_reader = open_split(data_dir / "train"), open_split(data_dir / "val")
     skeleton = get_skeleton(train_reader.metadata.skeletons[data_cfg.category])
     if skeleton.num_keypoints != model_cfg.num_joints:
-        from ropose.errors import ConfigError
-
         raise ConfigError(f"pose.model.num_joints is {model_cfg.num_joints} but the data's {data_cfg.category} "
                           f"skeleton '{skeleton.name}' has {skeleton.num_keypoints} keypoints")
     return (PoseDataset([train_reader], data_cfg, skeleton, train=True, seed=train_cfg.seed),
             PoseDataset([val_reader], data_cfg, skeleton, train=False, seed=train_cfg.seed))
+
+
+def _start_weights(model_cfg: PoseModelConfig, root: Path) -> tuple[PoseModelConfig, str]:
+    """The backbone weights the run starts from, a relative path taken from the repository root (the
+    default: the detector's trained backbone, models/detector/backbone.pt), and their content hash:
+    a retrained detector must not let an old finished pose run pass for current."""
+    if model_cfg.pretrained_weights is None:
+        return model_cfg, ""
+    path = Path(model_cfg.pretrained_weights)
+    path = path if path.is_absolute() else root / path
+    if not path.is_file():
+        raise DataError(path, "pose.model.pretrained_weights: file not found (the detector's backbone.pt is "
+                              "written by `ropose train-detector`; set null to start from random weights)")
+    return model_cfg.model_copy(update={"pretrained_weights": str(path)}), file_hash(path)
 
 
 def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Path | None = None,
@@ -41,12 +56,14 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     model_cfg, data_cfg, train_cfg = params.pose_configs()
     data_dir = data_dir or root / COMPOSITE_DATA
     out = out_dir or root / POSE_MODEL
+    start_cfg, start_hash = _start_weights(model_cfg, root)
     train_set, val_set = datasets(params, data_dir)
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
     # the epoch count may grow without losing a resumable run; anything else starts afresh
-    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(), data_cfg.model_dump_json(),
-                                       train_cfg.model_dump_json(exclude={"epochs", "workers"}))
+    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"pretrained_weights"}),
+                                       data_cfg.model_dump_json(),
+                                       train_cfg.model_dump_json(exclude={"epochs", "workers"}), start_hash)
     logged = {"pose": params.pose.model_dump(mode="json"), "train_instances": len(train_set),
               "val_instances": len(val_set)}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
@@ -59,7 +76,7 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
                              "images_per_second": e.images_per_second,
                              **{f"val_{k}": v for k, v in e.val_pck.items()}}, step=e.epoch)
 
-        result = train_pose(model_cfg, train_cfg, train_set, val_set, out / "checkpoints", resume=resume,
+        result = train_pose(start_cfg, train_cfg, train_set, val_set, out / "checkpoints", resume=resume,
                             on_epoch=on_epoch, fingerprint=fingerprint)
         best = out / "checkpoints" / CHECKPOINT_BEST
         shutil.copyfile(best, out / f".{MODEL_FILE}.tmp")

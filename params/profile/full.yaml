@@ -17,6 +17,7 @@ sim:
 pose:
   model:
     backbone: resnet50  # the thesis model at 256x192 (with lateral skips; skips: false is the thesis's exact head)
+    pretrained_weights: null  # the detector's backbone is a ResNet34 here: another depth
     input_size: [256, 192]
     deconv_channels: 256
   train:

@@ -136,6 +136,19 @@ def head_parameter_names(model: nn.Module, cfg: DetectorConfig) -> list[str]:
     return [n for n, _ in model.named_parameters() if n.startswith(prefixes)]
 
 
+def _backbone(model: nn.Module, cfg: DetectorConfig) -> nn.Module:
+    target: nn.Module = model
+    for part in FAMILIES[cfg.family].backbone_attr.split("."):
+        target = getattr(target, part)
+    return target
+
+
+def backbone_state(model: nn.Module, cfg: DetectorConfig) -> dict[str, torch.Tensor]:
+    """The trained backbone's weights under its own names: for fcos_resnet* torchvision's ResNet keys,
+    which a pose network of the same depth loads as ``pose.model.pretrained_weights``."""
+    return {k: v.detach().cpu().clone() for k, v in _backbone(model, cfg).state_dict().items()}
+
+
 def _load_backbone(model: nn.Module, cfg: DetectorConfig) -> None:
     path = Path(cfg.pretrained_backbone or "")
     if not path.is_file():
@@ -144,9 +157,7 @@ def _load_backbone(model: nn.Module, cfg: DetectorConfig) -> None:
         state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:  # corrupt, not a torch file, or pickled objects (refused)
         raise DataError(path, f"cannot read as a state dict: {e}") from e
-    target: nn.Module = model
-    for part in FAMILIES[cfg.family].backbone_attr.split("."):
-        target = getattr(target, part)
+    target = _backbone(model, cfg)
     own = target.state_dict()
     state = {k: v for k, v in state.items() if k in own} if isinstance(state, dict) else {}
     mismatched = [k for k, v in state.items() if getattr(v, "shape", None) != own[k].shape]

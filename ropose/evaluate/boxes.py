@@ -90,7 +90,11 @@ def best_f1_threshold(frames: Sequence[FrameBoxes], threshold: float = 0.5) -> t
     """The score cut that maximises F1 at IoU ``threshold``, and that F1 (0.0, 0.0 without predictions).
     Exact from the PR curve: greedy matching runs in score order, so a cut's true positives are the
     curve's prefix. A cut falls only after the last of equal scores (``score >= cut`` keeps ties)."""
-    precision, recall, scores, _ = pr_curve(frames, threshold)
+    return best_f1_on_curve(*pr_curve(frames, threshold)[:3])
+
+
+def best_f1_on_curve(precision: np.ndarray, recall: np.ndarray, scores: np.ndarray) -> tuple[float, float]:
+    """`best_f1_threshold` on a PR curve already computed (`pr_curve`'s first three results)."""
     if len(scores) == 0:
         return 0.0, 0.0
     with np.errstate(invalid="ignore"):
@@ -161,8 +165,8 @@ def box_report(frames: Sequence[FrameBoxes], score_threshold: float) -> dict[str
     """Every number of one category: COCO AP, AP as the area under the PR curve at IoU 0.5, the best
     F1@0.5 over all score cuts, and at ``score_threshold`` precision/recall/F1 at IoU 0.2/0.5/0.8 and mIoU."""
     out = {f"coco_{k}": v for k, v in coco_ap(frames).items()}
-    out["ap_50"] = pr_curve(frames, 0.5)[3]
-    out["best_f1_0.5"] = best_f1_threshold(frames, 0.5)[1]  # at the best cut: comparable across epochs
+    precision, recall, scores, out["ap_50"] = pr_curve(frames, 0.5)
+    out["best_f1_0.5"] = best_f1_on_curve(precision, recall, scores)[1]  # at the best cut: comparable across epochs
     cut = [f.above(score_threshold) for f in frames]
     for t in (0.2, 0.5, 0.8):
         p, r, f1 = prf(cut, t)

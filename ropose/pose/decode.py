@@ -34,6 +34,20 @@ class DecodeConfig(Strict):
     flip_test: bool = Field(
         default=False, description="average the maps with those of the mirrored crop (twice the network's cost)"
     )
+    rotate_test: bool = Field(
+        default=False, description="also average with the crop turned by 180 degrees (and, with flip_test, "
+        "mirrored top-bottom): twice the cost again"
+    )
+
+    def views(self) -> tuple[tuple[int, ...], ...]:
+        """The input dims each test-time view flips: () the crop itself, (-1,) mirrored, (-2, -1) turned
+        by 180 degrees, (-2,) mirrored top-bottom. Each is exact under the pixel-centre convention above."""
+        views: list[tuple[int, ...]] = [()]
+        if self.flip_test:
+            views.append((-1,))
+        if self.rotate_test:
+            views += [(-2, -1), (-2,)] if self.flip_test else [(-2, -1)]
+        return tuple(views)
 
 
 def _gaussian_blur(maps: torch.Tensor, sigma: float) -> torch.Tensor:

@@ -144,14 +144,14 @@ def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def forward_maps(model: nn.Module, x: torch.Tensor, device: torch.device, bf16: bool,
-                 mirrored: bool = False) -> torch.Tensor:
-    """The network's float32 maps of a batch; ``mirrored``: of the left-right mirrored inputs, mirrored
-    back. No shift is needed after the mirror: map pixel j and input pixel x flip together (decode.py's
-    convention), and a robot's joints have no left/right pairs to swap."""
+                 flipped: tuple[int, ...] = ()) -> torch.Tensor:
+    """The network's float32 maps of a batch; ``flipped``: of the inputs flipped along those dims (see
+    `DecodeConfig.views`), flipped back. No shift is needed after a flip: map pixel j and input pixel x
+    flip together (decode.py's convention), and a robot's joints have no left/right pairs to swap."""
     with autocast(device, bf16):
-        out = model(x.flip(-1) if mirrored else x)
+        out = model(x.flip(flipped) if flipped else x)
     out = out.float()
-    return out.flip(-1) if mirrored else out
+    return out.flip(flipped) if flipped else out
 
 
 @torch.no_grad()
@@ -167,21 +167,20 @@ def predict_batches(model: nn.Module, loader: DataLoader, device: torch.device, 
     for name in decodes:
         out[f"pred/{name}"], out[f"score/{name}"] = [], []
     losses = []
-    flip = any(d.flip_test for d in decodes.values())
+    views = {d.views() for d in decodes.values()}
     for batch in loader:
         x = batch["image"].to(device)
         if train_cfg.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        heat = forward_maps(model, x, device, train_cfg.bf16)
-        losses.append(float(heatmap_loss(heat, batch["target"].to(device), batch["target_weight"].to(device))))
         k = batch["keypoints"].shape[1]  # joint maps only, not the background
-        maps = {False: heat[:, :k].cpu()}
-        if flip:
-            mirrored = forward_maps(model, x, device, train_cfg.bf16, mirrored=True)
-            maps[True] = (0.5 * (heat[:, :k] + mirrored[:, :k])).cpu()
+        heat = {(): forward_maps(model, x, device, train_cfg.bf16)}
+        losses.append(float(heatmap_loss(heat[()], batch["target"].to(device), batch["target_weight"].to(device))))
+        for flipped in sorted({f for v in views for f in v} - {()}):
+            heat[flipped] = forward_maps(model, x, device, train_cfg.bf16, flipped)
+        maps = {v: torch.stack([heat[f][:, :k] for f in v]).mean(0).cpu() for v in views}
         matrix = batch["matrix"]
         for name, decode in decodes.items():
-            coords, scores, _ = decode_heatmaps(maps[decode.flip_test], decode, input_size,
+            coords, scores, _ = decode_heatmaps(maps[decode.views()], decode, input_size,
                                                 crop_sizes=batch["crop_size"])
             out[f"pred/{name}"].append(input_to_image(coords, matrix).numpy())
             out[f"score/{name}"].append(scores.numpy())

@@ -56,3 +56,24 @@ def test_frozen_parameters_and_statistics_stay_bit_identical(family: str) -> Non
 def test_input_size_must_be_a_multiple_of_32() -> None:
     with pytest.raises(ValueError, match="multiples of 32"):
         DetectorConfig(input_size=(100, 128))
+
+
+def test_fcos_backbone_starts_a_pose_network(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The detector's trained backbone (torchvision ResNet names) loads into a pose network of the same
+    depth unchanged: what pose.model.pretrained_weights does in the pipeline."""
+    from ropose.detect.model import backbone_state
+    from ropose.pose.model import PoseModelConfig, build_pose_model
+    from ropose.runtime import save_state
+
+    cfg = DetectorConfig(family="fcos_resnet18", input_size=(192, 256))
+    torch.manual_seed(0)
+    detector = build_detector(cfg)
+    state = backbone_state(detector, cfg)
+    save_state(tmp_path / "backbone.pt", state)
+    torch.manual_seed(1)  # another init: what matches must come from the file
+    pose = build_pose_model(PoseModelConfig(backbone="resnet18", pretrained_weights=str(tmp_path / "backbone.pt")))
+    loaded = pose.backbone.state_dict()
+    assert set(loaded) == set(state)
+    assert all(torch.equal(loaded[k], v) for k, v in state.items())
+    assert not torch.equal(build_pose_model(PoseModelConfig(backbone="resnet18")).backbone.conv1.weight,
+                           state["conv1.weight"])

@@ -112,9 +112,10 @@ def test_border_and_empty_maps() -> None:
         assert detected[0].tolist() == [True, False]
 
 
-def test_mirrored_maps_come_back_in_place() -> None:
-    """Flip test: a stride-4 'network' that commutes with mirroring gives the same maps either way, and
-    both decode to the peak's own input position (no half-pixel shift after the mirror)."""
+@pytest.mark.parametrize("flipped", [(-1,), (-2,), (-2, -1)])
+def test_flipped_maps_come_back_in_place(flipped: tuple[int, ...]) -> None:
+    """Flip / rotation test: a stride-4 'network' that commutes with the flip gives the same maps either
+    way, and both decode to the peak's own input position (no half-pixel shift after the flip)."""
     from ropose.pose.train import forward_maps
 
     h, w = 64, 48
@@ -123,12 +124,19 @@ def test_mirrored_maps_come_back_in_place() -> None:
     x = torch.exp(-((xs - 17.3) ** 2 + (ys - 40.6) ** 2) / (2 * 6.0**2))[None, None]
     net = torch.nn.AvgPool2d(4)
     plain = forward_maps(net, x, torch.device("cpu"), bf16=False)
-    mirrored = forward_maps(net, x, torch.device("cpu"), bf16=False, mirrored=True)
-    assert torch.allclose(mirrored, plain, atol=1e-6)
-    # an asymmetric network is not mirror-invariant: the mirrored pass is really taken
-    shifted = torch.nn.Sequential(torch.nn.ZeroPad2d((2, 0, 0, 0)), torch.nn.AvgPool2d(4, ceil_mode=True))
-    assert not torch.allclose(forward_maps(shifted, x, torch.device("cpu"), False, mirrored=True),
+    turned = forward_maps(net, x, torch.device("cpu"), bf16=False, flipped=flipped)
+    assert torch.allclose(turned, plain, atol=1e-6)
+    # an asymmetric network does not commute with the flip: the flipped pass is really taken
+    shifted = torch.nn.Sequential(torch.nn.ZeroPad2d((2, 0, 2, 0)), torch.nn.AvgPool2d(4, ceil_mode=True))
+    assert not torch.allclose(forward_maps(shifted, x, torch.device("cpu"), False, flipped=flipped),
                               forward_maps(shifted, x, torch.device("cpu"), False))
     cfg = DecodeConfig(upsample="bicubic", refine="none")
-    coords, _, _ = decode_heatmaps(0.5 * (plain + mirrored), cfg, (h, w))
+    coords, _, _ = decode_heatmaps(0.5 * (plain + turned), cfg, (h, w))
     assert torch.allclose(coords[0, 0], torch.tensor([17.3, 40.6]), atol=1.0)
+
+
+def test_test_time_views() -> None:
+    assert DecodeConfig().views() == ((),)
+    assert DecodeConfig(flip_test=True).views() == ((), (-1,))
+    assert DecodeConfig(rotate_test=True).views() == ((), (-2, -1))
+    assert set(DecodeConfig(flip_test=True, rotate_test=True).views()) == {(), (-1,), (-2,), (-2, -1)}
