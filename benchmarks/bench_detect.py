@@ -13,6 +13,7 @@ from pathlib import Path
 
 import torch
 
+from benchmarks.machine import describe
 from pipeline.params import load_params
 from ropose.detect.model import build_detector
 from ropose.io import atomic_write_text
@@ -54,7 +55,7 @@ def main() -> None:
         fast = frames_per_second(model.to(memory_format=torch.channels_last), images, args.batch, args.batches,
                                  True, device)
         rows.append(f"| {family} | {h}x{w} | {fp32:.1f} | {fast:.1f} | {fast / fp32:.2f} |")
-    lines = [f"# Detector inference, {device.type}, batch {args.batch}, best of {args.batches} "
+    lines = [f"# Detector inference, {describe(device)}, batch {args.batch}, best of {args.batches} "
              f"(bf16 {'supported' if bf16_supported(device) else 'NOT supported: autocast off'}; "
              "`python -m benchmarks.bench_detect`)\n",
              "| family | input (HxW) | fp32 frames/s | channels_last + bf16 frames/s | speed-up |",

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 from torch.utils.data import DataLoader
 
+from benchmarks.machine import describe
 from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.io import atomic_write_text
@@ -86,16 +87,17 @@ def main() -> None:
     decoding_loader = images_per_second(fast, model_cfg, loader(decoding), args.steps, device)
     plain = images_per_second(fp32, model_cfg, forever(), args.steps, device)
     h, w = model_cfg.input_size
+    fast_name = "channels_last + bf16" if bf16_supported(device) else "channels_last (no bf16 here: fp32)"
     rows = [("model alone, fp32", f"{plain:.1f}"),
-            ("model alone, channels_last + bf16", f"{model_only:.1f}"),
+            (f"model alone, {fast_name}", f"{model_only:.1f}"),
             ("real loader, frames preloaded" + ("" if cached else " (did NOT fit)"), f"{with_loader:.1f}"),
             ("real loader, decoding every item", f"{decoding_loader:.1f}"),
-            ("speed-up bf16+channels_last vs fp32", f"{model_only / plain:.2f}x"),
+            (f"speed-up {fast_name} vs fp32", f"{model_only / plain:.2f}x"),
             ("loader cost, preloaded (goal <= 0.10)", f"{1 - with_loader / model_only:.2f}"),
             ("loader cost, decoding every item", f"{1 - decoding_loader / model_only:.2f}")]
     text = (f"# Pose training throughput (`python -m benchmarks.bench_train`)\n\n{model_cfg.backbone} {h}x{w}, "
             f"{model_cfg.deconv_channels} deconvolution channels, batch {b}, {train_cfg.workers} loader workers, "
-            f"{torch.get_num_threads()} torch threads, bf16 supported: {bf16_supported(device)}, device {device}, "
+            f"bf16 supported: {bf16_supported(device)}, {describe(device)}, "
             f"{args.steps} steps per row\n\n| measure | img/s or ratio |\n|---|---|\n"
             + "".join(f"| {k} | {v} |\n" for k, v in rows))
     atomic_write_text(args.out, text)

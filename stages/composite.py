@@ -35,9 +35,7 @@ def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path
         metrics: dict[str, float] = {"seconds": round(seconds, 2), "images_composited": done,
                                      "images_per_second": round(done / seconds, 3) if done else 0.0}
         for r in results:
-            metrics[f"{r.name}.images"] = r.manifest.images
-            for category, n in r.manifest.instances.items():
-                metrics[f"{r.name}.instances.{category}"] = n
+            metrics.update(r.counts())
         agreement_dir = source / AGREEMENT_SPLIT
         if agreement_dir.is_dir() and open_split(agreement_dir).metadata.greenscreened:
             agreement = chroma_agreement(open_split(agreement_dir), config.chroma)

@@ -29,10 +29,7 @@ def run(params_file: Path, root: Path, out_dir: Path | None = None, workers: int
         metrics: dict[str, float] = {"seconds": round(seconds, 2), "frames_rendered": rendered,
                                      "frames_per_second": round(rendered / seconds, 3) if rendered else 0.0}
         for r in results:
-            metrics[f"{r.name}.images"] = r.manifest.images
-            metrics[f"{r.name}.redundant_frames"] = r.manifest.redundant_frames
-            for category, n in r.manifest.instances.items():
-                metrics[f"{r.name}.instances.{category}"] = n
+            metrics.update(r.counts())
         report = report_dir(STAGE, root)
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k.replace(".", "/"): float(v) for k, v in metrics.items()})

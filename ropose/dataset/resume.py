@@ -23,6 +23,13 @@ class SplitResult:
     rendered: int
     reused: int
 
+    def counts(self) -> dict[str, int]:
+        """The split's manifest counts as stage metrics: ``<split>.images``, ``<split>.redundant_frames``,
+        ``<split>.instances.<category>``."""
+        m = self.manifest
+        return {f"{self.name}.images": m.images, f"{self.name}.redundant_frames": m.redundant_frames,
+                **{f"{self.name}.instances.{c}": n for c, n in m.instances.items()}}
+
 
 def prepare_split(split_dir: Path, metadata: DatasetMetadata, frames: int) -> None:
     """Keep what an earlier run with the same settings wrote; clear it otherwise."""

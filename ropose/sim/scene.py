@@ -147,15 +147,6 @@ class Scene:
         if self.humans:
             hl = self._links(self.humans[0][0])
             self.human_keypoint_links = [hl[link] for _, link in HUMAN.link_of]
-            self.human_spherical = [
-                j for j in range(self.client.getNumJoints(self.humans[0][0]))
-                if self.client.getJointInfo(self.humans[0][0], j)[2] == pb.JOINT_SPHERICAL
-            ]
-            self.human_revolute = {
-                j: tuple(self.client.getJointInfo(self.humans[0][0], j)[8:10])
-                for j in range(self.client.getNumJoints(self.humans[0][0]))
-                if self.client.getJointInfo(self.humans[0][0], j)[2] == pb.JOINT_REVOLUTE
-            }
 
         self.light = self.default_look().light
         self.apply_look(self.default_look())

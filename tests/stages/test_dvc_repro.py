@@ -25,8 +25,8 @@ def _copy_repo(src: Path, dst: Path) -> None:
             shutil.copy2(src / rel, dst / rel)
 
 
-def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 900) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     return proc.stdout + proc.stderr
 
@@ -43,7 +43,9 @@ def ci_repro(tmp_path_factory: pytest.TempPathFactory) -> Path:
     _run(["git", "init", "-q"], work, env)
     _run(["git", "add", "-A"], work, env)
     _run(["git", "commit", "-q", "-m", "ci copy"], work, env)
-    _run(["dvc", "repro"], work, env)
+    # the ci DAG takes ~6 min on a CPU with native bf16 and about 30 min on one without
+    # (fp32 training; measured on a 2-core Xeon @ 2.0 GHz with AVX-512 only: the detector alone 17.5 min)
+    _run(["dvc", "repro"], work, env, timeout=3600)
     return work
 
 
