@@ -97,8 +97,10 @@ def heatmap_loss(pred: torch.Tensor, target: torch.Tensor, joint_weight: torch.T
 # --- checkpoints -----------------------------------------------------------------------------------
 def save_checkpoint(path: Path, model: nn.Module, optimizer: torch.optim.Optimizer | None, epoch: int,
                     model_cfg: PoseModelConfig, extra: dict[str, Any]) -> None:
-    """Atomic: written to a temporary file, then renamed over the old one."""
-    save_state(path, {"model": unwrap(model).state_dict(), "epoch": epoch, "model_config": model_cfg.model_dump(),
+    """Atomic: written to a temporary file, then renamed over the old one. Without the start weights'
+    path: they are in the trained weights already, and a path would tie the file's bytes to this checkout."""
+    config = model_cfg.model_dump(exclude={"pretrained_weights"})
+    save_state(path, {"model": unwrap(model).state_dict(), "epoch": epoch, "model_config": config,
                       "optimizer": optimizer.state_dict() if optimizer is not None else None, **extra})
 
 

@@ -22,6 +22,7 @@ from ropose.pose.train import (
     TrainingDiverged,
     load_checkpoint,
     load_model,
+    save_checkpoint,
     train_pose,
 )
 from ropose.sim.recorder import generate
@@ -107,6 +108,16 @@ def test_resume_over_another_architectures_checkpoint_starts_afresh(split: Path,
     result = train_pose(other, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="new")
     assert [e.epoch for e in result.epochs] == [0]
     assert load_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+
+
+def test_checkpoint_bytes_do_not_depend_on_where_the_start_weights_lay(tmp_path: Path) -> None:
+    from ropose.pose.model import build_pose_model
+
+    model = build_pose_model(MODEL)
+    for name, start in (("a.pt", "/one/checkout/backbone.pt"), ("b.pt", "/another/backbone.pt")):
+        save_checkpoint(tmp_path / name, model, None, 0, MODEL.model_copy(update={"pretrained_weights": start}), {})
+    assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "b.pt").read_bytes()
+    assert load_checkpoint(tmp_path / "a.pt")["model_config"].get("pretrained_weights") is None
 
 
 def test_checkpoint_of_another_architecture_is_refused(split: Path, tmp_path: Path) -> None:
