@@ -43,7 +43,7 @@ def ci_repro(tmp_path_factory: pytest.TempPathFactory) -> Path:
     _run(["git", "init", "-q"], work, env)
     _run(["git", "add", "-A"], work, env)
     _run(["git", "commit", "-q", "-m", "ci copy"], work, env)
-    # the ci DAG takes ~6 min on a CPU with native bf16 and about 30 min on one without
+    # the ci DAG fitted the old 900 s on a CPU with native bf16; it takes about 30 min on one without
     # (fp32 training; measured on a 2-core Xeon @ 2.0 GHz with AVX-512 only: the detector alone 17.5 min)
     _run(["dvc", "repro"], work, env, timeout=3600)
     return work
