@@ -203,12 +203,13 @@ pose:
     grad_clip: null
     foreground_weight: 20.0
   decode:
-    upsample: bicubic
+    upsample: none
     upsample_to: input
     refine: dark
     dark_blur_sigma: 1.0
     threshold: 0.7
     flip_test: true
+    rotate_test: true
 detector:
   model:
     family: fcos_resnet18
