@@ -194,7 +194,8 @@ pose:
     batch_size: 32
     optimizer: adam
     lr: 0.001
-    lr_decay: 0.2
+    lr_schedule: exponential
+    lr_decay: 0.1
     momentum: 0.9
     weight_decay: 0.0
     workers: 2

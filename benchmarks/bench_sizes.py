@@ -87,7 +87,7 @@ def main() -> None:
     params = load_params(args.params)
     device = resolve_device(params.run.device)
     pose_cfg, _, pose_train = params.pose_configs()
-    pose_cfg = pose_cfg.model_copy(update={"pretrained_weights": None})  # speed needs no trained start
+    pose_cfg = pose_cfg.without_start_weights()  # speed needs no trained start
     det_cfg, _, det_train = params.detector_configs()
     lines = [f"# Training speed, model alone, {device.type}, channels_last + bf16 "
              "(`python -m benchmarks.bench_sizes`)\n",

@@ -62,7 +62,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("reports/bench/train.md"))
     args = ap.parse_args()
     model_cfg, data_cfg, train_cfg = load_params(args.params).pose_configs()
-    model_cfg = model_cfg.model_copy(update={"pretrained_weights": None})  # speed needs no trained start
+    model_cfg = model_cfg.without_start_weights()  # speed needs no trained start
     device = resolve_device(train_cfg.device)
     reader = open_split(args.data)
     dataset = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons["robot"]), train=True, seed=0)

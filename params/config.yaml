@@ -116,7 +116,9 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     batch_size: 32
     optimizer: adam                 # adam | sgd (the thesis: sgd, lr 1e-3, k 1e-3, 400 epochs)
     lr: 0.001
-    lr_decay: 0.2                   # k of lr = lr0 exp(-k epoch), eq. 3.14: the last epoch at 0.09 x lr
+    lr_schedule: exponential        # exponential (eq. 3.14) | cosine (measured at 13 epochs: val PCK@0.2/0.5 0.473/0.747,
+                                    # exponential k 0.1 0.469/0.744: a tie, so the thesis's schedule stays)
+    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch): the last epoch at 0.30 x lr (k 0.2: val PCK lower)
     momentum: 0.9
     weight_decay: 0.0
     workers: 2

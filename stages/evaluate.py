@@ -70,7 +70,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
         trained = evaluate_model(model, test_set, train_cfg, model_cfg.input_size, methods)
         torch.manual_seed(train_cfg.seed)
-        untrained = evaluate_model(build_pose_model(model_cfg.model_copy(update={"pretrained_weights": None})),
+        untrained = evaluate_model(build_pose_model(model_cfg.without_start_weights()),
                                    test_set, train_cfg, model_cfg.input_size, {"primary": params.pose.decode})
         baselines: dict[str, KeypointErrors] = {"untrained": untrained.errors["primary"]}
         if train_dir.is_dir():

@@ -52,6 +52,11 @@ class PoseModelConfig(Strict):
             raise ValueError(f"input_size (H, W) must be positive multiples of {_BACKBONE_STRIDE}, got {v}")
         return v
 
+    def without_start_weights(self) -> PoseModelConfig:
+        """The same architecture from random weights: a checkpoint carries its own, a speed benchmark or an
+        untrained baseline needs none."""
+        return self.model_copy(update={"pretrained_weights": None})
+
     @property
     def num_maps(self) -> int:
         return self.num_joints + int(self.background_map)

@@ -48,7 +48,9 @@ class TrainConfig(Strict):
     batch_size: int = Field(default=32, ge=1)
     optimizer: Literal["sgd", "adam"] = "adam"
     lr: float = Field(default=1e-3, gt=0)
-    lr_decay: float = Field(default=1e-3, ge=0, description="k of lr = lr0 exp(-k epoch) (eq. 3.14)")
+    lr_schedule: Literal["exponential", "cosine"] = Field(
+        default="exponential", description="exponential: lr0 exp(-k epoch) (eq. 3.14); cosine: lr0 to ~0 at the end")
+    lr_decay: float = Field(default=1e-3, ge=0, description="k of the exponential schedule")
     momentum: float = Field(default=0.9, ge=0)
     weight_decay: float = Field(default=0.0, ge=0)
     workers: int = Field(default=2, ge=0, description="DataLoader worker processes")
@@ -121,7 +123,7 @@ def check_architecture(path: Path, state: dict[str, Any], expected: PoseModelCon
 
 def load_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[nn.Module, PoseModelConfig]:
     state = load_checkpoint(path, expected)
-    cfg = PoseModelConfig.model_validate(state["model_config"]).model_copy(update={"pretrained_weights": None})
+    cfg = PoseModelConfig.model_validate(state["model_config"]).without_start_weights()
     model = build_pose_model(cfg)
     model.load_state_dict(state["model"])
     return model.eval(), cfg
@@ -134,8 +136,14 @@ def _optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
 
 
+LR_SCHEDULES: dict[str, Callable[[TrainConfig, int], float]] = {
+    "exponential": lambda cfg, epoch: math.exp(-cfg.lr_decay * epoch),
+    "cosine": lambda cfg, epoch: 0.5 * (1.0 + math.cos(math.pi * epoch / cfg.epochs)),
+}
+
+
 def learning_rate(cfg: TrainConfig, epoch: int) -> float:
-    return cfg.lr * math.exp(-cfg.lr_decay * epoch)
+    return cfg.lr * LR_SCHEDULES[cfg.lr_schedule](cfg, epoch)
 
 
 def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:

@@ -100,3 +100,10 @@ def test_lateral_skips_are_part_of_the_output() -> None:
         # the stride-4 lateral (from layer1) feeds the output: silencing it changes the maps
         model.laterals[2][0].weight.zero_()
         assert not torch.allclose(model(x), out)
+
+
+def test_without_start_weights_keeps_the_architecture() -> None:
+    cfg = PoseModelConfig(backbone="resnet34", input_size=(64, 64), skips=True, pretrained_weights="w.pt")
+    bare = cfg.without_start_weights()
+    assert bare.pretrained_weights is None and cfg.pretrained_weights == "w.pt"
+    assert bare.model_dump(exclude={"pretrained_weights"}) == cfg.model_dump(exclude={"pretrained_weights"})

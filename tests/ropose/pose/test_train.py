@@ -21,6 +21,7 @@ from ropose.pose.train import (
     TrainConfig,
     TrainingDiverged,
     load_checkpoint,
+    learning_rate,
     load_model,
     save_checkpoint,
     train_pose,
@@ -77,6 +78,15 @@ class _NaNAfter(Dataset):
         if self.epoch >= self.bad_from:
             item["image"] = torch.full_like(item["image"], float("nan"))
         return item
+
+
+def test_learning_rate_schedules() -> None:
+    exp = TrainConfig(epochs=10, lr=1e-3, lr_decay=0.1)
+    assert learning_rate(exp, 0) == 1e-3 and learning_rate(exp, 5) == pytest.approx(1e-3 * 0.6065, rel=1e-4)
+    cos = TrainConfig(epochs=10, lr=1e-3, lr_schedule="cosine")
+    lrs = [learning_rate(cos, e) for e in range(10)]
+    assert lrs[0] == 1e-3 and lrs[5] == pytest.approx(5e-4)
+    assert all(a > b for a, b in zip(lrs, lrs[1:])) and 0 < lrs[-1] < 0.03e-3
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
