@@ -204,7 +204,7 @@ pose:
     grad_clip: null
     foreground_weight: 20.0
   decode:
-    upsample: none
+    upsample: bicubic
     upsample_to: input
     refine: dark
     dark_blur_sigma: 1.0

@@ -1,7 +1,8 @@
 """Heatmap decoding on val: PCK of the trained pose network under decoding variants (upsampling,
 sub-pixel refinement, DARK's smoothing, the test-time views: mirrored and turned by 180 degrees), to
-choose `pose.decode` on val, never on test. One forward pass per view; measured in this one run; not a
-test. Writes reports/bench/decode.md.
+choose `pose.decode` on val, never on test: the rule is the highest mean of PCK@0.2/0.5/0.8 (the table's
+order, the first row the choice). One forward pass per view; measured in this one run; not a test. Writes
+reports/bench/decode.md.
 
     python -m benchmarks.sweep_decode [--model models/pose_robot/model.pt] [--data data/composite/val]
 """
@@ -53,11 +54,14 @@ def main() -> None:
                for flip in (False, True) for rot in (False, True) for name, cfg in VARIANTS.items()}
     errors = evaluate_model(model, dataset, train_cfg, model_cfg.input_size, methods).errors
     keys = [f"pck_{a}" for a in THRESHOLDS]
+    means = {name: sum(e.pck(a)[1] for a in THRESHOLDS) / len(THRESHOLDS) for name, e in errors.items()}
+    ranked = sorted(errors.items(), key=lambda kv: -means[kv[0]])
     lines = [f"# Heatmap decoding on {args.data} ({args.model}; `python -m benchmarks.sweep_decode`)\n",
-             "| decoding | " + " | ".join(keys) + " | px median |", "|---|" + "---|" * (len(keys) + 1)]
-    for name, e in sorted(errors.items(), key=lambda kv: -kv[1].pck(0.2)[1]):
+             f"Chosen by the highest mean of {', '.join(keys)}: **{ranked[0][0]}**\n",
+             "| decoding | " + " | ".join(keys) + " | mean | px median |", "|---|" + "---|" * (len(keys) + 2)]
+    for name, e in ranked:
         lines.append(f"| {name} | " + " | ".join(f"{e.pck(a)[1]:.4f}" for a in THRESHOLDS)
-                     + f" | {float(e.pixel_stats()['all_median']):.3f} |")
+                     + f" | {means[name]:.4f} | {float(e.pixel_stats()['all_median']):.3f} |")
     atomic_write_text(args.out, "\n".join(lines) + "\n")
     print("\n".join(lines))
 

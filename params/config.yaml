@@ -127,8 +127,9 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     grad_clip: null
     foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
   # chosen on val by `python -m benchmarks.sweep_decode` (reports/bench/decode.md), never on test: the highest
-  # mean of PCK@0.2/0.5/0.8 (DARK on the stride-4 maps, no upsampling; 4 views: crop, mirrored, turned, both)
-  decode: {upsample: none, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true,
+  # mean of PCK@0.2/0.5/0.8 (bicubic to the input size, then DARK; 4 views: crop, mirrored, turned, both; DARK
+  # on the stride-4 maps ranks second by 0.0003, a tie)
+  decode: {upsample: bicubic, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true,
            rotate_test: true}
 
 detector:               # the robot and person pre-detector (thesis 3.3.5)
