@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -20,8 +21,8 @@ from ropose.pose.train import (
     CHECKPOINT_LAST,
     TrainConfig,
     TrainingDiverged,
-    load_checkpoint,
     learning_rate,
+    load_checkpoint,
     load_model,
     save_checkpoint,
     train_pose,
@@ -86,7 +87,7 @@ def test_learning_rate_schedules() -> None:
     cos = TrainConfig(epochs=10, lr=1e-3, lr_schedule="cosine")
     lrs = [learning_rate(cos, e) for e in range(10)]
     assert lrs[0] == 1e-3 and lrs[5] == pytest.approx(5e-4)
-    assert all(a > b for a, b in zip(lrs, lrs[1:])) and 0 < lrs[-1] < 0.03e-3
+    assert all(a > b for a, b in itertools.pairwise(lrs)) and 0 < lrs[-1] < 0.03e-3
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
