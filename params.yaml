@@ -190,7 +190,7 @@ pose:
       flip: 0.5
     photometric: null
   train:
-    epochs: 13
+    epochs: 20
     batch_size: 32
     optimizer: adam
     lr: 0.001

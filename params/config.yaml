@@ -112,13 +112,13 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
     photometric: null               # per-sample 2D effects on the crop (composite already applied them)
   train:
-    epochs: 13
+    epochs: 20                      # val PCK@0.2/0.5 0.469/0.744 after 13, 0.527/0.786 after 20 (+17 min; still rising)
     batch_size: 32
     optimizer: adam                 # adam | sgd (the thesis: sgd, lr 1e-3, k 1e-3, 400 epochs)
     lr: 0.001
     lr_schedule: exponential        # exponential (eq. 3.14) | cosine (measured at 13 epochs: val PCK@0.2/0.5 0.473/0.747,
                                     # exponential k 0.1 0.469/0.744: a tie, so the thesis's schedule stays)
-    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch): the last epoch at 0.30 x lr (k 0.2: val PCK lower)
+    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch): the last epoch at 0.15 x lr (k 0.2: val PCK lower)
     momentum: 0.9
     weight_decay: 0.0
     workers: 2

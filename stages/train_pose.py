@@ -17,7 +17,7 @@ from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_json
 from ropose.pose.data import PoseDataset
 from ropose.pose.model import PoseModelConfig
-from ropose.pose.train import CHECKPOINT_BEST, EpochResult, load_model, train_pose
+from ropose.pose.train import CHECKPOINT_BEST, EpochResult, load_model, resumable_settings, train_pose
 from ropose.skeleton import get_skeleton
 
 STAGE = "train_pose"
@@ -60,10 +60,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set, val_set = datasets(params, data_dir)
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
-    # the epoch count may grow without losing a resumable run; anything else starts afresh
     fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"pretrained_weights"}),
-                                       data_cfg.model_dump_json(),
-                                       train_cfg.model_dump_json(exclude={"epochs", "workers"}), start_hash)
+                                       data_cfg.model_dump_json(), resumable_settings(train_cfg), start_hash)
     logged = {"pose": params.pose.model_dump(mode="json"), "train_instances": len(train_set),
               "val_instances": len(val_set)}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:

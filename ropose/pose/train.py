@@ -140,10 +140,19 @@ LR_SCHEDULES: dict[str, Callable[[TrainConfig, int], float]] = {
     "exponential": lambda cfg, epoch: math.exp(-cfg.lr_decay * epoch),
     "cosine": lambda cfg, epoch: 0.5 * (1.0 + math.cos(math.pi * epoch / cfg.epochs)),
 }
+SCHEDULES_OF_THE_EPOCH_COUNT = frozenset({"cosine"})  # their lr at an epoch changes with the total
 
 
 def learning_rate(cfg: TrainConfig, epoch: int) -> float:
     return cfg.lr * LR_SCHEDULES[cfg.lr_schedule](cfg, epoch)
+
+
+def resumable_settings(cfg: TrainConfig) -> str:
+    """What a checkpoint must share with ``cfg`` to be continued: everything but the worker count and,
+    where the schedule does not depend on it (the exponential one), the epoch count, so a run may be
+    extended and still match the same run trained from scratch."""
+    exclude = {"workers"} if cfg.lr_schedule in SCHEDULES_OF_THE_EPOCH_COUNT else {"workers", "epochs"}
+    return cfg.model_dump_json(exclude=exclude)
 
 
 def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:

@@ -24,6 +24,7 @@ from ropose.pose.train import (
     learning_rate,
     load_checkpoint,
     load_model,
+    resumable_settings,
     save_checkpoint,
     train_pose,
 )
@@ -88,6 +89,15 @@ def test_learning_rate_schedules() -> None:
     lrs = [learning_rate(cos, e) for e in range(10)]
     assert lrs[0] == 1e-3 and lrs[5] == pytest.approx(5e-4)
     assert all(a > b for a, b in itertools.pairwise(lrs)) and 0 < lrs[-1] < 0.03e-3
+
+
+def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count() -> None:
+    exp = TrainConfig(epochs=13, lr_decay=0.1)
+    assert resumable_settings(exp) == resumable_settings(exp.model_copy(update={"epochs": 20, "workers": 0}))
+    cos = TrainConfig(epochs=13, lr_schedule="cosine")
+    assert resumable_settings(cos) != resumable_settings(cos.model_copy(update={"epochs": 20}))
+    assert resumable_settings(cos) == resumable_settings(cos.model_copy(update={"workers": 0}))
+    assert resumable_settings(exp) != resumable_settings(exp.model_copy(update={"lr_decay": 0.2}))
 
 
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
