@@ -112,7 +112,7 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
     photometric: null               # per-sample 2D effects on the crop (composite already applied them)
   train:
-    epochs: 20                      # val PCK@0.2/0.5 0.469/0.744 after 13, 0.527/0.786 after 20 (+17 min; still rising)
+    epochs: 20                      # val PCK@0.2/0.5 0.469/0.744 after 13, 0.527/0.786 after 20 (+948 s; still rising)
     batch_size: 32
     optimizer: adam                 # adam | sgd (the thesis: sgd, lr 1e-3, k 1e-3, 400 epochs)
     lr: 0.001
