@@ -4,11 +4,15 @@ stages:
   sim:
     cmd: ropose sim
     deps:
-      - ropose/sim
+      - ropose/__init__.py
       - ropose/dataset
-      - ropose/io.py
-      - ropose/structures.py
+      - ropose/errors.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
+      - ropose/io.py
+      - ropose/sim
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/sim.py
     params:
       - run.seed
@@ -25,10 +29,19 @@ stages:
     cmd: ropose composite
     deps:
       - data/sim
+      - ropose/__init__.py
       - ropose/composite
       - ropose/dataset
-      - ropose/io.py
       - ropose/draw.py
+      - ropose/errors.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/sim/__init__.py
+      - ropose/sim/config.py
+      - ropose/sim/robots.py
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/composite.py
     params:
       - run.seed
@@ -49,11 +62,24 @@ stages:
       - data/composite/train
       - data/composite/val
       - models/detector/backbone.pt   # pose.model.pretrained_weights: the pose backbone starts from it
-      - ropose/pose
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
       - ropose/dataset
-      - ropose/io.py
-      - ropose/runtime.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
       - ropose/evaluate/keypoints.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/pose
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/sim/__init__.py
+      - ropose/sim/config.py
+      - ropose/sim/robots.py
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/train_pose.py
     params:
       - run
@@ -73,11 +99,18 @@ stages:
     deps:
       - data/composite/train
       - data/composite/val
-      - ropose/detect
+      - ropose/__init__.py
       - ropose/dataset
+      - ropose/detect
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/boxes.py
+      - ropose/geometry.py
       - ropose/io.py
       - ropose/runtime.py
-      - ropose/evaluate/boxes.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/train_detector.py
     params:
       - run
@@ -95,13 +128,20 @@ stages:
     deps:
       - data/composite/test
       - models/detector/model.pt
-      - ropose/detect
+      - ropose/__init__.py
       - ropose/dataset
-      - ropose/io.py
-      - ropose/runtime.py
+      - ropose/detect
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
       - ropose/evaluate/boxes.py
       - ropose/evaluate/groups.py
       - ropose/evaluate/plots.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/evaluate_detector.py
     params:
       - detector
@@ -131,12 +171,23 @@ stages:
       - data/composite/train
       - models/pose_robot/model.pt
       - models/detector/model.pt
-      - ropose/evaluate
-      - ropose/pose
-      - ropose/detect
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
       - ropose/dataset
+      - ropose/detect
+      - ropose/errors.py
+      - ropose/evaluate
+      - ropose/geometry.py
       - ropose/io.py
+      - ropose/pose
       - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/sim/__init__.py
+      - ropose/sim/config.py
+      - ropose/sim/robots.py
+      - ropose/skeleton.py
+      - ropose/structures.py
       - stages/evaluate.py
     params:
       - pose

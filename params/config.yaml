@@ -150,7 +150,8 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     batch_size: 8
     optimizer: adamw                # adamw | sgd
     lr: 0.001
-    lr_decay: 0.25                  # k of lr = lr0 exp(-k epoch), eq. 3.14: the last epoch at 0.14 x lr
+    lr_schedule: exponential        # exponential (eq. 3.14) | cosine
+    lr_decay: 0.25                  # k of lr = lr0 exp(-k epoch), eq. 3.14: the last epoch at 0.14 x lr (k 0.1: a tie)
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001

@@ -14,7 +14,7 @@ from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.model import CLASSES, backbone_state
 from ropose.detect.thresholds import class_frames, evaluate_boxes, export_detector, tuned_thresholds
-from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, train_detector
+from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, resumable_settings, train_detector
 from ropose.evaluate.boxes import box_report
 from ropose.io import atomic_write_json
 from ropose.runtime import save_state
@@ -46,7 +46,7 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     # class_thresholds are set after training: they must not make a finished run look like another one
     fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"class_thresholds"}),
                                        data_cfg.model_dump_json(),
-                                       train_cfg.model_dump_json(exclude={"epochs", "workers", "tune_threshold"}))
+                                       resumable_settings(train_cfg))
     counts = train_set.instance_counts()
     logged = {"detector": params.detector.model_dump(mode="json"), "train_frames": len(train_set),
               "val_frames": len(val_set), **{f"train_{k}": v for k, v in counts.items()}}

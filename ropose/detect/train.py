@@ -1,4 +1,4 @@
-"""Training the detector: SGD or AdamW with warm-up and the exponential decay of eq. 3.14, bf16
+"""Training the detector: SGD or AdamW with warm-up and a schedule (the exponential decay of eq. 3.14), bf16
 autocast on CPU where supported, atomic checkpoints every epoch, resume, a NaN guard, and a
 freeze API (all layers, or only the detection heads) for the self-supervised finetune.
 
@@ -24,6 +24,7 @@ from torch.utils.data import DataLoader, Dataset
 from ropose.detect.data import collate
 from ropose.detect.model import DetectorConfig, build_detector, head_parameter_names
 from ropose.runtime import autocast, check_config, check_finite, load_state, resolve_device, save_state
+from ropose.schedules import LrSchedule, lr_at, not_resumed_on
 from ropose.structures import Strict
 
 CHECKPOINT_LAST = "last.pt"
@@ -36,7 +37,9 @@ class DetectTrainConfig(Strict):
     batch_size: int = Field(default=8, ge=1)
     optimizer: Literal["sgd", "adamw"] = "adamw"
     lr: float = Field(default=1e-3, gt=0)
-    lr_decay: float = Field(default=0.1, ge=0, description="k of lr = lr0 exp(-k epoch) (eq. 3.14)")
+    lr_schedule: LrSchedule = Field(
+        default="exponential", description="exponential: lr0 exp(-k epoch) (eq. 3.14); cosine: lr0 to ~0 at the end")
+    lr_decay: float = Field(default=0.1, ge=0, description="k of the exponential schedule")
     warmup_steps: int = Field(default=100, ge=0, description="linear warm-up from lr0 / 100")
     momentum: float = Field(default=0.9, ge=0)
     weight_decay: float = Field(default=1e-4, ge=0)
@@ -126,6 +129,12 @@ def _targets(targets: list[dict[str, torch.Tensor]], device: torch.device) -> li
     return [{"boxes": t["boxes"].to(device), "labels": t["labels"].to(device)} for t in targets]
 
 
+def resumable_settings(cfg: DetectTrainConfig) -> str:
+    """What a checkpoint must share with ``cfg`` to be continued (as the pose trainer's); the score
+    thresholds are tuned after training and do not make a finished run another one."""
+    return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule) | {"tune_threshold"})
+
+
 def _optimizer(params: list[nn.Parameter], cfg: DetectTrainConfig) -> torch.optim.Optimizer:
     if cfg.optimizer == "sgd":
         return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
@@ -133,8 +142,8 @@ def _optimizer(params: list[nn.Parameter], cfg: DetectTrainConfig) -> torch.opti
 
 
 def learning_rate(cfg: DetectTrainConfig, epoch: int, step: int) -> float:
-    """Eq. 3.14 per epoch, after a linear warm-up over the first steps of the run."""
-    lr = cfg.lr * math.exp(-cfg.lr_decay * epoch)
+    """The epoch's scheduled lr, after a linear warm-up over the first steps of the run."""
+    lr = lr_at(cfg.lr_schedule, cfg.lr, epoch, cfg.epochs, cfg.lr_decay)
     if step < cfg.warmup_steps:
         lr *= 0.01 + 0.99 * step / cfg.warmup_steps
     return lr

@@ -111,7 +111,7 @@ def match_detections(dataset: PoseDataset, detections: Mapping[FrameKey, Sequenc
         by_frame.setdefault((r, camera, frame_index), []).append(i)
     for key, items in by_frame.items():
         dets = [d for d in detections.get(key, ()) if d.category == dataset.category]
-        labels = dataset.readers[key[0]].frame(key[1], key[2]).label.instances
+        labels = dataset.frames[key].label.instances
         gt = [labels[dataset.index[i][3]].box for i in items]
         if not dets or all(b is None for b in gt):
             continue

@@ -21,8 +21,8 @@ import torch
 from pydantic import Field, model_validator
 
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
-from ropose.dataset.cache import FrameCache
-from ropose.dataset.reader import SplitReader
+from ropose.dataset.cache import FrameCache, FrameKey
+from ropose.dataset.reader import Frame, SplitReader
 from ropose.errors import DataError, RoposeError
 from ropose.pose.crop import (
     AugmentConfig,
@@ -78,20 +78,31 @@ def index_instances(
     readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2
 ) -> list[InstanceRef]:
     """Every instance of ``category`` with at least ``min_visible`` joints in the image (labels only)."""
+    return index_frames(readers, category, min_visible)[0]
+
+
+def index_frames(
+    readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2
+) -> tuple[list[InstanceRef], dict[FrameKey, Frame]]:
+    """`index_instances` with the frames (labels) they were found in, read once."""
     category = Category(category)
     out: list[InstanceRef] = []
+    frames: dict[FrameKey, Frame] = {}
     for r, reader in enumerate(readers):
         for camera in reader.cameras:
             size = reader.metadata.cameras[camera]
             for index in reader.indices(camera):
-                label = reader.frame(camera, index).label
-                out += [(r, camera, index, pos) for pos, inst in enumerate(label.instances)
+                frame = reader.frame(camera, index)
+                refs = [(r, camera, index, pos) for pos, inst in enumerate(frame.label.instances)
                         if inst.category == category and in_image_count(inst) >= min_visible
                         and keypoint_box(inst, size.width, size.height) is not None]
+                if refs:
+                    out += refs
+                    frames[(r, camera, index)] = frame
     if not out:
         folders = ", ".join(str(r.root) for r in readers) or "(no folders)"
         raise RoposeError(f"no usable {category} instances (>= {min_visible} joints in the image) in: {folders}")
-    return out
+    return out, frames
 
 
 def reference_length(instance: InstanceLabel, category: Category, skeleton: Skeleton, width: int,
@@ -143,7 +154,8 @@ class PoseDataset(torch.utils.data.Dataset):
         self.seed = seed
         self.epoch = 0
         self.category = Category(cfg.category)
-        self.index = index_instances(self.readers, self.category, cfg.min_visible)
+        # the labels stay in memory: an item must not re-read its frame's JSON
+        self.index, self.frames = index_frames(self.readers, self.category, cfg.min_visible)
         self.cache = FrameCache()
         self.boxes: list[Box] | None = None  # detector boxes replacing the labels' boxes, aligned with index
 
@@ -171,7 +183,7 @@ class PoseDataset(torch.utils.data.Dataset):
 
     def _instance(self, i: int) -> tuple[np.ndarray, InstanceLabel, int, int]:
         r, camera, frame_index, pos = self.index[i]
-        frame = self.readers[r].frame(camera, frame_index)
+        frame = self.frames[(r, camera, frame_index)]
         inst = frame.label.instances[pos]
         if len(inst.keypoints) != self.skeleton.num_keypoints:
             raise DataError(frame.image_path, f"instance {inst.instance_id} has {len(inst.keypoints)} keypoints, "

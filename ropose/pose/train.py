@@ -8,7 +8,6 @@ writes checkpoints and reports.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -37,6 +36,7 @@ from ropose.runtime import (  # noqa: F401  (TrainingDiverged, bf16_supported: p
     save_state,
     unwrap,
 )
+from ropose.schedules import LrSchedule, lr_at, not_resumed_on
 from ropose.structures import Strict
 
 CHECKPOINT_LAST = "last.pt"
@@ -48,7 +48,7 @@ class TrainConfig(Strict):
     batch_size: int = Field(default=32, ge=1)
     optimizer: Literal["sgd", "adam"] = "adam"
     lr: float = Field(default=1e-3, gt=0)
-    lr_schedule: Literal["exponential", "cosine"] = Field(
+    lr_schedule: LrSchedule = Field(
         default="exponential", description="exponential: lr0 exp(-k epoch) (eq. 3.14); cosine: lr0 to ~0 at the end")
     lr_decay: float = Field(default=1e-3, ge=0, description="k of the exponential schedule")
     momentum: float = Field(default=0.9, ge=0)
@@ -136,23 +136,15 @@ def _optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
 
 
-LR_SCHEDULES: dict[str, Callable[[TrainConfig, int], float]] = {
-    "exponential": lambda cfg, epoch: math.exp(-cfg.lr_decay * epoch),
-    "cosine": lambda cfg, epoch: 0.5 * (1.0 + math.cos(math.pi * epoch / cfg.epochs)),
-}
-SCHEDULES_OF_THE_EPOCH_COUNT = frozenset({"cosine"})  # their lr at an epoch changes with the total
-
-
 def learning_rate(cfg: TrainConfig, epoch: int) -> float:
-    return cfg.lr * LR_SCHEDULES[cfg.lr_schedule](cfg, epoch)
+    return lr_at(cfg.lr_schedule, cfg.lr, epoch, cfg.epochs, cfg.lr_decay)
 
 
 def resumable_settings(cfg: TrainConfig) -> str:
     """What a checkpoint must share with ``cfg`` to be continued: everything but the worker count and,
     where the schedule does not depend on it (the exponential one), the epoch count, so a run may be
     extended and still match the same run trained from scratch."""
-    exclude = {"workers"} if cfg.lr_schedule in SCHEDULES_OF_THE_EPOCH_COUNT else {"workers", "epochs"}
-    return cfg.model_dump_json(exclude=exclude)
+    return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule))
 
 
 def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:

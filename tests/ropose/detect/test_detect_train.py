@@ -11,7 +11,15 @@ from ropose.dataset import open_split
 from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
 from ropose.detect.model import DetectorConfig
 from ropose.detect.thresholds import evaluate_boxes
-from ropose.detect.train import CHECKPOINT_LAST, DetectTrainConfig, load_detector, load_detector_state, train_detector
+from ropose.detect.train import (
+    CHECKPOINT_LAST,
+    DetectTrainConfig,
+    learning_rate,
+    load_detector,
+    load_detector_state,
+    resumable_settings,
+    train_detector,
+)
 from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
@@ -39,6 +47,22 @@ def _cfg(**kw: object) -> DetectTrainConfig:
 
 def _validate(ds: DetectionDataset):  # type: ignore[no-untyped-def]
     return lambda model: evaluate_boxes(model, ds, MODEL.score_threshold, "cpu", True, 8)
+
+
+def test_the_learning_rate_warms_up_then_follows_the_schedule() -> None:
+    cfg = DetectTrainConfig(epochs=10, lr=1e-3, lr_decay=0.1, warmup_steps=100)
+    assert learning_rate(cfg, 0, 0) == pytest.approx(1e-5) and learning_rate(cfg, 0, 100) == 1e-3
+    assert learning_rate(cfg, 5, 500) == pytest.approx(1e-3 * 0.6065, rel=1e-4)
+    assert learning_rate(cfg.model_copy(update={"lr_schedule": "cosine"}), 5, 500) == pytest.approx(5e-4)
+
+
+def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count() -> None:
+    exp = DetectTrainConfig(epochs=9)
+    assert resumable_settings(exp) == resumable_settings(exp.model_copy(update={"epochs": 15, "workers": 0,
+                                                                                "tune_threshold": False}))
+    cos = exp.model_copy(update={"lr_schedule": "cosine"})
+    assert resumable_settings(cos) != resumable_settings(cos.model_copy(update={"epochs": 15}))
+    assert resumable_settings(exp) != resumable_settings(exp.model_copy(update={"lr_decay": 0.25}))
 
 
 def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:

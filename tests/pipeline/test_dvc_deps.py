@@ -1,0 +1,73 @@
+"""Every library module a stage runs is one of its DVC dependencies: otherwise editing it (the
+shared types, the skeleton, a schedule) would leave `dvc repro` reusing stale outputs."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+
+
+def _module_file(module: str) -> Path | None:
+    path = ROOT.joinpath(*module.split("."))
+    for candidate in (path / "__init__.py", path.with_suffix(".py")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _imports(file: Path) -> set[str]:
+    """The ropose modules a file imports (``from ropose.x import y`` names y too where y is a module)."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(file.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "ropose":
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names if _module_file(f"{node.module}.{a.name}")}
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.split(".")[0] == "ropose"}
+    return out
+
+
+def library_closure(stage_file: Path) -> set[str]:
+    """Repository-relative paths of every ropose module the stage imports, directly or not, with the
+    packages' __init__ files that importing them runs."""
+    seen: set[str] = set()
+    todo = list(_imports(stage_file))
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        seen.add(module)
+        parts = module.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        file = _module_file(module)
+        if file is not None:
+            todo += _imports(file)
+    files = (_module_file(m) for m in seen)
+    return {f.relative_to(ROOT).as_posix() for f in files if f is not None}
+
+
+def _covered(file: str, deps: list[str]) -> bool:
+    return any(file == d or file.startswith(d.rstrip("/") + "/") for d in deps)
+
+
+@pytest.mark.parametrize("name", sorted(STAGES))
+def test_a_stage_depends_on_every_library_module_it_imports(name: str) -> None:
+    stage = STAGES[name]
+    stage_file = ROOT / "stages" / f"{stage['cmd'].split()[1].replace('-', '_')}.py"
+    assert stage_file.is_file(), f"dvc.yaml stage {name}: no {stage_file}"
+    deps = [str(d) for d in stage["deps"]]
+    assert stage_file.relative_to(ROOT).as_posix() in deps, f"dvc.yaml stage {name}: deps miss its own stage file"
+    missing = sorted(f for f in library_closure(stage_file) if not _covered(f, deps))
+    assert not missing, f"dvc.yaml stage {name}: deps miss {missing}"
+
+
+def test_the_closure_follows_imports_through_the_library() -> None:
+    closure = library_closure(ROOT / "stages" / "train_pose.py")
+    assert {"ropose/pose/train.py", "ropose/schedules.py", "ropose/structures.py", "ropose/__init__.py"} <= closure
+    assert "ropose/sim/recorder.py" not in closure
