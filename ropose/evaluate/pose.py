@@ -18,7 +18,7 @@ from ropose.dataset.reader import SplitReader
 from ropose.evaluate.boxes import iou_matrix
 from ropose.evaluate.keypoints import KeypointErrors
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
-from ropose.pose.data import PoseDataConfig, PoseDataset, index_instances
+from ropose.pose.data import PoseDataConfig, PoseDataset, index_frames
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.train import TrainConfig, input_to_image, predict_batches, resolve_device
 from ropose.structures import Box, Detection
@@ -64,12 +64,13 @@ def evaluate_model(model: nn.Module, dataset: PoseDataset, train_cfg: TrainConfi
 
 def _instance_transforms(readers: Sequence[SplitReader], cfg: PoseDataConfig):  # type: ignore[no-untyped-def]
     """(input-space keypoints, visibility, crop transform) of every usable instance, unaugmented."""
-    for r, cam, frame_index, pos in index_instances(readers, cfg.category, cfg.min_visible):
-        frame = readers[r].frame(cam, frame_index)
+    refs, frames = index_frames(readers, cfg.category, cfg.min_visible)  # labels read once
+    for r, cam, frame_index, pos in refs:
+        frame = frames[(r, cam, frame_index)]
         inst = frame.label.instances[pos]
         w, h = frame.intrinsics.width, frame.intrinsics.height
         box = keypoint_box(inst, w, h)
-        assert box is not None  # index_instances keeps only instances with a box
+        assert box is not None  # index_frames keeps only instances with a box
         t = crop_transform(enlarge_box(box, cfg.box_enlarge, w, h), cfg.input_size)
         yield t.to_input(inst.uv()), inst.visibility(), t
 
