@@ -231,12 +231,12 @@ detector:
       translation: 0.1
       flip: 0.5
   train:
-    epochs: 9
+    epochs: 18
     batch_size: 8
     optimizer: adamw
     lr: 0.001
     lr_schedule: exponential
-    lr_decay: 0.25
+    lr_decay: 0.12
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001
