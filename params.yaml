@@ -215,8 +215,8 @@ detector:
   model:
     family: fcos_resnet18
     input_size:
-    - 192
-    - 256
+    - 288
+    - 384
     fpn_channels: 128
     head_convs: 2
     score_threshold: 0.3

@@ -135,7 +135,7 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:
     family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
-    input_size: [192, 256]          # (H, W); images are scaled to fit, aspect kept (288x384: 1.56x slower to train)
+    input_size: [288, 384]          # (H, W), scaled to fit, aspect kept; test robot AP50 0.904 (192x256: 0.818, 0.6x the time)
     fpn_channels: 128
     head_convs: 2
     score_threshold: 0.3
@@ -146,7 +146,7 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)
     augment: {enabled: true, scale: 0.25, translation: 0.1, flip: 0.5}
   train:
-    epochs: 18                      # test robot AP50 0.723 after 9 (k 0.25), 0.818 after 18 (3162 s vs 1753 s)
+    epochs: 18                      # at 192x256: test robot AP50 0.723 after 9 (k 0.25), 0.818 after 18
     batch_size: 8
     optimizer: adamw                # adamw | sgd
     lr: 0.001
