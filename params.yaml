@@ -235,7 +235,7 @@ detector:
     batch_size: 8
     optimizer: adamw
     lr: 0.001
-    lr_schedule: exponential
+    lr_schedule: cosine
     lr_decay: 0.12
     warmup_steps: 100
     momentum: 0.9

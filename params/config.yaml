@@ -150,8 +150,9 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     batch_size: 8
     optimizer: adamw                # adamw | sgd
     lr: 0.001
-    lr_schedule: exponential        # exponential (eq. 3.14) | cosine
-    lr_decay: 0.12                  # k of lr = lr0 exp(-k epoch), eq. 3.14: the last epoch at 0.13 x lr, as at 9 epochs with k 0.25
+    lr_schedule: cosine             # exponential (eq. 3.14) | cosine: to ~0 at the last epoch of any length (at 288x384,
+                                    # exponential k 0.12 ended at 0.13 x lr and val AP50 still rose; see the README)
+    lr_decay: 0.12                  # k of the exponential schedule: lr = lr0 exp(-k epoch) (cosine ignores it)
     warmup_steps: 100
     momentum: 0.9
     weight_decay: 0.0001

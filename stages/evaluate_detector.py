@@ -23,7 +23,7 @@ from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_cu
 from ropose.evaluate.groups import recall_by_group
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.runtime import resolve_device
-from ropose.structures import Category
+from ropose.structures import Category, Visibility
 from stages.train_detector import MODEL_FILE
 
 STAGE = "evaluate_detector"
@@ -61,12 +61,17 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         plots.pr_curves(curves, out / "pr_curves.png", "precision-recall at IoU 0.5 (test)")
         plots.over_iou(np.array(IOU_THRESHOLDS), f1_series, out / "f1_over_iou.png",
                        "at each class's score threshold (test)")
-        groups = recall_by_group(frames["robot"], robot_groups(dataset, data_cfg.min_box_side), thresholds["robot"])
+        masks = robot_groups(dataset, data_cfg.min_box_side)
+        groups = recall_by_group(frames["robot"], masks, thresholds["robot"])
+        # recall at IoU 0.2 beside 0.5: a miss at both is no box at all, a miss at 0.5 only a loose box
+        loose = recall_by_group(frames["robot"], masks, thresholds["robot"], threshold=0.2)
         for name, row in groups.items():
             metrics |= {f"robot.groups.{name}.{k}": round(v, 5) for k, v in row.items()}
-        atomic_write_text(report / "robot_groups.md", "# Robot recall@0.5 by kind of ground truth (test, at the "
-                          "model's robot cut)\n\n| group | instances | recall@0.5 |\n|---|---|---|\n"
-                          + "".join(f"| {k} | {v['instances']} | {v['recall']:.4f} |\n" for k, v in groups.items()))
+            metrics[f"robot.groups.{name}.recall_0.2"] = round(loose[name]["recall"], 5)
+        atomic_write_text(report / "robot_groups.md", "# Robot recall by kind of ground truth (test, at the "
+                          "model's robot cut)\n\n| group | instances | recall@0.5 | recall@0.2 |\n|---|---|---|---|\n"
+                          + "".join(f"| {k} | {v['instances']} | {v['recall']:.4f} | {loose[k]['recall']:.4f} |\n"
+                                    for k, v in groups.items()))
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(out), artifact_path="plots")
@@ -76,25 +81,33 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
 
 def robot_groups(dataset: DetectionDataset, min_box_side: float) -> dict[str, list[np.ndarray]]:
     """Masks over each frame's robot ground truth (in `DetectionDataset.targets` order): robots of the
-    simulation or pasted by composite (clutter: no 3D joints), alone in the frame or not, cut by the
-    image border or not, and quartiles of box area."""
-    attrs = []  # per frame: (pasted, crowded, border, area) per robot box
+    simulation or pasted by composite (clutter: no 3D joints), pasted in front of the frame or behind it,
+    alone in the frame or not, cut by the image border or not, by how many joints show (occluded or
+    outside the image count as hidden), and quartiles of box area."""
+    attrs = []  # per frame: (pasted, crowded, border, area, in front, hidden joints) per robot box
     for (r, camera, index), (w, h) in zip(dataset.keys, dataset.sizes, strict=True):
         label = dataset.readers[r].frame(camera, index).label
+        front = {c.get("instance_id"): bool(c.get("front")) for c in label.provenance.get("clutter", [])}
         kept = [i for i in label.instances if i.category == Category.ROBOT
                 and len(frame_boxes([i], w, h, min_box_side)[0]) == 1]  # the boxes the dataset kept
         rows = []
         for inst in kept:
             b = inst.box.clip(w, h)  # type: ignore[union-attr]  (kept boxes exist)
             rows.append((inst.keypoints[0].world is None, len(kept) > 1,
-                         b.x0 <= 1 or b.y0 <= 1 or b.x1 >= w - 1 or b.y1 >= h - 1, b.area))
-        attrs.append(np.array(rows, dtype=np.float64).reshape(-1, 4))
+                         b.x0 <= 1 or b.y0 <= 1 or b.x1 >= w - 1 or b.y1 >= h - 1, b.area,
+                         front.get(inst.instance_id, False),
+                         sum(k.visibility != Visibility.VISIBLE for k in inst.keypoints)))
+        attrs.append(np.array(rows, dtype=np.float64).reshape(-1, 6))
     areas = np.concatenate([a[:, 3] for a in attrs]) if attrs else np.zeros(0)
     edges = np.quantile(areas, [0.25, 0.5, 0.75]) if len(areas) else np.zeros(3)
     out: dict[str, list[np.ndarray]] = {
         "simulated": [a[:, 0] == 0 for a in attrs], "pasted": [a[:, 0] == 1 for a in attrs],
+        "pasted_in_front": [(a[:, 0] == 1) & (a[:, 4] == 1) for a in attrs],
+        "pasted_behind": [(a[:, 0] == 1) & (a[:, 4] == 0) for a in attrs],
         "alone": [a[:, 1] == 0 for a in attrs], "with_other_robots": [a[:, 1] == 1 for a in attrs],
         "inside_image": [a[:, 2] == 0 for a in attrs], "cut_by_border": [a[:, 2] == 1 for a in attrs]}
+    for name, lo, hi in (("joints_hidden_0", 0, 0), ("joints_hidden_1_2", 1, 2), ("joints_hidden_3_plus", 3, 99)):
+        out[name] = [(a[:, 5] >= lo) & (a[:, 5] <= hi) for a in attrs]
     for q, (lo, hi) in enumerate(zip([-np.inf, *edges], [*edges, np.inf], strict=True)):
         out[f"area_q{q + 1}"] = [(a[:, 3] > lo) & (a[:, 3] <= hi) for a in attrs]
     return out

@@ -30,5 +30,6 @@ detector:
     epochs: 12
     batch_size: 8
     lr: 0.002
+    lr_schedule: exponential        # what the ci suite's thresholds were measured with
     lr_decay: 0.05
     warmup_steps: 20

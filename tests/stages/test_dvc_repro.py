@@ -101,6 +101,17 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
         assert cfg.class_thresholds[name] == trained[f"score_threshold.{name}"]
     for plot in ("pr_curves.png", "f1_over_iou.png", "f1_over_iou_robot.json", "f1_over_iou_person.json"):
         assert (ci_repro / "reports/evaluate_detector/plots" / plot).is_file()
+    # the recall groups split the robot ground truth; a looser IoU never finds fewer
+    def count(group: str) -> float:
+        return metrics[f"robot.groups.{group}.instances"]
+
+    assert count("pasted_in_front") + count("pasted_behind") == count("pasted")
+    assert count("simulated") + count("pasted") == metrics["robot.ground_truth"]
+    hidden = ("joints_hidden_0", "joints_hidden_1_2", "joints_hidden_3_plus")
+    assert sum(count(g) for g in hidden) == metrics["robot.ground_truth"]
+    for group in ("pasted", "cut_by_border", *hidden):
+        if count(group):
+            assert metrics[f"robot.groups.{group}.recall_0.2"] >= metrics[f"robot.groups.{group}.recall"]
     pose = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
     assert 0 < pose["e2e.found_fraction"] <= 1 and "e2e.pck_0.5" in pose
 
