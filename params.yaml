@@ -131,6 +131,8 @@ composite:
     - 1.6
   clutter:
     probability: 0.3
+    split_probability:
+      train: 0.7
     count:
     - 1
     - 2

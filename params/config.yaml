@@ -76,7 +76,8 @@ composite:
     procedural: true    # ...built-in gradients, noise, shapes, tiles and clutter (no downloads needed)
     folder_weight: 0.5
     scale: [1.0, 1.6]
-  clutter: {probability: 0.3, count: [1, 2], scale: [0.5, 1.2], front_probability: 0.4}
+  # train gets more pasted robots (the detector misses them most); val/test keep 0.3 so runs compare
+  clutter: {probability: 0.3, split_probability: {train: 0.7}, count: [1, 2], scale: [0.5, 1.2], front_probability: 0.4}
   photometric:
     brightness: [-0.15, 0.15]
     contrast: [0.75, 1.3]

@@ -62,16 +62,16 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         plots.over_iou(np.array(IOU_THRESHOLDS), f1_series, out / "f1_over_iou.png",
                        "at each class's score threshold (test)")
         masks = robot_groups(dataset, data_cfg.min_box_side)
-        groups = recall_by_group(frames["robot"], masks, thresholds["robot"])
         # recall at IoU 0.2 beside 0.5: a miss at both is no box at all, a miss at 0.5 only a loose box
-        loose = recall_by_group(frames["robot"], masks, thresholds["robot"], threshold=0.2)
-        for name, row in groups.items():
-            metrics |= {f"robot.groups.{name}.{k}": round(v, 5) for k, v in row.items()}
-            metrics[f"robot.groups.{name}.recall_0.2"] = round(loose[name]["recall"], 5)
+        groups = recall_by_group(frames["robot"], masks, thresholds["robot"], iou_thresholds=(0.5, 0.2))
+        for name, g in groups.items():
+            metrics |= {f"robot.groups.{name}.instances": g.instances,
+                        f"robot.groups.{name}.recall": round(g.recall[0.5], 5),
+                        f"robot.groups.{name}.recall_0.2": round(g.recall[0.2], 5)}
         atomic_write_text(report / "robot_groups.md", "# Robot recall by kind of ground truth (test, at the "
                           "model's robot cut)\n\n| group | instances | recall@0.5 | recall@0.2 |\n|---|---|---|---|\n"
-                          + "".join(f"| {k} | {v['instances']} | {v['recall']:.4f} | {loose[k]['recall']:.4f} |\n"
-                                    for k, v in groups.items()))
+                          + "".join(f"| {k} | {g.instances} | {g.recall[0.5]:.4f} | {g.recall[0.2]:.4f} |\n"
+                                    for k, g in groups.items()))
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(out), artifact_path="plots")

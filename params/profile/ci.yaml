@@ -33,3 +33,6 @@ detector:
     lr_schedule: exponential        # what the ci suite's thresholds were measured with
     lr_decay: 0.05
     warmup_steps: 20
+composite:
+  clutter:
+    split_probability: {train: 0.3}  # what the ci suite's thresholds were measured with

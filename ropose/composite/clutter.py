@@ -8,6 +8,7 @@ visible. A robot pasted behind shows only where the frame had background.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
@@ -19,9 +20,16 @@ from ropose.structures import Box, Category, FrameLabel, InstanceLabel, Keypoint
 
 class ClutterConfig(Strict):
     probability: float = Field(default=0.3, ge=0, le=1, description="chance a frame gets pasted robots")
+    split_probability: dict[str, Annotated[float, Field(ge=0, le=1)]] = Field(
+        default_factory=dict,
+        description="per-split override of probability, e.g. {train: 0.7}: more pasted robots to learn "
+                    "from, while val and test keep `probability` and stay comparable across runs")
     count: IntInterval = (1, 2)
     scale: Interval = Field(default=(0.5, 1.2), description="size relative to the robot as cut")
     front_probability: float = Field(default=0.4, ge=0, le=1, description="in front of the target vs behind")
+
+    def probability_for(self, split: str) -> float:
+        return self.split_probability.get(split, self.probability)
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ def foreground(rgb: np.ndarray, mask: np.ndarray, cfg: CompositeConfig) -> tuple
 def _cutouts(reader: SplitReader, camera: str, index: int, rng: np.random.Generator,
              cfg: CompositeConfig) -> list[Cutout]:
     indices = [i for i in reader.indices(camera) if i != index]
-    if not indices or rng.random() >= cfg.clutter.probability:
+    if not indices or rng.random() >= cfg.clutter.probability_for(reader.root.name):
         return []
     cuts = []
     for _ in range(int(rng.integers(cfg.clutter.count[0], cfg.clutter.count[1] + 1))):

@@ -98,6 +98,21 @@ def test_clutter_adds_robots_and_keeps_visibility_honest(sim_dir: Path, tmp_path
     assert added >= 6 and checked >= 30
 
 
+def test_split_probability_changes_only_its_split(sim_dir: Path, tmp_path: Path) -> None:
+    composite_dataset(_cfg(clutter={"probability": 0.0}), sim_dir, tmp_path / "base")
+    composite_dataset(_cfg(clutter={"probability": 0.0, "split_probability": {"train": 1.0}}), sim_dir,
+                      tmp_path / "more")
+    for split in ("test", "seq_0"):  # same draws, same threshold: the same pixels and labels
+        a = _files(tmp_path / "base" / split)
+        b = _files(tmp_path / "more" / split)
+        assert a.keys() == b.keys()
+        assert all(a[k] == b[k] for k in a if not k.endswith("metadata.json"))
+    robots = [len([i for i in f.label.instances if i.category == "robot"]) for f in open_split(tmp_path / "more/train")]
+    assert min(robots) >= 2
+    assert all(len([i for i in f.label.instances if i.category == "robot"]) == 1
+               for f in open_split(tmp_path / "base/train"))
+
+
 def test_chroma_key_agrees_with_the_mask(sim_dir: Path) -> None:
     result = chroma_agreement(RoposeSplitReader(sim_dir / "test"), CompositeConfig().chroma)
     assert result["iou"] >= 0.98

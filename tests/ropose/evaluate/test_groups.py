@@ -16,9 +16,16 @@ def test_recall_per_group() -> None:
     groups = {"all": [np.ones(3, bool)], "first": [np.array([True, False, False])],
               "rest": [np.array([False, True, True])], "none": [np.zeros(3, bool)]}
     out = recall_by_group([frame], groups, score_cut=0.5)
-    assert out["all"] == {"instances": 3, "recall": pytest.approx(1 / 3)}
-    assert out["first"]["recall"] == 1.0 and out["rest"]["recall"] == 0.0
-    assert recall_by_group([frame], groups, score_cut=0.1)["rest"]["recall"] == 0.5
-    assert out["none"]["instances"] == 0 and np.isnan(out["none"]["recall"])
+    assert out["all"].instances == 3 and out["all"].recall == {0.5: pytest.approx(1 / 3)}
+    assert out["first"].recall[0.5] == 1.0 and out["rest"].recall[0.5] == 0.0
+    assert recall_by_group([frame], groups, score_cut=0.1)["rest"].recall[0.5] == 0.5
+    assert out["none"].instances == 0 and np.isnan(out["none"].recall[0.5])
     with pytest.raises(ValueError, match="group 'all'"):
         recall_by_group([frame, frame], {"all": groups["all"]}, 0.5)
+
+
+def test_loose_threshold_counts_loose_boxes() -> None:
+    # a box of IoU 0.25 with its ground truth: a hit at 0.2, a miss at 0.5
+    frame = FrameBoxes(np.array([[0.0, 0, 10, 10]]), np.array([[0.0, 0, 10, 2.5]]), np.array([0.9]))
+    out = recall_by_group([frame], {"all": [np.ones(1, bool)]}, 0.5, iou_thresholds=(0.5, 0.2))
+    assert out["all"].recall == {0.5: 0.0, 0.2: 1.0}
