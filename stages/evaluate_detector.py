@@ -20,7 +20,7 @@ from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate import plots
 from ropose.evaluate.boxes import IOU_THRESHOLDS, box_report, f1_over_iou, pr_curve
-from ropose.evaluate.groups import recall_by_group
+from ropose.evaluate.groups import error_kinds, recall_by_group
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.runtime import resolve_device
 from ropose.structures import Category, Visibility
@@ -68,10 +68,15 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
             metrics |= {f"robot.groups.{name}.instances": g.instances,
                         f"robot.groups.{name}.recall": round(g.recall[0.5], 5),
                         f"robot.groups.{name}.recall_0.2": round(g.recall[0.2], 5)}
+        errors = error_kinds(frames["robot"], frames["person"], thresholds["robot"])
+        metrics |= {f"robot.errors.{k}": v for k, v in errors.items()}
         atomic_write_text(report / "robot_groups.md", "# Robot recall by kind of ground truth (test, at the "
                           "model's robot cut)\n\n| group | instances | recall@0.5 | recall@0.2 |\n|---|---|---|---|\n"
                           + "".join(f"| {k} | {g.instances} | {g.recall[0.5]:.4f} | {g.recall[0.2]:.4f} |\n"
-                                    for k, g in groups.items()))
+                                    for k, g in groups.items())
+                          + "\n## Robot false positives and misses at IoU 0.5, by kind (`ropose.evaluate.groups."
+                          "error_kinds`)\n\n| kind | count |\n|---|---|\n"
+                          + "".join(f"| {k} | {v} |\n" for k, v in errors.items()))
         atomic_write_json(report / "metrics.json", metrics)
         mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
         mlf.log_artifacts(str(out), artifact_path="plots")

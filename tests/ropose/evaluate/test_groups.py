@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ropose.evaluate.boxes import FrameBoxes
-from ropose.evaluate.groups import recall_by_group
+from ropose.evaluate.groups import error_kinds, recall_by_group
 
 
 def test_recall_per_group() -> None:
@@ -29,3 +29,19 @@ def test_loose_threshold_counts_loose_boxes() -> None:
     frame = FrameBoxes(np.array([[0.0, 0, 10, 10]]), np.array([[0.0, 0, 10, 2.5]]), np.array([0.9]))
     out = recall_by_group([frame], {"all": [np.ones(1, bool)]}, 0.5, iou_thresholds=(0.5, 0.2))
     assert out["all"].recall == {0.5: 0.0, 0.2: 1.0}
+
+
+def test_error_kinds_name_each_false_positive_and_miss() -> None:
+    gt = np.array([[0.0, 0, 10, 10], [20, 20, 30, 30], [50, 50, 60, 60], [80, 80, 90, 90]])
+    pred = np.array([[0.0, 0, 10, 10],     # found
+                     [0.5, 0, 10, 10],     # a second box on the found robot: duplicate
+                     [20, 20, 30, 22],     # a fifth of the second robot: part (that robot a loose miss)
+                     [100, 100, 110, 110],  # on a person
+                     [150, 150, 160, 160],  # on nothing
+                     [50, 50, 60, 60]])    # the third robot, scored under the cut
+    scores = np.array([0.9, 0.8, 0.7, 0.7, 0.7, 0.1])
+    robots = FrameBoxes(gt, pred, scores)
+    people = FrameBoxes(np.array([[100.0, 100, 110, 110]]), np.zeros((0, 4)), np.zeros(0))
+    out = error_kinds([robots], [people], score_cut=0.5)
+    assert out == {"fp.duplicate": 1, "fp.part": 1, "fp.other_class": 1, "fp.background": 1,
+                   "miss.scored_low": 1, "miss.loose": 1, "miss.no_box": 1}  # the fourth: no box
