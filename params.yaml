@@ -80,6 +80,7 @@ sim:
     - 177
     - 64
     random_colors: 0.5
+    human_clothes: 1.0
     textures: 8
     texture_probability: 0.25
     light_direction:

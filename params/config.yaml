@@ -50,6 +50,7 @@ sim:
     human_rgba: [0.80, 0.72, 0.64, 1.0]
     background_rgb: [0, 177, 64]      # chroma-key green
     random_colors: 0.5                # chance of random link/human colours (greens excluded)
+    human_clothes: 1.0                # workers dressed: skin on head and hands, shirt, trousers, shoes (else one colour)
     textures: 8                       # procedural texture pool
     texture_probability: 0.25
     light_direction: [0.4, -0.3, 1.0]

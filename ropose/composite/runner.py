@@ -42,7 +42,7 @@ from ropose.dataset.reader import Frame, SplitReader, open_split
 from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, mask_relpath, rgb_relpath
 from ropose.dataset.writer import SplitWriter
-from ropose.errors import DataError, RoposeError
+from ropose.errors import ConfigError, DataError, RoposeError
 from ropose.fingerprint import combine, source_hash
 from ropose.io import read_rgb
 from ropose.structures import Box, Category, FrameLabel, Strict
@@ -184,6 +184,14 @@ def validate_backgrounds(source: BackgroundSource) -> None:
                 read_rgb(s.folder / name)
 
 
+def check_split_names(clutter: ClutterConfig, splits: list[str]) -> None:
+    """A split_probability key that names no input split would silently change nothing (a typo)."""
+    unknown = sorted(set(clutter.split_probability) - set(splits))
+    if unknown:
+        raise ConfigError(f"composite.clutter.split_probability names splits {unknown} that the input does not "
+                          f"have (it has {sorted(splits)}); remove them, or set it to {{}}")
+
+
 def check_key(reader: SplitReader, cfg: CompositeConfig, frames: int = 3) -> None:
     """Key a few frames first: a green range that removes the robot fails before any output."""
     if cfg.foreground != "chroma":
@@ -233,6 +241,7 @@ def composite_dataset(cfg: CompositeConfig, in_dir: Path, out_dir: Path, root: P
                       progress: Progress = _no_progress) -> list[SplitResult]:
     """Composite every split of ``in_dir`` into ``out_dir/<split>``."""
     readers = [open_split(p) for p in input_splits(in_dir)]
+    check_split_names(cfg.clutter, [r.root.name for r in readers])
     backgrounds = make_backgrounds(cfg.backgrounds, root)  # fails now on an empty or missing folder
     validate_backgrounds(backgrounds)
     for reader in readers:

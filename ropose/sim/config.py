@@ -72,6 +72,13 @@ class SequenceSampling(Strict):
     fps: float = Field(default=10.0, gt=0, description="frame rate of the recorded sequence")
 
 
+# Light to dark, roughly the Fitzpatrick scale's six types as rendered sRGB (0-1).
+SKIN_RGB: tuple[tuple[float, float, float], ...] = (
+    (0.96, 0.84, 0.75), (0.91, 0.74, 0.62), (0.80, 0.62, 0.48), (0.66, 0.47, 0.34), (0.48, 0.33, 0.23),
+    (0.31, 0.21, 0.15),
+)
+
+
 class Appearance(Strict):
     """Renderer-side randomisation against the sim-to-real gap (2D effects live in `composite`)."""
 
@@ -79,6 +86,11 @@ class Appearance(Strict):
     human_rgba: tuple[float, float, float, float] = (0.80, 0.72, 0.64, 1.0)
     background_rgb: tuple[int, int, int] = Field(default=(0, 177, 64), description="chroma-key green")
     random_colors: float = Field(default=0.0, ge=0, le=1, description="chance of random link and human colours")
+    human_clothes: float = Field(default=0.0, ge=0, le=1, description="chance a human is dressed: skin on head "
+                                 "and hands, a shirt, trousers and shoes (else one colour, like a mannequin)")
+    skin_rgb: tuple[tuple[float, float, float], ...] = Field(
+        default=SKIN_RGB, min_length=1, description="skin tones a dressed human draws from (brightness varies 10 %)")
+    long_sleeves: float = Field(default=0.5, ge=0, le=1, description="chance a dressed human's forearms are covered")
     textures: int = Field(default=0, ge=0, description="procedural textures in the pool; 0 = none")
     texture_probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot is textured")
     light_direction: tuple[float, float, float] = Field(default=(0.4, -0.3, 1.0), description="fixed light")
@@ -90,6 +102,14 @@ class Appearance(Strict):
     light_diffuse: Interval = (0.2, 0.6)
     light_specular: Interval = (0.0, 0.3)
     excluded_hue_deg: Interval = Field(default=(60.0, 180.0), description="hues never drawn: the key's greens")
+
+    @field_validator("skin_rgb")
+    @classmethod
+    def _unit_rgb(cls, v: tuple[tuple[float, float, float], ...]) -> tuple[tuple[float, float, float], ...]:
+        for i, rgb in enumerate(v):
+            if not all(0.0 <= c <= 1.0 for c in rgb):
+                raise ValueError(f"skin_rgb[{i}] = {rgb}: each channel must be in [0, 1]")
+        return v
 
 
 class SimConfig(Strict):

@@ -26,7 +26,8 @@ from ropose.geometry import (
     spherical_to_cartesian,
     transform_points,
 )
-from ropose.sim.scene import HumanState, Light, Look, Scene
+from ropose.sim.config import Appearance
+from ropose.sim.scene import RGBA, HumanState, Light, Look, Scene
 from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -168,7 +169,7 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
         # links of one arm share a paint with small variations, as real arms do; only the brightness
         # varies, since jittering channels separately can turn a dull colour green
         robot = tuple(_rgba(np.clip(np.array(base) * rng.uniform(0.85, 1.15), 0, 1)) for _ in scene.robot_links)
-        humans = tuple(_rgba(random_rgb(rng, a.excluded_hue_deg)) for _ in scene.humans)
+        humans = tuple((_rgba(random_rgb(rng, a.excluded_hue_deg)),) * len(scene.human_parts) for _ in scene.humans)
         look = replace(look, robot_rgba=robot, human_rgba=humans)
     if scene.textures and rng.random() < a.texture_probability:
         look = replace(look, robot_texture=int(rng.integers(len(scene.textures))),
@@ -180,7 +181,20 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
                                          ambient=float(rng.uniform(*a.light_ambient)),
                                          diffuse=float(rng.uniform(*a.light_diffuse)),
                                          specular=float(rng.uniform(*a.light_specular))))
-    return look
+    # drawn after everything else, so dressing the humans leaves the robots' colours and the light as they were
+    dressed = tuple(_clothes(scene.human_parts, a, rng) if rng.random() < a.human_clothes else colours
+                    for colours in look.human_rgba)
+    return replace(look, human_rgba=dressed)
+
+
+def _clothes(parts: list[str], a: Appearance, rng: np.random.Generator) -> tuple[RGBA, ...]:
+    """One worker's colours per link: a skin tone, a shirt, darker trousers, dark shoes."""
+    skin = np.array(a.skin_rgb[int(rng.integers(len(a.skin_rgb)))]) * rng.uniform(0.9, 1.1)
+    shirt = np.array(random_rgb(rng, a.excluded_hue_deg))
+    colours = {"skin": skin, "shirt": shirt, "trousers": np.array(random_rgb(rng, a.excluded_hue_deg)) *
+               rng.uniform(0.3, 0.8), "shoe": np.array(random_rgb(rng, a.excluded_hue_deg)) * rng.uniform(0.15, 0.4)}
+    colours["sleeve"] = shirt if rng.random() < a.long_sleeves else skin
+    return tuple(_rgba(np.clip(colours[p], 0, 1)) for p in parts)
 
 
 def _rgba(rgb: tuple[float, float, float] | np.ndarray) -> tuple[float, float, float, float]:

@@ -51,6 +51,15 @@ class HumanSpec:
         ("left_knee", "left_knee"),
         ("left_ankle", "left_ankle"),
     )
+    # link name -> what covers it on a dressed worker (`sim.appearance.human_clothes`): the head and
+    # hands are skin, the forearms a sleeve (skin when rolled up), the feet shoes; the base link has no shape
+    clothing: tuple[tuple[str, str], ...] = (
+        ("root", "trousers"), ("chest", "shirt"), ("neck", "skin"),
+        ("right_shoulder", "shirt"), ("right_elbow", "sleeve"), ("right_wrist", "skin"),
+        ("left_shoulder", "shirt"), ("left_elbow", "sleeve"), ("left_wrist", "skin"),
+        ("right_hip", "trousers"), ("right_knee", "trousers"), ("right_ankle", "shoe"),
+        ("left_hip", "trousers"), ("left_knee", "trousers"), ("left_ankle", "shoe"),
+    )
 
 
 ROBOTS: dict[str, RobotSpec] = {

@@ -52,7 +52,7 @@ class Look:
     """How a frame's bodies are coloured and lit (planned, so any worker renders the same)."""
 
     robot_rgba: tuple[RGBA, ...]  # per robot link, base first
-    human_rgba: tuple[RGBA, ...]  # per human slot
+    human_rgba: tuple[tuple[RGBA, ...], ...]  # per human slot, per link (base first, as robot_rgba)
     light: Light  # always explicit: TinyRenderer keeps the last light it was given
     robot_texture: int | None = None  # index into the scene's texture pool
 
@@ -144,9 +144,12 @@ class Scene:
         self.human_scales = self._human_scales()
         self.humans: list[list[int]] = [self._load_humans() for _ in range(n_humans)]
         self.human_keypoint_links: list[int] = []
+        self.human_parts: list[str] = []  # per human link, base first: what a dressed worker wears there
         if self.humans:
             hl = self._links(self.humans[0][0])
             self.human_keypoint_links = [hl[link] for _, link in HUMAN.link_of]
+            worn = dict(HUMAN.clothing)
+            self.human_parts = [worn.get(name, "skin") for name, _ in sorted(hl.items(), key=lambda kv: kv[1])]
 
         self.light = self.default_look().light
         self.apply_look(self.default_look())
@@ -195,7 +198,8 @@ class Scene:
 
     def default_look(self) -> Look:
         a = self.config.appearance
-        return Look(robot_rgba=(a.robot_rgba,) * len(self.robot_links), human_rgba=(a.human_rgba,) * len(self.humans),
+        human = (a.human_rgba,) * len(self.human_parts)
+        return Look(robot_rgba=(a.robot_rgba,) * len(self.robot_links), human_rgba=(human,) * len(self.humans),
                     light=Light(a.light_direction, a.light_ambient_default, a.light_diffuse_default,
                                 a.light_specular_default))
 
@@ -203,9 +207,9 @@ class Scene:
         texture = -1 if look.robot_texture is None else self.textures[look.robot_texture]
         for link, rgba in zip(self.robot_links, look.robot_rgba, strict=True):
             self.client.changeVisualShape(self.robot, link, rgbaColor=list(rgba), textureUniqueId=texture)
-        for bodies, rgba in zip(self.humans, look.human_rgba, strict=False):
+        for bodies, colours in zip(self.humans, look.human_rgba, strict=False):
             for body in bodies:
-                for link in range(-1, self.client.getNumJoints(body)):
+                for link, rgba in zip(range(-1, self.client.getNumJoints(body)), colours, strict=True):
                     self.client.changeVisualShape(body, link, rgbaColor=list(rgba))
         self.light = look.light
 

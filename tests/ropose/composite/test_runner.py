@@ -11,7 +11,7 @@ import pytest
 from ropose.composite.runner import CompositeConfig, chroma_agreement, composite_dataset
 from ropose.dataset import open_split
 from ropose.dataset.reader import RoposeSplitReader
-from ropose.errors import DataError, RoposeError
+from ropose.errors import ConfigError, DataError, RoposeError
 from ropose.sim.recorder import generate
 from ropose.structures import Box, Visibility
 from tests.helpers import small_sim_config
@@ -111,6 +111,12 @@ def test_split_probability_changes_only_its_split(sim_dir: Path, tmp_path: Path)
     assert min(robots) >= 2
     assert all(len([i for i in f.label.instances if i.category == "robot"]) == 1
                for f in open_split(tmp_path / "base/train"))
+
+
+def test_split_probability_of_an_unknown_split_is_an_error(sim_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"split_probability names splits \['trian'\]"):
+        composite_dataset(_cfg(clutter={"split_probability": {"trian": 0.7}}), sim_dir, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_chroma_key_agrees_with_the_mask(sim_dir: Path) -> None:
