@@ -86,19 +86,19 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
 
 def robot_groups(dataset: DetectionDataset, min_box_side: float) -> dict[str, list[np.ndarray]]:
     """Masks over each frame's robot ground truth (in `DetectionDataset.targets` order): robots of the
-    simulation or pasted by composite (clutter: no 3D joints), pasted in front of the frame or behind it,
+    simulation or pasted by composite (named in the frame's clutter provenance), pasted in front of it or behind,
     alone in the frame or not, cut by the image border or not, by how many joints show (occluded or
     outside the image count as hidden), and quartiles of box area."""
     attrs = []  # per frame: (pasted, crowded, border, area, in front, hidden joints) per robot box
     for (r, camera, index), (w, h) in zip(dataset.keys, dataset.sizes, strict=True):
         label = dataset.readers[r].frame(camera, index).label
-        front = {c.get("instance_id"): bool(c.get("front")) for c in label.provenance.get("clutter", [])}
+        front = {c.get("instance_id"): bool(c.get("front")) for c in label.provenance.get("clutter", [])}  # pasted
         kept = [i for i in label.instances if i.category == Category.ROBOT
                 and len(frame_boxes([i], w, h, min_box_side)[0]) == 1]  # the boxes the dataset kept
         rows = []
         for inst in kept:
             b = inst.box.clip(w, h)  # type: ignore[union-attr]  (kept boxes exist)
-            rows.append((inst.keypoints[0].world is None, len(kept) > 1,
+            rows.append((inst.instance_id in front, len(kept) > 1,
                          b.x0 <= 1 or b.y0 <= 1 or b.x1 >= w - 1 or b.y1 >= h - 1, b.area,
                          front.get(inst.instance_id, False),
                          sum(k.visibility != Visibility.VISIBLE for k in inst.keypoints)))
