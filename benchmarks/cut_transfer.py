@@ -12,16 +12,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torch import nn
+
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.model import DetectorConfig
 from ropose.detect.thresholds import class_frames, tuned_thresholds
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import FrameBoxes, box_report
 from ropose.io import atomic_write_text
 
 
-def split_frames(model_file: Path, data: Path, split: str) -> dict[str, list[FrameBoxes]]:
-    model, cfg = load_detector(model_file)
+def split_frames(model: nn.Module, cfg: DetectorConfig, data: Path, split: str) -> dict[str, list[FrameBoxes]]:
     dataset = DetectionDataset([open_split(data / split)], DetectDataConfig(), cfg.input_size, train=False, seed=0)
     return class_frames(model, dataset)
 
@@ -32,8 +34,9 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("data/composite"))
     ap.add_argument("--out", type=Path, default=Path("reports/bench/cut_transfer.md"))
     args = ap.parse_args()
-    cuts = {c.value: t for c, t in load_detector(args.model)[1].min_scores().items()}
-    val, test = (split_frames(args.model, args.data, s) for s in ("val", "test"))
+    model, cfg = load_detector(args.model)
+    cuts = {c.value: t for c, t in cfg.min_scores().items()}
+    val, test = (split_frames(model, cfg, args.data, s) for s in ("val", "test"))
     best_val, best_test = tuned_thresholds(val), tuned_thresholds(test)
     lines = [f"# Score cut: val-tuned against test-best ({args.model}; `python -m benchmarks.cut_transfer`)\n",
              "| class | model's cut | val F1@0.5 | test F1@0.5 at it | test-best cut | test F1@0.5 at that | cost |",
