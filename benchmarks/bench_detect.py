@@ -14,9 +14,9 @@ from pathlib import Path
 import torch
 
 from benchmarks.machine import describe
+from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.detect.model import build_detector
-from ropose.io import atomic_write_text
 from ropose.runtime import autocast, bf16_supported, resolve_device
 
 
@@ -60,8 +60,7 @@ def main() -> None:
              "`python -m benchmarks.bench_detect`)\n",
              "| family | input (HxW) | fp32 frames/s | channels_last + bf16 frames/s | speed-up |",
              "|---|---|---|---|---|", *rows]
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":

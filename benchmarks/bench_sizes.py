@@ -15,9 +15,9 @@ from pathlib import Path
 
 import torch
 
+from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.detect.model import build_detector
-from ropose.io import atomic_write_text
 from ropose.pose.model import PoseModelConfig, build_pose_model
 from ropose.runtime import autocast, resolve_device
 
@@ -105,8 +105,7 @@ def main() -> None:
                                                             det_train.batch_size, args.steps, device)
                                   for s in DETECTOR_SIZES])
     lines += [f"| {s[0]}x{s[1]} | {r:.1f} | {r / rates[0]:.2f} |" for s, r in zip(DETECTOR_SIZES, rates, strict=True)]
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.thresholds import evaluate_boxes
 from ropose.detect.train import train_detector
-from ropose.io import atomic_write_text
 from stages.train_detector import SCORE_KEY
 
 CANDIDATES = {
@@ -68,8 +68,7 @@ def main() -> None:
     for name, epochs, ips, v in rows:
         lines.append(f"| {name} | {epochs} | {ips:.1f} | {v['robot.ap_50']:.3f} | {v['robot.f1_0.5']:.3f} | "
                      f"{v['robot.miou']:.3f} | {v['person.ap_50']:.3f} | {v['person.f1_0.5']:.3f} |")
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":

@@ -14,13 +14,13 @@ from pathlib import Path
 
 from torch import nn
 
+from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
 from ropose.detect.model import DetectorConfig
 from ropose.detect.thresholds import class_frames, tuned_thresholds
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import FrameBoxes, box_report
-from ropose.io import atomic_write_text
 
 
 def split_frames(model: nn.Module, cfg: DetectorConfig, data: Path, split: str) -> dict[str, list[FrameBoxes]]:
@@ -46,8 +46,7 @@ def main() -> None:
         cut, best = best_test[name]
         lines.append(f"| {name} | {cuts[name]:.4f} | {best_val[name][1]:.4f} | {at_model:.4f} | {cut:.4f} | "
                      f"{best:.4f} | {best - at_model:.4f} |")
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.evaluate.keypoints import THRESHOLDS
 from ropose.evaluate.pose import evaluate_model
-from ropose.io import atomic_write_text
 from ropose.pose.data import PoseDataset
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.train import load_model
@@ -62,8 +62,7 @@ def main() -> None:
     for name, e in ranked:
         lines.append(f"| {name} | " + " | ".join(f"{e.pck(a)[1]:.4f}" for a in THRESHOLDS)
                      + f" | {means[name]:.4f} | {float(e.pixel_stats()['all_median']):.3f} |")
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":

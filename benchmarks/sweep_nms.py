@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
 from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import best_f1_threshold, pr_curve
-from ropose.io import atomic_write_text
 
 NMS_IOUS = (0.6, 0.5, 0.4, 0.3, 0.2)
 
@@ -36,8 +36,7 @@ def main() -> None:
         for name, frames in class_frames(model, dataset).items():
             cut, f1 = best_f1_threshold(frames, 0.5)
             lines.append(f"| {nms} | {name} | {pr_curve(frames, 0.5)[3]:.3f} | {f1:.3f} | {cut:.3f} |")
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    publish(args.out, lines)
 
 
 if __name__ == "__main__":
