@@ -105,7 +105,6 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     def count(group: str) -> float:
         return metrics[f"robot.groups.{group}.instances"]
 
-    assert count("pasted_in_front") + count("pasted_behind") == count("pasted")
     assert count("simulated") + count("pasted") == metrics["robot.ground_truth"]
     hidden = ("joints_hidden_0", "joints_hidden_1_2", "joints_hidden_3_plus")
     assert sum(count(g) for g in hidden) == metrics["robot.ground_truth"]

@@ -86,6 +86,10 @@ def test_clutter_adds_robots_and_keeps_visibility_honest(sim_dir: Path, tmp_path
     added = checked = 0
     for f in open_split(tmp_path / "train"):
         added += len([i for i in f.label.instances if i.category == "robot"]) - 1
+        # the provenance names exactly the pasted robots (evaluate_detector's recall groups rely on it)
+        pasted = {c["instance_id"] for c in f.label.provenance["clutter"]}
+        assert pasted == {i.instance_id for i in f.label.instances
+                          if i.category == "robot" and i.keypoints[0].world is None}
         mask = f.mask()
         for inst in f.label.instances:
             assert (mask == inst.instance_id).any() and inst.box == Box.from_mask(mask == inst.instance_id)
