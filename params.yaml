@@ -225,6 +225,10 @@ detector:
     score_threshold: 0.3
     nms_iou: 0.5
     max_detections: 20
+    flip_test: true
+    test_scales:
+    - 1.1111
+    - 1.2222
     pretrained_backbone: null
   data:
     min_box_side: 2.0

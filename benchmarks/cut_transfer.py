@@ -18,6 +18,7 @@ from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
 from ropose.detect.model import DetectorConfig
+from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames, tuned_thresholds
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import FrameBoxes, box_report
@@ -25,7 +26,7 @@ from ropose.evaluate.boxes import FrameBoxes, box_report
 
 def split_frames(model: nn.Module, cfg: DetectorConfig, data: Path, split: str) -> dict[str, list[FrameBoxes]]:
     dataset = DetectionDataset([open_split(data / split)], DetectDataConfig(), cfg.input_size, train=False, seed=0)
-    return class_frames(model, dataset)
+    return class_frames(model, dataset, views=inference_views(cfg))  # at the views the cut was tuned for
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import torch
-from torch.profiler import ProfilerActivity, profile, record_function
+from torch.profiler import ProfilerActivity, profile
 
 from benchmarks.machine import describe
 from benchmarks.report import publish
@@ -24,8 +24,8 @@ from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset, collate
 from ropose.detect.model import DetectorConfig, build_detector
-from ropose.detect.train import DetectTrainConfig, _optimizer, _targets, to_model_input
-from ropose.runtime import autocast, resolve_device
+from ropose.detect.train import DetectTrainConfig, build_optimizer, train_step
+from ropose.runtime import resolve_device
 
 PHASES = ("forward", "backward", "optimizer")
 # operator name fragment -> the kind it is counted as (first match wins; the rest is "other")
@@ -47,22 +47,12 @@ class Step:
         if cfg.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.model.train()
-        self.optimizer = _optimizer(list(self.model.parameters()), cfg)
+        self.params = list(self.model.parameters())
+        self.optimizer = build_optimizer(self.params, cfg)
         self.cfg, self.device = cfg, device
 
     def __call__(self, images: list[torch.Tensor], targets: list[dict[str, torch.Tensor]]) -> None:
-        with record_function("forward"):
-            x = to_model_input(images, self.device)
-            with autocast(self.device, self.cfg.bf16):
-                parts = self.model(x, _targets(targets, self.device))
-            loss = sum(v.float() for v in parts.values())
-        with record_function("backward"):
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()  # type: ignore[union-attr]
-            if self.cfg.grad_clip:
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
-        with record_function("optimizer"):
-            self.optimizer.step()
+        train_step(self.model, images, targets, self.optimizer, self.params, self.device, self.cfg)
 
 
 def _batches(data: Path, model_cfg: DetectorConfig, params_data, cfg: DetectTrainConfig, count: int  # type: ignore[no-untyped-def]

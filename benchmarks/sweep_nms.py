@@ -13,6 +13,7 @@ from pathlib import Path
 from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate.boxes import best_f1_threshold, pr_curve
@@ -33,7 +34,7 @@ def main() -> None:
              "| NMS IoU | class | AP50 | best F1@0.5 | at score |", "|---|---|---|---|---|"]
     for nms in NMS_IOUS:
         model, _ = load_detector(args.model, {"nms_iou": nms})
-        for name, frames in class_frames(model, dataset).items():
+        for name, frames in class_frames(model, dataset, views=inference_views(cfg)).items():
             cut, f1 = best_f1_threshold(frames, 0.5)
             lines.append(f"| {nms} | {name} | {pr_curve(frames, 0.5)[3]:.3f} | {f1:.3f} | {cut:.3f} |")
     publish(args.out, lines)

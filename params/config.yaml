@@ -143,6 +143,10 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     score_threshold: 0.3
     nms_iou: 0.5                    # the original: 0.1
     max_detections: 20
+    # test-time views: the mirrored image, and 1.11x and 1.22x the input size (six passes, fused; what a
+    # pass costs: benchmarks.bench_detect). Chosen on val; `Detector.load(single_view=True)` runs one pass
+    flip_test: true
+    test_scales: [1.1111, 1.2222]
     pretrained_backbone: null       # a local torchvision state dict of the backbone, if you have one
   data:
     min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)

@@ -10,12 +10,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from torch import nn
 
 from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, report_dir
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset, frame_boxes
+from ropose.detect.model import DetectorConfig
+from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames
 from ropose.detect.train import load_detector
 from ropose.evaluate import plots
@@ -27,6 +30,17 @@ from ropose.structures import Category, Visibility
 from stages.train_detector import MODEL_FILE
 
 STAGE = "evaluate_detector"
+
+
+SINGLE_VIEW_KEYS = ("ap_50", "coco_AP", "f1_0.5", "precision_0.5", "recall_0.5")
+
+
+def single_view_metrics(model: nn.Module, cfg: DetectorConfig, dataset: DetectionDataset, device: str, bf16: bool,
+                        batch_size: int) -> dict[str, float]:
+    cuts = {c.value: t for c, t in cfg.single_view().min_scores().items()}
+    frames = class_frames(model, dataset, device, bf16, batch_size)
+    return {f"{name}.single_view.{k}": round(v, 5) for name, fs in frames.items()
+            for k, v in box_report(fs, cuts[name]).items() if k in SINGLE_VIEW_KEYS}
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
@@ -43,9 +57,12 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
               **{f"score_threshold.{k}": v for k, v in thresholds.items()}}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
         model = model.to(resolve_device(train_cfg.device))
-        frames = class_frames(model, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
-        metrics: dict[str, float] = {"test_frames": len(dataset),
+        views = inference_views(cfg)
+        frames = class_frames(model, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size, views)
+        metrics: dict[str, float] = {"test_frames": len(dataset), "test_views": len(views),
                                      **{f"skipped_{k}": v for k, v in sorted(dataset.skipped.items())}}
+        if cfg.has_test_views:  # what one pass alone gives, at its own val-tuned cuts
+            metrics |= single_view_metrics(model, cfg, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
         curves, f1_series = {}, {}
         out = report / "plots"
         for name, fs in frames.items():

@@ -12,10 +12,11 @@ from pipeline.resume import training_fingerprint
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import CLASSES, backbone_state
+from ropose.detect.model import CLASSES, EXPORT_FIELDS, backbone_state
+from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames, evaluate_boxes, export_detector, tuned_thresholds
 from ropose.detect.train import CHECKPOINT_BEST, DetectEpoch, load_detector, resumable_settings, train_detector
-from ropose.evaluate.boxes import box_report
+from ropose.evaluate.boxes import FrameBoxes, box_report
 from ropose.io import atomic_write_json
 from ropose.runtime import save_state
 
@@ -34,6 +35,12 @@ def datasets(params: Params, data_dir: Path) -> tuple[DetectionDataset, Detectio
     return train, val
 
 
+def _tuned(frames: dict[str, list[FrameBoxes]], what: str) -> dict[str, float]:
+    tuned = tuned_thresholds(frames)
+    print(f"{what}: " + ", ".join(f"{k} {c:.4f} (val F1@0.5 {f:.3f})" for k, (c, f) in tuned.items()))
+    return {name: cut for name, (cut, _) in tuned.items()}
+
+
 def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Path | None = None,
         resume: bool = True) -> dict[str, float]:
     params = load_params(params_file)
@@ -43,8 +50,9 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set, val_set = datasets(params, data_dir)
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
-    # class_thresholds are set after training: they must not make a finished run look like another one
-    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"class_thresholds"}),
+    # the score cuts are set after training, and the test-time views only apply to the export: none of
+    # them may make a finished run look like another one
+    fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude=set(EXPORT_FIELDS)),
                                        data_cfg.model_dump_json(),
                                        resumable_settings(train_cfg))
     counts = train_set.instance_counts()
@@ -67,17 +75,23 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
         result = train_detector(model_cfg, train_cfg, train_set, out / "checkpoints", validate, SCORE_KEY,
                                 resume=resume, on_epoch=on_epoch, fingerprint=fingerprint)
         best = out / "checkpoints" / CHECKPOINT_BEST
-        frames = class_frames(load_detector(best)[0], val_set, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+        # the cuts are tuned at the views the exported model runs at, and for one view alone (a live stream)
+        best_model = load_detector(best)[0]
+        frames = class_frames(best_model, val_set, train_cfg.device, train_cfg.bf16, train_cfg.batch_size,
+                              inference_views(model_cfg))
         thresholds = {c.value: t for c, t in model_cfg.min_scores().items()}
+        single: dict[str, float] = {}
         if train_cfg.tune_threshold:
-            tuned = tuned_thresholds(frames)
-            thresholds = {name: cut for name, (cut, _) in tuned.items()}
-            print("score thresholds: " + ", ".join(f"{k} {c:.4f} (val F1@0.5 {f:.3f})" for k, (c, f) in tuned.items()))
-        model_cfg = export_detector(best, out / MODEL_FILE, thresholds)
+            thresholds = _tuned(frames, "score thresholds")
+            if model_cfg.has_test_views:
+                single = _tuned(class_frames(best_model, val_set, train_cfg.device, train_cfg.bf16,
+                                             train_cfg.batch_size), "single-view score thresholds")
+        model_cfg = export_detector(best, out / MODEL_FILE, thresholds, model_cfg, single)
         model, _ = load_detector(out / MODEL_FILE)
         save_state(out / BACKBONE_FILE, backbone_state(model, model_cfg))
         metrics: dict[str, float] = {"best_epoch": result.best_epoch, "train_frames": len(train_set),
                                      **{f"score_threshold.{k}": v for k, v in thresholds.items()},
+                                     **{f"score_threshold_single_view.{k}": v for k, v in single.items()},
                                      **{f"train_{k}": v for k, v in counts.items()},
                                      **{f"skipped_{k}": v for k, v in sorted(train_set.skipped.items())}}
         if result.epochs:

@@ -94,6 +94,21 @@ def _affine(width: int, height: int, input_size: tuple[int, int], rng: np.random
     return m, (out_w, out_h), flip
 
 
+def _warp(image: np.ndarray, m: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    # warpAffine maps centre coordinates; the matrix is in edge coordinates: shift by half a pixel
+    centre = m.copy()
+    centre[:, 2] += 0.5 * (m[:, 0] + m[:, 1]) - 0.5
+    return cv2.warpAffine(image, centre, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=(0, 0, 0))
+
+
+def fit_canvas(image: np.ndarray, input_size: tuple[int, int]) -> tuple[np.ndarray, float]:
+    """An RGB image scaled to fit the (H, W) input, aspect kept, exactly as the detector's unaugmented
+    frames are (training, validation and inference share it); and the scale."""
+    m, size, _ = _affine(image.shape[1], image.shape[0], input_size, None, DetectAugmentConfig())
+    return _warp(image, m, size), float(m[1, 1])
+
+
 def warp_boxes(boxes: np.ndarray, m: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """xyxy boxes through an axis-aligned (possibly mirrored) affine map, clipped to the canvas."""
     x = boxes[:, [0, 2]] * m[0, 0] + m[0, 2]
@@ -152,11 +167,7 @@ class DetectionDataset(torch.utils.data.Dataset):
         width, height = self.sizes[i]
         rng = np.random.default_rng([self.seed, self.epoch, i]) if self.train else None
         m, size, _ = _affine(width, height, self.input_size, rng, self.cfg.augment)
-        # warpAffine maps centre coordinates; the matrix is in edge coordinates: shift by half a pixel
-        centre = m.copy()
-        centre[:, 2] += 0.5 * (m[:, 0] + m[:, 1]) - 0.5
-        canvas = cv2.warpAffine(self.image(i), centre, size, flags=cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        canvas = _warp(self.image(i), m, size)
         boxes, labels = self.targets[i]
         boxes = warp_boxes(boxes, m, size)
         keep = ((boxes[:, 2] - boxes[:, 0]) >= 1) & ((boxes[:, 3] - boxes[:, 1]) >= 1)  # zoomed off the canvas

@@ -15,10 +15,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import torch
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 from torch import nn
 from torchvision.models import resnet18, resnet34
 from torchvision.models.detection import FCOS, ssdlite320_mobilenet_v3_large
@@ -45,18 +45,37 @@ class DetectorConfig(Strict):
     nms_iou: float = Field(default=0.5, gt=0, le=1)
     max_detections: int = Field(default=20, ge=1)
     pretrained_backbone: str | None = Field(default=None, description="local .pth state dict of the backbone")
+    flip_test: bool = Field(default=False, description="inference also runs the mirrored image and fuses the views")
+    test_scales: list[Annotated[float, Field(gt=0)]] = Field(
+        default_factory=list, description="more input sizes, as multiples of input_size, that inference also "
+        "runs at, fused with input_size's views")
     class_thresholds: dict[str, float] = Field(
         default_factory=dict, description="a class's own score cut, above score_threshold (train_detector tunes "
         "them on val); a class not named uses score_threshold")
 
-    @field_validator("class_thresholds")
+    single_view_thresholds: dict[str, float] = Field(
+        default_factory=dict, description="each class's cut when run without the test-time views (input_size "
+        "alone, as a live stream may): `single_view()`; train_detector tunes them on val too")
+
+    @field_validator("class_thresholds", "single_view_thresholds")
     @classmethod
-    def _known_classes(cls, v: dict[str, float]) -> dict[str, float]:
+    def _known_classes(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
         names = [c.value for c in CLASSES]
         for name, t in v.items():
             if name not in names or not 0 <= t <= 1:
-                raise ValueError(f"class_thresholds: {name}={t} (classes {names}, thresholds in [0, 1])")
+                raise ValueError(f"{info.field_name}: {name}={t} (classes {names}, thresholds in [0, 1])")
         return v
+
+    @property
+    def has_test_views(self) -> bool:
+        return self.flip_test or bool(self.test_scales)
+
+    def single_view(self) -> DetectorConfig:
+        """This detector without its test-time views, each class cut at its single-view threshold."""
+        if not self.has_test_views:
+            return self
+        return self.model_copy(update={"flip_test": False, "test_scales": [], "single_view_thresholds": {},
+                                       "class_thresholds": self.single_view_thresholds or self.class_thresholds})
 
     def min_scores(self) -> dict[Category, float]:
         """The score each class's detections must reach (the model itself cuts at score_threshold)."""
@@ -72,6 +91,13 @@ class DetectorConfig(Strict):
     @property
     def num_classes(self) -> int:
         return len(CLASSES) + 1
+
+
+# Inference-only settings: training never uses them (epochs are validated on the plain view), so a
+# change neither restarts a training run nor changes its weights; the export applies them.
+TEST_TIME_FIELDS = frozenset({"flip_test", "test_scales"})
+# what the export settles after training: never part of what makes a training run resumable
+EXPORT_FIELDS = TEST_TIME_FIELDS | {"class_thresholds", "single_view_thresholds"}
 
 
 @dataclass(frozen=True)
@@ -97,12 +123,8 @@ def _ssdlite(cfg: DetectorConfig) -> nn.Module:
                                                score_thresh=cfg.score_threshold, nms_thresh=cfg.nms_iou,
                                                detections_per_img=cfg.max_detections,
                                                norm_layer=partial(nn.BatchNorm2d, eps=0.001, momentum=0.03))
-    # SSD resizes every image to one fixed size; its default boxes are relative, so any size works.
-    h, w = cfg.input_size
-    model.size = (h, w)
-    model.transform.fixed_size = (h, w)
-    model.transform.min_size = (min(h, w),)
-    model.transform.max_size = max(h, w)
+    # its default boxes are relative, so any input size works
+    _set_input_size(model, cfg.input_size)
     return model
 
 
@@ -129,6 +151,27 @@ def score_threshold(model: nn.Module, threshold: float) -> Iterator[None]:
         yield
     finally:
         model.score_thresh = old
+
+
+def _set_input_size(model: nn.Module, size: tuple[int, int]) -> None:
+    h, w = size
+    model.transform.min_size, model.transform.max_size = (min(h, w),), max(h, w)
+    if isinstance(model, SSD):  # SSD resizes every image to one fixed size
+        model.size = model.transform.fixed_size = (h, w)
+
+
+@contextmanager
+def input_size(model: nn.Module, size: tuple[int, int]) -> Iterator[None]:
+    """Temporarily run the model at another input size (H, W) (a test-time view)."""
+    t = model.transform
+    saved = (t.min_size, t.max_size, t.fixed_size, getattr(model, "size", None))
+    _set_input_size(model, size)
+    try:
+        yield
+    finally:
+        t.min_size, t.max_size, t.fixed_size = saved[:3]
+        if isinstance(model, SSD):
+            model.size = saved[3]
 
 
 def head_parameter_names(model: nn.Module, cfg: DetectorConfig) -> list[str]:

@@ -1,87 +1,167 @@
-"""Batched detector inference into the project's `Detection` type, in image pixels."""
+"""Batched detector inference into the project's `Detection` type, in image pixels.
+
+Test-time views (`DetectorConfig.flip_test`, `test_scales`): each image also runs mirrored and at
+other input sizes; every view's boxes map back to the image and `fuse_views` merges them.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import DataLoader
+from torchvision.ops import batched_nms, box_iou
 
 from ropose.dataset.cache import FrameKey
 from ropose.dataset.reader import SplitReader
-from ropose.detect.data import DetectDataConfig, DetectionDataset, collate, input_scale
-from ropose.detect.model import CLASSES, DetectorConfig
+from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
+from ropose.detect.model import CLASSES, DetectorConfig, input_size, score_threshold
 from ropose.detect.train import load_detector, to_model_input
 from ropose.runtime import autocast, resolve_device
 from ropose.structures import Box, Category, Detection
 
 MinScores = Mapping[Category, float]
+# PR curves are drawn from every detection down to this score; with several views each view keeps
+# this much, since a fused score sums them
+LOWEST_SCORE = 0.01
+Raw = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # one image's boxes (N, 4) xyxy, labels (N,), scores (N,)
+
+
+@dataclass(frozen=True)
+class View:
+    """One pass of the detector over an image: at an input size (H, W), mirrored or not."""
+
+    size: tuple[int, int]
+    flip: bool = False
+
+
+def inference_views(cfg: DetectorConfig) -> list[View]:
+    """The passes an image gets at ``cfg``'s test-time settings; the first is the plain one."""
+    h, w = cfg.input_size
+    sizes = [(h, w), *((round(h * s), round(w * s)) for s in cfg.test_scales)]
+    flips = (False, True) if cfg.flip_test else (False,)
+    return [View(size, flip) for size in sizes for flip in flips]
 
 
 def to_detections(output: dict[str, torch.Tensor], scale: float, min_scores: MinScores | None = None
                   ) -> list[Detection]:
     """One image's torchvision output (input pixels) -> detections in image pixels, each class cut at
     its ``min_scores`` (`DetectorConfig.min_scores`; None keeps what the model returned)."""
-    boxes = (output["boxes"].float().cpu().numpy() / scale).astype(np.float64)
-    labels = output["labels"].cpu().numpy()
-    scores = output["scores"].float().clamp(0, 1).cpu().numpy()
+    raw = (output["boxes"].float().cpu() / scale, output["labels"].cpu(), output["scores"].float().cpu())
+    return as_detections(raw, min_scores)
+
+
+def as_detections(raw: Raw, min_scores: MinScores | None) -> list[Detection]:
+    boxes, labels, scores = raw[0].numpy().astype(np.float64), raw[1].numpy(), raw[2].clamp(0, 1).numpy()
     out = [Detection(box=Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), category=CLASSES[int(c) - 1], score=float(s))
            for b, c, s in zip(boxes, labels, scores, strict=True) if 1 <= int(c) <= len(CLASSES)]
     return out if min_scores is None else [d for d in out if d.score >= min_scores.get(d.category, 0.0)]
 
 
+def mirror_boxes(boxes: torch.Tensor, width: float) -> torch.Tensor:
+    """xyxy boxes of a horizontally mirrored image ``width`` wide -> the same boxes in the unmirrored one."""
+    return torch.stack([width - boxes[:, 2], boxes[:, 1], width - boxes[:, 0], boxes[:, 3]], dim=1)
+
+
 @torch.no_grad()
+def view_outputs(model: nn.Module, images: Sequence[np.ndarray], view: View, device: torch.device,
+                 bf16: bool) -> list[Raw]:
+    """One view's raw detections of each image, mapped back to the image's pixels."""
+    canvases = [fit_canvas(im, view.size) for im in images]
+    tensors = [torch.from_numpy(np.ascontiguousarray(c.transpose(2, 0, 1))) for c, _ in canvases]
+    if view.flip:
+        tensors = [t.flip(-1) for t in tensors]
+    with input_size(model, view.size), autocast(device, bf16):
+        outputs = model(to_model_input(tensors, device))
+    out = []
+    for o, (canvas, scale) in zip(outputs, canvases, strict=True):
+        boxes = o["boxes"].float().cpu()
+        if view.flip:
+            boxes = mirror_boxes(boxes, canvas.shape[1])
+        out.append((boxes / scale, o["labels"].cpu(), o["scores"].float().cpu()))
+    return out
+
+
+def fuse_views(views: Sequence[Raw], iou: float, limit: int) -> Raw:
+    """One image's detections from several views -> one set. The boxes of a class that overlap the
+    best remaining one by more than ``iou`` form a cluster; it keeps each view's best box, and becomes
+    their score-weighted mean box with the sum of their scores over the number of views: a view that
+    found nothing there counts 0, so what every view agrees on ranks first. Best ``limit`` kept."""
+    if len(views) == 1:
+        return views[0]
+    boxes, labels, scores = (torch.cat([v[k] for v in views]) for k in range(3))
+    view_of = torch.cat([torch.full((len(v[0]),), i) for i, v in enumerate(views)])
+    if not len(boxes):
+        return boxes, labels, scores
+    seeds = batched_nms(boxes, scores, labels, iou)  # falling score; no two of a class overlap by more than iou
+    overlap = box_iou(boxes[seeds], boxes) > iou
+    free = torch.ones(len(boxes), dtype=torch.bool)
+    fused: list[torch.Tensor] = []
+    fused_labels: list[int] = []
+    fused_scores: list[float] = []
+    for j, seed in enumerate(seeds.tolist()):
+        members = (overlap[j] & (labels == labels[seed]) & free).nonzero().flatten()
+        if not len(members):  # a seed's IoU with itself is 1: only a rounding tie with an earlier seed lands here
+            continue
+        free[members] = False
+        best = torch.stack([m[scores[m].argmax()] for v in view_of[members].unique()
+                            for m in [members[view_of[members] == v]]])
+        w = scores[best].clamp_min(1e-6)
+        fused.append((boxes[best] * w[:, None]).sum(0) / w.sum())
+        fused_labels.append(int(labels[seed]))
+        fused_scores.append(float(w.sum()) / len(views))
+    order = torch.tensor(fused_scores).argsort(descending=True)[:limit]
+    return torch.stack(fused)[order], torch.tensor(fused_labels)[order], torch.tensor(fused_scores)[order]
+
+
+@torch.no_grad()
+def detect_images(model: nn.Module, images: Sequence[np.ndarray], size: tuple[int, int],
+                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None,
+                  views: Sequence[View] | None = None) -> list[list[Detection]]:
+    """Detections of RGB uint8 images of any size (a video's frames, a user's photos), at the input
+    ``size`` or, given ``views`` (`inference_views`), at each view fused."""
+    model.eval()
+    views = list(views) if views else [View(size)]
+    limit, iou = model.detections_per_img, float(getattr(model, "nms_thresh", 0.5))
+    out: list[list[Detection]] = []
+    with score_threshold(model, min(model.score_thresh, LOWEST_SCORE)) if len(views) > 1 else nullcontext():
+        for start in range(0, len(images), batch_size):
+            chunk = images[start : start + batch_size]
+            per_view = [view_outputs(model, chunk, view, device, bf16) for view in views]
+            out += [as_detections(fuse_views([v[i] for v in per_view], iou, limit), min_scores)
+                    for i in range(len(chunk))]
+    return out
+
+
 def detect_dataset(model: nn.Module, dataset: DetectionDataset, device: torch.device, bf16: bool = True,
-                   batch_size: int = 8, workers: int = 0, min_scores: MinScores | None = None
+                   batch_size: int = 8, min_scores: MinScores | None = None, views: Sequence[View] | None = None
                    ) -> list[list[Detection]]:
-    """Detections of every frame of an (unaugmented) dataset, in its order."""
-    model.eval()
+    """Detections of every frame of a dataset, in its order, unaugmented (its frames as they are stored)."""
     out: list[list[Detection]] = []
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=workers, collate_fn=collate)
-    for images, targets in loader:
-        with autocast(device, bf16):
-            outputs = model(to_model_input(images, device))
-        out += [to_detections(o, float(t["scale"]), min_scores) for o, t in zip(outputs, targets, strict=True)]
+    for start in range(0, len(dataset), batch_size):
+        images = [dataset.image(i) for i in range(start, min(start + batch_size, len(dataset)))]
+        out += detect_images(model, images, dataset.input_size, device, bf16, len(images), min_scores, views)
     return out
 
 
-@torch.no_grad()
-def detect_images(model: nn.Module, images: Sequence[np.ndarray], input_size: tuple[int, int],
-                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None
-                  ) -> list[list[Detection]]:
-    """Detections of RGB uint8 images of any size (a video's frames, a user's photos)."""
-    model.eval()
-    out: list[list[Detection]] = []
-    for start in range(0, len(images), batch_size):
-        chunk = images[start : start + batch_size]
-        scales = [input_scale(im.shape[1], im.shape[0], input_size) for im in chunk]
-        resized = [cv2.resize(im, (round(im.shape[1] * s), round(im.shape[0] * s)), interpolation=cv2.INTER_AREA)
-                   for im, s in zip(chunk, scales, strict=True)]
-        tensors = [torch.from_numpy(np.ascontiguousarray(r.transpose(2, 0, 1))) for r in resized]
-        with autocast(device, bf16):
-            outputs = model(to_model_input(tensors, device))
-        out += [to_detections(o, s, min_scores) for o, s in zip(outputs, scales, strict=True)]
-    return out
-
-
-def detect_frames(model: nn.Module, readers: Sequence[SplitReader], input_size: tuple[int, int],
-                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None
-                  ) -> dict[FrameKey, list[Detection]]:
+def detect_frames(model: nn.Module, readers: Sequence[SplitReader], size: tuple[int, int],
+                  device: torch.device, bf16: bool = True, batch_size: int = 8, min_scores: MinScores | None = None,
+                  views: Sequence[View] | None = None) -> dict[FrameKey, list[Detection]]:
     """Detections of every frame of the readers, keyed like the datasets key frames."""
-    dataset = DetectionDataset(readers, DetectDataConfig(), input_size, train=False, seed=0)
-    detections = detect_dataset(model, dataset, device, bf16, batch_size, min_scores=min_scores)
+    dataset = DetectionDataset(readers, DetectDataConfig(), size, train=False, seed=0)
+    detections = detect_dataset(model, dataset, device, bf16, batch_size, min_scores, views)
     return dict(zip(dataset.keys, detections, strict=True))
 
 
 @dataclass
 class Detector:
-    """A trained detector with the settings it runs at: its input size, and each class cut at its
-    own score threshold (`DetectorConfig.min_scores`). What the evaluation and the streaming app use."""
+    """A trained detector with the settings it runs at: its input size and test-time views, and each
+    class cut at its own score threshold (`DetectorConfig.min_scores`, tuned for those views). What the
+    evaluation and the streaming app use."""
 
     model: nn.Module
     cfg: DetectorConfig
@@ -90,15 +170,18 @@ class Detector:
     batch_size: int = 8
 
     @classmethod
-    def load(cls, path: Path, device: str = "auto", bf16: bool = True, batch_size: int = 8) -> Detector:
+    def load(cls, path: Path, device: str = "auto", bf16: bool = True, batch_size: int = 8,
+             single_view: bool = False) -> Detector:
+        """``single_view``: without the test-time views (one pass, at its own tuned cuts)."""
         model, cfg = load_detector(path)
+        cfg = cfg.single_view() if single_view else cfg
         dev = resolve_device(device)
         return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)
 
     def images(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
         return detect_images(self.model, images, self.cfg.input_size, self.device, self.bf16, self.batch_size,
-                             self.cfg.min_scores())
+                             self.cfg.min_scores(), inference_views(self.cfg))
 
     def frames(self, readers: Sequence[SplitReader]) -> dict[FrameKey, list[Detection]]:
         return detect_frames(self.model, readers, self.cfg.input_size, self.device, self.bf16, self.batch_size,
-                             self.cfg.min_scores())
+                             self.cfg.min_scores(), inference_views(self.cfg))

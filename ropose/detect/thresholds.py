@@ -7,25 +7,25 @@ where its F1@0.5 peaks, and writes the checkpoint users load (train_detector, an
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 from torch import nn
 
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import CLASSES, DetectorConfig, score_threshold
-from ropose.detect.predict import detect_dataset
+from ropose.detect.model import CLASSES, TEST_TIME_FIELDS, DetectorConfig, score_threshold
+from ropose.detect.predict import LOWEST_SCORE, View, detect_dataset
 from ropose.detect.train import load_detector_state
 from ropose.evaluate.boxes import FrameBoxes, best_f1_threshold, box_report
 from ropose.runtime import resolve_device, save_state
 
-LOWEST_SCORE = 0.01  # the PR curves are drawn from every detection down to this score
-
 
 def class_frames(model: nn.Module, dataset: DetectionDataset, device: str = "auto", bf16: bool = True,
-                 batch_size: int = 8) -> dict[str, list[FrameBoxes]]:
-    """Per class, every frame's ground truth and detections down to LOWEST_SCORE."""
+                 batch_size: int = 8, views: Sequence[View] | None = None) -> dict[str, list[FrameBoxes]]:
+    """Per class, every frame's ground truth and detections down to LOWEST_SCORE (each view's; fused
+    given test-time ``views``)."""
     with score_threshold(model, LOWEST_SCORE):
-        detections = detect_dataset(model, dataset, resolve_device(device), bf16, batch_size)
+        detections = detect_dataset(model, dataset, resolve_device(device), bf16, batch_size, views=views)
     return {category.value: [FrameBoxes.of(boxes[labels == c], dets, category)
                              for (boxes, labels), dets in zip(dataset.targets, detections, strict=True)]
             for c, category in enumerate(CLASSES, start=1)}
@@ -48,13 +48,17 @@ def tuned_thresholds(frames: dict[str, list[FrameBoxes]]) -> dict[str, tuple[flo
     return out
 
 
-def export_detector(best: Path, target: Path, thresholds: dict[str, float]) -> DetectorConfig:
+def export_detector(best: Path, target: Path, thresholds: dict[str, float], test_time: DetectorConfig | None = None,
+                    single_view: dict[str, float] | None = None) -> DetectorConfig:
     """Write the ``best`` checkpoint, without optimiser state, as ``target`` with the class score
-    thresholds it will run at; returns the exported model's config."""
+    thresholds it will run at, tuned at the test-time views of ``test_time`` (default: the
+    checkpoint's own), and the ``single_view`` ones; returns the exported model's config."""
     state = load_detector_state(best)
     state["optimizer"] = None
-    state["detector_config"] = {**state["detector_config"], "score_threshold": min(thresholds.values()),
-                                "class_thresholds": thresholds}
+    views = {} if test_time is None else test_time.model_dump(mode="json", include=set(TEST_TIME_FIELDS))
+    lowest = min([*thresholds.values(), *(single_view or {}).values()])  # the model's own cut keeps both sets' boxes
+    state["detector_config"] = {**state["detector_config"], **views, "score_threshold": lowest,
+                                "class_thresholds": thresholds, "single_view_thresholds": single_view or {}}
     cfg = DetectorConfig.model_validate(state["detector_config"])
     save_state(target, state)
     return cfg

@@ -19,6 +19,7 @@ from typing import Any, Literal
 import torch
 from pydantic import Field
 from torch import nn
+from torch.profiler import record_function
 from torch.utils.data import DataLoader, Dataset
 
 from ropose.detect.data import collate
@@ -135,7 +136,7 @@ def resumable_settings(cfg: DetectTrainConfig) -> str:
     return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule) | {"tune_threshold"})
 
 
-def _optimizer(params: list[nn.Parameter], cfg: DetectTrainConfig) -> torch.optim.Optimizer:
+def build_optimizer(params: list[nn.Parameter], cfg: DetectTrainConfig) -> torch.optim.Optimizer:
     if cfg.optimizer == "sgd":
         return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
     return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -180,7 +181,7 @@ def train_detector(
     if cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     trainable = set(freeze(model, model_cfg, cfg.freeze))
-    optimizer = _optimizer([p for n, p in model.named_parameters() if n in trainable], cfg)
+    optimizer = build_optimizer([p for n, p in model.named_parameters() if n in trainable], cfg)
     result = DetectTrainResult()
     start_epoch, best, step = 0, -math.inf, 0
     last = out_dir / CHECKPOINT_LAST
@@ -218,6 +219,30 @@ def train_detector(
     return result
 
 
+def train_step(model: nn.Module, images: list[torch.Tensor], targets: list[dict[str, torch.Tensor]],
+               optimizer: torch.optim.Optimizer, params: list[nn.Parameter], device: torch.device,
+               cfg: DetectTrainConfig, check: Callable[[torch.Tensor], None] | None = None
+               ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """One optimiser step on a batch; returns the total loss and its parts. ``check`` sees the loss
+    before the backward pass (the NaN guard); the phases are named for torch.profiler."""
+    with record_function("forward"):
+        x = to_model_input(images, device)
+        with autocast(device, cfg.bf16):
+            parts = model(x, _targets(targets, device))
+        loss = sum(v.float() for v in parts.values())
+    assert isinstance(loss, torch.Tensor)
+    if check is not None:
+        check(loss)
+    with record_function("backward"):
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip:
+            nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+    with record_function("optimizer"):
+        optimizer.step()
+    return loss, parts
+
+
 def _train_epoch(model: nn.Module, loader: DataLoader, optimizer: torch.optim.Optimizer, device: torch.device,
                  cfg: DetectTrainConfig, epoch: int, step: int, last: Path) -> tuple[dict[str, float], float, int, int]:
     set_train_mode(model)
@@ -228,16 +253,11 @@ def _train_epoch(model: nn.Module, loader: DataLoader, optimizer: torch.optim.Op
     for batch_step, (images, targets) in enumerate(loader):
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, epoch, step)
-        x = to_model_input(images, device)
-        with autocast(device, cfg.bf16):
-            parts = model(x, _targets(targets, device))
-        loss = sum(v.float() for v in parts.values())
-        check_finite(loss, epoch, batch_step, last)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.grad_clip:
-            nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-        optimizer.step()
+
+        def finite(loss: torch.Tensor, batch_step: int = batch_step) -> None:
+            check_finite(loss, epoch, batch_step, last)
+
+        loss, parts = train_step(model, images, targets, optimizer, params, device, cfg, finite)
         n = len(images)
         for k, v in {"total": loss, **parts}.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) * n

@@ -55,3 +55,26 @@ def test_exported_model_runs_at_its_class_thresholds(tmp_path: Path) -> None:
         cut = detector.images(images)
     expected = [[d for d in f if d.score >= cuts[d.category]] for f in raw]
     assert cut == expected and any(cut) and sum(map(len, cut)) < sum(map(len, raw))  # some kept, some cut
+
+
+def test_export_carries_the_test_views_and_the_single_view_cuts(tmp_path: Path) -> None:
+    cfg = DetectorConfig(input_size=(96, 128), fpn_channels=64)
+    save_detector(tmp_path / "best.pt", build_detector(cfg), None, 0, cfg, {})
+    views = cfg.model_copy(update={"flip_test": True, "test_scales": [1.25]})
+    out = export_detector(tmp_path / "best.pt", tmp_path / "model.pt", {"robot": 0.4, "person": 0.3}, views,
+                          {"robot": 0.5, "person": 0.2})
+    assert out.flip_test and out.test_scales == [1.25] and out.has_test_views
+    assert out.score_threshold == 0.2  # the model's own cut keeps the boxes of both sets
+    single = Detector.load(tmp_path / "model.pt", "cpu", single_view=True).cfg
+    assert not single.has_test_views and single.min_scores() == {Category.ROBOT: 0.5, Category.PERSON: 0.2}
+    assert Detector.load(tmp_path / "model.pt", "cpu").cfg.min_scores() == {Category.ROBOT: 0.4,
+                                                                           Category.PERSON: 0.3}
+
+
+def test_training_settings_leave_out_what_the_export_sets() -> None:
+    from ropose.detect.model import EXPORT_FIELDS
+
+    plain = DetectorConfig().model_dump_json(exclude=set(EXPORT_FIELDS))
+    exported = DetectorConfig(flip_test=True, test_scales=[1.2], class_thresholds={"robot": 0.5},
+                              single_view_thresholds={"robot": 0.6})
+    assert exported.model_dump_json(exclude=set(EXPORT_FIELDS)) == plain  # a finished run is not restarted
