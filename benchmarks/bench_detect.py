@@ -40,7 +40,7 @@ def frames_per_second(model: torch.nn.Module, images: list[torch.Tensor], batch:
 
 def images_per_second(model: torch.nn.Module, frames: list[np.ndarray], size: tuple[int, int],
                       device: torch.device, views: list[View], batches: int) -> float:
-    detect_images(model, frames, size, device, views=views)  # warm-up
+    detect_images(model, frames, size, device, batch_size=len(frames), views=views)  # warm-up, the same shapes
     best = float("inf")
     for _ in range(batches):
         start = time.perf_counter()
