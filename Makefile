@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MLFLOW_DISABLE_TELEMETRY := true
 
-.PHONY: help install repro test test-all lint bench ui params clean
+.PHONY: help install repro test test-fast lint bench ui params clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
@@ -22,11 +22,11 @@ $(VENV)/.installed: pyproject.toml
 repro: install  ## run the whole DVC pipeline on params.yaml (the default profile)
 	dvc repro
 
-test: install  ## the test suite (quick; includes dvc repro of the DAG on the ci profile)
+test: install  ## the whole test suite, as CI runs it (includes dvc repro of the DAG on the ci profile)
 	$(PY) -m pytest -q
 
-test-all: install  ## every test, slow ones included
-	$(PY) -m pytest -q -m ""
+test-fast: install  ## the suite without the tests marked slow, for development
+	$(PY) -m pytest -q -m "not slow"
 
 lint: install  ## ruff
 	$(VENV)/bin/ruff check .
@@ -37,8 +37,12 @@ bench: install  ## benchmarks (print measured ratios)
 params: install  ## recompose params.yaml from params/ (PROFILE=default|ci|full)
 	ropose compose --profile $(or $(PROFILE),default)
 
-ui: install  ## the MLflow UI on http://127.0.0.1:5000
-	mlflow ui --backend-store-uri sqlite:///$(abspath mlflow.db) --host 127.0.0.1 --port 5000
+# Runs store artifact paths relative to the repo root (pipeline/tracking.py), so the UI must run here;
+# experiments created in the UI get mlflow-artifacts:/ URIs, served from mlartifacts/ as well.
+ui: install  ## the MLflow UI on http://127.0.0.1:5000 (prints the link to the experiment's runs)
+	@$(PY) -c "from pathlib import Path; from pipeline.tracking import ui_url; print('MLflow UI:', ui_url(Path.cwd()))"
+	mlflow ui --backend-store-uri sqlite:///$(abspath mlflow.db) --artifacts-destination $(abspath mlartifacts) \
+		--host 127.0.0.1 --port 5000
 
 clean:  ## remove caches (not data, models or the MLflow store)
 	rm -rf .pytest_cache .ruff_cache

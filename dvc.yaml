@@ -5,7 +5,13 @@ stages:
     cmd: ropose sim
     deps:
       - ropose/__init__.py
-      - ropose/dataset
+      - ropose/dataset/__init__.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/resume.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
       - ropose/errors.py
       - ropose/fingerprint.py
       - ropose/geometry.py
@@ -31,15 +37,18 @@ stages:
       - data/sim
       - ropose/__init__.py
       - ropose/composite
-      - ropose/dataset
+      - ropose/dataset/__init__.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/resume.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
       - ropose/draw.py
       - ropose/errors.py
       - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/io.py
-      - ropose/sim/__init__.py
-      - ropose/sim/config.py
-      - ropose/sim/robots.py
       - ropose/skeleton.py
       - ropose/structures.py
       - stages/composite.py
@@ -65,21 +74,26 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/photometric.py
-      - ropose/dataset
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
       - ropose/errors.py
-      - ropose/evaluate/__init__.py
-      - ropose/evaluate/keypoints.py
       - ropose/fingerprint.py
       - ropose/geometry.py
+      - ropose/instances.py
       - ropose/io.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/keypoints.py
       - ropose/pose
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/sim/__init__.py
-      - ropose/sim/config.py
-      - ropose/sim/robots.py
       - ropose/skeleton.py
       - ropose/structures.py
+      - ropose/training.py
       - stages/train_pose.py
     params:
       - run
@@ -100,17 +114,25 @@ stages:
       - data/composite/train
       - data/composite/val
       - ropose/__init__.py
-      - ropose/dataset
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
       - ropose/detect
       - ropose/errors.py
-      - ropose/evaluate/__init__.py
-      - ropose/evaluate/boxes.py
       - ropose/geometry.py
+      - ropose/instances.py
       - ropose/io.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/skeleton.py
       - ropose/structures.py
+      - ropose/training.py
       - stages/train_detector.py
     params:
       - run
@@ -129,19 +151,32 @@ stages:
       - data/composite/test
       - models/detector/model.pt
       - ropose/__init__.py
-      - ropose/dataset
-      - ropose/detect
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
+      - ropose/detect/thresholds.py
       - ropose/errors.py
       - ropose/evaluate/__init__.py
-      - ropose/evaluate/boxes.py
       - ropose/evaluate/groups.py
       - ropose/evaluate/plots.py
       - ropose/geometry.py
+      - ropose/instances.py
       - ropose/io.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/skeleton.py
       - ropose/structures.py
+      - ropose/training.py
       - stages/evaluate_detector.py
     params:
       - detector
@@ -174,20 +209,39 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/photometric.py
-      - ropose/dataset
-      - ropose/detect
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
       - ropose/errors.py
-      - ropose/evaluate
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/plots.py
+      - ropose/evaluate/pose.py
+      - ropose/evaluate/tables.py
       - ropose/geometry.py
+      - ropose/instances.py
       - ropose/io.py
-      - ropose/pose
+      - ropose/metrics
+      - ropose/pose/__init__.py
+      - ropose/pose/crop.py
+      - ropose/pose/data.py
+      - ropose/pose/decode.py
+      - ropose/pose/loss.py
+      - ropose/pose/model.py
+      - ropose/pose/predict.py
+      - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/sim/__init__.py
-      - ropose/sim/config.py
-      - ropose/sim/robots.py
       - ropose/skeleton.py
       - ropose/structures.py
+      - ropose/training.py
       - stages/evaluate.py
     params:
       - pose

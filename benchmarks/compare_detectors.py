@@ -18,7 +18,6 @@ from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.thresholds import evaluate_boxes
 from ropose.detect.train import train_detector
-from stages.train_detector import SCORE_KEY
 
 CANDIDATES = {
     "fcos_resnet18": {"family": "fcos_resnet18"},
@@ -54,7 +53,7 @@ def main() -> None:
             while time.perf_counter() - start < args.minutes * 60:
                 epochs += 1
                 tc = train_cfg.model_copy(update={"epochs": epochs})
-                result = train_detector(cfg, tc, train, Path(tmp), validate, SCORE_KEY, resume=True, fingerprint=name)
+                result = train_detector(cfg, tc, train, Path(tmp), resume=True, fingerprint=name, validator=validate)
                 e = result.epochs[-1]
                 print(f"{name} epoch {e.epoch}: loss {e.train_loss:.3f} robot AP50 {e.val['robot.ap_50']:.3f} "
                       f"({e.images_per_second:.1f} img/s)", flush=True)

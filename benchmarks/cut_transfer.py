@@ -17,11 +17,10 @@ from torch import nn
 from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
-from ropose.detect.model import DetectorConfig
+from ropose.detect.model import DetectorConfig, load_detector
 from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames, tuned_thresholds
-from ropose.detect.train import load_detector
-from ropose.evaluate.boxes import FrameBoxes, box_report
+from ropose.metrics.boxes import FrameBoxes, box_report
 
 
 def split_frames(model: nn.Module, cfg: DetectorConfig, data: Path, split: str) -> dict[str, list[FrameBoxes]]:

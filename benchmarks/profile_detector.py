@@ -24,8 +24,9 @@ from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset, collate
 from ropose.detect.model import DetectorConfig, build_detector
-from ropose.detect.train import DetectTrainConfig, build_optimizer, train_step
+from ropose.detect.train import DetectorTask, DetectTrainConfig
 from ropose.runtime import resolve_device
+from ropose.training import build_optimizer, train_step
 
 PHASES = ("forward", "backward", "optimizer")
 # operator name fragment -> the kind it is counted as (first match wins; the rest is "other")
@@ -50,9 +51,10 @@ class Step:
         self.params = list(self.model.parameters())
         self.optimizer = build_optimizer(self.params, cfg)
         self.cfg, self.device = cfg, device
+        self.task = DetectorTask(model_cfg, cfg)
 
     def __call__(self, images: list[torch.Tensor], targets: list[dict[str, torch.Tensor]]) -> None:
-        train_step(self.model, images, targets, self.optimizer, self.params, self.device, self.cfg)
+        train_step(self.model, self.task, (images, targets), self.optimizer, self.params, self.device, self.cfg)
 
 
 def _batches(data: Path, model_cfg: DetectorConfig, params_data, cfg: DetectTrainConfig, count: int  # type: ignore[no-untyped-def]

@@ -15,11 +15,11 @@ from pathlib import Path
 from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
-from ropose.evaluate.keypoints import THRESHOLDS
 from ropose.evaluate.pose import evaluate_model
+from ropose.metrics.keypoints import THRESHOLDS
 from ropose.pose.data import PoseDataset
 from ropose.pose.decode import DecodeConfig
-from ropose.pose.train import load_model
+from ropose.pose.predict import PoseEstimator
 from ropose.skeleton import get_skeleton
 
 VARIANTS: dict[str, DecodeConfig] = {
@@ -44,7 +44,8 @@ def main() -> None:
     args = ap.parse_args()
     params = load_params(args.params)
     model_cfg, data_cfg, train_cfg = params.pose_configs()
-    model, model_cfg = load_model(args.model, model_cfg)
+    estimator = PoseEstimator.load(args.model, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+    model_cfg = estimator.cfg
     data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
     reader = open_split(args.data)
     dataset = PoseDataset([reader], data_cfg, get_skeleton(reader.metadata.skeletons[data_cfg.category]),
@@ -52,7 +53,7 @@ def main() -> None:
     methods = {f"{name}{'_flip' if flip else ''}{'_rot' if rot else ''}":
                cfg.model_copy(update={"flip_test": flip, "rotate_test": rot})
                for flip in (False, True) for rot in (False, True) for name, cfg in VARIANTS.items()}
-    errors = evaluate_model(model, dataset, train_cfg, model_cfg.input_size, methods).errors
+    errors = evaluate_model(estimator, dataset, methods).errors
     keys = [f"pck_{a}" for a in THRESHOLDS]
     means = {name: sum(e.pck(a)[1] for a in THRESHOLDS) / len(THRESHOLDS) for name, e in errors.items()}
     ranked = sorted(errors.items(), key=lambda kv: -means[kv[0]])

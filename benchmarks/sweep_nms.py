@@ -13,10 +13,10 @@ from pathlib import Path
 from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.model import load_detector
 from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames
-from ropose.detect.train import load_detector
-from ropose.evaluate.boxes import best_f1_threshold, pr_curve
+from ropose.metrics.boxes import best_f1_threshold, pr_curve
 
 NMS_IOUS = (0.6, 0.5, 0.4, 0.3, 0.2)
 

@@ -14,11 +14,10 @@ from pathlib import Path
 from benchmarks.report import publish
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
-from ropose.detect.model import CLASSES, score_threshold
+from ropose.detect.model import CLASSES, load_detector, score_threshold
 from ropose.detect.predict import LOWEST_SCORE, View, as_detections, fuse_views, view_outputs
 from ropose.detect.thresholds import tuned_thresholds
-from ropose.detect.train import load_detector
-from ropose.evaluate.boxes import FrameBoxes, pr_curve
+from ropose.metrics.boxes import FrameBoxes, pr_curve
 from ropose.runtime import resolve_device
 
 SCALES = (1.0, 1.1111, 1.2222)

@@ -77,7 +77,8 @@ composite:
     procedural: true    # ...built-in gradients, noise, shapes, tiles and clutter (no downloads needed)
     folder_weight: 0.5
     scale: [1.0, 1.6]
-  # train gets more pasted robots (the detector misses them most); val/test keep 0.3 so runs compare
+  # chance of pasted robots per frame; split_probability overrides it per split (val/test keep 0.3 so
+  # their figures compare across runs; why train 0.7: docs/experiments.md)
   clutter: {probability: 0.3, split_probability: {train: 0.7}, count: [1, 2], scale: [0.5, 1.2], front_probability: 0.4}
   photometric:
     brightness: [-0.15, 0.15]
@@ -95,12 +96,11 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     backbone: resnet18  # resnet18 | resnet34 | resnet50 (the thesis model: resnet50, 256x192)
     num_joints: 7
     background_map: true
-    deconv_channels: 128            # the thesis: 256; 128 trains 1.4x faster here at no loss (epoch-0 val PCK)
+    deconv_channels: 128            # channels of each deconvolution (the thesis: 256)
     deconv_layers: 3
     input_size: [224, 160]          # (H, W), multiples of 32; the data crops follow it (the thesis: 256x192)
     # start the backbone from the detector's, trained on the same frames (train_detector writes it; a
-    # torchvision ResNet state dict of the same depth; null: random). Measured: val PCK@0.2 after 3 epochs
-    # 0.250 from the detector's backbone, 0.167 from random weights
+    # torchvision ResNet state dict of the same depth; null: random weights)
     pretrained_weights: models/detector/backbone.pt
     skips: true                     # lateral C4/C3/C2 connections into the deconvolutions (the thesis: false)
   data:
@@ -114,13 +114,12 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
     photometric: null               # per-sample 2D effects on the crop (composite already applied them)
   train:
-    epochs: 20                      # val PCK@0.2/0.5 0.469/0.744 after 13, 0.527/0.786 after 20 (+948 s; still rising)
+    epochs: 20                      # training epochs (a run resumes with more: the exponential lr ignores the total)
     batch_size: 32
     optimizer: adam                 # adam | sgd (the thesis: sgd, lr 1e-3, k 1e-3, 400 epochs)
     lr: 0.001
-    lr_schedule: exponential        # exponential (eq. 3.14) | cosine (measured at 13 epochs: val PCK@0.2/0.5 0.473/0.747,
-                                    # exponential k 0.1 0.469/0.744: a tie, so the thesis's schedule stays)
-    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch): the last epoch at 0.15 x lr (k 0.2: val PCK lower)
+    lr_schedule: exponential        # exponential (eq. 3.14) | cosine (ropose/schedules.py)
+    lr_decay: 0.1                   # k of lr = lr0 exp(-k epoch): the last epoch at 0.15 x lr
     momentum: 0.9
     weight_decay: 0.0
     workers: 2
@@ -128,20 +127,19 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     channels_last: true
     grad_clip: null
     foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
-  # chosen on val by `python -m benchmarks.sweep_decode` (reports/bench/decode.md), never on test: the highest
-  # mean of PCK@0.2/0.5/0.8 (bicubic to the input size, then DARK; 4 views: crop, mirrored, turned, both; DARK
-  # on the stride-4 maps ranks second by 0.0003, a tie)
+  # heatmaps to keypoints: bicubic to the input size, then DARK; 4 views (crop, mirrored, turned, both).
+  # Chosen on val by `python -m benchmarks.sweep_decode`, never on test (docs/experiments.md)
   decode: {upsample: bicubic, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true,
            rotate_test: true}
 
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:
     family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
-    input_size: [288, 384]          # (H, W), scaled to fit, aspect kept; test robot AP50 0.904 (192x256: 0.818, 0.6x the time)
+    input_size: [288, 384]          # (H, W), frames scaled to fit, aspect kept
     fpn_channels: 128
     head_convs: 2
     score_threshold: 0.3
-    nms_iou: 0.5                    # the original: 0.1
+    nms_iou: 0.5                    # also the IoU at which the test-time views fuse (the original: 0.1)
     max_detections: 20
     # test-time views: the mirrored image, and 1.11x and 1.22x the input size (six passes, fused; what a
     # pass costs: benchmarks.bench_detect). Chosen on val; `Detector.load(single_view=True)` runs one pass
@@ -152,12 +150,11 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)
     augment: {enabled: true, scale: 0.25, translation: 0.1, flip: 0.5}
   train:
-    epochs: 18                      # at 192x256: test robot AP50 0.723 after 9 (k 0.25), 0.818 after 18
+    epochs: 18                      # training epochs
     batch_size: 8
     optimizer: adamw                # adamw | sgd
     lr: 0.001
-    lr_schedule: cosine             # exponential (eq. 3.14) | cosine: to ~0 at the last epoch of any length (at 288x384,
-                                    # exponential k 0.12 ended at 0.13 x lr and val AP50 still rose; see the README)
+    lr_schedule: cosine             # exponential (eq. 3.14) | cosine: to ~0 at the last epoch of any length
     lr_decay: 0.12                  # k of the exponential schedule: lr = lr0 exp(-k epoch) (cosine ignores it)
     warmup_steps: 100
     momentum: 0.9

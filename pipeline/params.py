@@ -16,7 +16,7 @@ from ropose.errors import ConfigError
 from ropose.pose.data import PoseDataConfig
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import PoseModelConfig
-from ropose.pose.train import TrainConfig
+from ropose.pose.train import PoseTrainConfig
 from ropose.sim.config import SimConfig
 from ropose.structures import Strict
 
@@ -37,7 +37,7 @@ class MlflowParams(Strict):
 class PoseParams(Strict):
     model: PoseModelConfig
     data: PoseDataConfig
-    train: TrainConfig
+    train: PoseTrainConfig
     decode: DecodeConfig
 
 
@@ -62,7 +62,7 @@ class Params(Strict):
     def composite_config(self) -> CompositeConfig:
         return self.composite.model_copy(update={"seed": self.run.seed})
 
-    def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, TrainConfig]:
+    def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:
         """Model, data and training settings; the crops follow the model's input, the run sets seed and device."""
         p = self.pose
         data = p.data.model_copy(update={"input_size": p.model.input_size})

@@ -23,3 +23,10 @@ def repo_root() -> Path:
 
 def report_dir(stage: str, root: Path | None = None) -> Path:
     return (root or repo_root()) / REPORTS / stage
+
+# what the training stages write into their model folders, and the names their models are registered under
+MODEL_FILE = "model.pt"
+BACKBONE_FILE = "backbone.pt"  # the detector's trained backbone (torchvision ResNet names): the pose network's start
+CHECKPOINTS = "checkpoints"
+POSE_REGISTERED = "ropose-pose-robot"
+DETECTOR_REGISTERED = "ropose-detector"

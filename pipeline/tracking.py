@@ -1,15 +1,30 @@
-"""The MLflow run every stage opens: SQLite store and artifact root in the repo, tagged for comparison."""
+"""The MLflow run every stage opens: SQLite store and artifact root in the repo, tagged for comparison.
+
+The store is portable: its artifact paths are relative to the repository root (see `stage_run`), so a
+checkout moved to another folder still finds its runs' artifacts and models, from a stage and from `make ui`.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import os
+import sqlite3
 import subprocess
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any
 
-from pipeline.paths import MLFLOW_ARTIFACTS, MLFLOW_DB
+from pipeline.paths import MLFLOW_ARTIFACTS, MLFLOW_DB, PARAMS_FILE
+
+# MLflow 3 records an experiment's kind in this experiment tag (the values of the UI's ExperimentKind);
+# ropose's is model training, not GenAI. MLflow 3.18's UI itself picks the GenAI or the model-training
+# view from its `workflowType` (the URL's ?workflowType=, else the sidebar toggle the browser remembers,
+# GenAI by default), not from the tag: `ui_url` names it, so the link opens on the runs table.
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+CUSTOM_MODEL_DEVELOPMENT = "custom_model_development"
+UI_WORKFLOW = "workflowType=machine_learning"
+PARAMS_SHA_TAG = "params.sha256"
 
 
 def tracking_uri(root: Path) -> str:
@@ -24,6 +39,21 @@ def git_commit(root: Path) -> str:
         return "unknown"
 
 
+def git_dirty(root: Path) -> str:
+    """"true" when `git status --porcelain` at ``root`` lists anything, "false" when clean, "unknown"
+    outside a git repository (or without git)."""
+    try:
+        out = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return "true" if out.stdout.strip() else "false"
+
+
+def file_sha256(path: Path) -> str:
+    """The first 16 hex digits of the file's sha256."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in data.items():
@@ -35,19 +65,75 @@ def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _relocate_artifacts(root: Path, experiment_id: str) -> None:
+    """Store the experiment's artifact location as the relative path `mlartifacts`. MLflow's own API
+    cannot: SqlAlchemyStore.create_experiment resolves every local path against the working folder
+    (mlflow/utils/uri.py resolve_uri_if_local), so this writes the column itself. Runs, logged
+    models and model versions then inherit relative paths from MLflow (create_run appends to it)."""
+    with closing(sqlite3.connect(root / MLFLOW_DB)) as db, db:
+        db.execute("UPDATE experiments SET artifact_location = ? WHERE experiment_id = ?",
+                   (MLFLOW_ARTIFACTS, int(experiment_id)))
+
+
+def _experiment(mlflow: Any, root: Path, name: str) -> str:
+    """The experiment's id, created as a custom-model-training experiment with relative artifacts if
+    missing; an existing one gets the kind tag if it lacks one (a kind set in the UI is kept) and, if
+    it still has the absolute artifact location ropose used to write for this root, the relative one."""
+    found = mlflow.get_experiment_by_name(name)
+    if found is None:
+        exp_id = mlflow.create_experiment(name, artifact_location=MLFLOW_ARTIFACTS,
+                                          tags={EXPERIMENT_KIND_TAG: CUSTOM_MODEL_DEVELOPMENT})
+        _relocate_artifacts(root, exp_id)
+        return str(exp_id)
+    if EXPERIMENT_KIND_TAG not in found.tags:
+        mlflow.MlflowClient().set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, CUSTOM_MODEL_DEVELOPMENT)
+    if found.artifact_location in {(root / MLFLOW_ARTIFACTS).as_uri(), str(root / MLFLOW_ARTIFACTS)}:
+        _relocate_artifacts(root, found.experiment_id)
+    return str(found.experiment_id)
+
+
+def ui_url(root: Path, base: str = "http://127.0.0.1:5000", experiment: str | None = None) -> str:
+    """The MLflow UI's page of the experiment's runs table (``experiment``: by default params.yaml's
+    `mlflow.experiment`), in the model-training view; the experiments list while there is none."""
+    import yaml
+
+    if experiment is None:
+        params = root / PARAMS_FILE
+        experiment = (yaml.safe_load(params.read_text()) if params.exists() else {}).get("mlflow", {}).get("experiment")
+    row = None
+    if experiment and (root / MLFLOW_DB).exists():
+        with closing(sqlite3.connect(root / MLFLOW_DB)) as db:
+            row = db.execute("SELECT experiment_id FROM experiments WHERE name = ? AND lifecycle_stage = 'active'",
+                             (experiment,)).fetchone()
+    page = f"experiments/{row[0]}/runs" if row else "experiments"
+    return f"{base}/#/{page}?{UI_WORKFLOW}"
+
+
 @contextmanager
-def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Mapping[str, Any]) -> Iterator[Any]:
-    """Open an MLflow run for one stage execution; yields the mlflow module for logging."""
+def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Mapping[str, Any], *,
+              params_file: Path | None = None) -> Iterator[Any]:
+    """Open an MLflow run for one stage execution; yields the mlflow module for logging.
+
+    Tags: `dvc.stage`, `git.commit`, `git.dirty`, `profile`, and `params.sha256` (first 16 hex digits)
+    of ``params_file`` when given. The experiment is a custom-model-training one (tag
+    `mlflow.experimentKind`, set at creation and added to an existing experiment without one).
+
+    Artifact location: the relative path `mlartifacts`, i.e. relative to the working folder, which is
+    the repository root both for a stage (DVC and the `ropose` CLI run there; checked here) and for
+    `make ui` (it runs `mlflow ui` there), so moving the checkout moves nothing the store points to.
+    Not `file:///abs/path` (breaks on a move) and not `mlflow-artifacts:/` (the stages log straight to
+    SQLite, and that scheme needs an HTTP tracking server)."""
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
     import mlflow
 
+    if Path.cwd().resolve() != Path(root).resolve():
+        raise RuntimeError(f"stage_run: the MLflow store's artifact paths are relative to the repository root "
+                           f"{root}, but the working folder is {Path.cwd()}; run the stage from the root")
     mlflow.set_tracking_uri(tracking_uri(root))
-    found = mlflow.get_experiment_by_name(experiment)
-    if found is None:
-        exp_id = mlflow.create_experiment(experiment, artifact_location=(root / MLFLOW_ARTIFACTS).as_uri())
-    else:
-        exp_id = found.experiment_id
-    tags = {"dvc.stage": stage, "git.commit": git_commit(root), "profile": profile}
+    exp_id = _experiment(mlflow, root, experiment)
+    tags = {"dvc.stage": stage, "git.commit": git_commit(root), "git.dirty": git_dirty(root), "profile": profile}
+    if params_file is not None:
+        tags[PARAMS_SHA_TAG] = file_sha256(params_file)
     with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=tags):
         items = list(flatten(params).items())
         for i in range(0, len(items), 100):  # MLflow takes at most 100 params per call

@@ -10,11 +10,22 @@ from enum import IntEnum, StrEnum
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ropose.geometry import F64
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+FrameKey = tuple[int, str, int]  # a frame of a list of readers: reader index, camera, frame index
+
+
+def _ordered(v: tuple[float, float]) -> tuple[float, float]:
+    if v[0] > v[1]:
+        raise ValueError(f"range [{v[0]}, {v[1]}] has its low end above its high end")
+    return v
+
+
+Interval = Annotated[tuple[float, float], AfterValidator(_ordered)]  # a [low, high] range of a setting
+IntInterval = Annotated[tuple[int, int], AfterValidator(_ordered)]
 
 
 class Strict(BaseModel):

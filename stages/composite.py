@@ -27,7 +27,7 @@ def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path
     source, out = in_dir or root / SIM_DATA, out_dir or root / COMPOSITE_DATA
     report = report_dir(STAGE, root)
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile,
-                   {"composite": config.model_dump(mode="json")}) as mlf:
+                   {"composite": config.model_dump(mode="json")}, params_file=params_file) as mlf:
         start = time.perf_counter()
         results = composite_dataset(config, source, out, root=root, progress=tqdm_progress)
         seconds = time.perf_counter() - start

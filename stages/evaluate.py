@@ -15,40 +15,30 @@ import numpy as np
 import torch
 
 from pipeline.params import load_params
-from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, POSE_MODEL, report_dir
+from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, report_dir
+from pipeline.stage import write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.predict import Detector
 from ropose.evaluate import plots
-from ropose.evaluate.keypoints import THRESHOLDS, KeypointErrors, summary
 from ropose.evaluate.pose import (
     METHODS,
-    PoseEvaluation,
+    end_to_end,
     evaluate_model,
-    match_detections,
     mean_pose,
     mean_pose_errors,
     pck_by_reference,
 )
+from ropose.evaluate.tables import markdown_table
 from ropose.io import atomic_write_json, atomic_write_text
+from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors, summary
 from ropose.pose.data import PoseDataset
-from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import build_pose_model
-from ropose.pose.train import TrainConfig, load_model
+from ropose.pose.predict import PoseEstimator
 from ropose.skeleton import get_skeleton
-from stages.train_detector import MODEL_FILE as DETECTOR_FILE
-from stages.train_pose import MODEL_FILE
 
 STAGE = "evaluate"
 ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
-
-
-def _table(rows: dict[str, dict[str, float]], keys: tuple[str, ...]) -> str:
-    head = "| | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
-    def cell(v: float) -> str:
-        return f"{v:.4f}" if isinstance(v, float) else str(v)
-
-    return head + "".join(f"| {m} | " + " | ".join(cell(r[k]) for k in keys) + " |\n" for m, r in rows.items())
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, model_file: Path | None = None,
@@ -59,7 +49,10 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     test_dir = data or root / COMPOSITE_DATA / "test"
     train_dir = train_data or root / COMPOSITE_DATA / "train"
     report = out_dir or report_dir(STAGE, root)
-    model, model_cfg = load_model(model_file or root / POSE_MODEL / MODEL_FILE, model_cfg)
+    # the decoding params.yaml asks for, whatever the model card says: this stage depends on pose.decode
+    estimator = PoseEstimator.load(model_file or root / POSE_MODEL / MODEL_FILE, train_cfg.device, train_cfg.bf16,
+                                   train_cfg.batch_size, decode=params.pose.decode)
+    model_cfg = estimator.cfg
     data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
     test_reader = open_split(test_dir)
     skeleton = get_skeleton(test_reader.metadata.skeletons.get(data_cfg.category, "arm7"))
@@ -67,11 +60,12 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     methods = {"primary": params.pose.decode, **METHODS}
     logged = {"data": str(test_dir), "pose.decode": params.pose.decode.model_dump(mode="json"),
               "test_instances": len(test_set)}
-    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
-        trained = evaluate_model(model, test_set, train_cfg, model_cfg.input_size, methods)
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf:
+        trained = evaluate_model(estimator, test_set, methods, train_cfg.workers)
         torch.manual_seed(train_cfg.seed)
-        untrained = evaluate_model(build_pose_model(model_cfg.without_start_weights()),
-                                   test_set, train_cfg, model_cfg.input_size, {"primary": params.pose.decode})
+        untrained = PoseEstimator.of(build_pose_model(model_cfg.without_start_weights()), model_cfg, estimator.card,
+                                     train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+        untrained = evaluate_model(untrained, test_set, {"primary": params.pose.decode}, train_cfg.workers)
         baselines: dict[str, KeypointErrors] = {"untrained": untrained.errors["primary"]}
         if train_dir.is_dir():
             baselines["mean_pose"] = mean_pose_errors(mean_pose([open_split(train_dir)], data_cfg), test_set)
@@ -93,48 +87,23 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         metrics["ref_px_median"] = round(float(np.median(primary.ref_length[primary.ref_length > 0])), 3)
         for i, row in enumerate(by_ref):
             metrics |= {f"ref_bin{i}.{k}": round(v, 5) for k, v in row.items()}
-        detector_file = detector_file or root / DETECTOR_MODEL / DETECTOR_FILE
+        detector_file = detector_file or root / DETECTOR_MODEL / MODEL_FILE
         if detector_file.is_file():
-            metrics |= _end_to_end(model, test_set, trained, detector_file, params.pose.decode, train_cfg,
-                                   model_cfg.input_size)
+            detector = Detector.load(detector_file, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
+            metrics |= end_to_end(estimator, test_set, detector.frames(test_set.readers), primary, train_cfg.workers)
         _plots(report, primary, comparison, skeleton.keypoints, baselines)
         keys = (*tuple(f"pck_{a}" for a in THRESHOLDS), "px_median")
         atomic_write_text(report / "methods.md", "# Decoding methods (thesis table 5.5), test split\n\n"
-                          + _table(comparison, keys))
-        bins = _table({f"bin {i}": r for i, r in enumerate(by_ref)}, ("ref_min_px", "ref_max_px", "instances", *keys))
+                          + markdown_table(comparison, keys))
+        bins = markdown_table({f"bin {i}": r for i, r in enumerate(by_ref)},
+                              ("ref_min_px", "ref_max_px", "instances", *keys))
         atomic_write_text(report / "reference_bins.md", "# PCK by reference length (J0-J1 in pixels; quartiles of "
                           "the test instances, primary decoding)\n\n" + bins)
-        atomic_write_json(report / "metrics.json", metrics)
-        mlf.log_metrics({k: float(v) for k, v in metrics.items() if np.isfinite(v)})
+        write_metrics(mlf, metrics, report / "metrics.json")
         mlf.log_artifacts(str(report / "plots"), artifact_path="plots")
         mlf.log_artifact(str(report / "methods.md"))
         mlf.log_artifact(str(report / "reference_bins.md"))
     return metrics
-
-
-def _end_to_end(model: torch.nn.Module, test_set: PoseDataset, gt_boxes: PoseEvaluation, detector_file: Path,
-                decode: DecodeConfig, train_cfg: TrainConfig, input_size: tuple[int, int]) -> dict[str, float]:
-    """The pose network on the detector's boxes. A robot the detector missed counts all its joints
-    as wrong in ``e2e.pck_*``; ``e2e.found.*`` covers only the robots it found."""
-    detector = Detector.load(detector_file, train_cfg.device, train_cfg.bf16, train_cfg.batch_size)
-    detections = detector.frames(test_set.readers)
-    boxes = match_detections(test_set, detections)
-    found = np.array([b is not None for b in boxes])
-    counted = gt_boxes.errors["primary"].distance
-    missed_joints = int(np.isfinite(counted[~found]).sum())
-    out: dict[str, float] = {"e2e.found_fraction": round(float(found.mean()), 5) if len(found) else 0.0}
-    if found.any():
-        errors = evaluate_model(model, test_set.with_boxes(boxes), train_cfg, input_size,
-                                {"primary": decode}).errors["primary"]
-        n = errors.counted()
-        for alpha in THRESHOLDS:
-            hits = float(np.nansum(errors.correct(alpha)))
-            out[f"e2e.pck_{alpha}"] = round(hits / max(n + missed_joints, 1), 5)
-            out[f"e2e.found.pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
-        out["e2e.found.px_median"] = round(float(errors.pixel_stats()["all_median"]), 3)
-    else:
-        out |= {f"e2e.pck_{alpha}": 0.0 for alpha in THRESHOLDS}
-    return out
 
 
 def _plots(report: Path, primary: KeypointErrors, comparison: dict[str, dict[str, float]],

@@ -21,7 +21,8 @@ def run(params_file: Path, root: Path, out_dir: Path | None = None, workers: int
     if workers is not None:
         config = config.model_copy(update={"workers": workers})
     out = out_dir or root / SIM_DATA
-    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, {"sim": config.model_dump()}) as mlf:
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, {"sim": config.model_dump()},
+                   params_file=params_file) as mlf:
         start = time.perf_counter()
         results = generate(config, out, progress=tqdm_progress)
         seconds = time.perf_counter() - start

@@ -2,27 +2,26 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.params import Params, load_params
-from pipeline.paths import COMPOSITE_DATA, POSE_MODEL, report_dir
+from pipeline.paths import CHECKPOINTS, COMPOSITE_DATA, MODEL_FILE, POSE_MODEL, POSE_REGISTERED, report_dir
 from pipeline.resume import training_fingerprint
+from pipeline.stage import log_epoch, write_metrics
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.errors import ConfigError, DataError
 from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_json
 from ropose.pose.data import PoseDataset
-from ropose.pose.model import PoseModelConfig
-from ropose.pose.train import CHECKPOINT_BEST, EpochResult, load_model, resumable_settings, train_pose
+from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_model
+from ropose.pose.train import export_pose_model, train_pose
 from ropose.skeleton import get_skeleton
+from ropose.training import CHECKPOINT_BEST, resumable_settings
 
 STAGE = "train_pose"
-MODEL_FILE = "model.pt"
-REGISTERED_NAME = "ropose-pose-robot"
 
 
 def datasets(params: Params, data_dir: Path) -> tuple[PoseDataset, PoseDataset]:
@@ -62,41 +61,35 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     val_set.preload(params.cache_bytes)
     fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"pretrained_weights"}),
                                        data_cfg.model_dump_json(), resumable_settings(train_cfg), start_hash)
-    logged = {"pose": params.pose.model_dump(mode="json"), "train_instances": len(train_set),
+    # the effective settings (the crops follow the model's input; seed and device come from run)
+    logged = {"pose": {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
+                       "train": train_cfg.model_dump(mode="json"),
+                       "decode": params.pose.decode.model_dump(mode="json")},
+              "train_instances": len(train_set),
               "val_instances": len(val_set)}
-    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged) as mlf:
-
-        def on_epoch(e: EpochResult) -> None:
-            print(f"epoch {e.epoch}: loss {e.train_loss:.6f} val {e.val_loss:.6f} "
-                  f"val PCK@0.2 {e.val_pck['pck_0.2']:.3f} @0.5 {e.val_pck['pck_0.5']:.3f} "
-                  f"({e.images_per_second:.1f} img/s)", flush=True)
-            mlf.log_metrics({"train_loss": e.train_loss, "val_loss": e.val_loss, "lr": e.lr,
-                             "images_per_second": e.images_per_second,
-                             **{f"val_{k}": v for k, v in e.val_pck.items()}}, step=e.epoch)
-
-        result = train_pose(start_cfg, train_cfg, train_set, val_set, out / "checkpoints", resume=resume,
-                            on_epoch=on_epoch, fingerprint=fingerprint)
-        best = out / "checkpoints" / CHECKPOINT_BEST
-        shutil.copyfile(best, out / f".{MODEL_FILE}.tmp")
-        (out / f".{MODEL_FILE}.tmp").replace(out / MODEL_FILE)
-        model, _ = load_model(out / MODEL_FILE, model_cfg)
+    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf:
+        result = train_pose(start_cfg, train_cfg, train_set, val_set, out / CHECKPOINTS, resume=resume,
+                            on_epoch=lambda e: log_epoch(mlf, e), fingerprint=fingerprint)
+        card = PoseCard(skeleton=train_set.skeleton.name, category=data_cfg.category, box_enlarge=data_cfg.box_enlarge,
+                        detection_enlarge=data_cfg.detection_enlarge, decode=params.pose.decode)
+        export_pose_model(out / CHECKPOINTS / CHECKPOINT_BEST, out / MODEL_FILE, card)
+        model, _ = load_pose_model(out / MODEL_FILE, model_cfg)
         last_epoch = result.epochs[-1] if result.epochs else None
         metrics: dict[str, float] = {"best_epoch": result.best_epoch, "train_instances": len(train_set)}
         if last_epoch is not None:
             metrics.update(final_train_loss=round(last_epoch.train_loss, 7),
-                           final_val_loss=round(last_epoch.val_loss, 7),
+                           final_val_loss=round(last_epoch.val["loss"], 7),
                            train_images_per_second=round(last_epoch.images_per_second, 2),
-                           **{f"final_val_{k}": round(v, 5) for k, v in last_epoch.val_pck.items()})
-        card = {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
-                "train": train_cfg.model_dump(mode="json"), "skeleton": train_set.skeleton.name,
-                "best_epoch": result.best_epoch, "epochs": [e.__dict__ for e in result.epochs],
-                "fingerprint": fingerprint}
-        atomic_write_json(out / "card.json", card)
+                           **{f"final_val_{k}": round(v, 5) for k, v in last_epoch.val.items() if k != "loss"})
+        atomic_write_json(out / "card.json", {
+            "model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
+            "train": train_cfg.model_dump(mode="json"), "card": card.model_dump(mode="json"),
+            "skeleton": train_set.skeleton.name, "best_epoch": result.best_epoch,
+            "epochs": [e.__dict__ for e in result.epochs], "fingerprint": fingerprint})
         # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
-        atomic_write_json((report_dir(STAGE, root) if out_dir is None else out) / "metrics.json", metrics)
-        mlf.log_metrics({k: float(v) for k, v in metrics.items()})
+        write_metrics(mlf, metrics, (report_dir(STAGE, root) if out_dir is None else out) / "metrics.json")
         import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
         example = np.zeros((1, 3, *model_cfg.input_size), dtype=np.float32)
-        log_registered_model(mlf, model, REGISTERED_NAME, out_dir is None, input_example=example)
+        log_registered_model(mlf, model, POSE_REGISTERED, out_dir is None, input_example=example)
     return metrics

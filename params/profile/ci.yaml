@@ -15,7 +15,7 @@ sim:
 pose:
   model:
     input_size: [128, 96]
-    deconv_channels: 256            # measured here: 128 channels fell below the mean pose in median px
+    deconv_channels: 256            # the thesis's width (why not 128 here: docs/experiments.md)
   train:
     epochs: 16
     batch_size: 16

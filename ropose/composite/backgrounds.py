@@ -16,8 +16,7 @@ from pydantic import Field, field_validator
 
 from ropose.errors import ConfigError, RoposeError
 from ropose.io import read_rgb
-from ropose.sim.config import Interval
-from ropose.structures import Strict
+from ropose.structures import Interval, Strict
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png"})
 KEY_GREEN = (0, 177, 64)  # the sim's chroma green (sim.appearance.background_rgb)

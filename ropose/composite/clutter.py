@@ -14,8 +14,17 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from ropose.sim.config import Interval, IntInterval
-from ropose.structures import Box, Category, FrameLabel, InstanceLabel, KeypointLabel, Strict, Visibility
+from ropose.structures import (
+    Box,
+    Category,
+    FrameLabel,
+    InstanceLabel,
+    Interval,
+    IntInterval,
+    KeypointLabel,
+    Strict,
+    Visibility,
+)
 
 
 class ClutterConfig(Strict):

@@ -14,8 +14,7 @@ import cv2
 import numpy as np
 from pydantic import Field, field_validator
 
-from ropose.sim.config import Interval, IntInterval
-from ropose.structures import Strict
+from ropose.structures import Interval, IntInterval, Strict
 
 # Rec. 709 luma rounded as in the W3C filter-effects saturate matrix.
 _LUMA = np.array([0.213, 0.715, 0.072])

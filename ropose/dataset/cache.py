@@ -12,9 +12,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ropose.dataset.reader import SplitReader
-
-FrameKey = tuple[int, str, int]  # reader index, camera, frame index
+from ropose.dataset.frame import SplitReader
+from ropose.structures import FrameKey
 
 
 class FrameCache:

@@ -26,7 +26,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
-from ropose.dataset.reader import Frame
+from ropose.dataset.frame import Frame
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
 from ropose.errors import DataError
 from ropose.geometry import F64, invert_transform, make_transform, project_points, quat_xyzw_to_matrix

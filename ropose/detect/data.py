@@ -17,11 +17,11 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from ropose.dataset.cache import FrameCache, FrameKey
-from ropose.dataset.reader import SplitReader
+from ropose.dataset.cache import FrameCache
+from ropose.dataset.frame import SplitReader
 from ropose.detect.model import CLASSES
 from ropose.errors import RoposeError
-from ropose.structures import Box, Category, InstanceLabel, Strict
+from ropose.structures import Box, Category, FrameKey, InstanceLabel, Strict
 
 
 class DetectAugmentConfig(Strict):

@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import torch
 from pydantic import Field, ValidationInfo, field_validator
@@ -28,7 +28,9 @@ from torchvision.models.detection.ssd import SSD
 from torchvision.ops.feature_pyramid_network import LastLevelP6P7
 
 from ropose.errors import DataError
+from ropose.runtime import check_config
 from ropose.structures import Category, Strict
+from ropose.training import load_checkpoint
 
 DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3"]
 # Label 0 is the background in torchvision's detection models.
@@ -208,3 +210,34 @@ def _load_backbone(model: nn.Module, cfg: DetectorConfig) -> None:
         raise DataError(path, f"does not fit the {cfg.family} backbone (matching keys: {len(state)}, "
                               f"shape mismatches: {mismatched[:5]})")
     target.load_state_dict(state, strict=False)
+
+
+# --- trained models -------------------------------------------------------------------------------
+KIND = "detector"  # the checkpoints' kind (ropose.training)
+ARCHITECTURE_KEYS = ("family", "fpn_channels", "head_convs")
+
+
+def check_family(path: Path, state: dict[str, Any], expected: DetectorConfig) -> None:
+    check_config(path, DetectorConfig.model_validate(state["model_config"]), expected, ARCHITECTURE_KEYS)
+
+
+def load_detector_state(path: Path, expected: DetectorConfig | None = None) -> dict[str, Any]:
+    """weights_only=True; a checkpoint of another kind, family or width is refused by name."""
+    state = load_checkpoint(path, KIND)
+    if expected is not None:
+        check_family(path, state, expected)
+    return state
+
+
+def load_detector(path: Path, overrides: dict[str, Any] | None = None) -> tuple[nn.Module, DetectorConfig]:
+    """The model of a checkpoint; ``overrides`` may change inference settings (thresholds, size)."""
+    state = load_detector_state(path)
+    cfg = DetectorConfig.model_validate({**state["model_config"], "pretrained_backbone": None, **(overrides or {})})
+    model = build_detector(cfg)
+    model.load_state_dict(state["model"])
+    return model.eval(), cfg
+
+
+def to_model_input(images: list[torch.Tensor], device: torch.device) -> list[torch.Tensor]:
+    """uint8 (3, H, W) -> float in [0, 1] on the device; the model normalises itself."""
+    return [im.to(device, non_blocking=True).float().div_(255.0) for im in images]

@@ -16,13 +16,12 @@ import torch
 from torch import nn
 from torchvision.ops import batched_nms, box_iou
 
-from ropose.dataset.cache import FrameKey
-from ropose.dataset.reader import SplitReader
+from ropose.dataset.frame import SplitReader
 from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
-from ropose.detect.model import CLASSES, DetectorConfig, input_size, score_threshold
-from ropose.detect.train import load_detector, to_model_input
+from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
+from ropose.instances import Instances
 from ropose.runtime import autocast, resolve_device
-from ropose.structures import Box, Category, Detection
+from ropose.structures import Box, Category, Detection, FrameKey
 
 MinScores = Mapping[Category, float]
 # PR curves are drawn from every detection down to this score; with several views each view keeps
@@ -170,13 +169,17 @@ class Detector:
     batch_size: int = 8
 
     @classmethod
-    def load(cls, path: Path, device: str = "auto", bf16: bool = True, batch_size: int = 8,
+    def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 8,
              single_view: bool = False) -> Detector:
         """``single_view``: without the test-time views (one pass, at its own tuned cuts)."""
-        model, cfg = load_detector(path)
+        model, cfg = load_detector(Path(path))
         cfg = cfg.single_view() if single_view else cfg
         dev = resolve_device(device)
         return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)
+
+    def predict(self, images: Sequence[np.ndarray]) -> list[Instances]:
+        """Per RGB uint8 image of any size, what it found (boxes, scores, categories), batched."""
+        return [Instances.from_detections(d) for d in self.images(images)]
 
     def images(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
         return detect_images(self.model, images, self.cfg.input_size, self.device, self.bf16, self.batch_size,

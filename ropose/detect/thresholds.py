@@ -8,15 +8,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from torch import nn
 
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import CLASSES, TEST_TIME_FIELDS, DetectorConfig, score_threshold
-from ropose.detect.predict import LOWEST_SCORE, View, detect_dataset
-from ropose.detect.train import load_detector_state
-from ropose.evaluate.boxes import FrameBoxes, best_f1_threshold, box_report
+from ropose.detect.model import (
+    CLASSES,
+    TEST_TIME_FIELDS,
+    DetectorConfig,
+    load_detector,
+    load_detector_state,
+    score_threshold,
+)
+from ropose.detect.predict import LOWEST_SCORE, View, detect_dataset, inference_views
+from ropose.metrics.boxes import FrameBoxes, best_f1_threshold, box_report
 from ropose.runtime import resolve_device, save_state
 
 
@@ -57,8 +64,42 @@ def export_detector(best: Path, target: Path, thresholds: dict[str, float], test
     state["optimizer"] = None
     views = {} if test_time is None else test_time.model_dump(mode="json", include=set(TEST_TIME_FIELDS))
     lowest = min([*thresholds.values(), *(single_view or {}).values()])  # the model's own cut keeps both sets' boxes
-    state["detector_config"] = {**state["detector_config"], **views, "score_threshold": lowest,
+    state["model_config"] = {**state["model_config"], **views, "score_threshold": lowest,
                                 "class_thresholds": thresholds, "single_view_thresholds": single_view or {}}
-    cfg = DetectorConfig.model_validate(state["detector_config"])
+    cfg = DetectorConfig.model_validate(state["model_config"])
     save_state(target, state)
     return cfg
+
+
+@dataclass(frozen=True)
+class FinishedDetector:
+    """The exported model's config, the cuts it runs at (at its test-time views, and for one view alone),
+    each cut's val F1@0.5, and the val frames at the views (for the stage's val metrics)."""
+
+    cfg: DetectorConfig
+    thresholds: dict[str, float]
+    single_view_thresholds: dict[str, float]
+    val_f1: dict[str, float]
+    frames: dict[str, list[FrameBoxes]]
+
+
+def finish_detector(best: Path, target: Path, val_set: DetectionDataset, model_cfg: DetectorConfig, tune: bool,
+                    device: str = "auto", bf16: bool = True, batch_size: int = 8) -> FinishedDetector:
+    """After training: the ``best`` checkpoint measured on val at ``model_cfg``'s test-time views, each class cut
+    where its F1@0.5 peaks there (and for one view alone, for a live stream) when ``tune``, else at the model's
+    own cuts; written as ``target`` (`export_detector`)."""
+    model = load_detector(best)[0]
+    frames = class_frames(model, val_set, device, bf16, batch_size, inference_views(model_cfg))
+    thresholds = {c.value: t for c, t in model_cfg.min_scores().items()}
+    single: dict[str, float] = {}
+    val_f1: dict[str, float] = {}
+    if tune:
+        tuned = tuned_thresholds(frames)
+        thresholds = {name: cut for name, (cut, _) in tuned.items()}
+        val_f1 = {name: f1 for name, (_, f1) in tuned.items()}
+        if model_cfg.has_test_views:
+            one = tuned_thresholds(class_frames(model, val_set, device, bf16, batch_size))
+            single = {name: cut for name, (cut, _) in one.items()}
+            val_f1 |= {f"{name}.single_view": f1 for name, (_, f1) in one.items()}
+    cfg = export_detector(best, target, thresholds, model_cfg, single)
+    return FinishedDetector(cfg, thresholds, single, val_f1, frames)

@@ -1,1 +1,1 @@
-"""Metrics and plots: keypoints (PCK, pixel errors), later boxes and tracks."""
+"""Evaluating trained models on datasets (pose with baselines, detector recall groups) and the report plots."""

@@ -8,7 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ropose.evaluate.boxes import FrameBoxes, greedy_match, iou_matrix, matched_ious
+from ropose.detect.data import DetectionDataset, frame_boxes
+from ropose.metrics.boxes import FrameBoxes, greedy_match, iou_matrix, matched_ious
+from ropose.structures import Category, Visibility
 
 
 @dataclass(frozen=True)
@@ -60,3 +62,47 @@ def error_kinds(frames: Sequence[FrameBoxes], others: Sequence[FrameBoxes], scor
         counts["miss.loose"] += int(((best >= 0.2) & (best < 0.5)).sum())
         counts["miss.no_box"] += int((best < 0.2).sum())
     return counts
+
+
+def robot_groups(dataset: DetectionDataset, min_box_side: float) -> dict[str, list[np.ndarray]]:
+    """Masks over each frame's robot ground truth (in `DetectionDataset.targets` order): robots of the
+    simulation or pasted by composite (named in the frame's clutter provenance), pasted in front of it or behind,
+    alone in the frame or not, cut by the image border or not, by how many joints show (occluded or
+    outside the image count as hidden), and quartiles of box area."""
+    attrs = []  # per frame: (pasted, crowded, border, area, in front, hidden joints) per robot box
+    for (r, camera, index), (w, h) in zip(dataset.keys, dataset.sizes, strict=True):
+        label = dataset.readers[r].frame(camera, index).label
+        front = {c.get("instance_id"): bool(c.get("front")) for c in label.provenance.get("clutter", [])}  # pasted
+        kept = [i for i in label.instances if i.category == Category.ROBOT
+                and len(frame_boxes([i], w, h, min_box_side)[0]) == 1]  # the boxes the dataset kept
+        rows = []
+        for inst in kept:
+            b = inst.box.clip(w, h)  # type: ignore[union-attr]  (kept boxes exist)
+            rows.append((inst.instance_id in front, len(kept) > 1,
+                         b.x0 <= 1 or b.y0 <= 1 or b.x1 >= w - 1 or b.y1 >= h - 1, b.area,
+                         front.get(inst.instance_id, False),
+                         sum(k.visibility != Visibility.VISIBLE for k in inst.keypoints)))
+        attrs.append(np.array(rows, dtype=np.float64).reshape(-1, 6))
+    areas = np.concatenate([a[:, 3] for a in attrs]) if attrs else np.zeros(0)
+    edges = np.quantile(areas, [0.25, 0.5, 0.75]) if len(areas) else np.zeros(3)
+    out: dict[str, list[np.ndarray]] = {
+        "simulated": [a[:, 0] == 0 for a in attrs], "pasted": [a[:, 0] == 1 for a in attrs],
+        "pasted_in_front": [(a[:, 0] == 1) & (a[:, 4] == 1) for a in attrs],
+        "pasted_behind": [(a[:, 0] == 1) & (a[:, 4] == 0) for a in attrs],
+        "alone": [a[:, 1] == 0 for a in attrs], "with_other_robots": [a[:, 1] == 1 for a in attrs],
+        "inside_image": [a[:, 2] == 0 for a in attrs], "cut_by_border": [a[:, 2] == 1 for a in attrs]}
+    for name, lo, hi in (("joints_hidden_0", 0, 0), ("joints_hidden_1_2", 1, 2), ("joints_hidden_3_plus", 3, 99)):
+        out[name] = [(a[:, 5] >= lo) & (a[:, 5] <= hi) for a in attrs]
+    for q, (lo, hi) in enumerate(zip([-np.inf, *edges], [*edges, np.inf], strict=True)):
+        out[f"area_q{q + 1}"] = [(a[:, 3] > lo) & (a[:, 3] <= hi) for a in attrs]
+    return out
+
+
+def groups_markdown(groups: Mapping[str, GroupRecall], errors: Mapping[str, int]) -> str:
+    """The report of `recall_by_group` (at IoU 0.5 and 0.2) and `error_kinds`."""
+    return ("# Robot recall by kind of ground truth (test, at the model's robot cut)\n\n"
+            "| group | instances | recall@0.5 | recall@0.2 |\n|---|---|---|---|\n"
+            + "".join(f"| {k} | {g.instances} | {g.recall[0.5]:.4f} | {g.recall[0.2]:.4f} |\n"
+                      for k, g in groups.items())
+            + "\n## Robot false positives and misses at IoU 0.5, by kind (`ropose.evaluate.groups.error_kinds`)\n\n"
+            "| kind | count |\n|---|---|\n" + "".join(f"| {k} | {v} |\n" for k, v in errors.items()))

@@ -10,18 +10,16 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
-from torch import nn
 from torch.utils.data import DataLoader
 
-from ropose.dataset.cache import FrameKey
-from ropose.dataset.reader import SplitReader
-from ropose.evaluate.boxes import iou_matrix
-from ropose.evaluate.keypoints import KeypointErrors
+from ropose.dataset.frame import SplitReader
+from ropose.metrics.boxes import iou_matrix
+from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
 from ropose.pose.data import PoseDataConfig, PoseDataset, index_frames
 from ropose.pose.decode import DecodeConfig
-from ropose.pose.train import TrainConfig, input_to_image, predict_batches, resolve_device
-from ropose.structures import Box, Detection
+from ropose.pose.predict import PoseEstimator, input_to_image
+from ropose.structures import Box, Detection, FrameKey
 
 # Thesis table 5.5: where the maps are upsampled before the peak search, plus sub-pixel refinement.
 METHODS: dict[str, DecodeConfig] = {
@@ -49,14 +47,11 @@ class PoseEvaluation:
     loss: float
 
 
-def evaluate_model(model: nn.Module, dataset: PoseDataset, train_cfg: TrainConfig, input_size: tuple[int, int],
-                   methods: dict[str, DecodeConfig]) -> PoseEvaluation:
-    device = resolve_device(train_cfg.device)
-    model = model.to(device)
-    if train_cfg.channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    loader = DataLoader(dataset, batch_size=train_cfg.batch_size, num_workers=train_cfg.workers)
-    raw = predict_batches(model, loader, device, train_cfg, methods, input_size)
+def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict[str, DecodeConfig],
+                   workers: int = 0) -> PoseEvaluation:
+    """The estimator on every instance of ``dataset`` (its crops), decoded with each method."""
+    loader = DataLoader(dataset, batch_size=estimator.batch_size, num_workers=workers)
+    raw = estimator.predict_batches(loader, methods)
     errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
               for name in methods}
     return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, raw["valid"], float(raw["loss"]))
@@ -142,3 +137,25 @@ def pck_by_reference(errors: KeypointErrors, alphas: Sequence[float] = (0.2, 0.5
                "px_median": float(part.pixel_stats()["all_median"]) if sel.any() else float("nan")}
         rows.append(row | {f"pck_{a}": part.pck(a)[1] if sel.any() else float("nan") for a in alphas})
     return rows
+
+
+def end_to_end(estimator: PoseEstimator, test_set: PoseDataset, detections: Mapping[FrameKey, Sequence[Detection]],
+               gt_errors: KeypointErrors, workers: int = 0) -> dict[str, float]:
+    """The pose network on the detector's boxes. A robot the detector missed counts all its joints as wrong
+    in ``e2e.pck_*`` (``gt_errors``, on the ground-truth boxes, says which joints count); ``e2e.found.*``
+    covers only the robots it found."""
+    boxes = match_detections(test_set, detections)
+    found = np.array([b is not None for b in boxes])
+    missed_joints = int(np.isfinite(gt_errors.distance[~found]).sum())
+    out: dict[str, float] = {"e2e.found_fraction": round(float(found.mean()), 5) if len(found) else 0.0}
+    if not found.any():
+        return out | {f"e2e.pck_{alpha}": 0.0 for alpha in THRESHOLDS}
+    errors = evaluate_model(estimator, test_set.with_boxes(boxes), {"primary": estimator.card.decode},
+                            workers).errors["primary"]
+    n = errors.counted()
+    for alpha in THRESHOLDS:
+        hits = float(np.nansum(errors.correct(alpha)))
+        out[f"e2e.pck_{alpha}"] = round(hits / max(n + missed_joints, 1), 5)
+        out[f"e2e.found.pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
+    out["e2e.found.px_median"] = round(float(errors.pixel_stats()["all_median"]), 3)
+    return out

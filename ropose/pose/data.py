@@ -21,8 +21,8 @@ import torch
 from pydantic import Field, model_validator
 
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
-from ropose.dataset.cache import FrameCache, FrameKey
-from ropose.dataset.reader import Frame, SplitReader
+from ropose.dataset.cache import FrameCache
+from ropose.dataset.frame import Frame, SplitReader
 from ropose.errors import DataError, RoposeError
 from ropose.pose.crop import (
     AugmentConfig,
@@ -36,7 +36,7 @@ from ropose.pose.crop import (
 )
 from ropose.pose.targets import pose_targets
 from ropose.skeleton import Skeleton
-from ropose.structures import Box, Category, InstanceLabel, Strict, Visibility
+from ropose.structures import Box, Category, FrameKey, InstanceLabel, Strict, Visibility
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)

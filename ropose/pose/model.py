@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from pydantic import Field, field_validator
@@ -16,7 +16,10 @@ from torch import nn
 from torchvision.models import ResNet, resnet18, resnet34, resnet50
 
 from ropose.errors import DataError
+from ropose.pose.decode import DecodeConfig
+from ropose.runtime import check_config
 from ropose.structures import Strict
+from ropose.training import load_checkpoint
 
 BackboneName = Literal["resnet18", "resnet34", "resnet50"]
 
@@ -187,3 +190,48 @@ def build_pose_model(cfg: PoseModelConfig) -> SimpleBaseline:
     if cfg.pretrained_weights is not None:
         load_backbone_weights(model, cfg.pretrained_weights)
     return model
+
+
+# --- trained models -------------------------------------------------------------------------------
+KIND = "pose"  # the checkpoints' kind (ropose.training)
+ARCHITECTURE_KEYS = ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips")
+
+
+class PoseCard(Strict):
+    """What a trained model runs with, saved inside model.pt: its skeleton and category, how a box becomes
+    its crop, and the decoding chosen for it. A checkpoint without one (best.pt) runs at these defaults."""
+
+    skeleton: str = "arm7"
+    category: Literal["robot", "person"] = "robot"
+    box_enlarge: float = Field(default=0.2, ge=0, description="a keypoint box's sides out by this x its diagonal")
+    detection_enlarge: float = Field(default=0.1, ge=0, description="a detector box's sides out by this x its diagonal")
+    decode: DecodeConfig = DecodeConfig()
+
+
+def checkpoint_config(cfg: PoseModelConfig) -> dict[str, Any]:
+    """The model config a checkpoint stores: without the start weights' path (they are in the trained
+    weights already, and a path would tie the file's bytes to this checkout)."""
+    return cfg.model_dump(exclude={"pretrained_weights"})
+
+
+def check_architecture(path: Path, state: dict[str, Any], expected: PoseModelConfig) -> None:
+    check_config(path, PoseModelConfig.model_validate(state["model_config"]), expected, ARCHITECTURE_KEYS)
+
+
+def load_pose_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict[str, Any]:
+    """Load with weights_only=True; a checkpoint of another kind, architecture or joint count is refused."""
+    state = load_checkpoint(path, KIND)
+    if expected is not None:
+        check_architecture(path, state, expected)
+    return state
+
+
+def pose_model_from_state(state: dict[str, Any]) -> tuple[SimpleBaseline, PoseModelConfig]:
+    cfg = PoseModelConfig.model_validate(state["model_config"]).without_start_weights()
+    model = build_pose_model(cfg)
+    model.load_state_dict(state["model"])
+    return model.eval(), cfg
+
+
+def load_pose_model(path: Path, expected: PoseModelConfig | None = None) -> tuple[SimpleBaseline, PoseModelConfig]:
+    return pose_model_from_state(load_pose_checkpoint(path, expected))

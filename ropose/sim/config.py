@@ -4,21 +4,11 @@ from __future__ import annotations
 
 import hashlib
 import math
-from typing import Annotated, Literal
+from typing import Literal
 
-from pydantic import AfterValidator, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from ropose.structures import CameraIntrinsics, Strict
-
-
-def _ordered(v: tuple[float, float]) -> tuple[float, float]:
-    if v[0] > v[1]:
-        raise ValueError(f"range [{v[0]}, {v[1]}] has its low end above its high end")
-    return v
-
-
-Interval = Annotated[tuple[float, float], AfterValidator(_ordered)]
-IntInterval = Annotated[tuple[int, int], AfterValidator(_ordered)]
+from ropose.structures import CameraIntrinsics, Interval, IntInterval, Strict
 
 
 class CameraSampling(Strict):

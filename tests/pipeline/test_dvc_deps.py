@@ -71,3 +71,54 @@ def test_the_closure_follows_imports_through_the_library() -> None:
     closure = library_closure(ROOT / "stages" / "train_pose.py")
     assert {"ropose/pose/train.py", "ropose/schedules.py", "ropose/structures.py", "ropose/__init__.py"} <= closure
     assert "ropose/sim/recorder.py" not in closure
+
+
+def _library_graph() -> dict[str, set[str]]:
+    """ropose module -> the ropose modules it imports (packages count as their __init__)."""
+    graph: dict[str, set[str]] = {}
+    for file in sorted((ROOT / "ropose").rglob("*.py")):
+        parts = file.relative_to(ROOT).with_suffix("").parts
+        module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        graph[module] = {m for m in _imports(file) if _module_file(m) is not None and m != module}
+    return graph
+
+
+def _package(module: str) -> str:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if len(parts) > 2 or (ROOT.joinpath(*parts) / "__init__.py").is_file() else "ropose"
+
+
+def test_the_library_has_no_import_cycles() -> None:
+    import graphlib
+
+    graph = _library_graph()
+    try:
+        graphlib.TopologicalSorter(graph).prepare()
+    except graphlib.CycleError as err:
+        pytest.fail(f"import cycle between ropose modules: {' -> '.join(err.args[1])}")
+    packages: dict[str, set[str]] = {}
+    for module, imported in graph.items():
+        packages.setdefault(_package(module), set()).update(_package(m) for m in imported)
+    for package, imported in packages.items():
+        imported.discard(package)
+    try:
+        graphlib.TopologicalSorter(packages).prepare()
+    except graphlib.CycleError as err:
+        pytest.fail(f"import cycle between ropose packages: {' -> '.join(err.args[1])}")
+
+
+@pytest.mark.parametrize("stage_file", sorted((ROOT / "stages").glob("*.py")), ids=lambda p: p.name)
+def test_no_stage_imports_another_stage(stage_file: Path) -> None:
+    tree = ast.parse(stage_file.read_text())
+    found = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module
+             and n.module.split(".")[0] == "stages"}
+    found |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+              if a.name.split(".")[0] == "stages"}
+    assert not found, f"{stage_file.name} imports {sorted(found)}: shared names belong in pipeline/paths.py"
+
+
+def test_the_cycle_check_can_fail(tmp_path: Path) -> None:
+    import graphlib
+
+    with pytest.raises(graphlib.CycleError):
+        graphlib.TopologicalSorter({"a": {"b"}, "b": {"a"}}).prepare()

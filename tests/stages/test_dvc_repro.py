@@ -15,6 +15,8 @@ from pipeline.compose import compose, write_params
 from pipeline.tracking import tracking_uri
 from ropose.dataset import open_split
 
+pytestmark = pytest.mark.slow
+
 
 def _copy_repo(src: Path, dst: Path) -> None:
     files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"], cwd=src,

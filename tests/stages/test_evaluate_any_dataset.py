@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 from pipeline.cli import app
 from pipeline.compose import compose
 from ropose.dataset.original import OriginalSplitReader
-from ropose.pose.model import PoseModelConfig, build_pose_model
-from ropose.pose.train import save_checkpoint
+from ropose.pose.model import KIND, PoseModelConfig, build_pose_model, checkpoint_config
+from ropose.training import save_checkpoint
 from tests.ropose.dataset.test_original import HEIGHT, WIDTH, write_original_set
 
 
@@ -24,7 +24,7 @@ def test_evaluate_reads_the_original_format(repo_root: Path, tmp_path: Path, mon
         image = np.random.default_rng(frame.label.frame).integers(0, 255, (HEIGHT, WIDTH, 3), dtype=np.uint8)
         cv2.imwrite(str(frame.image_path), image)
     cfg = PoseModelConfig(input_size=(64, 64), skips=True)  # the architecture params.yaml names
-    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, cfg, {})
+    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, KIND, checkpoint_config(cfg))
     params = compose(repo_root / "params", "ci", ["pose.model.input_size=[64,64]", "pose.train.workers=0"])
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     monkeypatch.chdir(tmp_path)  # the MLflow store lands in the working folder's root
@@ -38,7 +38,7 @@ def test_evaluate_reads_the_original_format(repo_root: Path, tmp_path: Path, mon
 
 def test_evaluate_refuses_a_model_of_another_architecture(repo_root: Path, tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     cfg = PoseModelConfig(input_size=(64, 64), num_joints=15)
-    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, cfg, {})
+    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, KIND, checkpoint_config(cfg))
     params = compose(repo_root / "params", "ci")
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     monkeypatch.chdir(tmp_path)

@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ropose.detect.model import DetectorConfig, build_detector, score_threshold
+from ropose.detect.model import KIND, DetectorConfig, build_detector, load_detector_state, score_threshold
 from ropose.detect.predict import Detector, detect_images
 from ropose.detect.thresholds import LOWEST_SCORE, export_detector, tuned_thresholds
-from ropose.detect.train import load_detector_state, save_detector
-from ropose.evaluate.boxes import FrameBoxes
+from ropose.metrics.boxes import FrameBoxes
 from ropose.structures import Category
+from ropose.training import save_checkpoint
 
 BOX = np.array([[10.0, 10.0, 50.0, 50.0]])
 
@@ -37,7 +37,7 @@ def test_exported_model_runs_at_its_class_thresholds(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = build_detector(cfg)
     opt = torch.optim.SGD(model.parameters(), lr=0.1)
-    save_detector(tmp_path / "best.pt", model, opt, 3, cfg, {})
+    save_checkpoint(tmp_path / "best.pt", model, opt, 3, KIND, cfg.model_dump())
     out = export_detector(tmp_path / "best.pt", tmp_path / "model.pt", {"robot": 0.02, "person": 0.05})
     assert out.class_thresholds == {"robot": 0.02, "person": 0.05} and out.score_threshold == 0.02
     state = load_detector_state(tmp_path / "model.pt")
@@ -59,7 +59,7 @@ def test_exported_model_runs_at_its_class_thresholds(tmp_path: Path) -> None:
 
 def test_export_carries_the_test_views_and_the_single_view_cuts(tmp_path: Path) -> None:
     cfg = DetectorConfig(input_size=(96, 128), fpn_channels=64)
-    save_detector(tmp_path / "best.pt", build_detector(cfg), None, 0, cfg, {})
+    save_checkpoint(tmp_path / "best.pt", build_detector(cfg), None, 0, KIND, cfg.model_dump())
     views = cfg.model_copy(update={"flip_test": True, "test_scales": [1.25]})
     out = export_detector(tmp_path / "best.pt", tmp_path / "model.pt", {"robot": 0.4, "person": 0.3}, views,
                           {"robot": 0.5, "person": 0.2})

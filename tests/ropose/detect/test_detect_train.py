@@ -9,20 +9,12 @@ import torch
 
 from ropose.dataset import open_split
 from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
-from ropose.detect.model import DetectorConfig
-from ropose.detect.thresholds import evaluate_boxes
-from ropose.detect.train import (
-    CHECKPOINT_LAST,
-    DetectTrainConfig,
-    learning_rate,
-    load_detector,
-    load_detector_state,
-    resumable_settings,
-    train_detector,
-)
+from ropose.detect.model import DetectorConfig, load_detector, load_detector_state
+from ropose.detect.train import DetectTrainConfig, train_detector
 from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
+from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings
 from tests.helpers import small_sim_config
 
 MODEL = DetectorConfig(input_size=(96, 128), score_threshold=0.05, fpn_channels=64)
@@ -45,9 +37,6 @@ def _cfg(**kw: object) -> DetectTrainConfig:
                                              "lr_decay": 0.0, "warmup_steps": 4, **kw})
 
 
-def _validate(ds: DetectionDataset):  # type: ignore[no-untyped-def]
-    return lambda model: evaluate_boxes(model, ds, MODEL.score_threshold, "cpu", True, 8)
-
 
 def test_the_learning_rate_warms_up_then_follows_the_schedule() -> None:
     cfg = DetectTrainConfig(epochs=10, lr=1e-3, lr_decay=0.1, warmup_steps=100)
@@ -65,11 +54,11 @@ def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count
     assert resumable_settings(exp) != resumable_settings(exp.model_copy(update={"lr_decay": 0.25}))
 
 
+@pytest.mark.slow
 def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
-    untrained = train_detector(MODEL, _cfg(epochs=1, lr=1e-12), ds, tmp_path / "untrained", _validate(ds),
-                               "robot.ap_50").epochs[0]
-    result = train_detector(MODEL, _cfg(epochs=25), ds, tmp_path, _validate(ds), "robot.ap_50")
+    untrained = train_detector(MODEL, _cfg(epochs=1, lr=1e-12), ds, tmp_path / "untrained", ds).epochs[0]
+    result = train_detector(MODEL, _cfg(epochs=25), ds, tmp_path, ds)
     best = max(e.val["robot.ap_50"] for e in result.epochs)
     assert best > untrained.val["robot.ap_50"] + 0.3, (best, untrained.val["robot.ap_50"])
     assert result.epochs[-1].train_loss < 0.7 * result.epochs[0].train_loss
@@ -79,12 +68,12 @@ def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Pa
 
 def test_resume_continues_from_the_last_epoch(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
-    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", fingerprint="a")
-    again = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, ds, fingerprint="a")
+    again = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, ds, resume=True,
                            fingerprint="a")
     assert [e.epoch for e in again.epochs] == [0, 1]  # epoch 0's record comes back from the checkpoint
     assert load_detector_state(tmp_path / CHECKPOINT_LAST)["epoch"] == 1
-    finished = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+    finished = train_detector(MODEL, _cfg(epochs=2), ds, tmp_path, ds, resume=True,
                               fingerprint="a")
     assert [e.epoch for e in finished.epochs] == [0, 1] and finished.epochs[1] == again.epochs[1]
 
@@ -100,7 +89,7 @@ class _Poison(DetectionDataset):
 def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path: Path) -> None:
     ds = _Poison([open_split(split)], DATA, MODEL.input_size, train=True, seed=0)
     with pytest.raises(TrainingDiverged, match="last good checkpoint"):
-        train_detector(MODEL, _cfg(epochs=3), ds, tmp_path, _validate(_data(split)), "robot.ap_50")
+        train_detector(MODEL, _cfg(epochs=3), ds, tmp_path, _data(split))
     state = load_detector_state(tmp_path / CHECKPOINT_LAST)
     assert state["epoch"] == 0
     assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
@@ -108,9 +97,9 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path
 
 def test_resume_over_another_familys_checkpoint_starts_afresh(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
-    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", fingerprint="old")
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, ds, fingerprint="old")
     other = MODEL.model_copy(update={"fpn_channels": 96})
-    again = train_detector(other, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50", resume=True,
+    again = train_detector(other, _cfg(epochs=1), ds, tmp_path, ds, resume=True,
                            fingerprint="new")
     assert [e.epoch for e in again.epochs] == [0]
     assert load_detector_state(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
@@ -118,7 +107,7 @@ def test_resume_over_another_familys_checkpoint_starts_afresh(split: Path, tmp_p
 
 def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
-    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, _validate(ds), "robot.ap_50")
+    train_detector(MODEL, _cfg(epochs=1), ds, tmp_path, ds)
     other = MODEL.model_copy(update={"family": "ssdlite_mobilenet_v3"})
     with pytest.raises(RoposeError, match="family"):
         load_detector_state(tmp_path / CHECKPOINT_LAST, other)

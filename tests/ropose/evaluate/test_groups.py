@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ropose.evaluate.boxes import FrameBoxes
 from ropose.evaluate.groups import error_kinds, recall_by_group
+from ropose.metrics.boxes import FrameBoxes
 
 
 def test_recall_per_group() -> None:

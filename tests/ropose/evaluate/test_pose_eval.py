@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ropose.evaluate.keypoints import KeypointErrors
 from ropose.evaluate.pose import pck_by_reference
+from ropose.metrics.keypoints import KeypointErrors
 
 
 def test_bins_partition_the_instances_and_show_the_short_references() -> None:

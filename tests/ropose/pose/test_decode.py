@@ -116,7 +116,7 @@ def test_border_and_empty_maps() -> None:
 def test_flipped_maps_come_back_in_place(flipped: tuple[int, ...]) -> None:
     """Flip / rotation test: a stride-4 'network' that commutes with the flip gives the same maps either
     way, and both decode to the peak's own input position (no half-pixel shift after the flip)."""
-    from ropose.pose.train import forward_maps
+    from ropose.pose.predict import forward_maps
 
     h, w = 64, 48
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32),

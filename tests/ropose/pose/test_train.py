@@ -15,20 +15,13 @@ from ropose.dataset import open_split
 from ropose.errors import RoposeError
 from ropose.pose.crop import AugmentConfig
 from ropose.pose.data import PoseDataConfig, PoseDataset
-from ropose.pose.model import PoseModelConfig
-from ropose.pose.train import (
-    CHECKPOINT_LAST,
-    TrainConfig,
-    TrainingDiverged,
-    learning_rate,
-    load_checkpoint,
-    load_model,
-    resumable_settings,
-    save_checkpoint,
-    train_pose,
-)
+from ropose.pose.model import KIND, PoseModelConfig, checkpoint_config, load_pose_checkpoint, load_pose_model
+from ropose.pose.train import PoseTrainConfig as TrainConfig
+from ropose.pose.train import train_pose
+from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
 from ropose.skeleton import ARM_7
+from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings, save_checkpoint
 from tests.helpers import small_sim_config
 
 MODEL = PoseModelConfig(input_size=(64, 64))
@@ -51,14 +44,15 @@ def _cfg(**kw: object) -> TrainConfig:
                                        **kw})
 
 
+@pytest.mark.slow
 def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
     result = train_pose(MODEL, _cfg(epochs=12), ds, ds, tmp_path)
     first, last = result.epochs[0], result.epochs[-1]
     untrained = train_pose(MODEL, _cfg(epochs=1, lr=1e-12), ds, ds, tmp_path / "untrained").epochs[0]
-    assert last.val_loss < 0.5 * untrained.val_loss
+    assert last.val["loss"] < 0.5 * untrained.val["loss"]
     assert last.train_loss < 0.5 * first.train_loss
-    model, cfg = load_model(tmp_path / "best.pt", MODEL)
+    model, cfg = load_pose_model(tmp_path / "best.pt", MODEL)
     assert cfg.backbone == "resnet18" and not model.training
 
 
@@ -82,8 +76,8 @@ class _NaNAfter(Dataset):
 
 
 def test_the_learning_rate_follows_the_configured_schedule() -> None:
-    assert learning_rate(TrainConfig(epochs=10, lr=1e-3, lr_decay=0.1), 5) == pytest.approx(1e-3 * 0.6065, rel=1e-4)
-    assert learning_rate(TrainConfig(epochs=10, lr=1e-3, lr_schedule="cosine"), 5) == pytest.approx(5e-4)
+    assert learning_rate(TrainConfig(epochs=10, lr=1e-3, lr_decay=0.1), 5, 0) == pytest.approx(1e-3 * 0.6065, rel=1e-4)
+    assert learning_rate(TrainConfig(epochs=10, lr=1e-3, lr_schedule="cosine"), 5, 0) == pytest.approx(5e-4)
 
 
 def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count() -> None:
@@ -100,7 +94,7 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(split: Path, tmp_path
     with pytest.raises(TrainingDiverged, match="epoch 1") as err:
         train_pose(MODEL, _cfg(epochs=3), _NaNAfter(ds, 1), ds, tmp_path)
     assert str(tmp_path / CHECKPOINT_LAST) in str(err.value)
-    state = load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL)
+    state = load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL)
     assert state["epoch"] == 0
     assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())
 
@@ -123,7 +117,7 @@ def test_resume_over_another_architectures_checkpoint_starts_afresh(split: Path,
     other = MODEL.model_copy(update={"skips": not MODEL.skips})
     result = train_pose(other, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="new")
     assert [e.epoch for e in result.epochs] == [0]
-    assert load_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+    assert load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
 
 
 def test_checkpoint_bytes_do_not_depend_on_where_the_start_weights_lay(tmp_path: Path) -> None:
@@ -131,21 +125,22 @@ def test_checkpoint_bytes_do_not_depend_on_where_the_start_weights_lay(tmp_path:
 
     model = build_pose_model(MODEL)
     for name, start in (("a.pt", "/one/checkout/backbone.pt"), ("b.pt", "/another/backbone.pt")):
-        save_checkpoint(tmp_path / name, model, None, 0, MODEL.model_copy(update={"pretrained_weights": start}), {})
+        cfg = MODEL.model_copy(update={"pretrained_weights": start})
+        save_checkpoint(tmp_path / name, model, None, 0, KIND, checkpoint_config(cfg))
     assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "b.pt").read_bytes()
-    assert load_checkpoint(tmp_path / "a.pt")["model_config"].get("pretrained_weights") is None
+    assert load_pose_checkpoint(tmp_path / "a.pt")["model_config"].get("pretrained_weights") is None
 
 
 def test_checkpoint_of_another_architecture_is_refused(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
     train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path)
     with pytest.raises(RoposeError, match="backbone"):
-        load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"backbone": "resnet34"}))
+        load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"backbone": "resnet34"}))
     with pytest.raises(RoposeError, match="num_joints"):
-        load_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"num_joints": 15}))
+        load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL.model_copy(update={"num_joints": 15}))
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(RoposeError, match=r"junk\.pt"):
-        load_checkpoint(tmp_path / "junk.pt")
+        load_pose_checkpoint(tmp_path / "junk.pt")
 
 
 DDP_SCRIPT = """
@@ -164,6 +159,7 @@ rank = dist.get_rank()
 """
 
 
+@pytest.mark.slow
 def test_ddp_with_two_cpu_processes(split: Path, tmp_path: Path) -> None:
     script = tmp_path / "ddp_train.py"
     script.write_text(DDP_SCRIPT)

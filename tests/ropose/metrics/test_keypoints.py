@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ropose.evaluate.keypoints import KeypointErrors, summary
+from ropose.metrics.keypoints import KeypointErrors, summary
 
 
 def test_pck_counts_joints_within_alpha_of_the_reference() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ropose.evaluate.boxes import FrameBoxes, box_report, coco_ap, greedy_match, iou_matrix, mean_iou, pr_curve
+from ropose.metrics.boxes import FrameBoxes, box_report, coco_ap, greedy_match, iou_matrix, mean_iou, pr_curve
 
 
 def test_iou_of_known_boxes() -> None:
@@ -42,7 +42,7 @@ def test_report_without_predictions_is_zero_not_an_error() -> None:
 
 
 def test_f1_over_iou_falls_as_the_threshold_rises() -> None:
-    from ropose.evaluate.boxes import f1_over_iou
+    from ropose.metrics.boxes import f1_over_iou
 
     gt = np.array([[0, 0, 10, 10], [20, 20, 30, 30]])
     f = FrameBoxes(gt, np.array([[0, 0, 10, 10], [21, 21, 31, 31]], dtype=float), np.array([0.9, 0.8]))
@@ -51,7 +51,7 @@ def test_f1_over_iou_falls_as_the_threshold_rises() -> None:
 
 
 def test_best_f1_threshold_agrees_with_prf_at_every_cut() -> None:
-    from ropose.evaluate.boxes import best_f1_threshold, prf
+    from ropose.metrics.boxes import best_f1_threshold, prf
 
     rng = np.random.default_rng(0)
     frames = []
@@ -68,6 +68,6 @@ def test_best_f1_threshold_agrees_with_prf_at_every_cut() -> None:
 
 
 def test_best_f1_threshold_without_predictions() -> None:
-    from ropose.evaluate.boxes import best_f1_threshold
+    from ropose.metrics.boxes import best_f1_threshold
 
     assert best_f1_threshold([FrameBoxes(np.array([[0, 0, 10, 10]]), np.zeros((0, 4)), np.zeros(0))]) == (0.0, 0.0)

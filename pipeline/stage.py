@@ -1,0 +1,34 @@
+"""What every stage does around its library call: metrics written atomically and logged to MLflow under one
+naming rule, and per-epoch training curves logged the same way for every network."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from ropose.io import atomic_write_json
+from ropose.training import EpochResult
+
+
+def mlflow_metrics(metrics: Mapping[str, float], prefix: str = "") -> dict[str, float]:
+    """The one naming rule for MLflow keys: the metrics file's own keys (dots group them), with an optional
+    prefix; non-finite values are left out (MLflow refuses them)."""
+    return {f"{prefix}{k}": float(v) for k, v in metrics.items() if math.isfinite(float(v))}
+
+
+def write_metrics(mlf: Any, metrics: Mapping[str, float], path: Path) -> None:
+    """A stage's metrics file (the DVC metric), then the same numbers in its MLflow run."""
+    atomic_write_json(path, dict(metrics))
+    mlf.log_metrics(mlflow_metrics(metrics))
+
+
+def epoch_metrics(e: EpochResult) -> dict[str, float]:
+    """One epoch's curve points: train_loss, lr, images_per_second, train_<part>, val_<metric>."""
+    return {"train_loss": e.train_loss, "lr": e.lr, "images_per_second": e.images_per_second,
+            **{f"train_{k}": v for k, v in e.losses.items()}, **{f"val_{k}": v for k, v in e.val.items()}}
+
+
+def log_epoch(mlf: Any, e: EpochResult) -> None:
+    mlf.log_metrics(mlflow_metrics(epoch_metrics(e)), step=e.epoch)

@@ -1,0 +1,303 @@
+"""The one training loop every network uses (pose, detector, and the detector's finetune).
+
+A model brings a `TrainingTask`: its loss on a batch, its validation metrics and the one of them that
+ranks epochs. The loop owns the rest: seeding, the optimiser (a registry) and its trainable
+parameters, per-step learning rates from the schedule registry with a linear warm-up, bf16 autocast
+and channels_last (in the task's loss), the NaN guard, DDP under torchrun (rank 0 validates and
+writes), a progress bar per epoch with a one-line summary, and atomic checkpoints every epoch: last.pt
+(resumable, with the optimiser, the step and the whole history) and best.pt (the best epoch's weights).
+
+A run resumes from last.pt only when the checkpoint's fingerprint (settings and data) is this run's, so
+an interrupted run ends with the weights an uninterrupted one would have had.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal, Protocol
+
+import torch
+import torch.distributed as dist
+from pydantic import Field
+from torch import nn
+from torch.profiler import record_function
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from tqdm import tqdm
+
+from ropose.errors import RoposeError
+from ropose.runtime import check_finite, init_distributed, load_state, resolve_device, save_state, unwrap
+from ropose.schedules import LrSchedule, lr_at, not_resumed_on
+from ropose.structures import Strict
+
+CHECKPOINT_LAST = "last.pt"
+CHECKPOINT_BEST = "best.pt"
+OptimizerName = Literal["sgd", "adam", "adamw"]
+
+
+class TrainConfig(Strict):
+    """Settings every training shares; a model's config adds its own fields (and may change defaults)."""
+
+    # fields that only act after training: changing them does not make a finished run another one
+    after_training: ClassVar[frozenset[str]] = frozenset()
+
+    epochs: int = Field(default=10, ge=1)
+    batch_size: int = Field(default=32, ge=1)
+    optimizer: OptimizerName = "adam"
+    lr: float = Field(default=1e-3, gt=0)
+    lr_schedule: LrSchedule = Field(
+        default="exponential", description="exponential: lr0 exp(-k epoch) (eq. 3.14); cosine: lr0 to ~0 at the end")
+    lr_decay: float = Field(default=1e-3, ge=0, description="k of the exponential schedule")
+    warmup_steps: int = Field(default=0, ge=0, description="linear warm-up from lr0 / 100 over the first steps")
+    momentum: float = Field(default=0.9, ge=0)
+    weight_decay: float = Field(default=0.0, ge=0)
+    grad_clip: float | None = Field(default=None, gt=0)
+    workers: int = Field(default=2, ge=0, description="DataLoader worker processes")
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    bf16: bool = Field(default=True, description="bf16 autocast where the device supports it")
+    channels_last: bool = True
+    seed: int = 0
+
+
+OPTIMIZERS: dict[str, Callable[[list[nn.Parameter], TrainConfig], torch.optim.Optimizer]] = {
+    "sgd": lambda p, c: torch.optim.SGD(p, lr=c.lr, momentum=c.momentum, weight_decay=c.weight_decay),
+    "adam": lambda p, c: torch.optim.Adam(p, lr=c.lr, weight_decay=c.weight_decay),
+    "adamw": lambda p, c: torch.optim.AdamW(p, lr=c.lr, weight_decay=c.weight_decay),
+}
+
+
+def build_optimizer(params: list[nn.Parameter], cfg: TrainConfig) -> torch.optim.Optimizer:
+    return OPTIMIZERS[cfg.optimizer](params, cfg)
+
+
+def learning_rate(cfg: TrainConfig, epoch: int, step: int) -> float:
+    """The epoch's scheduled lr, after a linear warm-up over the run's first ``warmup_steps`` steps."""
+    lr = lr_at(cfg.lr_schedule, cfg.lr, epoch, cfg.epochs, cfg.lr_decay)
+    if step < cfg.warmup_steps:
+        lr *= 0.01 + 0.99 * step / cfg.warmup_steps
+    return lr
+
+
+def resumable_settings(cfg: TrainConfig) -> str:
+    """What a checkpoint must share with ``cfg`` to be continued: everything but the worker count, what acts
+    only after training and, where the schedule ignores it (the exponential one), the epoch count, so a run
+    may be extended and still match the same run trained from scratch."""
+    return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule) | cfg.after_training)
+
+
+@dataclass(frozen=True)
+class EpochResult:
+    epoch: int
+    train_loss: float
+    losses: dict[str, float]  # the loss's parts, mean over the epoch's images (empty for a one-part loss)
+    val: dict[str, float]  # the task's validation metrics
+    lr: float  # at the epoch's last step
+    seconds: float
+    images_per_second: float
+
+
+@dataclass
+class TrainResult:
+    epochs: list[EpochResult] = field(default_factory=list)
+    best_epoch: int = -1
+    checkpoint: Path | None = None
+
+
+class TrainingTask(Protocol):
+    """What a model brings to the loop: its loss, its validation and how to save its configuration."""
+
+    kind: str  # "pose", "detector": written into checkpoints, checked when loading
+    score_key: str  # the validation metric that ranks epochs, higher is better
+    collate: Callable[[list[Any]], Any] | None  # the DataLoader's collate_fn (None: torch's default)
+
+    def model_config(self) -> dict[str, Any]: ...
+
+    def check_compatible(self, path: Path, state: dict[str, Any]) -> None: ...
+
+    def loss(self, model: nn.Module, batch: Any, device: torch.device) -> tuple[torch.Tensor, dict[str, torch.Tensor],
+                                                                              int]: ...
+
+    def validate(self, model: nn.Module) -> dict[str, float]: ...
+
+    def train_mode(self, model: nn.Module) -> None: ...
+
+
+# --- checkpoints ----------------------------------------------------------------------------------
+def save_checkpoint(path: Path, model: nn.Module, optimizer: torch.optim.Optimizer | None, epoch: int, kind: str,
+                    model_config: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
+    """Atomic and byte-reproducible (`save_state`); one format for every network."""
+    save_state(path, {"kind": kind, "model": unwrap(model).state_dict(), "epoch": epoch, "model_config": model_config,
+                      "optimizer": optimizer.state_dict() if optimizer is not None else None, **(extra or {})})
+
+
+LEGACY_CONFIG_KEYS = {"detector": "detector_config"}  # checkpoints written before the shared format
+
+
+def load_checkpoint(path: Path, kind: str) -> dict[str, Any]:
+    """A checkpoint of ``kind`` loaded with weights_only=True; another kind's is refused by name."""
+    state = load_state(path, ("model",), kind)
+    legacy = LEGACY_CONFIG_KEYS.get(kind)
+    if "model_config" not in state and legacy in state:
+        state["model_config"] = state.pop(legacy)
+        state.setdefault("kind", kind)
+    if "model_config" not in state:
+        raise RoposeError(f"{path}: not a ropose {kind} checkpoint (needs model, model_config)")
+    found = state.get("kind", kind)
+    if found != kind:
+        raise RoposeError(f"{path}: a {found} checkpoint, not a {kind} one")
+    return state
+
+
+# --- the loop -------------------------------------------------------------------------------------
+def _loader(dataset: Dataset, cfg: TrainConfig, collate: Callable[[list[Any]], Any] | None,
+            sampler: DistributedSampler | None, world: int) -> DataLoader:
+    n = len(dataset)  # type: ignore[arg-type]
+    # not persistent: each epoch's workers must see the dataset's new epoch (augmentation)
+    return DataLoader(dataset, batch_size=cfg.batch_size, shuffle=sampler is None, sampler=sampler,
+                      num_workers=cfg.workers, collate_fn=collate, drop_last=n >= 2 * cfg.batch_size * world,
+                      generator=torch.Generator().manual_seed(cfg.seed))
+
+
+def train_step(model: nn.Module, task: TrainingTask, batch: Any, optimizer: torch.optim.Optimizer,
+               params: list[nn.Parameter], device: torch.device, cfg: TrainConfig,
+               check: Callable[[torch.Tensor], None] | None = None
+               ) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
+    """One optimiser step: (total loss, its parts, images). ``check`` sees the loss before the backward
+    pass (the NaN guard); the phases are named for torch.profiler."""
+    with record_function("forward"):
+        loss, parts, n = task.loss(model, batch, device)
+    if check is not None:
+        check(loss)
+    with record_function("backward"):
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip:
+            nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+    with record_function("optimizer"):
+        optimizer.step()
+    return loss, parts, n
+
+
+def _progress(loader: DataLoader, images: int, desc: str, show: bool) -> Iterator[Any]:
+    """The loader's batches behind a bar of images/s and ETA (rank 0; a no-op when ``show`` is off)."""
+    if not show:
+        yield from loader
+        return
+    with tqdm(total=images, desc=desc, unit="img", dynamic_ncols=True, mininterval=1.0, leave=False) as bar:
+        for batch in loader:
+            yield batch
+            bar.update(_batch_images(batch))
+
+
+def _batch_images(batch: Any) -> int:
+    if isinstance(batch, dict):
+        return len(next(iter(batch.values())))
+    return len(batch[0]) if isinstance(batch, tuple | list) else len(batch)
+
+
+def _resume(task: TrainingTask, last: Path, fingerprint: str, model: nn.Module, optimizer: torch.optim.Optimizer,
+            result: TrainResult) -> tuple[int, float, int]:
+    """Continue last.pt when it is this run's (same fingerprint): (next epoch, best score, step). Another
+    run's checkpoint (other settings, maybe another architecture) is ignored: the fingerprint is compared
+    before the architecture check, which would refuse it."""
+    state = load_checkpoint(last, task.kind)
+    if state.get("fingerprint") != fingerprint:
+        return 0, -math.inf, 0
+    task.check_compatible(last, state)
+    model.load_state_dict(state["model"])
+    if state.get("optimizer"):
+        optimizer.load_state_dict(state["optimizer"])
+    result.best_epoch = int(state.get("best_epoch", -1))
+    result.epochs = [EpochResult(**h) for h in state.get("history", [])]
+    return int(state["epoch"]) + 1, float(state.get("best_score", -math.inf)), int(state.get("step", 0))
+
+
+def fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, train_set: Dataset, out_dir: Path,
+        resume: bool = False, fingerprint: str = "", on_epoch: Callable[[EpochResult], None] | None = None,
+        progress: bool = True) -> TrainResult:
+    """Train ``build()``'s model on ``train_set``, validating and checkpointing every epoch into ``out_dir``.
+
+    Parameters that ``build`` leaves without ``requires_grad`` are frozen: no gradient, not in the optimiser.
+    With ``resume``, training continues last.pt if it has this ``fingerprint``; otherwise it starts afresh.
+    """
+    device = resolve_device(cfg.device)
+    rank, world = init_distributed(device)
+    torch.manual_seed(cfg.seed)
+    model = build().to(device)
+    if cfg.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimizer = build_optimizer(params, cfg)
+    result = TrainResult()
+    last = out_dir / CHECKPOINT_LAST
+    start_epoch, best, step = (_resume(task, last, fingerprint, model, optimizer, result)
+                               if resume and last.is_file() else (0, -math.inf, 0))
+    if world > 1:
+        ids = [device.index] if device.type == "cuda" else None
+        model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, seed=cfg.seed) if world > 1 else None
+    loader = _loader(train_set, cfg, task.collate, sampler, world)
+    images = len(loader) * cfg.batch_size if loader.drop_last else len(sampler or train_set)  # type: ignore[arg-type]
+    for epoch in range(start_epoch, cfg.epochs):
+        if hasattr(train_set, "set_epoch"):
+            train_set.set_epoch(epoch)
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        batches = _progress(loader, images, f"epoch {epoch + 1}/{cfg.epochs}", progress and rank == 0)
+        losses, seconds, seen, step = _train_epoch(model, task, batches, optimizer, params, device, cfg, epoch, step,
+                                                   last)
+        if rank == 0:
+            model.eval()
+            val = task.validate(unwrap(model))
+            score = val.get(task.score_key, -math.inf)
+            if score > best or result.best_epoch < 0:
+                best, result.best_epoch = score, epoch
+                save_checkpoint(out_dir / CHECKPOINT_BEST, model, None, epoch, task.kind, task.model_config(),
+                                {"val": val})
+            er = EpochResult(epoch, losses.pop("total"), losses, val, learning_rate(cfg, epoch, step), seconds,
+                             seen * world / max(seconds, 1e-9))
+            result.epochs.append(er)
+            # the history travels with the checkpoint: a resumed run still reports every epoch
+            save_checkpoint(last, model, optimizer, epoch, task.kind, task.model_config(), {
+                "val": val, "best_score": best, "best_epoch": result.best_epoch, "step": step,
+                "fingerprint": fingerprint, "history": [asdict(e) for e in result.epochs]})
+            if progress:
+                tqdm.write(summary_line(er, cfg.epochs, task.score_key, result.best_epoch == epoch))
+            if on_epoch:
+                on_epoch(er)
+        if world > 1:
+            dist.barrier()
+    result.checkpoint = out_dir / CHECKPOINT_BEST
+    return result
+
+
+def summary_line(e: EpochResult, epochs: int, score_key: str, best: bool) -> str:
+    score = e.val.get(score_key, float("nan"))
+    return (f"epoch {e.epoch + 1}/{epochs}: loss {e.train_loss:.5g}, val {score_key} {score:.4f}"
+            f"{' (best)' if best else ''}, lr {e.lr:.3g}, {e.images_per_second:.1f} img/s, {e.seconds:.0f} s")
+
+
+def _train_epoch(model: nn.Module, task: TrainingTask, batches: Iterable[Any], optimizer: torch.optim.Optimizer,
+                 params: list[nn.Parameter], device: torch.device, cfg: TrainConfig, epoch: int, step: int,
+                 last: Path) -> tuple[dict[str, float], float, int, int]:
+    """One pass over the batches: (mean loss and parts per image, seconds, images, the run's step after it)."""
+    task.train_mode(model)
+    start = time.perf_counter()
+    sums: dict[str, float] = {}
+    seen = 0
+    for batch_step, batch in enumerate(batches):
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(cfg, epoch, step)
+
+        def finite(loss: torch.Tensor, batch_step: int = batch_step) -> None:
+            check_finite(loss, epoch, batch_step, last)
+
+        loss, parts, n = train_step(model, task, batch, optimizer, params, device, cfg, finite)
+        for k, v in {"total": loss, **parts}.items():
+            sums[k] = sums.get(k, 0.0) + float(v.detach()) * n
+        seen += n
+        step += 1
+    return {k: v / max(seen, 1) for k, v in sums.items()}, time.perf_counter() - start, seen, step

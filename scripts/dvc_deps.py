@@ -1,0 +1,47 @@
+"""Rewrite each dvc.yaml stage's `ropose/` deps to the modules its stage file imports, directly or not
+(the closure `tests/pipeline/test_dvc_deps.py` checks); a package whose every module is needed is listed
+as its folder. Run after changing imports: `python -m scripts.dvc_deps`."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+from tests.pipeline.test_dvc_deps import library_closure
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def compressed(files: set[str]) -> list[str]:
+    out: set[str] = set(files)
+    folders = {p for f in files for p in Path(f).parents if p.as_posix().startswith("ropose/")}
+    for pkg in sorted(folders, key=lambda p: len(p.parts)):
+        members = {f.relative_to(ROOT).as_posix() for f in (ROOT / pkg).rglob("*.py")}
+        if members <= files and pkg.as_posix() != "ropose":
+            out = (out - members) | {pkg.as_posix()}
+    # a folder inside a listed folder is covered by it
+    return sorted(d for d in out if not any(d != o and d.startswith(o + "/") for o in out))
+
+
+def main() -> None:
+    path = ROOT / "dvc.yaml"
+    text = path.read_text()
+    stages = yaml.safe_load(text)["stages"]
+    for name, stage in stages.items():
+        stage_file = ROOT / "stages" / f"{stage['cmd'].split()[1].replace('-', '_')}.py"
+        deps = compressed(library_closure(stage_file))
+        block = re.search(rf"\n  {re.escape(name)}:\n(.*?)(?=\n  \w[\w@-]*:\n|\Z)", text, re.S)
+        assert block is not None, name
+        body = block.group(1)
+        lines = body.split("\n")
+        idx = [i for i, line in enumerate(lines) if re.match(r"\s+- ropose/", line)]
+        indent = re.match(r"(\s+)- ", lines[idx[0]]).group(1)  # type: ignore[union-attr]
+        new = lines[: idx[0]] + [f"{indent}- {d}" for d in deps] + lines[idx[-1] + 1 :]
+        text = text.replace(body, "\n".join(new), 1)
+    path.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
