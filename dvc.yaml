@@ -97,9 +97,7 @@ stages:
       - stages/train_pose.py
     params:
       - run
-      - pose.model
-      - pose.data
-      - pose.train
+      - pose              # pose.decode too: model.pt carries it (a finished run only re-exports)
     outs:
       # persist: an interrupted training resumes from its last checkpoint (same settings only)
       - models/pose_robot:
@@ -107,6 +105,12 @@ stages:
     metrics:
       - reports/train_pose/metrics.json:
           cache: false
+    plots:
+      - reports/train_pose/curve.json:
+          cache: false
+          x: epoch
+          y: val_pck_0_2
+          title: pose training (val PCK@0.2 ranks the epochs)
 
   train_detector:
     cmd: ropose train-detector
@@ -144,6 +148,12 @@ stages:
     metrics:
       - reports/train_detector/metrics.json:
           cache: false
+    plots:
+      - reports/train_detector/curve.json:
+          cache: false
+          x: epoch
+          y: val_robot_ap_50
+          title: detector training (val robot AP50 ranks the epochs)
 
   evaluate_detector:
     cmd: ropose evaluate-detector
@@ -180,8 +190,11 @@ stages:
       - stages/evaluate_detector.py
     params:
       - detector
+    outs:
+      - reports/evaluate_detector/metrics.json:   # every figure; `dvc metrics show` prints the headline
+          cache: false
     metrics:
-      - reports/evaluate_detector/metrics.json:
+      - reports/evaluate_detector/headline.json:
           cache: false
     plots:
       - reports/evaluate_detector/plots/f1_over_iou_robot.json:
@@ -245,8 +258,11 @@ stages:
       - stages/evaluate.py
     params:
       - pose
+    outs:
+      - reports/evaluate/metrics.json:   # every figure; `dvc metrics show` prints the headline
+          cache: false
     metrics:
-      - reports/evaluate/metrics.json:
+      - reports/evaluate/headline.json:
           cache: false
     plots:
       - reports/evaluate/plots/pck_curve.json:

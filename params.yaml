@@ -179,12 +179,10 @@ pose:
     skips: true
   data:
     category: robot
-    stride: 4
     sigma: 2.0
     box_enlarge: 0.2
     detection_enlarge: 0.1
     min_visible: 2
-    background_map: true
     augment:
       enabled: true
       scale: 0.1

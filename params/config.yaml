@@ -103,14 +103,12 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     # torchvision ResNet state dict of the same depth; null: random weights)
     pretrained_weights: models/detector/backbone.pt
     skips: true                     # lateral C4/C3/C2 connections into the deconvolutions (the thesis: false)
-  data:
+  data:                             # input_size, stride and background_map follow pose.model
     category: robot
-    stride: 4
     sigma: 2.0
     box_enlarge: 0.2                # each side by 0.2 x the box diagonal (the original)
     detection_enlarge: 0.1          # a detector box (whole body, not just the joints) at inference
     min_visible: 2
-    background_map: true
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
     photometric: null               # per-sample 2D effects on the crop (composite already applied them)
   train:

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ropose.composite.runner import CompositeConfig
 from ropose.detect.data import DetectDataConfig
@@ -34,11 +34,29 @@ class MlflowParams(Strict):
     experiment: str = "ropose"
 
 
+# pose.data settings that follow from pose.model: set in params they must agree with it
+DERIVED_POSE_DATA = ("input_size", "stride", "background_map")
+
+
 class PoseParams(Strict):
     model: PoseModelConfig
     data: PoseDataConfig
     train: PoseTrainConfig
     decode: DecodeConfig
+
+    def derived_data(self) -> dict[str, object]:
+        """What the data's crops and targets take from the model: its input, its heatmap stride, its maps."""
+        return {"input_size": self.model.input_size, "stride": self.model.input_size[0] // self.model.heatmap_size[0],
+                "background_map": self.model.background_map}
+
+    @model_validator(mode="after")
+    def _data_follows_model(self) -> PoseParams:
+        derived = self.derived_data()
+        for key in DERIVED_POSE_DATA:
+            if key in self.data.model_fields_set and getattr(self.data, key) != derived[key]:
+                raise ValueError(f"pose.data.{key} is {getattr(self.data, key)!r} but pose.model gives "
+                                 f"{derived[key]!r}; leave it out (it follows pose.model)")
+        return self
 
 
 class DetectorParams(Strict):
@@ -65,7 +83,7 @@ class Params(Strict):
     def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:
         """Model, data and training settings; the crops follow the model's input, the run sets seed and device."""
         p = self.pose
-        data = p.data.model_copy(update={"input_size": p.model.input_size})
+        data = PoseDataConfig.model_validate({**p.data.model_dump(), **p.derived_data()})
         train = p.train.model_copy(update={"seed": self.run.seed, "device": self.run.device})
         return p.model, data, train
 

@@ -32,3 +32,15 @@ def epoch_metrics(e: EpochResult) -> dict[str, float]:
 
 def log_epoch(mlf: Any, e: EpochResult) -> None:
     mlf.log_metrics(mlflow_metrics(epoch_metrics(e)), step=e.epoch)
+
+
+def write_curve(path: Path, epochs: list[EpochResult]) -> None:
+    """The training curve as a DVC plot: one row per epoch (dots in metric names become '_': DVC reads a
+    dotted field as a path)."""
+    atomic_write_json(path, [{"epoch": e.epoch, **{k.replace(".", "_"): v for k, v in epoch_metrics(e).items()}}
+                             for e in epochs])
+
+
+def write_headline(path: Path, metrics: Mapping[str, float], keys: tuple[str, ...]) -> None:
+    """The few numbers a person looks at first, beside the full metrics file: what `dvc metrics show` prints."""
+    atomic_write_json(path, {k: metrics[k] for k in keys if k in metrics})

@@ -2,23 +2,68 @@
 
 from __future__ import annotations
 
+import ast
 import hashlib
 from functools import cache
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
+_ROOT = _PACKAGE.parent
+
+
+def module_file(module: str) -> Path | None:
+    """The file of a ropose module or package (its __init__.py); None if there is none."""
+    path = _ROOT.joinpath(*module.split("."))
+    for candidate in (path / "__init__.py", path.with_suffix(".py")):
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 @cache
-def source_hash(*subpaths: str) -> str:
-    """Hash of the .py files under the given paths of the ropose package (e.g. "sim", "dataset")."""
+def imported_modules(file: Path) -> frozenset[str]:
+    """The ropose modules a file imports anywhere in it (``from ropose.x import y`` names y too where y is a
+    module)."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(file.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "ropose":
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names if module_file(f"{node.module}.{a.name}")}
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.split(".")[0] == "ropose"}
+    return frozenset(out)
+
+
+def import_closure(*files: Path) -> list[Path]:
+    """Every ropose module the files import, directly or not, with the packages' __init__ files that importing
+    them runs (and the files themselves where they are ropose modules): what their behaviour depends on."""
+    seen: set[str] = set()
+    todo = [m for f in files for m in imported_modules(f.resolve())]
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        seen.add(module)
+        parts = module.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        file = module_file(module)
+        if file is not None:
+            todo += imported_modules(file)
+    found = {f for f in (module_file(m) for m in seen) if f is not None}
+    found |= {f.resolve() for f in files if f.resolve().is_relative_to(_PACKAGE)}
+    return sorted(found)
+
+
+@cache
+def closure_hash(module: str) -> str:
+    """Hash of the source of a module and of everything it imports from ropose (`import_closure`)."""
+    file = module_file(module)
+    if file is None:
+        raise ValueError(f"no ropose module {module}")
     digest = hashlib.sha256()
-    for sub in subpaths:
-        root = _PACKAGE / sub
-        files = sorted(root.rglob("*.py")) if root.is_dir() else [root]
-        for f in files:
-            digest.update(str(f.relative_to(_PACKAGE)).encode())
-            digest.update(f.read_bytes())
+    for f in import_closure(file):
+        digest.update(str(f.relative_to(_ROOT)).encode())
+        digest.update(f.read_bytes())
     return digest.hexdigest()[:16]
 
 

@@ -161,6 +161,15 @@ def _loader(dataset: Dataset, cfg: TrainConfig, collate: Callable[[list[Any]], A
                       generator=torch.Generator().manual_seed(cfg.seed))
 
 
+def replay_shuffles(loader: DataLoader, epochs: int) -> None:
+    """Advance the loader's generator past ``epochs`` epochs as iterating them did (per epoch: the workers' base
+    seed, then the sampler's permutations), so a resumed run shuffles its next epoch as an uninterrupted one."""
+    for _ in range(epochs):
+        torch.empty((), dtype=torch.int64).random_(generator=loader.generator)
+        for _ in loader.sampler:  # type: ignore[attr-defined]
+            pass
+
+
 def train_step(model: nn.Module, task: TrainingTask, batch: Any, optimizer: torch.optim.Optimizer,
                params: list[nn.Parameter], device: torch.device, cfg: TrainConfig,
                check: Callable[[torch.Tensor], None] | None = None
@@ -240,6 +249,7 @@ def fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, tr
         model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, seed=cfg.seed) if world > 1 else None
     loader = _loader(train_set, cfg, task.collate, sampler, world)
+    replay_shuffles(loader, start_epoch)
     images = len(loader) * cfg.batch_size if loader.drop_last else len(sampler or train_set)  # type: ignore[arg-type]
     for epoch in range(start_epoch, cfg.epochs):
         if hasattr(train_set, "set_epoch"):

@@ -16,7 +16,7 @@ import torch
 
 from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, report_dir
-from pipeline.stage import write_metrics
+from pipeline.stage import write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.predict import Detector
@@ -38,6 +38,8 @@ from ropose.pose.predict import PoseEstimator
 from ropose.skeleton import get_skeleton
 
 STAGE = "evaluate"
+HEADLINE = ("pck_0.2", "pck_0.5", "pck_0.8", "px_median", "e2e.found_fraction", "e2e.pck_0.5",
+            "baseline.untrained.pck_0.5", "baseline.mean_pose.pck_0.5")
 ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
 
 
@@ -51,7 +53,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     report = out_dir or report_dir(STAGE, root)
     # the decoding params.yaml asks for, whatever the model card says: this stage depends on pose.decode
     estimator = PoseEstimator.load(model_file or root / POSE_MODEL / MODEL_FILE, train_cfg.device, train_cfg.bf16,
-                                   train_cfg.batch_size, decode=params.pose.decode)
+                                   train_cfg.batch_size, decode=params.pose.decode, expected=model_cfg)
     model_cfg = estimator.cfg
     data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
     test_reader = open_split(test_dir)
@@ -100,6 +102,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         atomic_write_text(report / "reference_bins.md", "# PCK by reference length (J0-J1 in pixels; quartiles of "
                           "the test instances, primary decoding)\n\n" + bins)
         write_metrics(mlf, metrics, report / "metrics.json")
+        write_headline(report / "headline.json", metrics, HEADLINE)
         mlf.log_artifacts(str(report / "plots"), artifact_path="plots")
         mlf.log_artifact(str(report / "methods.md"))
         mlf.log_artifact(str(report / "reference_bins.md"))

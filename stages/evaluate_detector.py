@@ -14,7 +14,7 @@ from torch import nn
 
 from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, report_dir
-from pipeline.stage import write_metrics
+from pipeline.stage import write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
@@ -30,6 +30,8 @@ from ropose.runtime import resolve_device
 STAGE = "evaluate_detector"
 
 
+HEADLINE = ("robot.ap_50", "robot.coco_AP", "robot.f1_0.5", "robot.miou", "robot.single_view.f1_0.5",
+            "person.ap_50", "person.f1_0.5")
 SINGLE_VIEW_KEYS = ("ap_50", "coco_AP", "f1_0.5", "precision_0.5", "recall_0.5")
 
 
@@ -87,6 +89,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         metrics |= {f"robot.errors.{k}": v for k, v in errors.items()}
         atomic_write_text(report / "robot_groups.md", groups_markdown(groups, errors))
         write_metrics(mlf, metrics, report / "metrics.json")
+        write_headline(report / "headline.json", metrics, HEADLINE)
         mlf.log_artifacts(str(out), artifact_path="plots")
         mlf.log_artifact(str(report / "robot_groups.md"))
     return metrics

@@ -15,7 +15,7 @@ from pipeline.paths import (
     report_dir,
 )
 from pipeline.resume import training_fingerprint
-from pipeline.stage import log_epoch, write_metrics
+from pipeline.stage import log_epoch, write_curve, write_metrics
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
@@ -83,7 +83,9 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
             "train": train_cfg.model_dump(mode="json"), "classes": [c.value for c in CLASSES],
             "best_epoch": result.best_epoch, "fingerprint": fingerprint, "epochs": [e.__dict__ for e in result.epochs]})
         # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
-        write_metrics(mlf, metrics, (report_dir(STAGE, root) if out_dir is None else out) / "metrics.json")
+        report = report_dir(STAGE, root) if out_dir is None else out
+        write_metrics(mlf, metrics, report / "metrics.json")
+        write_curve(report / "curve.json", result.epochs)
         import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
         # pickled, not pt2: a detector takes a list of images of any size, which torch.export cannot trace

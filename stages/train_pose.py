@@ -9,7 +9,7 @@ import numpy as np
 from pipeline.params import Params, load_params
 from pipeline.paths import CHECKPOINTS, COMPOSITE_DATA, MODEL_FILE, POSE_MODEL, POSE_REGISTERED, report_dir
 from pipeline.resume import training_fingerprint
-from pipeline.stage import log_epoch, write_metrics
+from pipeline.stage import log_epoch, write_curve, write_metrics
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
 from ropose.errors import ConfigError, DataError
@@ -87,7 +87,9 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
             "skeleton": train_set.skeleton.name, "best_epoch": result.best_epoch,
             "epochs": [e.__dict__ for e in result.epochs], "fingerprint": fingerprint})
         # a run into another --out dir (an ablation) must not overwrite the pipeline's DVC metric
-        write_metrics(mlf, metrics, (report_dir(STAGE, root) if out_dir is None else out) / "metrics.json")
+        report = report_dir(STAGE, root) if out_dir is None else out
+        write_metrics(mlf, metrics, report / "metrics.json")
+        write_curve(report / "curve.json", result.epochs)
         import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 
         example = np.zeros((1, 3, *model_cfg.input_size), dtype=np.float32)

@@ -1,8 +1,17 @@
-"""Small, real configurations for tests."""
+"""Small, real configurations and data sets for tests (the one place tests share builders)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ropose.geometry import F64, quat_xyzw_to_matrix
 from ropose.sim.config import SimConfig
+from ropose.skeleton import UR_KEYPOINT_LINKS
 from ropose.structures import CameraIntrinsics
 
 
@@ -22,3 +31,121 @@ def small_sim_config(**update: object) -> SimConfig:
         else:
             data[key] = value
     return SimConfig.model_validate(data)
+
+
+# --- a small set in the original RoPose format, written the way its tools wrote it ---------------
+CAMERA = "depthcam1"
+WIDTH, HEIGHT = 80, 60
+K = np.array([[60.0, 0.0, 40.5], [0.0, 61.0, 29.5], [0.0, 0.0, 1.0]])
+FRAMES = {3: False, 10: True}  # frame number -> redundant; 10 sorts before 3 as text
+
+
+def _qmul(a: F64, b: F64) -> F64:
+    """Hamilton product of xyzw quaternions."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _qconj(q: F64) -> F64:
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def _qaxis(axis: tuple[float, float, float], angle: float) -> F64:
+    return np.array([*(np.sin(angle / 2) * np.asarray(axis)), np.cos(angle / 2)])
+
+
+# The camera stands 2 m in front of the robot looking along world +y, yawed by 10 degrees.
+Q_WORLD_CAM = _qmul(_qaxis((0, 0, 1), np.radians(10)), _qaxis((1, 0, 0), -np.pi / 2))
+T_WORLD_CAM = np.array([0.05, -2.0, 0.5])
+
+
+def _s(x: float) -> str:
+    # Every value is a string; repr keeps full precision so the test tolerances stay tight.
+    return repr(float(x))
+
+
+def _pose_json(t: F64, q: F64) -> dict[str, Any]:
+    return {
+        "translation": {"x": _s(t[0]), "y": _s(t[1]), "z": _s(t[2])},
+        "rotation": {"x": _s(q[0]), "y": _s(q[1]), "z": _s(q[2]), "w": _s(q[3])},
+    }
+
+
+def _world_links(index: int, rng: np.random.Generator) -> list[tuple[F64, F64]]:
+    """(origin, quaternion) of the seven links in the world; frame 10 swings the tool out of view."""
+    base = np.array([0.1, 0.2, 0.0])
+    origins = [base + np.array([0.05 * i, 0.02 * i, 0.12 * i]) for i in range(7)]
+    if index == 10:
+        origins[6] = base + np.array([3.0, 0.0, 0.3])  # far right of the image
+    quats = [q / np.linalg.norm(q) for q in rng.normal(size=(7, 4))]
+    quats[0] = _qaxis((0, 0, 1), np.radians(30))  # a base that is not the world origin
+    return list(zip(origins, quats, strict=True))
+
+
+def _to_camera(origin: F64, quat: F64) -> tuple[F64, F64]:
+    r_world_cam = quat_xyzw_to_matrix(Q_WORLD_CAM)
+    return r_world_cam.T @ (origin - T_WORLD_CAM), _qmul(_qconj(Q_WORLD_CAM), quat)
+
+
+def _transforms_json(links: list[tuple[F64, F64]], ros_time: str, redundant: bool) -> dict[str, Any]:
+    out: dict[str, Any] = {"ros_time": ros_time}
+    out.update({name: _pose_json(t, q) for name, (t, q) in zip(UR_KEYPOINT_LINKS, links, strict=True)})
+    out[f"{CAMERA}_link"] = _pose_json(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))  # ignored extra
+    out["redundant"] = "true" if redundant else "false"
+    return out
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data), encoding="utf-8")
+
+
+def write_original_set(root: Path) -> dict[int, dict[str, F64]]:
+    """A one-camera, two-frame set in the original layout; returns the joints written per frame."""
+    _write_json(root / "metadata.json", {"simulated": "true", "greenscreened": False, "robotType": "UR10"})
+    cam_dir = root / CAMERA
+    flat_k = ", ".join(f"{v:.6f}" for v in K.ravel())
+    flat_p = ", ".join(f"{v:.6f}" for v in np.hstack([K, np.zeros((3, 1))]).ravel())
+    _write_json(
+        cam_dir / "CameraInfo.json",
+        {
+            "CameraName": CAMERA,
+            "D": "[0.000000, 0.000000, 0.000000, 0.000000, 0.000000]",
+            "K": f"[{flat_k}]",
+            "R": "[1.000000, 0.000000, 0.000000, 0.000000, 1.000000, 0.000000, 0.000000, 0.000000, 1.000000]",
+            "P": f"[{flat_p}]",
+            "width": str(WIDTH),
+            "height": str(HEIGHT),
+            "binning_x": "0",
+            "binning_y": "0",
+        },
+    )
+    rng = np.random.default_rng(7)
+    written: dict[int, dict[str, F64]] = {}
+    for index, redundant in FRAMES.items():
+        world = _world_links(index, rng)
+        camera = [_to_camera(t, q) for t, q in world]
+        ros_time = f"15494590{index:02d}.658504559"
+        _write_json(
+            root / "world_transforms" / f"dataset_{index}.json", _transforms_json(world, ros_time, redundant)
+        )
+        _write_json(
+            cam_dir / "transforms" / f"dataset_{index}.json", _transforms_json(camera, ros_time, redundant)
+        )
+        (cam_dir / "rgb").mkdir(parents=True, exist_ok=True)
+        assert cv2.imwrite(
+            str(cam_dir / "rgb" / f"{index}.png"), np.full((HEIGHT, WIDTH, 3), 20 * index, np.uint8)
+        )
+        written[index] = {
+            "world": np.stack([t for t, _ in world]),
+            "camera": np.stack([t for t, _ in camera]),
+        }
+    return written

@@ -43,12 +43,11 @@ from ropose.dataset.resume import SplitResult, check_writable, done_labels, prep
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, mask_relpath, rgb_relpath
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import ConfigError, DataError, RoposeError
-from ropose.fingerprint import combine, source_hash
+from ropose.fingerprint import closure_hash, combine
 from ropose.io import read_rgb
 from ropose.structures import Box, Category, FrameLabel, Strict
 
 GENERATOR = "ropose.composite"
-SOURCES = ("composite", "dataset", "structures.py", "io.py")
 Progress = Callable[[Iterable[FrameLabel], int, str], Iterable[FrameLabel]]
 
 
@@ -63,7 +62,7 @@ class CompositeConfig(Strict):
     sheet_frames: int = Field(default=16, ge=1, description="frames per split on the contact sheet")
 
     def fingerprint(self) -> str:
-        return combine(self.model_dump_json(exclude={"workers", "sheet_frames"}), source_hash(*SOURCES))
+        return combine(self.model_dump_json(exclude={"workers", "sheet_frames"}), closure_hash(__name__))
 
 
 def _stream(seed: int, *names: str | int) -> np.random.Generator:

@@ -120,9 +120,10 @@ class PoseEstimator:
 
     @classmethod
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 32,
-             decode: DecodeConfig | None = None) -> PoseEstimator:
-        """``decode`` overrides the model card's decoding (e.g. one view for a live stream)."""
-        state = load_pose_checkpoint(Path(path))
+             decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None) -> PoseEstimator:
+        """``decode`` overrides the model card's decoding (e.g. one view for a live stream); a checkpoint of
+        another architecture than ``expected`` is refused by name."""
+        state = load_pose_checkpoint(Path(path), expected)
         model, cfg = pose_model_from_state(state)
         card = PoseCard.model_validate(state.get("card") or {})
         if decode is not None:

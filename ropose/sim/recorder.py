@@ -17,7 +17,7 @@ from ropose import __version__
 from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
-from ropose.fingerprint import combine, source_hash
+from ropose.fingerprint import closure_hash, combine
 from ropose.sim.config import SimConfig
 from ropose.sim.labels import greenscreen, instance_label, instance_mask
 from ropose.sim.planning import FramePlan, plan_random_split, plan_sequence
@@ -27,7 +27,6 @@ from ropose.skeleton import get_skeleton
 from ropose.structures import Category, FrameLabel, Pose
 
 GENERATOR = "ropose.sim"
-SOURCES = ("sim", "dataset", "structures.py", "geometry.py", "io.py", "skeleton.py")
 Progress = Callable[[Iterable[list[FrameLabel]], int, str], Iterable[list[FrameLabel]]]
 
 
@@ -101,7 +100,7 @@ def split_metadata(config: SimConfig, renderer: str, split: str) -> DatasetMetad
         cameras={c: config.intrinsics for c in camera_names(config)},
         skeletons={Category.ROBOT.value: ROBOTS[config.robot].skeleton, Category.PERSON.value: HUMAN.skeleton},
         # same settings and the same generator code, or the split is rebuilt
-        config_hash=combine(config.fingerprint(frozenset(exclude)), source_hash(*SOURCES)),
+        config_hash=combine(config.fingerprint(frozenset(exclude)), closure_hash(__name__)),
         settings={"split": split, "cameras_per_scene": config.cameras_per_scene},
     )
 

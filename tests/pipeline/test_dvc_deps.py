@@ -9,47 +9,25 @@ from pathlib import Path
 import pytest
 import yaml
 
+from ropose.fingerprint import import_closure, imported_modules, module_file
+
 ROOT = Path(__file__).resolve().parents[2]
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 
 
 def _module_file(module: str) -> Path | None:
-    path = ROOT.joinpath(*module.split("."))
-    for candidate in (path / "__init__.py", path.with_suffix(".py")):
-        if candidate.is_file():
-            return candidate
-    return None
+    return module_file(module)
 
 
 def _imports(file: Path) -> set[str]:
-    """The ropose modules a file imports (``from ropose.x import y`` names y too where y is a module)."""
-    out: set[str] = set()
-    for node in ast.walk(ast.parse(file.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "ropose":
-            out.add(node.module)
-            out |= {f"{node.module}.{a.name}" for a in node.names if _module_file(f"{node.module}.{a.name}")}
-        elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.split(".")[0] == "ropose"}
-    return out
+    return set(imported_modules(file))
 
 
 def library_closure(stage_file: Path) -> set[str]:
     """Repository-relative paths of every ropose module the stage imports, directly or not, with the
-    packages' __init__ files that importing them runs."""
-    seen: set[str] = set()
-    todo = list(_imports(stage_file))
-    while todo:
-        module = todo.pop()
-        if module in seen:
-            continue
-        seen.add(module)
-        parts = module.split(".")
-        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
-        file = _module_file(module)
-        if file is not None:
-            todo += _imports(file)
-    files = (_module_file(m) for m in seen)
-    return {f.relative_to(ROOT).as_posix() for f in files if f is not None}
+    packages' __init__ files that importing them runs (`ropose.fingerprint.import_closure`, which the
+    data stages' resume fingerprints hash too)."""
+    return {f.relative_to(ROOT).as_posix() for f in import_closure(stage_file)}
 
 
 def _covered(file: str, deps: list[str]) -> bool:

@@ -58,3 +58,18 @@ def test_missing_params_file(tmp_path: Path) -> None:
 def test_run_seed_reaches_the_simulator(repo_root: Path) -> None:
     params = validate_params(compose(repo_root / "params", "ci", ["run.seed=42"]))
     assert params.sim_config().seed == 42
+
+
+def test_the_pose_data_follows_the_model(repo_root: Path) -> None:
+    params = validate_params(compose(repo_root / "params", "default", ["pose.model.deconv_layers=2",
+                                                                      "pose.model.background_map=false"]))
+    _, data, _ = params.pose_configs()
+    assert data.input_size == params.pose.model.input_size and data.stride == 8 and not data.background_map
+
+
+@pytest.mark.parametrize("override", ["+pose.data.stride=8", "+pose.data.background_map=false",
+                                      "+pose.data.input_size=[256,192]"])
+def test_a_pose_data_setting_against_the_model_is_refused(repo_root: Path, override: str) -> None:
+    key = override.split("=")[0].lstrip("+")
+    with pytest.raises(ConfigError, match=rf"{key} is .* but pose.model gives"):
+        validate_params(compose(repo_root / "params", "default", [override]))

@@ -95,7 +95,7 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
         assert key in metrics
     # the model runs at each class's score threshold tuned on val
     trained = json.loads((ci_repro / "reports/train_detector/metrics.json").read_text())
-    from ropose.detect.train import load_detector
+    from ropose.detect.model import load_detector
 
     cfg = load_detector(ci_repro / "models/detector/model.pt")[1]
     for name in ("robot", "person"):
@@ -144,6 +144,21 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     assert "val_robot.ap_50" in detector.data.metrics and detector.data.params["detector.model.family"]
     (evaluate_detector,) = _runs(ci_repro, "evaluate_detector")
     assert "robot.coco_AP" in evaluate_detector.data.metrics
+
+
+def test_repro_writes_curves_and_headlines_people_read(ci_repro: Path) -> None:
+    for stage, model, score in (("train_pose", "pose_robot", "val_pck_0_2"),
+                                ("train_detector", "detector", "val_robot_ap_50")):
+        curve = json.loads((ci_repro / f"reports/{stage}/curve.json").read_text())
+        card = json.loads((ci_repro / f"models/{model}/card.json").read_text())
+        assert [r["epoch"] for r in curve] == list(range(len(card["epochs"]))) and score in curve[0]
+    for stage in ("evaluate", "evaluate_detector"):
+        headline = json.loads((ci_repro / f"reports/{stage}/headline.json").read_text())
+        full = json.loads((ci_repro / f"reports/{stage}/metrics.json").read_text())
+        assert 4 <= len(headline) < len(full) and all(full[k] == v for k, v in headline.items())
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    shown = _run(["dvc", "metrics", "show"], ci_repro, env)
+    assert "reports/evaluate/headline.json" in shown and "reports/evaluate/metrics.json" not in shown
 
 
 def test_second_repro_is_a_no_op(ci_repro: Path) -> None:

@@ -15,7 +15,7 @@ from pipeline.compose import compose
 from ropose.dataset.original import OriginalSplitReader
 from ropose.pose.model import KIND, PoseModelConfig, build_pose_model, checkpoint_config
 from ropose.training import save_checkpoint
-from tests.ropose.dataset.test_original import HEIGHT, WIDTH, write_original_set
+from tests.helpers import HEIGHT, WIDTH, write_original_set
 
 
 def test_evaluate_reads_the_original_format(repo_root: Path, tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]

@@ -14,8 +14,7 @@ from ropose.dataset.reader import RoposeSplitReader
 from ropose.errors import ConfigError, DataError, RoposeError
 from ropose.sim.recorder import generate
 from ropose.structures import Box, Visibility
-from tests.helpers import small_sim_config
-from tests.ropose.dataset.test_original import HEIGHT, WIDTH, write_original_set
+from tests.helpers import HEIGHT, WIDTH, small_sim_config, write_original_set
 
 PLAIN = {"photometric": {"brightness": None, "contrast": None, "saturation": None, "hue_shift_deg": None,
                          "blur_sigma": None, "noise_std": None, "jpeg_quality": None},

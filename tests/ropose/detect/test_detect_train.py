@@ -113,3 +113,24 @@ def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) 
         load_detector_state(tmp_path / CHECKPOINT_LAST, other)
 
 
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _stop_after_first_epoch(e: object) -> None:
+    raise _Interrupted  # on_epoch runs after last.pt is written: a kill right after the checkpoint
+
+
+def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split: Path, tmp_path: Path) -> None:
+    ds = DetectionDataset([open_split(split)], DetectDataConfig(), MODEL.input_size, train=True, seed=0)
+    cfg = _cfg(epochs=2)
+    full = train_detector(MODEL, cfg, ds, tmp_path / "full", ds, fingerprint="f")
+    with pytest.raises(_Interrupted):
+        train_detector(MODEL, cfg, ds, tmp_path / "cut", ds, fingerprint="f", on_epoch=_stop_after_first_epoch)
+    resumed = train_detector(MODEL, cfg, ds, tmp_path / "cut", ds, resume=True, fingerprint="f")
+    a = load_detector_state(tmp_path / "full" / CHECKPOINT_LAST)["model"]
+    b = load_detector_state(tmp_path / "cut" / CHECKPOINT_LAST)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [e.val for e in resumed.epochs] == [e.val for e in full.epochs]

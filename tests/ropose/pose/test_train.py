@@ -172,3 +172,25 @@ def test_ddp_with_two_cpu_processes(split: Path, tmp_path: Path) -> None:
     # both ranks trained; only rank 0 validates and reports epochs
     assert (tmp_path / "out/rank0.txt").read_text() == "2 1" and (tmp_path / "out/rank1.txt").read_text() == "2 0"
     assert (tmp_path / "out" / CHECKPOINT_LAST).is_file()
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _stop_after_first_epoch(e: object) -> None:
+    raise _Interrupted  # on_epoch runs after last.pt is written: a kill right after the checkpoint
+
+
+def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split: Path, tmp_path: Path) -> None:
+    ds = PoseDataset([open_split(split)], DATA.model_copy(update={"augment": AugmentConfig()}), ARM_7, train=True,
+                     seed=0)
+    cfg = _cfg(epochs=3, lr_decay=0.1)
+    full = train_pose(MODEL, cfg, ds, ds, tmp_path / "full", fingerprint="f")
+    with pytest.raises(_Interrupted):
+        train_pose(MODEL, cfg, ds, ds, tmp_path / "cut", fingerprint="f", on_epoch=_stop_after_first_epoch)
+    resumed = train_pose(MODEL, cfg, ds, ds, tmp_path / "cut", resume=True, fingerprint="f")
+    a = load_pose_checkpoint(tmp_path / "full" / CHECKPOINT_LAST)["model"]
+    b = load_pose_checkpoint(tmp_path / "cut" / CHECKPOINT_LAST)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [e.val for e in resumed.epochs] == [e.val for e in full.epochs]
