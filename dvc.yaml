@@ -27,8 +27,7 @@ stages:
       # persist: an interrupted run resumes from the frames already written (same settings only)
       - data/sim:
           persist: true
-    metrics:
-      - reports/sim/metrics.json:
+      - reports/sim/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
           cache: false
 
   composite:
@@ -58,8 +57,7 @@ stages:
     outs:
       - data/composite:
           persist: true
-    metrics:
-      - reports/composite/metrics.json:
+      - reports/composite/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
           cache: false
     plots:
       - reports/composite/sheets:
@@ -102,8 +100,7 @@ stages:
       # persist: an interrupted training resumes from its last checkpoint (same settings only)
       - models/pose_robot:
           persist: true
-    metrics:
-      - reports/train_pose/metrics.json:
+      - reports/train_pose/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
           cache: false
     plots:
       - reports/train_pose/curve.json:
@@ -145,8 +142,7 @@ stages:
       # persist: an interrupted training resumes from its last checkpoint (same settings only)
       - models/detector:
           persist: true
-    metrics:
-      - reports/train_detector/metrics.json:
+      - reports/train_detector/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
           cache: false
     plots:
       - reports/train_detector/curve.json:

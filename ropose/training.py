@@ -22,14 +22,22 @@ from typing import Any, ClassVar, Literal, Protocol
 
 import torch
 import torch.distributed as dist
-from pydantic import Field
+from pydantic import BaseModel, Field
 from torch import nn
 from torch.profiler import record_function
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from ropose.errors import RoposeError
-from ropose.runtime import check_finite, init_distributed, load_state, resolve_device, save_state, unwrap
+from ropose.runtime import (
+    check_config,
+    check_finite,
+    init_distributed,
+    load_state,
+    resolve_device,
+    save_state,
+    unwrap,
+)
 from ropose.schedules import LrSchedule, lr_at, not_resumed_on
 from ropose.structures import Strict
 
@@ -136,8 +144,15 @@ def save_checkpoint(path: Path, model: nn.Module, optimizer: torch.optim.Optimiz
 LEGACY_CONFIG_KEYS = {"detector": "detector_config"}  # checkpoints written before the shared format
 
 
-def load_checkpoint(path: Path, kind: str) -> dict[str, Any]:
-    """A checkpoint of ``kind`` loaded with weights_only=True; another kind's is refused by name."""
+def check_architecture(path: Path, state: dict[str, Any], expected: BaseModel, keys: tuple[str, ...]) -> None:
+    """Refuse a checkpoint whose model config differs from ``expected`` in ``keys`` (its architecture)."""
+    check_config(path, type(expected).model_validate(state["model_config"]), expected, keys)
+
+
+def load_checkpoint(path: Path, kind: str, expected: BaseModel | None = None, keys: tuple[str, ...] = ()
+                    ) -> dict[str, Any]:
+    """A checkpoint of ``kind`` loaded with weights_only=True; another kind's is refused by name, and so is
+    one whose architecture (``keys`` of its model config) differs from ``expected``."""
     state = load_state(path, ("model",), kind)
     legacy = LEGACY_CONFIG_KEYS.get(kind)
     if "model_config" not in state and legacy in state:
@@ -148,6 +163,8 @@ def load_checkpoint(path: Path, kind: str) -> dict[str, Any]:
     found = state.get("kind", kind)
     if found != kind:
         raise RoposeError(f"{path}: a {found} checkpoint, not a {kind} one")
+    if expected is not None:
+        check_architecture(path, state, expected, keys)
     return state
 
 

@@ -28,9 +28,8 @@ from torchvision.models.detection.ssd import SSD
 from torchvision.ops.feature_pyramid_network import LastLevelP6P7
 
 from ropose.errors import DataError
-from ropose.runtime import check_config
 from ropose.structures import Category, Strict
-from ropose.training import load_checkpoint
+from ropose.training import check_architecture, load_checkpoint
 
 DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3"]
 # Label 0 is the background in torchvision's detection models.
@@ -218,15 +217,12 @@ ARCHITECTURE_KEYS = ("family", "fpn_channels", "head_convs")
 
 
 def check_family(path: Path, state: dict[str, Any], expected: DetectorConfig) -> None:
-    check_config(path, DetectorConfig.model_validate(state["model_config"]), expected, ARCHITECTURE_KEYS)
+    check_architecture(path, state, expected, ARCHITECTURE_KEYS)
 
 
 def load_detector_state(path: Path, expected: DetectorConfig | None = None) -> dict[str, Any]:
     """weights_only=True; a checkpoint of another kind, family or width is refused by name."""
-    state = load_checkpoint(path, KIND)
-    if expected is not None:
-        check_family(path, state, expected)
-    return state
+    return load_checkpoint(path, KIND, expected, ARCHITECTURE_KEYS)
 
 
 def load_detector(path: Path, overrides: dict[str, Any] | None = None) -> tuple[nn.Module, DetectorConfig]:

@@ -17,9 +17,8 @@ from torchvision.models import ResNet, resnet18, resnet34, resnet50
 
 from ropose.errors import DataError
 from ropose.pose.decode import DecodeConfig
-from ropose.runtime import check_config
 from ropose.structures import Strict
-from ropose.training import load_checkpoint
+from ropose.training import check_architecture, load_checkpoint
 
 BackboneName = Literal["resnet18", "resnet34", "resnet50"]
 
@@ -214,16 +213,13 @@ def checkpoint_config(cfg: PoseModelConfig) -> dict[str, Any]:
     return cfg.model_dump(exclude={"pretrained_weights"})
 
 
-def check_architecture(path: Path, state: dict[str, Any], expected: PoseModelConfig) -> None:
-    check_config(path, PoseModelConfig.model_validate(state["model_config"]), expected, ARCHITECTURE_KEYS)
+def check_pose_architecture(path: Path, state: dict[str, Any], expected: PoseModelConfig) -> None:
+    check_architecture(path, state, expected, ARCHITECTURE_KEYS)
 
 
 def load_pose_checkpoint(path: Path, expected: PoseModelConfig | None = None) -> dict[str, Any]:
     """Load with weights_only=True; a checkpoint of another kind, architecture or joint count is refused."""
-    state = load_checkpoint(path, KIND)
-    if expected is not None:
-        check_architecture(path, state, expected)
-    return state
+    return load_checkpoint(path, KIND, expected, ARCHITECTURE_KEYS)
 
 
 def pose_model_from_state(state: dict[str, Any]) -> tuple[SimpleBaseline, PoseModelConfig]:

@@ -19,7 +19,14 @@ from torch.utils.data import DataLoader, Dataset
 from ropose.metrics.keypoints import KeypointErrors
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.loss import heatmap_loss
-from ropose.pose.model import KIND, PoseCard, PoseModelConfig, build_pose_model, check_architecture, checkpoint_config
+from ropose.pose.model import (
+    KIND,
+    PoseCard,
+    PoseModelConfig,
+    build_pose_model,
+    check_pose_architecture,
+    checkpoint_config,
+)
 from ropose.pose.predict import predict_batches
 from ropose.runtime import autocast, resolve_device, save_state
 from ropose.training import EpochResult, TrainConfig, TrainResult, fit, load_checkpoint
@@ -53,7 +60,7 @@ class PoseTask:
         return checkpoint_config(self.model_cfg)
 
     def check_compatible(self, path: Path, state: dict[str, Any]) -> None:
-        check_architecture(path, state, self.model_cfg)  # same fingerprint, same model: this refuses a forged one
+        check_pose_architecture(path, state, self.model_cfg)  # same fingerprint, same model: this refuses a forged one
 
     def loss(self, model: nn.Module, batch: dict[str, torch.Tensor], device: torch.device
              ) -> tuple[torch.Tensor, dict[str, torch.Tensor], int]:
