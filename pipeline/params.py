@@ -125,4 +125,6 @@ def load_params(path: Path) -> Params:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    if data is None:
+        raise ConfigError(f"{path}: params file is empty (compose one with `ropose compose --profile default`)")
     return validate_params(data, str(path))

@@ -25,6 +25,7 @@ def report_dir(stage: str, root: Path | None = None) -> Path:
     return (root or repo_root()) / REPORTS / stage
 
 # what the training stages write into their model folders, and the names their models are registered under
+ADHOC_REPORT = "report"  # where a data stage run into another --out writes its report (inside that out)
 MODEL_FILE = "model.pt"
 BACKBONE_FILE = "backbone.pt"  # the detector's trained backbone (torchvision ResNet names): the pose network's start
 CHECKPOINTS = "checkpoints"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import socket
 import sqlite3
 import subprocess
 from collections.abc import Iterator, Mapping
@@ -109,6 +110,33 @@ def ui_url(root: Path, base: str = "http://127.0.0.1:5000", experiment: str | No
     return f"{base}/#/{page}?{UI_WORKFLOW}"
 
 
+PID_TAG, HOST_TAG = "ropose.pid", "ropose.host"  # who runs it: a RUNNING run whose process is gone is stale
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def close_stale_runs(client: Any, experiment_id: str, stage: str) -> list[str]:
+    """Mark the stage's RUNNING runs whose process died (a SIGKILL, a lost machine) as KILLED: on this host
+    when their PID is gone, and those without a PID tag (written before it existed). Returns their ids."""
+    host = socket.gethostname()
+    stale = []
+    for run in client.search_runs([experiment_id], filter_string=f"tags.`dvc.stage` = '{stage}' and "
+                                  "attributes.status = 'RUNNING'"):
+        pid, where = run.data.tags.get(PID_TAG), run.data.tags.get(HOST_TAG)
+        if pid is None or (where == host and pid.isdigit() and not _alive(int(pid))):
+            client.set_terminated(run.info.run_id, status="KILLED")
+            stale.append(run.info.run_id)
+    return stale
+
+
 @contextmanager
 def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Mapping[str, Any], *,
               params_file: Path | None = None) -> Iterator[Any]:
@@ -131,7 +159,9 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
                            f"{root}, but the working folder is {Path.cwd()}; run the stage from the root")
     mlflow.set_tracking_uri(tracking_uri(root))
     exp_id = _experiment(mlflow, root, experiment)
-    tags = {"dvc.stage": stage, "git.commit": git_commit(root), "git.dirty": git_dirty(root), "profile": profile}
+    close_stale_runs(mlflow.MlflowClient(), exp_id, stage)
+    tags = {"dvc.stage": stage, "git.commit": git_commit(root), "git.dirty": git_dirty(root), "profile": profile,
+            PID_TAG: str(os.getpid()), HOST_TAG: socket.gethostname()}
     if params_file is not None:
         tags[PARAMS_SHA_TAG] = file_sha256(params_file)
     with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=tags):

@@ -19,6 +19,8 @@ from pydantic import BaseModel, ValidationError
 from ropose.errors import DataError
 
 M = TypeVar("M", bound=BaseModel)
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -27,6 +29,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would make these files unlike every other one
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -10,7 +10,7 @@ from enum import IntEnum, StrEnum
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, NonNegativeInt, field_validator, model_validator
 
 from ropose.geometry import F64
 
@@ -26,12 +26,14 @@ def _ordered(v: tuple[float, float]) -> tuple[float, float]:
 
 Interval = Annotated[tuple[float, float], AfterValidator(_ordered)]  # a [low, high] range of a setting
 IntInterval = Annotated[tuple[int, int], AfterValidator(_ordered)]
+CountInterval = Annotated[tuple[NonNegativeInt, NonNegativeInt], AfterValidator(_ordered)]  # a range of counts
 
 
 class Strict(BaseModel):
-    """Base for file-boundary models: unknown keys are errors, not silently dropped."""
+    """Base for file-boundary models (labels, metadata, params): unknown keys are errors, not silently dropped,
+    and so are NaN and infinite numbers (Python's json and pydantic's floats take them by default)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Visibility(IntEnum):

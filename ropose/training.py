@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Protocol
@@ -29,6 +30,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from ropose.errors import RoposeError
+from ropose.lock import folder_lock
 from ropose.runtime import (
     check_config,
     check_finite,
@@ -251,6 +253,14 @@ def fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, tr
     """
     device = resolve_device(cfg.device)
     rank, world = init_distributed(device)
+    # rank 0 writes the checkpoints, so it alone holds the folder
+    with folder_lock(out_dir, f"{task.kind} training") if rank == 0 else nullcontext():
+        return _fit(build, task, cfg, train_set, out_dir, resume, fingerprint, on_epoch, progress, device, rank, world)
+
+
+def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, train_set: Dataset, out_dir: Path,
+         resume: bool, fingerprint: str, on_epoch: Callable[[EpochResult], None] | None, progress: bool,
+         device: torch.device, rank: int, world: int) -> TrainResult:
     torch.manual_seed(cfg.seed)
     model = build().to(device)
     if cfg.channels_last:

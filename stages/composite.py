@@ -6,13 +6,14 @@ import time
 from pathlib import Path
 
 from pipeline.params import load_params
-from pipeline.paths import COMPOSITE_DATA, SIM_DATA, report_dir
+from pipeline.paths import ADHOC_REPORT, COMPOSITE_DATA, SIM_DATA, report_dir
 from pipeline.progress import tqdm_progress
+from pipeline.stage import write_metrics
 from pipeline.tracking import stage_run
 from ropose.composite.runner import chroma_agreement, composite_dataset, sample_frames
 from ropose.dataset import open_split
 from ropose.draw import contact_sheet, draw_label
-from ropose.io import atomic_write_json, write_png
+from ropose.io import write_png
 
 STAGE = "composite"
 AGREEMENT_SPLIT = "test"
@@ -25,7 +26,8 @@ def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path
     if workers is not None:
         config = config.model_copy(update={"workers": workers})
     source, out = in_dir or root / SIM_DATA, out_dir or root / COMPOSITE_DATA
-    report = report_dir(STAGE, root)
+    # an ad hoc run into another --out must not overwrite the pipeline's DVC-tracked report
+    report = report_dir(STAGE, root) if out_dir is None else out / ADHOC_REPORT
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile,
                    {"composite": config.model_dump(mode="json")}, params_file=params_file) as mlf:
         start = time.perf_counter()
@@ -45,7 +47,6 @@ def run(params_file: Path, root: Path, in_dir: Path | None = None, out_dir: Path
         for r in results:
             frames = sample_frames(r.path, config.sheet_frames)
             write_png(sheets / f"{r.name}.png", contact_sheet([draw_label(f.rgb(), f.label) for f in frames], 4, 320))
-        atomic_write_json(report / "metrics.json", metrics)
-        mlf.log_metrics({k.replace(".", "/"): float(v) for k, v in metrics.items()})
+        write_metrics(mlf, metrics, report / "metrics.json")
         mlf.log_artifacts(str(sheets), artifact_path="sheets")
     return metrics

@@ -6,10 +6,10 @@ import time
 from pathlib import Path
 
 from pipeline.params import load_params
-from pipeline.paths import SIM_DATA, report_dir
+from pipeline.paths import ADHOC_REPORT, SIM_DATA, report_dir
 from pipeline.progress import tqdm_progress
+from pipeline.stage import write_metrics
 from pipeline.tracking import stage_run
-from ropose.io import atomic_write_json
 from ropose.sim.recorder import generate
 
 STAGE = "sim"
@@ -31,9 +31,9 @@ def run(params_file: Path, root: Path, out_dir: Path | None = None, workers: int
                                      "frames_per_second": round(rendered / seconds, 3) if rendered else 0.0}
         for r in results:
             metrics.update(r.counts())
-        report = report_dir(STAGE, root)
-        atomic_write_json(report / "metrics.json", metrics)
-        mlf.log_metrics({k.replace(".", "/"): float(v) for k, v in metrics.items()})
+        # an ad hoc run into another --out must not overwrite the pipeline's DVC-tracked report
+        report = report_dir(STAGE, root) if out_dir is None else out / ADHOC_REPORT
+        write_metrics(mlf, metrics, report / "metrics.json")
         mlf.set_tag("renderer", _renderer(out, [r.name for r in results]))
     return metrics
 

@@ -17,10 +17,10 @@ from pydantic import Field
 from ropose.structures import (
     Box,
     Category,
+    CountInterval,
     FrameLabel,
     InstanceLabel,
     Interval,
-    IntInterval,
     KeypointLabel,
     Strict,
     Visibility,
@@ -33,7 +33,7 @@ class ClutterConfig(Strict):
         default_factory=dict,
         description="per-split override of probability, e.g. {train: 0.7}: more pasted robots to learn "
                     "from, while val and test keep `probability` and stay comparable across runs")
-    count: IntInterval = (1, 2)
+    count: CountInterval = (1, 2)
     scale: Interval = Field(default=(0.5, 1.2), description="size relative to the robot as cut")
     front_probability: float = Field(default=0.4, ge=0, le=1, description="in front of the target vs behind")
 

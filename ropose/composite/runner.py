@@ -38,13 +38,14 @@ from ropose.composite.chroma import (
 )
 from ropose.composite.clutter import ClutterConfig, Cutout, cut_instance, paste, sample_placement
 from ropose.composite.photometric import PhotometricConfig, apply_photometric
-from ropose.dataset.reader import Frame, SplitReader, open_split
+from ropose.dataset.reader import Frame, SplitReader, looks_like_split, open_split
 from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata, mask_relpath, rgb_relpath
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import ConfigError, DataError, RoposeError
 from ropose.fingerprint import closure_hash, combine
 from ropose.io import read_rgb
+from ropose.lock import folder_lock
 from ropose.structures import Box, Category, FrameLabel, Strict
 
 GENERATOR = "ropose.composite"
@@ -225,8 +226,12 @@ def input_splits(in_dir: Path) -> list[Path]:
     """The splits below ``in_dir``, or ``in_dir`` itself if it is one (e.g. an original RoPose set)."""
     if (in_dir / METADATA_FILE).is_file():
         return [in_dir]
-    splits = sorted(p for p in in_dir.iterdir() if p.is_dir() and (p / METADATA_FILE).is_file()) \
-        if in_dir.is_dir() else []
+    folders = sorted(p for p in in_dir.iterdir() if p.is_dir()) if in_dir.is_dir() else []
+    for p in folders:
+        if not (p / METADATA_FILE).is_file() and looks_like_split(p):
+            raise DataError(p / METADATA_FILE, "file is missing: the folder holds camera folders of a split, but "
+                            "it cannot be opened without its metadata (rerun the stage that wrote it)")
+    splits = [p for p in folders if (p / METADATA_FILE).is_file()]
     if not splits:
         raise RoposeError(f"no dataset splits in {in_dir} (run the sim stage first)")
     return splits
@@ -246,6 +251,12 @@ def composite_dataset(cfg: CompositeConfig, in_dir: Path, out_dir: Path, root: P
     for reader in readers:
         check_key(reader, cfg)
     check_writable(out_dir)
+    with folder_lock(out_dir, "composite"):
+        return _composite_all(cfg, backgrounds, readers, out_dir, root, progress)
+
+
+def _composite_all(cfg: CompositeConfig, backgrounds: BackgroundSource, readers: list[SplitReader], out_dir: Path,
+                   root: Path | None, progress: Progress) -> list[SplitResult]:
     ctx = _Context(cfg, backgrounds, out_dir, {r.root: r for r in readers})
     pool: Pool | None = None
     if cfg.workers > 1:

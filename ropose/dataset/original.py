@@ -235,7 +235,9 @@ def _camera_info_path(cam_dir: Path) -> Path:
     # guthom/ropose_dataset_tools keeps CameraInfo.json beside the images; accept that place too.
     primary = cam_dir / CAMERA_INFO_FILE
     beside_images = cam_dir / RGB_DIR / CAMERA_INFO_FILE
-    return beside_images if not primary.is_file() and beside_images.is_file() else primary
+    if not primary.is_file() and not beside_images.is_file():
+        raise DataError(primary, f"camera info is missing (looked here and at {beside_images})")
+    return primary if primary.is_file() else beside_images
 
 
 def _read_intrinsics(path: Path) -> CameraIntrinsics:

@@ -11,6 +11,7 @@ from ropose.dataset.schema import (
     LABEL_DIR,
     MANIFEST_FILE,
     METADATA_FILE,
+    RGB_DIR,
     DatasetMetadata,
     Manifest,
     label_path,
@@ -79,6 +80,13 @@ def is_original_format(root: Path) -> bool:
         return False
     data = read_json(meta)
     return isinstance(data, dict) and "format_version" not in data
+
+
+def looks_like_split(root: Path) -> bool:
+    """A folder with camera folders of either format in it (labels/ or rgb/ inside a subfolder, or a manifest)."""
+    if (root / MANIFEST_FILE).is_file():
+        return True
+    return any(c.is_dir() and ((c / LABEL_DIR).is_dir() or (c / RGB_DIR).is_dir()) for c in root.iterdir())
 
 
 def open_split(root: Path | str, require_complete: bool = True) -> SplitReader:

@@ -16,7 +16,8 @@ from ropose.dataset.schema import (
     mask_relpath,
     rgb_relpath,
 )
-from ropose.io import atomic_write_bytes, atomic_write_model, encode_png
+from ropose.errors import DataError
+from ropose.io import atomic_write_bytes, atomic_write_model, encode_png, read_model
 from ropose.structures import FrameLabel
 
 
@@ -45,6 +46,14 @@ class SplitWriter:
         atomic_write_model(label_path(self.split_dir, label.camera, label.frame), label)
 
     def write_manifest(self, labels: list[FrameLabel]) -> Manifest:
+        """Mark the split complete; only the run whose settings its metadata.json records may (another run that
+        wrote into the same folder meanwhile is an error, not a mixed split marked complete)."""
+        if self.metadata is not None:
+            on_disk = read_model(self.split_dir / METADATA_FILE, DatasetMetadata)
+            if on_disk.config_hash != self.metadata.config_hash:
+                raise DataError(self.split_dir / METADATA_FILE, "the split was rewritten by a run with other settings "
+                                f"(config_hash {on_disk.config_hash}, this run's {self.metadata.config_hash}); "
+                                "not marking it complete", field="config_hash")
         counts: Counter[str] = Counter(i.category.value for lab in labels for i in lab.instances)
         cameras = sorted({lab.camera for lab in labels}) or sorted(self.metadata.cameras if self.metadata else [])
         manifest = Manifest(

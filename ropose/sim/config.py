@@ -8,7 +8,7 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from ropose.structures import CameraIntrinsics, Interval, IntInterval, Strict
+from ropose.structures import CameraIntrinsics, CountInterval, Interval, Strict
 
 
 class CameraSampling(Strict):
@@ -43,7 +43,7 @@ class CameraSampling(Strict):
 class HumanSampling(Strict):
     """Humanoid figures (pybullet_data's humanoid) standing around the robot."""
 
-    count: IntInterval = (0, 2)
+    count: CountInterval = (0, 2)
     distance: Interval = Field(default=(1.2, 3.5), description="from the robot base, m")
     height: Interval = Field(default=(1.55, 1.95), description="standing height, m")
     pose_scale: float = Field(default=1.0, ge=0, description="scales the random joint angles")
@@ -55,8 +55,8 @@ class SequenceSampling(Strict):
 
     count: int = Field(default=2, ge=0)
     frames: int = Field(default=100, ge=1)
-    segment_frames: IntInterval = Field(default=(15, 40), description="frames to move between waypoints")
-    dwell_frames: IntInterval = Field(default=(0, 6), description="frames standing still at a waypoint")
+    segment_frames: CountInterval = Field(default=(15, 40), description="frames to move between waypoints")
+    dwell_frames: CountInterval = Field(default=(0, 6), description="frames standing still at a waypoint")
     waypoint_range: float = Field(default=1.5, gt=0, description="max joint change to the next waypoint, rad")
     max_joint_step: float = Field(default=0.12, gt=0, description="max joint change per frame, rad")
     fps: float = Field(default=10.0, gt=0, description="frame rate of the recorded sequence")

@@ -18,6 +18,7 @@ from ropose.dataset.resume import SplitResult, check_writable, done_labels, prep
 from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.fingerprint import closure_hash, combine
+from ropose.lock import folder_lock
 from ropose.sim.config import SimConfig
 from ropose.sim.labels import greenscreen, instance_label, instance_mask
 from ropose.sim.planning import FramePlan, plan_random_split, plan_sequence
@@ -110,8 +111,13 @@ def _no_progress(it: Iterable[list[FrameLabel]], total: int, desc: str) -> Itera
 
 
 def generate(config: SimConfig, out_dir: Path, progress: Progress = _no_progress) -> list[SplitResult]:
-    """Plan, render and write every split of ``config`` into ``out_dir/<split>``."""
+    """Plan, render and write every split of ``config`` into ``out_dir/<split>``, holding the folder's lock."""
     check_writable(out_dir)
+    with folder_lock(out_dir, "sim"):
+        return _generate(config, out_dir, progress)
+
+
+def _generate(config: SimConfig, out_dir: Path, progress: Progress) -> list[SplitResult]:
     planner = Scene(config)  # also decides the renderer every worker will use
     worker_config = config.model_copy(update={"renderer": planner.renderer})
     # workers start (scene loading) while this process plans. Fork skips the re-imports (measured:

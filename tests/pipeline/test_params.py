@@ -39,6 +39,8 @@ def test_ci_profile_is_smaller_than_default(repo_root: Path) -> None:
         (["sim.workers=two"], "sim.workers"),
         (["composite.chroma.hsv_low=[90,0,0]"], "composite.chroma"),
         (["composite.clutter.probability=1.5"], "composite.clutter.probability"),
+        (["sim.humans.count=[-1,1]"], "sim.humans.count.0"),
+        (["composite.clutter.count=[-2,1]"], "composite.clutter.count.0"),
     ],
 )
 def test_invalid_params_name_the_key(repo_root: Path, tmp_path: Path, override: list[str], key: str) -> None:
@@ -73,3 +75,26 @@ def test_a_pose_data_setting_against_the_model_is_refused(repo_root: Path, overr
     key = override.split("=")[0].lstrip("+")
     with pytest.raises(ConfigError, match=rf"{key} is .* but pose.model gives"):
         validate_params(compose(repo_root / "params", "default", [override]))
+
+
+@pytest.mark.parametrize(("section", "key", "value", "where"), [
+    ("sim", "camera", {"radius": [float("nan"), 3.0]}, "sim.camera.radius.0"),
+    ("sim", "camera", {"radius": [2.0, float("inf")]}, "sim.camera.radius.1"),
+    ("pose", "train", {"lr": float("nan")}, "pose.train.lr"),
+    ("detector", "train", {"weight_decay": float("inf")}, "detector.train.weight_decay"),
+])
+def test_non_finite_params_name_the_key(repo_root: Path, tmp_path: Path, section: str, key: str,
+                                         value: dict[str, object], where: str) -> None:
+    data = compose(repo_root / "params", "ci")
+    data[section][key].update(value)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data))  # YAML's .nan / .inf
+    with pytest.raises(ConfigError) as err:
+        load_params(path)
+    assert f"{path}: {where}: Input should be a finite number" in str(err.value)
+
+
+def test_an_empty_params_file_says_so(tmp_path: Path) -> None:
+    (tmp_path / "params.yaml").write_text("# nothing yet\n")
+    with pytest.raises(ConfigError, match=r"params\.yaml: params file is empty"):
+        load_params(tmp_path / "params.yaml")

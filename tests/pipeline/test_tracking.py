@@ -3,6 +3,7 @@ a store that survives moving the checkout, and a registry that tells the pipelin
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -145,3 +146,27 @@ def test_a_stage_outside_the_root_is_refused(root: Path, tmp_path: Path, monkeyp
     with pytest.raises(RuntimeError, match="working folder"), stage_run("sim", root, "ropose", "ci", {}):
         pass
     assert not (tmp_path / "mlartifacts").exists() and not (root / "mlflow.db").exists()
+
+
+def test_a_killed_stages_run_is_closed_by_its_next_run(root: Path) -> None:
+    import multiprocessing
+
+    def killed() -> None:  # a stage that dies without closing its MLflow run (SIGKILL)
+        with stage_run("sim", root, "ropose", "ci", {}):
+            os._exit(9)
+
+    proc = multiprocessing.get_context("fork").Process(target=killed)
+    proc.start()
+    proc.join()
+    (dead,) = _client(root).search_runs([_client(root).get_experiment_by_name("ropose").experiment_id])
+    assert dead.info.status == "RUNNING"
+    with stage_run("train_pose", root, "ropose", "ci", {}):  # another stage leaves it alone
+        pass
+    assert _client(root).get_run(dead.info.run_id).info.status == "RUNNING"
+    with stage_run("sim", root, "ropose", "ci", {}):
+        # a live run of the same stage (this one) is not touched
+        from pipeline.tracking import close_stale_runs
+
+        exp = _client(root).get_experiment_by_name("ropose").experiment_id
+        assert close_stale_runs(_client(root), exp, "sim") == []
+    assert _client(root).get_run(dead.info.run_id).info.status == "KILLED"

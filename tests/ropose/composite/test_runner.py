@@ -178,3 +178,13 @@ def test_original_green_screen_set_without_masks(tmp_path: Path) -> None:
         assert mask is not None and (mask == 1).sum() > 20
         green = (rgb[:, :, 1].astype(int) - np.maximum(rgb[:, :, 0], rgb[:, :, 2])) > 60
         assert green.mean() < 0.05  # the screen is gone
+
+
+def test_a_split_without_its_metadata_is_an_error_naming_it(sim_dir: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "sim"
+    shutil.copytree(sim_dir, copy)
+    (copy / "train" / "metadata.json").unlink()
+    with pytest.raises(DataError, match=r"train/metadata\.json: file is missing"):
+        composite_dataset(_cfg(), copy, tmp_path / "out")

@@ -67,6 +67,20 @@ def test_corrupt_label_names_file_and_field(tmp_path: Path) -> None:
     assert "000001.json" in str(err.value) and "instances.0.keypoints.3.u" in str(err.value)
 
 
+@pytest.mark.parametrize("bad", ["NaN", "Infinity", "-Infinity"])
+def test_a_non_finite_number_in_a_label_names_file_and_field(tmp_path: Path, bad: str) -> None:
+    _write(tmp_path)
+    path = tmp_path / "cam0/labels/000001.json"
+    text = json.dumps(json.loads(path.read_text()), indent=1)
+    data = json.loads(text)
+    data["instances"][0]["keypoints"][2]["v"] = "@@"
+    path.write_text(json.dumps(data).replace('"@@"', bad))  # as Python's json writes a NaN
+    with pytest.raises(DataError) as err:
+        open_split(tmp_path).frame("cam0", 1)
+    assert "000001.json" in str(err.value) and "instances.0.keypoints.2.v" in str(err.value)
+    assert "finite" in str(err.value)
+
+
 def test_unknown_label_key_is_an_error(tmp_path: Path) -> None:
     _write(tmp_path)
     path = tmp_path / "cam0/labels/000000.json"

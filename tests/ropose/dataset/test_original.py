@@ -173,3 +173,14 @@ def test_bad_camera_info_names_the_field(
     with pytest.raises(DataError) as err:
         OriginalSplitReader(root)
     assert err.value.path == path and err.value.field == field
+
+
+def test_a_missing_camera_info_names_both_places_looked_in(original_set: tuple[Path, dict[int, dict[str, F64]]]
+                                                            ) -> None:
+    root, _ = original_set
+    (root / CAMERA / "CameraInfo.json").rename(root / CAMERA / "rgb" / "CameraInfo.json")
+    OriginalSplitReader(root)  # the place beside the images is accepted
+    (root / CAMERA / "rgb" / "CameraInfo.json").unlink()
+    with pytest.raises(DataError, match=rf"{CAMERA}/CameraInfo\.json: camera info is missing \(looked here and at "
+                       rf".*{CAMERA}/rgb/CameraInfo\.json\)"):
+        OriginalSplitReader(root)

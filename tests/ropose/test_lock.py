@@ -1,0 +1,57 @@
+"""Two runs never write into one folder: a live owner's lock is refused by name, a dead owner's taken over."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ropose.lock import LOCK_FILE, FolderLocked, folder_lock
+from ropose.sim.recorder import generate
+from tests.helpers import small_sim_config
+
+
+def _lock(folder: Path, pid: int, host: str | None = None) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / LOCK_FILE).write_text(json.dumps({"pid": pid, "host": host or socket.gethostname(), "what": "sim"}))
+
+
+def test_a_folder_held_by_a_live_run_is_refused_naming_it(tmp_path: Path) -> None:
+    owner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        _lock(tmp_path / "out", owner.pid)
+        with pytest.raises(FolderLocked, match=rf"out: in use by sim \(pid {owner.pid} on "):
+            generate(small_sim_config(splits={"train": 1}, sequences={"count": 0}), tmp_path / "out")
+        assert not (tmp_path / "out" / "train").exists()  # nothing was written
+    finally:
+        owner.kill()
+        owner.wait()
+
+
+def test_a_dead_runs_lock_is_taken_over_and_released(tmp_path: Path) -> None:
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    _lock(tmp_path / "out", dead.pid)
+    generate(small_sim_config(splits={"train": 1}, sequences={"count": 0}), tmp_path / "out")
+    assert (tmp_path / "out/train/manifest.json").is_file() and not (tmp_path / "out" / LOCK_FILE).exists()
+
+
+def test_a_lock_of_another_host_is_refused(tmp_path: Path) -> None:
+    _lock(tmp_path, 1, host="elsewhere")
+    with pytest.raises(FolderLocked, match="on elsewhere"), folder_lock(tmp_path, "composite"):
+        pass
+
+
+def test_a_split_rewritten_by_another_run_is_not_marked_complete(tmp_path: Path) -> None:
+    from ropose.dataset import SplitWriter, open_split
+    from ropose.errors import DataError
+
+    generate(small_sim_config(splits={"train": 1}, sequences={"count": 0}), tmp_path / "a")
+    meta = open_split(tmp_path / "a/train").metadata
+    writer = SplitWriter(tmp_path / "a/train", meta.model_copy(update={"config_hash": "another-run"}))
+    with pytest.raises(DataError, match=r"metadata\.json: field 'config_hash': the split was rewritten"):
+        writer.write_manifest([])
