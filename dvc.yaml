@@ -16,6 +16,7 @@ stages:
       - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/sim
       - ropose/skeleton.py
       - ropose/structures.py
@@ -48,6 +49,7 @@ stages:
       - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/skeleton.py
       - ropose/structures.py
       - stages/composite.py
@@ -84,6 +86,7 @@ stages:
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/keypoints.py
       - ropose/pose
@@ -127,6 +130,7 @@ stages:
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
       - ropose/runtime.py
@@ -176,6 +180,7 @@ stages:
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
       - ropose/runtime.py
@@ -237,6 +242,7 @@ stages:
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
+      - ropose/lock.py
       - ropose/metrics
       - ropose/pose/__init__.py
       - ropose/pose/crop.py

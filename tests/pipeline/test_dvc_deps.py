@@ -42,7 +42,7 @@ def test_a_stage_depends_on_every_library_module_it_imports(name: str) -> None:
     deps = [str(d) for d in stage["deps"]]
     assert stage_file.relative_to(ROOT).as_posix() in deps, f"dvc.yaml stage {name}: deps miss its own stage file"
     missing = sorted(f for f in library_closure(stage_file) if not _covered(f, deps))
-    assert not missing, f"dvc.yaml stage {name}: deps miss {missing}"
+    assert not missing, f"dvc.yaml stage {name}: deps miss {missing} (python -m scripts.dvc_deps writes them)"
 
 
 def test_the_closure_follows_imports_through_the_library() -> None:
