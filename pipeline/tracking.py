@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.paths import MLFLOW_ARTIFACTS, MLFLOW_DB, PARAMS_FILE
+from ropose.errors import RoposeError
 
 # MLflow 3 records an experiment's kind in this experiment tag (the values of the UI's ExperimentKind);
 # ropose's is model training, not GenAI. MLflow 3.18's UI itself picks the GenAI or the model-training
@@ -155,7 +156,7 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
     import mlflow
 
     if Path.cwd().resolve() != Path(root).resolve():
-        raise RuntimeError(f"stage_run: the MLflow store's artifact paths are relative to the repository root "
+        raise RoposeError(f"stage_run: the MLflow store's artifact paths are relative to the repository root "
                            f"{root}, but the working folder is {Path.cwd()}; run the stage from the root")
     mlflow.set_tracking_uri(tracking_uri(root))
     exp_id = _experiment(mlflow, root, experiment)

@@ -20,6 +20,7 @@ from pipeline.tracking import (
     tracking_uri,
     ui_url,
 )
+from ropose.errors import RoposeError
 
 
 @pytest.fixture
@@ -143,7 +144,7 @@ def test_an_experiment_from_before_gets_the_relative_location(root: Path) -> Non
 
 def test_a_stage_outside_the_root_is_refused(root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)  # relative artifact paths would land in the wrong folder
-    with pytest.raises(RuntimeError, match="working folder"), stage_run("sim", root, "ropose", "ci", {}):
+    with pytest.raises(RoposeError, match="working folder"), stage_run("sim", root, "ropose", "ci", {}):
         pass
     assert not (tmp_path / "mlartifacts").exists() and not (root / "mlflow.db").exists()
 
