@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from tests.pipeline.test_dvc_deps import library_closure
+from ropose.fingerprint import import_closure
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def main() -> None:
     stages = yaml.safe_load(text)["stages"]
     for name, stage in stages.items():
         stage_file = ROOT / "stages" / f"{stage['cmd'].split()[1].replace('-', '_')}.py"
-        deps = compressed(library_closure(stage_file))
+        deps = compressed({f.relative_to(ROOT).as_posix() for f in import_closure(stage_file)})
         block = re.search(rf"\n  {re.escape(name)}:\n(.*?)(?=\n  \w[\w@-]*:\n|\Z)", text, re.S)
         assert block is not None, name
         body = block.group(1)

@@ -33,6 +33,31 @@ def small_sim_config(**update: object) -> SimConfig:
     return SimConfig.model_validate(data)
 
 
+# --- an interrupted training -------------------------------------------------------------------
+class Interrupted(Exception):
+    """Raised from on_epoch, which runs after last.pt is written: a kill right after epoch 0's checkpoint."""
+
+
+def stop_after_first_epoch(epoch: object) -> None:
+    raise Interrupted
+
+
+def assert_resume_is_exact(train: Any, weights: Any, tmp_path: Path) -> None:
+    """``train(out, resume, on_epoch)`` run through, and stopped after its first checkpoint then resumed: the same
+    last.pt weights (``weights(path)``, tensor for tensor) and every epoch's validation metrics."""
+    import torch
+
+    full = train(tmp_path / "full", False, None)
+    try:
+        train(tmp_path / "cut", False, stop_after_first_epoch)
+        raise AssertionError("the run was not interrupted")
+    except Interrupted:
+        resumed = train(tmp_path / "cut", True, None)
+    a, b = weights(tmp_path / "full" / "last.pt"), weights(tmp_path / "cut" / "last.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert [e.val for e in resumed.epochs] == [e.val for e in full.epochs]
+
+
 # --- a small set in the original RoPose format, written the way its tools wrote it ---------------
 CAMERA = "depthcam1"
 WIDTH, HEIGHT = 80, 60

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -115,8 +115,11 @@ class PoseEstimator:
     card: PoseCard
     device: torch.device
     bf16: bool = True
-    channels_last: bool = True
     batch_size: int = 32
+    flip_permutation: list[int] = field(init=False)  # the skeleton's left/right swap for mirrored views
+
+    def __post_init__(self) -> None:
+        self.flip_permutation = get_skeleton(self.card.skeleton).flip_permutation()
 
     @classmethod
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 32,
@@ -133,18 +136,15 @@ class PoseEstimator:
     @classmethod
     def of(cls, model: nn.Module, cfg: PoseModelConfig, card: PoseCard | None = None, device: str = "auto",
            bf16: bool = True, batch_size: int = 32) -> PoseEstimator:
-        """A network in memory (e.g. an untrained baseline) as an estimator, moved to the device."""
+        """A network in memory (e.g. an untrained baseline) as an estimator, moved to the device (channels_last:
+        its inputs are made so too)."""
         dev = resolve_device(device)
         model = model.to(dev).to(memory_format=torch.channels_last)
-        return cls(model.eval(), cfg, card or PoseCard(), dev, bf16, True, batch_size)
+        return cls(model.eval(), cfg, card or PoseCard(), dev, bf16, batch_size)
 
     @property
     def category(self) -> str:
         return self.card.category
-
-    @property
-    def flip_permutation(self) -> list[int]:
-        return get_skeleton(self.card.skeleton).flip_permutation()
 
     def crop(self, image: np.ndarray, box: Box) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One box's network input (3, H, W), its (2, 3) image-to-input affine and crop size (w, h)."""
@@ -156,22 +156,20 @@ class PoseEstimator:
     def keypoints(self, images: Sequence[np.ndarray], boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Per image, (N, K, 3) x, y, score in image pixels for its (N, 4) xyxy boxes; crops of all the images
         run through the network together, ``batch_size`` at a time."""
-        jobs = [(i, Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3])) for i, bs in enumerate(boxes)
-                for b in np.asarray(bs, dtype=np.float64).reshape(-1, 4).tolist()]
+        per_image = [np.asarray(bs, dtype=np.float64).reshape(-1, 4) for bs in boxes]
+        jobs = [(i, Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3])) for i, bs in enumerate(per_image) for b in bs.tolist()]
         k = self.cfg.num_joints
         found = np.zeros((len(jobs), k, 3))
         decode = self.card.decode
         for start in range(0, len(jobs), self.batch_size):
             chunk = [self.crop(images[i], box) for i, box in jobs[start : start + self.batch_size]]
-            x = torch.stack([c[0] for c in chunk]).to(self.device)
-            if self.channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
+            x = torch.stack([c[0] for c in chunk]).to(self.device).contiguous(memory_format=torch.channels_last)
             maps, _ = view_maps(self.model, x, self.device, self.bf16, [decode.views()], k, self.flip_permutation)
             coords, scores, _ = decode_heatmaps(maps[decode.views()], decode, self.cfg.input_size,
                                                 crop_sizes=torch.stack([c[2] for c in chunk]))
             uv = input_to_image(coords, torch.stack([c[1] for c in chunk])).numpy()
             found[start : start + len(chunk)] = np.concatenate([uv, scores.numpy()[..., None]], axis=2)
-        counts = np.cumsum([0, *(len(np.asarray(b).reshape(-1, 4)) for b in boxes)])
+        counts = np.cumsum([0, *(len(b) for b in per_image)])
         return [found[a:b] for a, b in itertools.pairwise(counts)]
 
     def predict(self, images: Sequence[np.ndarray], instances: Sequence[Instances]) -> list[Instances]:
@@ -185,5 +183,5 @@ class PoseEstimator:
     def predict_batches(self, loader: Iterable[dict[str, torch.Tensor]], decodes: dict[str, DecodeConfig]
                         ) -> dict[str, np.ndarray]:
         """A `PoseDataset` loader's crops, decoded with each method (see `predict_batches`)."""
-        return predict_batches(self.model, loader, self.device, self.bf16, self.channels_last, decodes,
+        return predict_batches(self.model, loader, self.device, self.bf16, True, decodes,
                                self.cfg.input_size, self.flip_permutation)

@@ -4,6 +4,7 @@ shared types, the skeleton, a schedule) would leave `dvc repro` reusing stale ou
 from __future__ import annotations
 
 import ast
+import graphlib
 from pathlib import Path
 
 import pytest
@@ -13,14 +14,6 @@ from ropose.fingerprint import import_closure, imported_modules, module_file
 
 ROOT = Path(__file__).resolve().parents[2]
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-
-
-def _module_file(module: str) -> Path | None:
-    return module_file(module)
-
-
-def _imports(file: Path) -> set[str]:
-    return set(imported_modules(file))
 
 
 def library_closure(stage_file: Path) -> set[str]:
@@ -57,7 +50,7 @@ def _library_graph() -> dict[str, set[str]]:
     for file in sorted((ROOT / "ropose").rglob("*.py")):
         parts = file.relative_to(ROOT).with_suffix("").parts
         module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-        graph[module] = {m for m in _imports(file) if _module_file(m) is not None and m != module}
+        graph[module] = {m for m in imported_modules(file) if module_file(m) is not None and m != module}
     return graph
 
 
@@ -66,23 +59,26 @@ def _package(module: str) -> str:
     return ".".join(parts[:2]) if len(parts) > 2 or (ROOT.joinpath(*parts) / "__init__.py").is_file() else "ropose"
 
 
-def test_the_library_has_no_import_cycles() -> None:
-    import graphlib
-
-    graph = _library_graph()
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of the graph, or None."""
     try:
         graphlib.TopologicalSorter(graph).prepare()
     except graphlib.CycleError as err:
-        pytest.fail(f"import cycle between ropose modules: {' -> '.join(err.args[1])}")
+        return list(err.args[1])
+    return None
+
+
+def test_the_library_has_no_import_cycles() -> None:
+    graph = _library_graph()
+    cycle = _cycle(graph)
+    assert cycle is None, f"import cycle between ropose modules: {' -> '.join(cycle)}"
     packages: dict[str, set[str]] = {}
     for module, imported in graph.items():
         packages.setdefault(_package(module), set()).update(_package(m) for m in imported)
     for package, imported in packages.items():
         imported.discard(package)
-    try:
-        graphlib.TopologicalSorter(packages).prepare()
-    except graphlib.CycleError as err:
-        pytest.fail(f"import cycle between ropose packages: {' -> '.join(err.args[1])}")
+    cycle = _cycle(packages)
+    assert cycle is None, f"import cycle between ropose packages: {' -> '.join(cycle)}"
 
 
 @pytest.mark.parametrize("stage_file", sorted((ROOT / "stages").glob("*.py")), ids=lambda p: p.name)
@@ -95,8 +91,10 @@ def test_no_stage_imports_another_stage(stage_file: Path) -> None:
     assert not found, f"{stage_file.name} imports {sorted(found)}: shared names belong in pipeline/paths.py"
 
 
-def test_the_cycle_check_can_fail(tmp_path: Path) -> None:
-    import graphlib
-
-    with pytest.raises(graphlib.CycleError):
-        graphlib.TopologicalSorter({"a": {"b"}, "b": {"a"}}).prepare()
+def test_the_cycle_check_finds_a_cycle_through_packages() -> None:
+    # pose.train -> metrics -> pose.model -> pose.train, and its package-level shadow
+    graph = {"ropose.pose.train": {"ropose.metrics.keypoints"}, "ropose.metrics.keypoints": {"ropose.pose.model"},
+             "ropose.pose.model": {"ropose.pose.train"}}
+    assert set(_cycle(graph) or []) == set(graph)
+    assert _cycle({"ropose.pose": {"ropose.metrics"}, "ropose.metrics": {"ropose.pose"}}) is not None
+    assert _cycle({"ropose.pose": {"ropose.metrics"}, "ropose.metrics": set()}) is None

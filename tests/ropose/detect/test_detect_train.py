@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -15,7 +16,7 @@ from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
 from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings
-from tests.helpers import small_sim_config
+from tests.helpers import assert_resume_is_exact, small_sim_config
 
 MODEL = DetectorConfig(input_size=(96, 128), score_threshold=0.05, fpn_channels=64)
 DATA = DetectDataConfig(augment=DetectAugmentConfig(enabled=False))
@@ -115,22 +116,12 @@ def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) 
 
 
 
-class _Interrupted(Exception):
-    pass
-
-
-def _stop_after_first_epoch(e: object) -> None:
-    raise _Interrupted  # on_epoch runs after last.pt is written: a kill right after the checkpoint
-
 
 def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split: Path, tmp_path: Path) -> None:
     ds = DetectionDataset([open_split(split)], DetectDataConfig(), MODEL.input_size, train=True, seed=0)
     cfg = _cfg(epochs=2)
-    full = train_detector(MODEL, cfg, ds, tmp_path / "full", ds, fingerprint="f")
-    with pytest.raises(_Interrupted):
-        train_detector(MODEL, cfg, ds, tmp_path / "cut", ds, fingerprint="f", on_epoch=_stop_after_first_epoch)
-    resumed = train_detector(MODEL, cfg, ds, tmp_path / "cut", ds, resume=True, fingerprint="f")
-    a = load_detector_state(tmp_path / "full" / CHECKPOINT_LAST)["model"]
-    b = load_detector_state(tmp_path / "cut" / CHECKPOINT_LAST)["model"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    assert [e.val for e in resumed.epochs] == [e.val for e in full.epochs]
+
+    def train(out: Path, resume: bool, on_epoch: Any) -> Any:
+        return train_detector(MODEL, cfg, ds, out, ds, resume=resume, fingerprint="f", on_epoch=on_epoch)
+
+    assert_resume_is_exact(train, lambda path: load_detector_state(path)["model"], tmp_path)

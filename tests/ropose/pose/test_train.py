@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -22,7 +23,7 @@ from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
 from ropose.skeleton import ARM_7
 from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings, save_checkpoint
-from tests.helpers import small_sim_config
+from tests.helpers import assert_resume_is_exact, small_sim_config
 
 MODEL = PoseModelConfig(input_size=(64, 64))
 DATA = PoseDataConfig(input_size=(64, 64), augment=AugmentConfig(enabled=False))
@@ -174,23 +175,13 @@ def test_ddp_with_two_cpu_processes(split: Path, tmp_path: Path) -> None:
     assert (tmp_path / "out" / CHECKPOINT_LAST).is_file()
 
 
-class _Interrupted(Exception):
-    pass
-
-
-def _stop_after_first_epoch(e: object) -> None:
-    raise _Interrupted  # on_epoch runs after last.pt is written: a kill right after the checkpoint
-
 
 def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split: Path, tmp_path: Path) -> None:
     ds = PoseDataset([open_split(split)], DATA.model_copy(update={"augment": AugmentConfig()}), ARM_7, train=True,
                      seed=0)
     cfg = _cfg(epochs=3, lr_decay=0.1)
-    full = train_pose(MODEL, cfg, ds, ds, tmp_path / "full", fingerprint="f")
-    with pytest.raises(_Interrupted):
-        train_pose(MODEL, cfg, ds, ds, tmp_path / "cut", fingerprint="f", on_epoch=_stop_after_first_epoch)
-    resumed = train_pose(MODEL, cfg, ds, ds, tmp_path / "cut", resume=True, fingerprint="f")
-    a = load_pose_checkpoint(tmp_path / "full" / CHECKPOINT_LAST)["model"]
-    b = load_pose_checkpoint(tmp_path / "cut" / CHECKPOINT_LAST)["model"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    assert [e.val for e in resumed.epochs] == [e.val for e in full.epochs]
+
+    def train(out: Path, resume: bool, on_epoch: Any) -> Any:
+        return train_pose(MODEL, cfg, ds, ds, out, resume=resume, fingerprint="f", on_epoch=on_epoch)
+
+    assert_resume_is_exact(train, lambda path: load_pose_checkpoint(path)["model"], tmp_path)
