@@ -251,3 +251,28 @@ detector:
     workers: 2
     bf16: true
     channels_last: true
+track:
+  similarity_threshold: 0.65
+  angle_weight: 0.5
+  iou_weight: 0.25
+  min_pairs: 3
+  keypoint_score: 0.5
+  assignment: greedy
+  confirm_hits: 1
+  max_missed: 10
+  reid_threshold: 0.8
+  reid_frames: 100
+  history: 10
+  decay: 0.3
+  method: joints
+  box_enlarge: 0.2
+app:
+  detector_views: single
+  pose_views: single
+  tracking: true
+  tracking_first: false
+  redetect_every: 10
+  track_confidence: 0.5
+  min_joints: 3
+  cover_iou: 0.5
+  bf16: true

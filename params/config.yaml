@@ -163,3 +163,30 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     workers: 2
     bf16: true
     channels_last: true
+
+track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
+  similarity_threshold: 0.65        # the least similarity that matches (the thesis)
+  angle_weight: 0.5                 # w_alpha; the length takes 1 - w_alpha
+  iou_weight: 0.25                  # w_IoU of eq. 4.10
+  min_pairs: 3                      # joint pairs visible in both that a pose comparison needs
+  keypoint_score: 0.5               # a keypoint at this score or above counts as found
+  assignment: greedy                # greedy (the thesis) | hungarian
+  confirm_hits: 1
+  max_missed: 10                    # frames unseen before a track is lost
+  reid_threshold: 0.8               # pose similarity that gives a lost track's id back
+  reid_frames: 100                  # frames a lost track waits for re-identification
+  history: 10                       # H
+  decay: 0.3                        # k of the history weights exp(-k h)
+  method: joints                    # joints (method A) | corners (method B)
+  box_enlarge: 0.2
+
+app:                    # `ropose run`, the streaming application (each has a CLI option)
+  detector_views: single            # single: one pass at the streaming cuts | card: the test-time views
+  pose_views: single
+  tracking: true
+  tracking_first: false             # skip the detector while every track is confident
+  redetect_every: 10
+  track_confidence: 0.5
+  min_joints: 3                     # a tracker-predicted box is kept where its pose has this many joints
+  cover_iou: 0.5
+  bf16: true                        # the device: run.device

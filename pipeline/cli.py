@@ -9,7 +9,7 @@ from typing import Annotated, NoReturn
 
 import typer
 
-from pipeline.paths import PARAMS_DIR, PARAMS_FILE, repo_root
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PARAMS_DIR, PARAMS_FILE, repo_root
 from ropose.errors import RoposeError
 
 app = typer.Typer(help="ropose: robot and human keypoints from RGB cameras, as a reproducible pipeline.",
@@ -119,6 +119,50 @@ def evaluate(
                                      train_data=train_data, detector_file=detector))
     typer.echo(f"evaluate: PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
                f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
+
+
+@app.command("run")
+def run_app(
+    source: Annotated[str, typer.Argument(help="video file, image, folder of images, glob, camera index, or a "
+                                               "dataset split (ours or the original RoPose format)")],
+    params: ParamsOpt = Path(PARAMS_FILE),
+    detector: Annotated[Path, typer.Option(help="trained detector")] = Path(DETECTOR_MODEL) / MODEL_FILE,
+    pose: Annotated[list[Path] | None, typer.Option(help="pose network (repeatable; default models/pose_robot "
+                                                         "and models/pose_person where they exist)")] = None,
+    out: Annotated[Path, typer.Option(help="folder for the outputs")] = Path("runs/latest"),
+    jsonl: Annotated[bool, typer.Option(help="write frames.jsonl: one record per frame")] = True,
+    rrd: Annotated[bool, typer.Option(help="write recording.rrd (open with `rerun recording.rrd`)")] = True,
+    video: Annotated[bool, typer.Option(help="write annotated.mp4")] = False,
+    images: Annotated[bool, typer.Option(help="write annotated/*.jpg")] = False,
+    spawn: Annotated[bool, typer.Option(help="open a live Rerun viewer (needs a display)")] = False,
+    serve: Annotated[bool, typer.Option(help="serve the recording to a Rerun viewer over gRPC")] = False,
+    tracking: Annotated[bool | None, typer.Option(help="track instances (overrides app.tracking)")] = None,
+    tracking_first: Annotated[bool | None, typer.Option(help="skip the detector while tracks are confident")] = None,
+    redetect_every: Annotated[int | None, typer.Option(min=1, help="tracking-first: detector every N frames")] = None,
+    detector_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
+    pose_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
+    device: Annotated[str | None, typer.Option(help="auto | cpu | cuda (overrides run.device)")] = None,
+    limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Run the detector, pose networks and tracker on your own video, images or camera."""
+    from stages import run_app as stage
+
+    overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
+                                   "redetect_every": redetect_every, "detector_views": detector_views,
+                                   "pose_views": pose_views}.items() if v is not None}
+    outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
+    try:
+        summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,
+                            limit, progress)
+    except (RoposeError, ValueError, OSError) as exc:
+        _fail(exc)
+    typer.echo(stage.summary_text(summary, out))
+    if summary.stopped == "interrupted":
+        raise typer.Exit(code=130)
+    if not summary.ok:
+        typer.echo(f"error: {summary.stopped}", err=True)
+        raise typer.Exit(code=1)
 
 
 @app.command()

@@ -8,6 +8,7 @@ from typing import Literal, TypeVar
 import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
+from ropose.app.config import AppConfig
 from ropose.composite.runner import CompositeConfig
 from ropose.detect.data import DetectDataConfig
 from ropose.detect.model import DetectorConfig
@@ -19,6 +20,7 @@ from ropose.pose.model import PoseModelConfig
 from ropose.pose.train import PoseTrainConfig
 from ropose.sim.config import SimConfig
 from ropose.structures import Strict
+from ropose.track.config import TrackerConfig
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -72,6 +74,8 @@ class Params(Strict):
     composite: CompositeConfig
     pose: PoseParams
     detector: DetectorParams
+    track: TrackerConfig = TrackerConfig()
+    app: AppConfig = AppConfig()
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""

@@ -174,3 +174,36 @@ def write_original_set(root: Path) -> dict[int, dict[str, F64]]:
             "camera": np.stack([t for t, _ in camera]),
         }
     return written
+
+
+def tiny_model_files(folder: Path, seed: int = 0) -> tuple[Path, Path]:
+    """An untrained small detector (cut at score 0: it reports its top boxes) and robot pose network as the
+    model files the application loads; real networks, real files, seconds to build."""
+    import torch
+
+    from ropose.detect.model import KIND as DETECTOR_KIND
+    from ropose.detect.model import DetectorConfig, build_detector
+    from ropose.detect.thresholds import export_detector
+    from ropose.pose.model import KIND as POSE_KIND
+    from ropose.pose.model import PoseCard, PoseModelConfig, build_pose_model, checkpoint_config
+    from ropose.pose.train import export_pose_model
+    from ropose.training import save_checkpoint
+
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    det_cfg = DetectorConfig(input_size=(96, 128), fpn_channels=64, max_detections=6, flip_test=False,
+                             test_scales=[])
+    detector = build_detector(det_cfg)
+    with torch.no_grad():  # every location claims a robot box of a few strides around it, whatever the image
+        detector.head.regression_head.bbox_reg.weight.zero_()
+        detector.head.regression_head.bbox_reg.bias.fill_(2.0)
+        detector.head.classification_head.cls_logits.weight.zero_()
+        detector.head.classification_head.cls_logits.bias.copy_(torch.tensor([-9.0, 0.0, -3.0]))
+    save_checkpoint(folder / "det_best.pt", detector, None, 0, DETECTOR_KIND, det_cfg.model_dump())
+    export_detector(folder / "det_best.pt", folder / "detector.pt", {"robot": 0.0, "person": 0.0},
+                    single_view={"robot": 0.0, "person": 0.0})
+    pose_cfg = PoseModelConfig(input_size=(64, 64), deconv_channels=32)
+    save_checkpoint(folder / "pose_best.pt", build_pose_model(pose_cfg), None, 0, POSE_KIND,
+                    checkpoint_config(pose_cfg))
+    export_pose_model(folder / "pose_best.pt", folder / "pose.pt", PoseCard())
+    return folder / "detector.pt", folder / "pose.pt"

@@ -1,0 +1,1 @@
+"""The streaming application (`ropose run`): sources, per-frame detection, pose and tracking, outputs."""

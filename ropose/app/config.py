@@ -1,0 +1,31 @@
+"""The application's settings (`params.yaml: app`), apart from the application so that reading params
+does not import the networks' code."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+from pydantic import Field
+
+from ropose.structures import Strict
+
+
+class Views(StrEnum):
+    SINGLE = "single"  # one pass: what a live stream can afford
+    CARD = "card"  # the test-time views the model card was tuned with (what the evaluation runs)
+
+
+class AppConfig(Strict):
+    """`params.yaml: app`; every field has a `ropose run` option."""
+
+    detector_views: Views = Views.SINGLE
+    pose_views: Views = Views.SINGLE
+    tracking: bool = True
+    tracking_first: bool = False
+    redetect_every: int = Field(10, ge=1, description="tracking-first: frames between detector runs at most")
+    track_confidence: float = Field(0.5, ge=0, le=1, description="tracking-first: a track's mean keypoint "
+                                    "score under this runs the detector on the frame")
+    min_joints: int = Field(3, ge=1, description="joints a tracker-predicted box's pose needs to be kept")
+    cover_iou: float = Field(0.5, ge=0, le=1, description="a detection overlapping a predicted box this much "
+                             "covers it")
+    bf16: bool = True

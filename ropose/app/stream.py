@@ -1,0 +1,181 @@
+"""The streaming application's per-frame work: detect, add the tracker's boxes, pose, track (thesis 4.1).
+
+Per frame: the detector's boxes (one pass, at its single-view cuts, unless asked for its test-time
+views); where tracking is on, the boxes the tracker predicts that no detection covers (thesis 4.2:
+the detector's misses); every category's crops batched through its pose network; a predicted box is
+kept only where the network then finds at least ``min_joints`` joints; then the tracker gives ids.
+
+Tracking-first (thesis chapter 6's way to more frames per second) skips the detector while every
+track is confident: the tracker's predicted boxes go straight to the pose networks, and the detector
+runs again every ``redetect_every`` frames, and at once on a frame where a track's mean keypoint
+score falls under ``track_confidence`` or its pose is lost.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ropose.app.config import AppConfig, Views
+from ropose.app.source import SourceFrame
+from ropose.detect.model import CLASSES
+from ropose.detect.predict import Detector
+from ropose.instances import Instances
+from ropose.pose.decode import DecodeConfig
+from ropose.pose.predict import PoseEstimator
+from ropose.track.config import TrackerConfig
+from ropose.track.descriptor import visible_joints
+from ropose.track.tracker import Tracker, uncovered
+
+STAGES = ("detect", "pose", "track")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What the application found in one frame: per category its instances (keypoints, track ids),
+    which of them came from the tracker instead of the detector, whether the detector ran, and the
+    seconds each stage took."""
+
+    frame: SourceFrame
+    instances: dict[str, Instances]
+    from_tracker: dict[str, np.ndarray]
+    detected: bool
+    seconds: dict[str, float]
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        return None if self.frame.image is None else (self.frame.image.shape[1], self.frame.image.shape[0])
+
+
+@dataclass(frozen=True)
+class Models:
+    """The networks the application runs: a detector and one pose network per category."""
+
+    detector: Detector
+    poses: Mapping[str, PoseEstimator]
+
+    @classmethod
+    def load(cls, detector: Path, poses: list[Path], cfg: AppConfig, device: str = "auto") -> Models:
+        """Load each once; a pose network's category (robot, person) comes from its own model card, and two
+        for one category are refused."""
+        det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE)
+        found: dict[str, PoseEstimator] = {}
+        for path in poses:
+            est = PoseEstimator.load(path, device, cfg.bf16)
+            if cfg.pose_views == Views.SINGLE:
+                est.card = est.card.model_copy(update={"decode": single_view(est.card.decode)})
+            if est.category in found:
+                raise ValueError(f"{path}: a second pose network for '{est.category}'")
+            found[est.category] = est
+        return cls(det, found)
+
+    def categories(self) -> list[str]:
+        return [c.value for c in CLASSES]
+
+    def joints(self) -> dict[str, int]:
+        """Keypoints per instance of every category the detector finds (0 where no pose network runs)."""
+        return {c: self.poses[c].cfg.num_joints if c in self.poses else 0 for c in self.categories()}
+
+
+def single_view(decode: DecodeConfig) -> DecodeConfig:
+    return decode.model_copy(update={"flip_test": False, "rotate_test": False})
+
+
+@dataclass
+class StreamApp:
+    """Runs `Models` (and a tracker) over a stream's frames, one `process` call per frame."""
+
+    models: Models
+    cfg: AppConfig
+    track_cfg: TrackerConfig
+    tracker: Tracker | None = None
+    stream: tuple[str, tuple[int, int]] | None = None  # the current stream and image size: tracks live in it
+    since_detect: int = 0
+    resets: int = 0  # trackers restarted on a new stream or image size
+    counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0})
+
+    def _tracker_for(self, frame: SourceFrame, size: tuple[int, int]) -> Tracker | None:
+        if not self.cfg.tracking:
+            return None
+        if self.tracker is None or self.stream != (frame.stream, size):
+            self.resets += self.tracker is not None
+            self.tracker = Tracker(self.track_cfg, self.models.joints())
+            self.since_detect = 0
+        self.stream = (frame.stream, size)
+        return self.tracker
+
+    def process(self, frame: SourceFrame) -> FrameResult:
+        """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept)."""
+        self.counts["frames"] += 1
+        if frame.image is None:
+            self.counts["failed"] += 1
+            return FrameResult(frame, {}, {}, False, {})
+        image = frame.image
+        size = (image.shape[1], image.shape[0])
+        tracker = self._tracker_for(frame, size)
+        seconds = dict.fromkeys(STAGES, 0.0)
+        predicted = tracker.predict(frame.index, size) if tracker is not None else Instances.empty()
+        if self.cfg.tracking_first and tracker is not None and len(predicted) and \
+                self.since_detect + 1 < self.cfg.redetect_every:
+            posed, extra = self._pose(image, Instances.empty(), predicted, seconds)
+            if self._confident(posed, extra, len(predicted)):
+                self.since_detect += 1
+                return self._track(frame, tracker, posed, extra, False, seconds)
+        t0 = time.perf_counter()
+        detections = self.models.detector.predict([image])[0]
+        seconds["detect"] = time.perf_counter() - t0
+        self.counts["detector_runs"] += 1
+        self.since_detect = 0
+        rois = uncovered(predicted, detections, self.cfg.cover_iou) if tracker is not None else Instances.empty()
+        posed, extra = self._pose(image, detections, rois, seconds)
+        return self._track(frame, tracker, posed, extra, True, seconds)
+
+    def _pose(self, image: np.ndarray, detections: Instances, rois: Instances, seconds: dict[str, float]
+              ) -> tuple[dict[str, Instances], dict[str, np.ndarray]]:
+        """Per category with a pose network: its detections and tracker boxes with keypoints, the tracker
+        boxes kept only where their pose has ``min_joints`` joints; and which rows came from the tracker."""
+        t0 = time.perf_counter()
+        posed, extra = {}, {}
+        for category in self.models.categories():
+            det, roi = detections.of(category), rois.of(category)
+            est = self.models.poses.get(category)
+            if est is None:  # no pose network for it: its detections as boxes, tracked by position
+                posed[category], extra[category] = det.with_keypoints(np.zeros((len(det), 0, 3))), np.zeros(
+                    len(det), bool)
+                continue
+            both = Instances.cat([det.with_track_ids(np.full(len(det), -1)), roi])
+            both = est.predict([image], [both])[0] if len(both) else both.with_keypoints(
+                np.zeros((0, est.cfg.num_joints, 3)))
+            from_tracker = np.arange(len(both)) >= len(det)
+            seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score).sum(axis=1)  # type: ignore[arg-type]
+            keep = ~from_tracker | (seen >= self.cfg.min_joints)
+            posed[category], extra[category] = both[keep], from_tracker[keep]
+        seconds["pose"] = time.perf_counter() - t0
+        return posed, extra
+
+    def _confident(self, posed: dict[str, Instances], extra: dict[str, np.ndarray], wanted: int) -> bool:
+        """Tracking-first may skip the detector: each of the ``wanted`` predicted tracks kept its pose, and
+        confidently."""
+        if sum(int(e.sum()) for e in extra.values()) < wanted:
+            return False
+        for inst in posed.values():
+            if len(inst) and inst.keypoints is not None:
+                seen = visible_joints(inst.keypoints, self.track_cfg.keypoint_score)
+                score = np.where(seen, inst.keypoints[..., 2], 0).sum(axis=1) / np.maximum(seen.sum(axis=1), 1)
+                if np.any(score < self.cfg.track_confidence):
+                    return False
+        return True
+
+    def _track(self, frame: SourceFrame, tracker: Tracker | None, posed: dict[str, Instances],
+               extra: dict[str, np.ndarray], detected: bool, seconds: dict[str, float]) -> FrameResult:
+        t0 = time.perf_counter()
+        if tracker is not None and frame.image is not None:
+            size = (frame.image.shape[1], frame.image.shape[0])
+            tracked = tracker.update(frame.index, list(posed.values()), size)
+            posed = dict(zip(posed, tracked, strict=True))
+        seconds["track"] = time.perf_counter() - t0
+        return FrameResult(frame, posed, extra, detected, seconds)

@@ -1,0 +1,95 @@
+"""The kinematic-chain pose descriptor and the similarity of two instances (thesis 4.2.1).
+
+For every ordered pair of joints (i, k), i != k, of a skeleton: the angle of the vector from joint i to
+joint k against the image x-axis, and its length over the image diagonal (eq. 4.1-4.3; 42 pairs for
+a 7-joint arm). Two descriptors compare pair by pair, over the pairs whose two joints are visible in
+both instances (eq. 4.4-4.9), and the boxes' IoU is mixed in for the global position (eq. 4.10).
+
+Two of the thesis's formulas are mended here, both in ROPOSE_FACTS.md's list of defects:
+- the angle difference is wrapped to [-pi, pi] before 1 - |d| / pi (eq. 4.4 uses the raw difference of
+  |atan2|, which calls a vector and its mirror image about the x-axis the same);
+- the length similarity is 1 - |l_A - l_B| / b_norm with both lengths in pixels and b_norm the square
+  root of the mean box area (eq. 4.7 divides a squared length by a length, so its value depends on the
+  image's scale). Every per-pair value is clipped to [0, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ropose.metrics.boxes import iou_matrix
+from ropose.track.config import SimilarityWeights
+
+
+@dataclass(frozen=True)
+class Descriptor:
+    """N instances' descriptors over P ordered joint pairs: ``angles`` (N, P) rad in [-pi, pi],
+    ``lengths`` (N, P) in pixels / image diagonal, ``valid`` (N, P) both joints visible, ``areas`` (N,)
+    the boxes' areas in pixels."""
+
+    angles: np.ndarray
+    lengths: np.ndarray
+    valid: np.ndarray
+    areas: np.ndarray
+    diagonal: float
+
+    def __len__(self) -> int:
+        return len(self.angles)
+
+
+def joint_pairs(num_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ordered pairs (base i, target k), i != k: num_joints x (num_joints - 1) of them."""
+    base, target = np.nonzero(~np.eye(num_joints, dtype=bool))
+    return base, target
+
+
+def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
+    """(N, K) bool: a joint counts where its score reaches ``min_score`` and its coordinates are finite
+    (a NaN keypoint is treated as not found, never as a number)."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    return np.isfinite(kp).all(axis=2) & (np.nan_to_num(kp[..., 2], nan=0.0) >= min_score)
+
+
+def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, int], min_score: float) -> Descriptor:
+    """Descriptors of (N, K, 3) keypoints (x, y, score in pixels) with their (N, 4) xyxy boxes in an image of
+    ``image_size`` (width, height)."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    n, k = kp.shape[:2]
+    vis = visible_joints(kp, min_score)
+    xy = np.where(vis[..., None], kp[..., :2], 0.0)
+    base, target = joint_pairs(k)
+    vec = xy[:, target] - xy[:, base]
+    diagonal = float(np.hypot(*image_size))
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(n, 4)
+    areas = np.clip(boxes[:, 2] - boxes[:, 0], 0, None) * np.clip(boxes[:, 3] - boxes[:, 1], 0, None)
+    return Descriptor(np.arctan2(vec[..., 1], vec[..., 0]), np.hypot(vec[..., 0], vec[..., 1]) / diagonal,
+                      vis[:, base] & vis[:, target], areas, diagonal)
+
+
+def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights) -> tuple[np.ndarray, np.ndarray]:
+    """(Na, Nb) mean per-pair similarity over the pairs valid in both (eq. 4.9), and (Na, Nb) whether at
+    least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing)."""
+    both = a.valid[:, None, :] & b.valid[None, :, :]
+    d_angle = np.abs(np.remainder(a.angles[:, None, :] - b.angles[None, :, :] + np.pi, 2 * np.pi) - np.pi)
+    b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9)[..., None] / a.diagonal
+    d_len = np.abs(a.lengths[:, None, :] - b.lengths[None, :, :])
+    # per pair: w (1 - |d_angle| / pi) + (1 - w)(1 - |d_len| / b_norm), each part clipped to [0, 1]
+    sim_angle = 1.0 - d_angle / np.pi  # already in [0, 1]: |d_angle| <= pi after wrapping
+    sim_len = np.maximum(1.0 - d_len / b_norm, 0.0)
+    per_pair = (weights.angle * sim_angle + (1.0 - weights.angle) * sim_len) * both
+    count = both.sum(axis=2)
+    mean = per_pair.sum(axis=2) / np.maximum(count, 1)
+    enough = count >= weights.min_pairs
+    return np.where(enough, mean, 0.0), enough
+
+
+def similarity(a: Descriptor, boxes_a: np.ndarray, b: Descriptor, boxes_b: np.ndarray,
+               weights: SimilarityWeights) -> np.ndarray:
+    """(Na, Nb) similarity in [0, 1]: (1 - w_IoU) pose + w_IoU IoU (eq. 4.10). Where the two poses share
+    too few visible joint pairs to compare, the boxes' IoU alone (a person seen from behind, a robot
+    whose decoder found two joints: they still follow by position, never by a made-up pose)."""
+    pose, enough = pose_similarity(a, b, weights)
+    iou = iou_matrix(boxes_a, boxes_b)
+    return np.clip(np.where(enough, (1.0 - weights.iou) * pose + weights.iou * iou, iou), 0.0, 1.0)

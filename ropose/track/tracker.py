@@ -1,0 +1,242 @@
+"""Following robots and people through a stream by the shape of their kinematic chains (thesis 4.2.2).
+
+Each frame, the instances of a category are matched to that category's tracks by `similarity` against
+where each track is predicted to be now (its joints and box moved by `motion`), greedily from the
+highest similarity as the thesis does or by a Hungarian assignment; only pairs at or above the
+threshold match. A track is born from an unmatched instance, confirmed after ``confirm_hits``
+matches, and lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
+an instance that comes back with the same chain shape gets its old id again (re-identification by
+pose alone: where it comes back is not where it left). Ids are unique over all categories.
+
+Bad input never corrupts a track: a frame not after the last one is refused (its instances get no
+ids and no track changes), NaN keypoints count as not found, and an instance with too few joints to
+compare follows by its box alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import overload
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ropose.instances import NO_TRACK, Instances
+from ropose.metrics.boxes import iou_matrix
+from ropose.track.config import Assignment, TrackerConfig
+from ropose.track.descriptor import describe, pose_similarity, similarity, visible_joints
+from ropose.track.motion import predict_boxes
+
+
+@dataclass
+class Tracks:
+    """T tracks of one skeleton as arrays, histories newest first over S = H + 1 slots."""
+
+    ids: np.ndarray  # (T,)
+    keypoints: np.ndarray  # (T, S, K, 2)
+    visible: np.ndarray  # (T, S, K)
+    boxes: np.ndarray  # (T, S, 4)
+    frames: np.ndarray  # (T, S), -1 where empty
+    scores: np.ndarray  # (T,) the last match's detection score
+    hits: np.ndarray  # (T,)
+    lost: np.ndarray  # (T,) bool
+
+    @classmethod
+    def empty(cls, slots: int, joints: int) -> Tracks:
+        return cls(np.zeros(0, np.int64), np.zeros((0, slots, joints, 2)), np.zeros((0, slots, joints), bool),
+                   np.zeros((0, slots, 4)), np.zeros((0, slots), np.int64), np.zeros(0), np.zeros(0, np.int64),
+                   np.zeros(0, bool))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def last_frame(self) -> np.ndarray:
+        return self.frames[:, 0]
+
+    def subset(self, keep: np.ndarray) -> Tracks:
+        return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
+
+    def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
+                scores: np.ndarray) -> None:
+        """Push a new newest slot onto the tracks at ``rows``."""
+        for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
+                          ("frames", np.full(len(rows), frame))):
+            hist = getattr(self, name)
+            hist[rows] = np.concatenate([np.asarray(new, dtype=hist.dtype)[:, None], hist[rows, :-1]], axis=1)
+        self.scores[rows] = scores
+        self.hits[rows] += 1
+        self.lost[rows] = False
+
+    def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
+               scores: np.ndarray) -> None:
+        """New tracks, each with one observation in its newest slot."""
+        n, (slots, joints) = len(ids), self.visible.shape[1:]
+        kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
+        kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
+        frames = np.full((n, slots), -1, np.int64)
+        frames[:, 0] = frame
+        born = Tracks(ids, kp, vis, bx, frames, scores, np.ones(n, np.int64), np.zeros(n, bool))
+        for name in self.__dataclass_fields__:
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
+
+
+def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the matched pairs of an (R, C) similarity matrix, each at least
+    ``threshold``: greedily from the highest similarity, or the assignment of the highest total."""
+    if sim.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if method == Assignment.HUNGARIAN:
+        rows, cols = linear_sum_assignment(np.where(sim >= threshold, sim, 0.0), maximize=True)
+        keep = sim[rows, cols] >= threshold
+        return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
+    order = np.argsort(-sim, axis=None, kind="stable")
+    order = order[sim.reshape(-1)[order] >= threshold]
+    used_r, used_c = np.zeros(sim.shape[0], bool), np.zeros(sim.shape[1], bool)
+    rows, cols = [], []
+    for r, c in zip(*np.unravel_index(order, sim.shape), strict=True):
+        if not (used_r[r] or used_c[c]):
+            used_r[r] = used_c[c] = True
+            rows.append(r)
+            cols.append(c)
+    return np.array(rows, np.int64), np.array(cols, np.int64)
+
+
+@dataclass
+class CategoryTracker:
+    """The tracks of one category (one skeleton of ``joints`` keypoints)."""
+
+    cfg: TrackerConfig
+    joints: int
+    tracks: Tracks = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.tracks = Tracks.empty(self.cfg.history + 1, self.joints)
+
+    def predicted(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every track's (T, 4) box and (T, K, 3) joints (score 1 where seen in its newest slot) at ``frame``."""
+        t = self.tracks
+        boxes, joints = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
+                                      self.cfg.decay, self.cfg.box_enlarge)
+        kp = np.concatenate([joints, t.visible[:, 0, :, None].astype(np.float64)], axis=2)
+        return boxes, kp
+
+    def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int) -> tuple[np.ndarray, int]:
+        """Match ``found`` (this category, keypoints (N, K, 3)) at ``frame``; their ids and the next free id."""
+        cfg, t = self.cfg, self.tracks
+        kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
+        vis = visible_joints(kp, cfg.keypoint_score)
+        desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)
+        ids = np.full(len(found), NO_TRACK, np.int64)
+        matched_rows = np.zeros(0, np.int64)
+        unmatched = np.arange(len(found))
+        active = np.flatnonzero(~t.lost)
+        if len(active) and len(found):
+            boxes, pkp = self.predicted(frame)
+            tdesc = describe(pkp[active], boxes[active], image_size, 0.5)
+            sim = similarity(tdesc, boxes[active], desc, found.boxes, cfg.weights())
+            r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
+            matched_rows, unmatched = active[r], np.setdiff1d(unmatched, c)
+            t.observe(matched_rows, frame, kp[c], vis[c], found.boxes[c], found.scores[c])
+            ids[c] = t.ids[matched_rows]
+        lost = np.flatnonzero(t.lost)
+        if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
+            ldesc = describe(np.concatenate([t.keypoints[lost, 0], t.visible[lost, 0, :, None]], axis=2),
+                             t.boxes[lost, 0], image_size, 0.5)
+            udesc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
+            pose, enough = pose_similarity(ldesc, udesc, cfg.weights())
+            r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
+            t.observe(lost[r], frame, kp[unmatched[c]], vis[unmatched[c]], found.boxes[unmatched[c]],
+                      found.scores[unmatched[c]])
+            ids[unmatched[c]] = t.ids[lost[r]]
+            matched_rows = np.concatenate([matched_rows, lost[r]])
+            unmatched = np.delete(unmatched, c)
+        new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
+        t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched])
+        ids[unmatched] = new_ids
+        self._age(frame)
+        confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
+        return np.where(np.isin(ids, confirmed), ids, NO_TRACK), next_id + len(unmatched)
+
+    def _age(self, frame: int) -> None:
+        """Tracks unseen for more than max_missed frames are lost; lost ones past reid_frames are dropped, and
+        so are unconfirmed ones the moment they miss (a one-frame false positive leaves no track behind)."""
+        t = self.tracks
+        unseen = frame - t.last_frame()
+        t.lost |= unseen > self.cfg.max_missed
+        tentative_missed = (t.hits < self.cfg.confirm_hits) & (unseen > 0)
+        self.tracks = t.subset((unseen <= self.cfg.max_missed + self.cfg.reid_frames) & ~tentative_missed)
+
+
+@dataclass
+class Tracker:
+    """Tracks for every category of ``joints`` (category -> keypoints per instance)."""
+
+    cfg: TrackerConfig
+    joints: Mapping[str, int]
+    last_frame: int | None = None
+    refused_frames: int = 0  # updates refused for coming out of order
+    next_id: int = 1
+    by_category: dict[str, CategoryTracker] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.by_category = {c: CategoryTracker(self.cfg, k) for c, k in self.joints.items()}
+
+    @overload
+    def update(self, frame: int, instances: Instances, image_size: tuple[int, int]) -> Instances: ...
+    @overload
+    def update(self, frame: int, instances: Sequence[Instances], image_size: tuple[int, int]) -> list[Instances]: ...
+
+    def update(self, frame: int, instances: Instances | Sequence[Instances], image_size: tuple[int, int]
+               ) -> Instances | list[Instances]:
+        """The instances of ``frame`` (image ``image_size`` = (width, height)) with their track ids: one
+        `Instances`, or several (e.g. one per pose network: robots and people have keypoint sets of
+        different sizes). A frame at or before the last one changes nothing and gets no ids (counted in
+        ``refused_frames``)."""
+        parts = [instances] if isinstance(instances, Instances) else list(instances)
+        ids = [np.full(len(p), NO_TRACK, np.int64) for p in parts]
+        if self.last_frame is not None and frame <= self.last_frame:
+            self.refused_frames += 1
+        else:
+            self.last_frame = frame
+            for category, tracker in self.by_category.items():
+                where = [np.flatnonzero(p.categories == category) for p in parts]
+                found = [p[w] for p, w in zip(parts, where, strict=True) if len(w)]
+                for f in found:
+                    if f.keypoints is not None and f.keypoints.shape[1] != tracker.joints:
+                        raise ValueError(f"tracker: {category} instances have {f.keypoints.shape[1]} keypoints, "
+                                         f"its skeleton {tracker.joints}")
+                if not found:
+                    found = [Instances.empty(tracker.joints)]
+                mine, self.next_id = tracker.update(frame, Instances.cat(found), image_size, self.next_id)
+                counts = np.cumsum([0, *(len(w) for w in where)])
+                for i, w in enumerate(where):
+                    ids[i][w] = mine[counts[i]:counts[i + 1]]
+        out = [p.with_track_ids(i) for p, i in zip(parts, ids, strict=True)]
+        return out[0] if isinstance(instances, Instances) else out
+
+    def predict(self, frame: int, image_size: tuple[int, int]) -> Instances:
+        """Where the confirmed tracks still followed (not lost) should be at ``frame``: boxes clipped to the
+        image, the track's last score, its predicted joints, its id."""
+        parts = []
+        w, h = image_size
+        for category, tracker in self.by_category.items():
+            t = tracker.tracks
+            keep = ~t.lost & (t.hits >= self.cfg.confirm_hits)
+            boxes, _ = tracker.predicted(frame)
+            boxes = np.clip(boxes[keep], 0, [w, h, w, h])
+            parts.append(Instances(boxes, t.scores[keep], np.full(int(keep.sum()), category), None, t.ids[keep]))
+        return Instances.cat(parts) if parts else Instances.empty()
+
+
+def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_side: float = 2.0) -> Instances:
+    """The predicted boxes no detection of their category covers (IoU below ``iou``) and not too thin: the
+    regions of interest the tracker adds where the detector missed (thesis 4.2)."""
+    keep = np.ones(len(predicted), bool)
+    for category in np.unique(predicted.categories):
+        p = np.flatnonzero(predicted.categories == category)
+        d = detected.of(str(category)).boxes
+        if len(d):
+            keep[p] &= iou_matrix(predicted.boxes[p], d).max(axis=1) < iou
+    sides = np.minimum(predicted.boxes[:, 2] - predicted.boxes[:, 0], predicted.boxes[:, 3] - predicted.boxes[:, 1])
+    return predicted[keep & (sides >= min_side)]

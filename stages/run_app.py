@@ -1,0 +1,99 @@
+"""`ropose run SOURCE`: the streaming application on a user's own frames (not a DVC stage: the product).
+
+Reads `app` and `track` from params.yaml (the library's defaults where there is no params file: the
+command also works outside a checkout), loads the pipeline's models unless others are named, and
+writes what was asked into the out folder: frames.jsonl, recording.rrd, annotated.mp4, annotated/.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from pipeline.params import format_validation_error, load_params
+from pipeline.paths import MODEL_FILE, POSE_MODEL
+from ropose.app.config import AppConfig
+from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
+from ropose.app.runner import RunSummary, run_stream
+from ropose.app.source import open_source
+from ropose.app.stream import Models, StreamApp
+from ropose.errors import ConfigError, DataError
+from ropose.track.config import TrackerConfig
+
+PERSON_MODEL = "models/pose_person"
+JSONL_FILE, RRD_FILE, VIDEO_FILE, IMAGES_DIR = "frames.jsonl", "recording.rrd", "annotated.mp4", "annotated"
+
+
+@dataclass(frozen=True)
+class Outputs:
+    jsonl: bool = True
+    rrd: bool = True
+    video: bool = False
+    images: bool = False
+    spawn: bool = False
+    serve: bool = False
+
+
+def settings(params_file: Path, overrides: dict[str, Any], device: str | None
+             ) -> tuple[AppConfig, TrackerConfig, str]:
+    """The app's and tracker's settings and the device: params.yaml's where it exists, with the CLI's
+    overrides validated the same way."""
+    if params_file.is_file():
+        params = load_params(params_file)
+        app_cfg, track_cfg, run_device = params.app, params.track, params.run.device
+    else:
+        app_cfg, track_cfg, run_device = AppConfig(), TrackerConfig(), "auto"
+    try:
+        app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error("ropose run", exc)) from None
+    return app_cfg, track_cfg, device or run_device
+
+
+def model_files(root: Path, detector: Path, poses: list[Path]) -> tuple[Path, list[Path]]:
+    """The detector and the pose networks: those named, else the pipeline's (the person network where
+    it was trained); a named file that is missing is an error."""
+    if not poses:
+        poses = [p for p in (root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE) if p.is_file()]
+        if not poses:
+            raise DataError(root / POSE_MODEL / MODEL_FILE, "no pose network: train one (`dvc repro`) or pass --pose")
+    for path in (detector, *poses):
+        if not path.is_file():
+            raise DataError(path, "model file is missing")
+    return detector, poses
+
+
+def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoint_score: float) -> list[Sink]:
+    skeletons = {c: est.card.skeleton for c, est in models.poses.items()}
+    found: list[Sink] = []
+    if outputs.jsonl:
+        found.append(JsonLinesSink(out / JSONL_FILE))
+    if outputs.rrd or outputs.spawn or outputs.serve:
+        found.append(RerunSink(out / RRD_FILE if outputs.rrd else None, skeletons, keypoint_score,
+                               spawn=outputs.spawn, serve=outputs.serve))
+    if outputs.video:
+        found.append(VideoSink(out / VIDEO_FILE, fps or 10.0, skeletons, keypoint_score))
+    if outputs.images:
+        found.append(ImagesSink(out / IMAGES_DIR, skeletons, keypoint_score))
+    return found
+
+
+def run(source: str, params_file: Path, root: Path, detector: Path, poses: list[Path], out: Path,
+        outputs: Outputs, overrides: dict[str, Any], device: str | None = None, limit: int | None = None,
+        progress: bool = True) -> RunSummary:
+    app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
+    detector, poses = model_files(root, detector, poses)
+    stream = open_source(source)
+    models = Models.load(detector, poses, app_cfg, device_name)
+    app = StreamApp(models, app_cfg, track_cfg)
+    return run_stream(stream, app, sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score), progress,
+                      limit)
+
+
+def summary_text(summary: RunSummary, out: Path) -> str:
+    ms = ", ".join(f"{k} {v * 1000:.1f}" for k, v in summary.seconds.items() if k != "total")
+    return (f"run: {summary.frames} frames ({summary.failed} unreadable) at {summary.fps:.1f} frames/s, detector on "
+            f"{summary.detector_runs}; ms per frame: {ms}; outputs in {out}")

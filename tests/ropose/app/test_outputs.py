@@ -1,0 +1,85 @@
+"""What `ropose run` writes: valid JSON lines read back as the same instances, a playable video, a
+Rerun recording that `rerun rrd verify` accepts; all of it kept and closed when the stream is cut."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ropose.app.config import AppConfig
+from ropose.app.outputs import JsonLinesSink, RerunSink, VideoSink, read_records, records_to_instances
+from ropose.app.runner import run_stream
+from ropose.app.source import Source, SourceError, SourceFrame
+from ropose.app.stream import Models, StreamApp
+from ropose.track.config import TrackerConfig
+from tests.helpers import tiny_model_files
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> Models:
+    detector, pose = tiny_model_files(tmp_path_factory.mktemp("models"))
+    return Models.load(detector, [pose], AppConfig(bf16=False), "cpu")
+
+
+def stream(n: int, then: BaseException | None = None, size: tuple[int, int] = (160, 120)) -> Source:
+    rng = np.random.default_rng(1)
+
+    def frames() -> Iterator[SourceFrame]:
+        for i in range(n):
+            w, h = size if i != 2 else (size[0] // 2, size[1])  # one frame of another size
+            yield SourceFrame(i, f"f{i}", rng.integers(0, 255, (h, w, 3), dtype=np.uint8))
+        yield SourceFrame(n, f"f{n}", None, error="frame could not be decoded")
+        if then is not None:
+            raise then
+
+    return Source("test", frames(), None, 10.0)
+
+
+def sinks(out: Path) -> list:
+    skeletons = {"robot": "arm7"}
+    return [JsonLinesSink(out / "frames.jsonl"), VideoSink(out / "annotated.mp4", 10.0, skeletons, 0.5),
+            RerunSink(out / "recording.rrd", skeletons, 0.5)]
+
+
+def _verify_rrd(path: Path) -> None:
+    rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    proc = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("end", [None, KeyboardInterrupt(), SourceError("camera 0: stopped delivering frames")])
+def test_outputs_survive_the_end_ctrl_c_and_a_lost_camera(models: Models, tmp_path: Path,
+                                                          end: BaseException | None) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    summary = run_stream(stream(4, end), app, sinks(tmp_path), progress=False)
+    assert summary.frames == 5 and summary.failed == 1
+    lost = "camera 0: stopped delivering frames"
+    expected = {type(None): "end", KeyboardInterrupt: "interrupted"}.get(type(end), lost)
+    assert summary.stopped == expected
+    records = list(read_records(tmp_path / "frames.jsonl"))
+    assert [r["frame"] for r in records] == [0, 1, 2, 3, 4] and records[4]["error"]
+    robots = records_to_instances(records[3], "robot")
+    assert len(robots) and robots.keypoints.shape[1:] == (7, 3) and (robots.track_ids > 0).all()  # type: ignore
+    assert {i["source"] for i in records[3]["instances"]} <= {"detector", "tracker"}
+    assert set(records[0]["ms"]) == {"detect", "pose", "track"}
+    video = cv2.VideoCapture(str(tmp_path / "annotated.mp4"))
+    count = 0
+    while video.read()[0]:
+        count += 1
+    assert count == 4  # the unreadable frame is not drawn; the narrow one is letterboxed
+    _verify_rrd(tmp_path / "recording.rrd")
+
+
+def test_an_error_inside_the_app_still_closes_the_outputs(models: Models, tmp_path: Path) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    with pytest.raises(ZeroDivisionError):
+        run_stream(stream(2, ZeroDivisionError()), app, sinks(tmp_path), progress=False)
+    assert len(list(read_records(tmp_path / "frames.jsonl"))) == 3
+    _verify_rrd(tmp_path / "recording.rrd")

@@ -1,0 +1,69 @@
+"""The streaming application on real (small, untrained) networks: detection, pose, tracking, the
+tracking-first schedule, and frames that break the stream's rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropose.app.config import AppConfig
+from ropose.app.source import SourceFrame
+from ropose.app.stream import Models, StreamApp
+from ropose.track.config import TrackerConfig
+from tests.helpers import tiny_model_files
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> Models:
+    detector, pose = tiny_model_files(tmp_path_factory.mktemp("models"))
+    return Models.load(detector, [pose], AppConfig(bf16=False), "cpu")
+
+
+def frames(n: int, size: tuple[int, int] = (160, 120), stream: str = "0") -> list[SourceFrame]:
+    rng = np.random.default_rng(0)
+    base = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+    return [SourceFrame(i, f"f{i}", np.roll(base, i, axis=1), stream) for i in range(n)]
+
+
+def test_every_detection_gets_keypoints_and_a_track(models: Models) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    results = [app.process(f) for f in frames(4)]
+    robots = results[-1].instances["robot"]
+    assert len(robots) >= 1 and robots.keypoints is not None and robots.keypoints.shape[1:] == (7, 3)
+    assert (robots.track_ids >= 1).all()  # type: ignore[operator]
+    assert results[-1].instances["person"].keypoints.shape[1] == 0  # type: ignore[union-attr]  # no person network
+    assert app.counts["detector_runs"] == 4 and set(results[0].seconds) == {"detect", "pose", "track"}
+
+
+def test_tracking_off_gives_no_ids(models: Models) -> None:
+    app = StreamApp(models, AppConfig(bf16=False, tracking=False), TrackerConfig())
+    result = app.process(frames(1)[0])
+    assert all(i.track_ids is None for i in result.instances.values())
+
+
+@pytest.mark.parametrize(("confidence", "runs"), [(0.0, 3), (1.0, 12)])
+def test_tracking_first_runs_the_detector_on_schedule_and_on_doubt(models: Models, confidence: float,
+                                                                    runs: int) -> None:
+    # track_confidence 0: every track confident, the detector every 5th frame; 1: never confident, every frame.
+    # min_joints 1 and keypoint_score 0 keep every predicted box's pose (the networks are untrained)
+    cfg = AppConfig(bf16=False, tracking_first=True, redetect_every=5, track_confidence=confidence, min_joints=1)
+    app = StreamApp(models, cfg, TrackerConfig(keypoint_score=0.0))
+    results = [app.process(f) for f in frames(12)]
+    assert app.counts["detector_runs"] == runs
+    skipped = [r for r in results if not r.detected]
+    assert len(skipped) == 12 - runs
+    assert all(r.from_tracker["robot"].all() and len(r.instances["robot"]) for r in skipped)
+
+
+def test_a_new_image_size_or_stream_restarts_the_tracks_and_a_bad_frame_keeps_them(models: Models) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    for f in frames(2):
+        app.process(f)
+    ids = app.tracker.by_category["robot"].tracks.ids.copy()  # type: ignore[union-attr]
+    broken = app.process(SourceFrame(2, "f2", None, error="cannot decode"))
+    assert broken.instances == {} and app.counts["failed"] == 1
+    assert np.array_equal(app.tracker.by_category["robot"].tracks.ids, ids)  # type: ignore[union-attr]
+    app.process(frames(1, size=(200, 100))[0].__class__(3, "f3", frames(1, size=(200, 100))[0].image))
+    assert app.resets == 1
+    app.process(SourceFrame(4, "g0", frames(1, size=(200, 100))[0].image, stream="cam1"))
+    assert app.resets == 2

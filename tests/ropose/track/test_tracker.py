@@ -1,0 +1,228 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropose.instances import NO_TRACK, Instances
+from ropose.track.config import Assignment, Method, SimilarityWeights, TrackerConfig
+from ropose.track.descriptor import describe, joint_pairs, similarity
+from ropose.track.motion import history_weights, predict_boxes, predict_points
+from ropose.track.tracker import Tracker, assign, uncovered
+
+SIZE = (640, 480)
+
+
+def chain(origin: tuple[float, float], angles: np.ndarray, link: float = 40.0) -> np.ndarray:
+    """(7, 3) joints of a planar 7-joint chain from ``origin``, link directions ``angles`` (6,), score 1."""
+    steps = link * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    xy = np.concatenate([[origin], origin + np.cumsum(steps, axis=0)])
+    return np.concatenate([xy, np.ones((7, 1))], axis=1)
+
+
+def box_of(kp: np.ndarray) -> np.ndarray:
+    return np.concatenate([kp[:, :2].min(axis=0) - 10, kp[:, :2].max(axis=0) + 10])
+
+
+def frame_of(poses: list[np.ndarray], category: str = "robot") -> Instances:
+    kp = np.stack(poses) if poses else np.zeros((0, 7, 3))
+    return Instances(np.array([box_of(p) for p in poses]).reshape(-1, 4), np.ones(len(poses)),
+                     np.full(len(poses), category), kp)
+
+
+def tracker(**kw: object) -> Tracker:
+    return Tracker(TrackerConfig(**kw), {"robot": 7, "person": 15})
+
+
+ARM_A = np.array([-1.2, -0.6, 0.0, 0.4, 0.9, 1.4])
+ARM_B = np.array([1.6, 2.2, 2.9, -2.7, -2.0, -1.5])  # another chain shape
+
+
+def test_descriptor_has_the_thesis_pair_count_and_its_own_similarity_is_one() -> None:
+    base, target = joint_pairs(7)
+    assert len(base) == 42 and not np.any(base == target)
+    kp = chain((300, 200), ARM_A)[None]
+    d = describe(kp, box_of(kp[0])[None], SIZE, 0.5)
+    assert similarity(d, box_of(kp[0])[None], d, box_of(kp[0])[None], SimilarityWeights())[0, 0] == pytest.approx(1)
+
+
+def test_similarity_ranks_the_same_chain_above_another_and_stays_in_unit_range() -> None:
+    a, b = chain((300, 200), ARM_A), chain((300, 200), ARM_B)
+    moved = chain((306, 203), ARM_A + 0.05)
+    kps = np.stack([a, b])
+    boxes = np.array([box_of(a), box_of(b)])
+    d = describe(kps, boxes, SIZE, 0.5)
+    dm = describe(moved[None], box_of(moved)[None], SIZE, 0.5)
+    sim = similarity(dm, box_of(moved)[None], d, boxes, SimilarityWeights())
+    assert sim[0, 0] > 0.9 > sim[0, 1] >= 0
+    mirrored = a.copy()
+    mirrored[:, 1] = 400 - mirrored[:, 1]  # the mirror about the x-axis: |atan2| called it the same
+    dmir = describe(mirrored[None], box_of(mirrored)[None], SIZE, 0.5)
+    da = describe(a[None], box_of(a)[None], SIZE, 0.5)
+    mirror_sim = similarity(dmir, box_of(a)[None], da, box_of(a)[None], SimilarityWeights(iou=0.0))[0, 0]
+    assert mirror_sim < 0.9  # |atan2| of eq. 4.3 would say 1.0
+
+
+def test_invisible_and_nan_joints_leave_the_comparison() -> None:
+    a = chain((300, 200), ARM_A)
+    b = a.copy()
+    b[3, :2] = [np.nan, np.inf]  # a decoder gone wrong
+    b[5, 2] = 0.0
+    da = describe(a[None], box_of(a)[None], SIZE, 0.5)
+    db = describe(b[None], box_of(a)[None], SIZE, 0.5)
+    assert db.valid.sum() == 5 * 4  # 5 joints left: 20 ordered pairs
+    assert similarity(da, box_of(a)[None], db, box_of(a)[None], SimilarityWeights())[0, 0] == pytest.approx(1)
+
+
+def test_too_few_pairs_fall_back_to_the_boxes_iou() -> None:
+    a = chain((300, 200), ARM_A)
+    b = a.copy()
+    b[2:, 2] = 0.0  # two joints: 2 pairs < 3
+    da, db = (describe(x[None], box_of(a)[None], SIZE, 0.5) for x in (a, b))
+    shifted = box_of(a) + np.array([20, 0, 20, 0])
+    sim = similarity(da, box_of(a)[None], db, shifted[None], SimilarityWeights())
+    w = shifted[2] - shifted[0]
+    assert sim[0, 0] == pytest.approx((w - 20) / (w + 20))
+
+
+def test_greedy_and_hungarian_assignment_differ_where_they_should() -> None:
+    sim = np.array([[0.9, 0.8], [0.85, 0.1]])
+    r, c = assign(sim, 0.5, Assignment.GREEDY)
+    assert list(zip(r, c, strict=True)) == [(0, 0)]  # greedy takes 0.9 and leaves row 1 only 0.1
+    r, c = assign(sim, 0.5, Assignment.HUNGARIAN)
+    assert sorted(zip(r.tolist(), c.tolist(), strict=True)) == [(0, 1), (1, 0)]
+    assert assign(np.zeros((0, 3)), 0.5, Assignment.GREEDY)[0].size == 0
+
+
+def test_history_weights_are_normalised_newest_heaviest() -> None:
+    w = history_weights(10, 0.3)
+    assert w.sum() == pytest.approx(1) and np.all(np.diff(w) < 0)
+    assert history_weights(10, -0.3).sum() == pytest.approx(1)
+    assert np.allclose(history_weights(4, 0.0), 0.25)
+
+
+def test_motion_extrapolates_forward_across_gaps() -> None:
+    # one point moving +3 px/frame in x, seen at frames 10, 8, 6 (newest first), predicted at 13
+    pts = np.array([[[[30.0, 5.0]], [[24.0, 5.0]], [[18.0, 5.0]]]])
+    valid = np.ones((1, 3, 1), bool)
+    frames = np.array([[10, 8, 6]])
+    out, seen = predict_points(pts, valid, frames, 13, 0.3)
+    assert seen.all() and out[0, 0] == pytest.approx([39.0, 5.0])  # new - old, per frame, not per slot
+
+
+def test_method_a_box_is_the_joints_box_grown_by_twenty_percent() -> None:
+    kp = chain((300, 200), ARM_A)
+    hist_kp = np.stack([kp[:, :2] + [4, 0], kp[:, :2]])[None]  # moving +4 px/frame
+    vis = np.ones((1, 2, 7), bool)
+    boxes = np.stack([box_of(kp) + np.array([4, 0, 4, 0]), box_of(kp)])[None]
+    frames = np.array([[1, 0]])
+    box_a, _ = predict_boxes(Method.JOINTS, hist_kp, vis, boxes, frames, 2, 0.3, 0.2)
+    lo, hi = kp[:, :2].min(axis=0) + np.array([8, 0]), kp[:, :2].max(axis=0) + np.array([8, 0])
+    assert box_a[0] == pytest.approx(np.concatenate([lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo)]))
+    box_b, _ = predict_boxes(Method.CORNERS, hist_kp, vis, boxes, frames, 2, 0.3, 0.2)
+    assert box_b[0] == pytest.approx(box_of(kp) + np.array([8, 0, 8, 0]))
+
+
+def moving_pair(frames: int, cross: bool) -> list[list[np.ndarray]]:
+    """Two chains of different shapes; with ``cross`` they swap sides through each other."""
+    out = []
+    for f in range(frames):
+        x = 150 + 300 * f / (frames - 1) if cross else 150
+        out.append([chain((x, 240), ARM_A + 0.01 * f), chain((450 - (x - 150), 240), ARM_B - 0.01 * f)])
+    return out
+
+
+@pytest.mark.parametrize("assignment", list(Assignment))
+def test_two_crossing_chains_keep_their_ids(assignment: Assignment) -> None:
+    t = tracker(assignment=assignment)
+    seen = []
+    for f, poses in enumerate(moving_pair(30, cross=True)):
+        seen.append(t.update(f, frame_of(poses), SIZE).track_ids.tolist())
+    assert all(ids == seen[0] for ids in seen) and len(set(seen[0])) == 2
+
+
+def test_lost_track_is_reidentified_by_its_shape() -> None:
+    t = tracker(max_missed=2, reid_frames=50)
+    first = t.update(0, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0]
+    t.update(1, frame_of([chain((202, 240), ARM_A)]), SIZE)
+    for f in range(2, 12):  # hidden for ten frames: lost after two
+        t.update(f, frame_of([]), SIZE)
+    back = t.update(12, frame_of([chain((420, 100), ARM_A), chain((100, 300), ARM_B)]), SIZE).track_ids
+    assert back[0] == first and back[1] not in (first, NO_TRACK)
+
+
+def test_tracks_are_dropped_after_the_reid_window() -> None:
+    t = tracker(max_missed=1, reid_frames=3)
+    t.update(0, frame_of([chain((200, 240), ARM_A)]), SIZE)
+    for f in range(1, 6):
+        t.update(f, frame_of([]), SIZE)
+    assert len(t.by_category["robot"].tracks) == 0
+
+
+def test_unconfirmed_tracks_report_no_id_and_vanish_when_missed() -> None:
+    t = tracker(confirm_hits=2)
+    assert t.update(0, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0] == NO_TRACK
+    assert t.update(1, frame_of([chain((201, 240), ARM_A)]), SIZE).track_ids[0] != NO_TRACK
+    t.update(2, frame_of([chain((201, 240), ARM_A), chain((500, 100), ARM_B)]), SIZE)
+    t.update(3, frame_of([chain((202, 240), ARM_A)]), SIZE)
+    assert len(t.by_category["robot"].tracks) == 1
+
+
+def test_out_of_order_frames_change_nothing() -> None:
+    t = tracker()
+    t.update(5, frame_of([chain((200, 240), ARM_A)]), SIZE)
+    before = t.by_category["robot"].tracks.frames.copy()
+    out = t.update(3, frame_of([chain((500, 100), ARM_B)]), SIZE)
+    assert out.track_ids.tolist() == [NO_TRACK] and t.refused_frames == 1
+    assert np.array_equal(t.by_category["robot"].tracks.frames, before)
+
+
+def test_categories_never_share_tracks_and_ids_are_unique() -> None:
+    t = tracker()
+    robot = frame_of([chain((200, 240), ARM_A)])
+    person = Instances(robot.boxes, robot.scores, np.array(["person"]), np.zeros((1, 15, 3)))  # the same box
+    first = t.update(0, robot, SIZE).track_ids[0]
+    out = t.update(1, robot, SIZE)
+    assert out.track_ids[0] == first
+    p = t.update(2, person, SIZE).track_ids[0]
+    assert p not in (first, NO_TRACK)
+
+
+def test_bad_instances_do_not_crash_the_tracker() -> None:
+    t = tracker()
+    good = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([good]), SIZE).track_ids[0]
+    blind = good.copy()
+    blind[:, 2] = 0.0  # no visible joint
+    nan = good.copy()
+    nan[:, :2] = np.nan
+    flat = Instances(np.array([[50, 50, 50, 80.0]]), np.ones(1), np.array(["robot"]), nan[None])  # zero area
+    out = t.update(1, Instances.cat([frame_of([blind]), flat]), SIZE).track_ids
+    assert out[0] == first  # by its box alone
+    assert t.update(2, frame_of([good]), SIZE).track_ids[0] == first
+    with pytest.raises(ValueError, match="robot instances have 15 keypoints"):
+        t.update(3, Instances(np.array([[0, 0, 10, 10.0]]), np.ones(1), np.array(["robot"]), np.zeros((1, 15, 3))),
+                 SIZE)
+
+
+def test_predicted_boxes_cover_a_missed_detection_and_uncovered_keeps_only_those() -> None:
+    t = tracker()
+    poses = [chain((100 + 5 * f, 240), ARM_A) for f in range(6)]
+    for f in range(5):
+        t.update(f, frame_of([poses[f]]), SIZE)
+    pred = t.predict(5, SIZE)
+    assert len(pred) == 1 and pred.track_ids[0] != NO_TRACK
+    truth = box_of(poses[5])
+    from ropose.metrics.boxes import iou_matrix
+
+    assert iou_matrix(pred.boxes, truth[None])[0, 0] > 0.7
+    assert len(uncovered(pred, Instances.empty())) == 1
+    assert len(uncovered(pred, frame_of([poses[5]]))) == 0
+
+
+def test_a_category_without_keypoints_follows_by_its_boxes() -> None:
+    t = Tracker(TrackerConfig(), {"person": 0})
+    boxes = [np.array([[100.0 + 4 * f, 100, 160 + 4 * f, 220]]) for f in range(4)]
+    ids = [t.update(f, Instances(b, np.ones(1), np.array(["person"]), np.zeros((1, 0, 3))), SIZE).track_ids[0]
+           for f, b in enumerate(boxes)]
+    assert len(set(ids)) == 1 and ids[0] != NO_TRACK
+    assert t.predict(4, SIZE).boxes[0] == pytest.approx([116.0, 100, 176, 220])
