@@ -260,6 +260,7 @@ track:
   assignment: greedy
   confirm_hits: 1
   max_missed: 10
+  max_predicted: 10
   reid_threshold: 0.8
   reid_frames: 100
   history: 10

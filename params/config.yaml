@@ -173,6 +173,8 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   assignment: greedy                # greedy (the thesis) | hungarian
   confirm_hits: 1
   max_missed: 10                    # frames unseen before a track is lost
+  max_predicted: 10                 # frames a track lives on poses in its own predicted boxes (tracking-first:
+                                    # keep it >= app.redetect_every)
   reid_threshold: 0.8               # pose similarity that gives a lost track's id back
   reid_frames: 100                  # frames a lost track waits for re-identification
   history: 10                       # H

@@ -44,6 +44,8 @@ class TrackerConfig(Strict):
     assignment: Assignment = Assignment.GREEDY
     confirm_hits: int = Field(1, ge=1, description="matches before a track reports its id")
     max_missed: int = Field(10, ge=0, description="frames unseen before a track is lost")
+    max_predicted: int = Field(10, ge=0, description="frames a track lives on poses found in its own predicted "
+                               "boxes, without an instance of the detector's")
     reid_threshold: float = Field(0.8, ge=0, le=1, description="pose similarity that gives a lost id back")
     reid_frames: int = Field(100, ge=0, description="frames a lost track waits for re-identification")
     history: int = Field(10, ge=1, description="H: motions the prediction weighs")

@@ -41,12 +41,13 @@ class Tracks:
     scores: np.ndarray  # (T,) the last match's detection score
     hits: np.ndarray  # (T,)
     lost: np.ndarray  # (T,) bool
+    found: np.ndarray  # (T,) the last frame an instance it did not predict matched it
 
     @classmethod
     def empty(cls, slots: int, joints: int) -> Tracks:
         return cls(np.zeros(0, np.int64), np.zeros((0, slots, joints, 2)), np.zeros((0, slots, joints), bool),
                    np.zeros((0, slots, 4)), np.zeros((0, slots), np.int64), np.zeros(0), np.zeros(0, np.int64),
-                   np.zeros(0, bool))
+                   np.zeros(0, bool), np.zeros(0, np.int64))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -58,8 +59,8 @@ class Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray) -> None:
-        """Push a new newest slot onto the tracks at ``rows``."""
+                scores: np.ndarray, predicted: bool = False) -> None:
+        """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box)."""
         for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
                           ("frames", np.full(len(rows), frame))):
             hist = getattr(self, name)
@@ -67,6 +68,8 @@ class Tracks:
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
+        if not predicted:
+            self.found[rows] = frame
 
     def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
                scores: np.ndarray) -> None:
@@ -76,7 +79,8 @@ class Tracks:
         kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
         frames = np.full((n, slots), -1, np.int64)
         frames[:, 0] = frame
-        born = Tracks(ids, kp, vis, bx, frames, scores, np.ones(n, np.int64), np.zeros(n, bool))
+        born = Tracks(ids, kp, vis, bx, frames, scores, np.ones(n, np.int64), np.zeros(n, bool),
+                      np.full(n, frame, np.int64))
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
 
@@ -122,34 +126,46 @@ class CategoryTracker:
         return boxes, kp
 
     def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int) -> tuple[np.ndarray, int]:
-        """Match ``found`` (this category, keypoints (N, K, 3)) at ``frame``; their ids and the next free id."""
+        """Match ``found`` (this category, keypoints (N, K, 3)) at ``frame``; their ids and the next free id.
+
+        An instance that already carries a track id (the pose found in a box this tracker predicted) updates
+        that track and no other; it never starts a track, and is left without an id if its track is gone."""
         cfg, t = self.cfg, self.tracks
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
         vis = visible_joints(kp, cfg.keypoint_score)
-        desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)
         ids = np.full(len(found), NO_TRACK, np.int64)
-        matched_rows = np.zeros(0, np.int64)
-        unmatched = np.arange(len(found))
-        active = np.flatnonzero(~t.lost)
-        if len(active) and len(found):
+        claims = found.track_ids if found.track_ids is not None else ids
+        rows = {int(i): r for r, i in enumerate(t.ids.tolist())}
+        claimed = np.array([c >= 0 and int(c) in rows for c in claims.tolist()], bool).reshape(-1)
+        if claimed.any():
+            c = np.flatnonzero(claimed)
+            r = np.array([rows[int(i)] for i in claims[c]], np.int64)
+            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], predicted=True)
+            ids[c] = claims[c]
+        free_tracks = np.ones(len(t), bool)
+        free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
+        unmatched = np.flatnonzero(claims < 0)
+        active = np.flatnonzero(~t.lost & free_tracks)
+        if len(active) and len(unmatched):
             boxes, pkp = self.predicted(frame)
             tdesc = describe(pkp[active], boxes[active], image_size, 0.5)
-            sim = similarity(tdesc, boxes[active], desc, found.boxes, cfg.weights())
+            desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
+            sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights())
             r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
-            matched_rows, unmatched = active[r], np.setdiff1d(unmatched, c)
-            t.observe(matched_rows, frame, kp[c], vis[c], found.boxes[c], found.scores[c])
-            ids[c] = t.ids[matched_rows]
-        lost = np.flatnonzero(t.lost)
+            hit = unmatched[c]
+            t.observe(active[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit])
+            ids[hit] = t.ids[active[r]]
+            unmatched = np.delete(unmatched, c)
+        lost = np.flatnonzero(t.lost & free_tracks)
         if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
             ldesc = describe(np.concatenate([t.keypoints[lost, 0], t.visible[lost, 0, :, None]], axis=2),
                              t.boxes[lost, 0], image_size, 0.5)
             udesc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
             pose, enough = pose_similarity(ldesc, udesc, cfg.weights())
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
-            t.observe(lost[r], frame, kp[unmatched[c]], vis[unmatched[c]], found.boxes[unmatched[c]],
-                      found.scores[unmatched[c]])
-            ids[unmatched[c]] = t.ids[lost[r]]
-            matched_rows = np.concatenate([matched_rows, lost[r]])
+            hit = unmatched[c]
+            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit])
+            ids[hit] = t.ids[lost[r]]
             unmatched = np.delete(unmatched, c)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched])
@@ -159,11 +175,13 @@ class CategoryTracker:
         return np.where(np.isin(ids, confirmed), ids, NO_TRACK), next_id + len(unmatched)
 
     def _age(self, frame: int) -> None:
-        """Tracks unseen for more than max_missed frames are lost; lost ones past reid_frames are dropped, and
-        so are unconfirmed ones the moment they miss (a one-frame false positive leaves no track behind)."""
+        """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own
+        predicted boxes for more than max_predicted (a ghost keeps finding a pose in its own box); lost ones
+        past reid_frames are dropped, and unconfirmed ones the moment they miss (a one-frame false positive
+        leaves no track behind)."""
         t = self.tracks
         unseen = frame - t.last_frame()
-        t.lost |= unseen > self.cfg.max_missed
+        t.lost |= (unseen > self.cfg.max_missed) | (frame - t.found > self.cfg.max_predicted)
         tentative_missed = (t.hits < self.cfg.confirm_hits) & (unseen > 0)
         self.tracks = t.subset((unseen <= self.cfg.max_missed + self.cfg.reid_frames) & ~tentative_missed)
 
@@ -222,7 +240,7 @@ class Tracker:
         w, h = image_size
         for category, tracker in self.by_category.items():
             t = tracker.tracks
-            keep = ~t.lost & (t.hits >= self.cfg.confirm_hits)
+            keep = ~t.lost & (t.hits >= self.cfg.confirm_hits) & (frame - t.found <= self.cfg.max_predicted)
             boxes, _ = tracker.predicted(frame)
             boxes = np.clip(boxes[keep], 0, [w, h, w, h])
             parts.append(Instances(boxes, t.scores[keep], np.full(int(keep.sum()), category), None, t.ids[keep]))

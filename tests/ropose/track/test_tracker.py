@@ -226,3 +226,27 @@ def test_a_category_without_keypoints_follows_by_its_boxes() -> None:
            for f, b in enumerate(boxes)]
     assert len(set(ids)) == 1 and ids[0] != NO_TRACK
     assert t.predict(4, SIZE).boxes[0] == pytest.approx([116.0, 100, 176, 220])
+
+
+def test_an_instance_found_in_a_predicted_box_updates_its_own_track_and_never_starts_one() -> None:
+    t = tracker()
+    a, b = chain((150, 240), ARM_A), chain((450, 240), ARM_B)
+    ids = t.update(0, frame_of([a, b]), SIZE).track_ids
+    # the tracker's box for track 0, posed: the chain came out looking like b, beside b; it still updates track 0
+    roi = frame_of([chain((440, 240), ARM_B)]).with_track_ids(ids[:1])
+    out = t.update(1, Instances.cat([roi, frame_of([b]).with_track_ids([NO_TRACK])]), SIZE)
+    assert out.track_ids.tolist() == ids.tolist()
+    gone = frame_of([a]).with_track_ids([999])  # a track that does not exist
+    assert t.update(2, gone, SIZE).track_ids.tolist() == [NO_TRACK] and len(t.by_category["robot"].tracks) == 2
+
+
+def test_a_track_fed_only_by_its_own_predictions_dies() -> None:
+    t = tracker(max_predicted=3)
+    tid = t.update(0, frame_of([chain((150, 240), ARM_A)]), SIZE).track_ids[0]
+    for f in range(1, 5):
+        pred = t.predict(f, SIZE)
+        assert len(pred) == (1 if f <= 3 else 0)
+        if len(pred):
+            t.update(f, frame_of([chain((150, 240), ARM_A)]).with_track_ids(pred.track_ids), SIZE)
+    t.update(5, frame_of([]), SIZE)
+    assert t.by_category["robot"].tracks.lost.tolist() == [True] and tid >= 1
