@@ -278,3 +278,79 @@ stages:
           cache: false
       - reports/evaluate/plots/methods.png:
           cache: false
+
+  track_bench:
+    cmd: ropose track-bench
+    deps:
+      - data/composite           # its seq_* splits (how many: sim.sequences.count)
+      - models/detector/model.pt
+      - models/pose_robot/model.pt
+      - ropose/__init__.py
+      - ropose/app/__init__.py
+      - ropose/app/config.py
+      - ropose/app/source.py
+      - ropose/app/stream.py
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/plots.py
+      - ropose/evaluate/track_plots.py
+      - ropose/evaluate/tracking.py
+      - ropose/geometry.py
+      - ropose/instances.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/boxes.py
+      - ropose/pose/__init__.py
+      - ropose/pose/crop.py
+      - ropose/pose/data.py
+      - ropose/pose/decode.py
+      - ropose/pose/loss.py
+      - ropose/pose/model.py
+      - ropose/pose/predict.py
+      - ropose/pose/targets.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - ropose/track
+      - ropose/training.py
+      - stages/track_bench.py
+    params:
+      - run.seed
+      - track
+      - track_bench
+      - app
+    outs:
+      - reports/track/metrics.json:   # every figure; `dvc metrics show` prints the headline
+          cache: false
+      - reports/track/report.md:
+          cache: false
+    metrics:
+      - reports/track/headline.json:
+          cache: false
+    plots:
+      - reports/track/plots/prediction_error.json:
+          cache: false
+          x: k
+          y: [clean, displaced]
+          title: predicted-joint error (px) over the history weight k (H = 10, seq splits)
+      - reports/track/plots/similarity.png:
+          cache: false
+      - reports/track/plots/prediction_error.png:
+          cache: false
+      - reports/track/plots/tsne.png:
+          cache: false

@@ -258,6 +258,7 @@ track:
   min_pairs: 3
   keypoint_score: 0.5
   assignment: greedy
+  iou_fallback: 0.5
   confirm_hits: 1
   max_missed: 10
   max_predicted: 10
@@ -265,7 +266,7 @@ track:
   reid_frames: 100
   history: 10
   decay: 0.3
-  method: joints
+  method: corners
   box_enlarge: 0.2
 app:
   detector_views: single
@@ -277,3 +278,23 @@ app:
   min_joints: 3
   cover_iou: 0.5
   bf16: true
+track_bench:
+  noise_sigma: 0.5
+  noise_clip_px: 40.0
+  p_invisible: 0.1
+  p_missed: 0.1
+  box_jitter: 0.03
+  decays:
+  - -0.5
+  - -0.2
+  - 0.0
+  - 0.1
+  - 0.2
+  - 0.3
+  - 0.5
+  - 0.8
+  - 1.2
+  - 2.0
+  tsne_samples: 1500
+  negative_pairs: 3000
+  recover_iou: 0.5

@@ -171,6 +171,8 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   min_pairs: 3                      # joint pairs visible in both that a pose comparison needs
   keypoint_score: 0.5               # a keypoint at this score or above counts as found
   assignment: greedy                # greedy (the thesis) | hungarian
+  iou_fallback: 0.5                 # then what is left by box IoU alone (null: the thesis's one pass;
+                                    # why: docs/experiments.md)
   confirm_hits: 1
   max_missed: 10                    # frames unseen before a track is lost
   max_predicted: 10                 # frames a track lives on poses in its own predicted boxes (tracking-first:
@@ -179,7 +181,7 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   reid_frames: 100                  # frames a lost track waits for re-identification
   history: 10                       # H
   decay: 0.3                        # k of the history weights exp(-k h)
-  method: joints                    # joints (method A) | corners (method B)
+  method: corners                   # corners (method B) | joints (method A, the thesis: why not, docs/experiments.md)
   box_enlarge: 0.2
 
 app:                    # `ropose run`, the streaming application (each has a CLI option)
@@ -192,3 +194,14 @@ app:                    # `ropose run`, the streaming application (each has a CL
   min_joints: 3                     # a tracker-predicted box is kept where its pose has this many joints
   cover_iou: 0.5
   bf16: true                        # the device: run.device
+
+track_bench:            # the tracking benchmark (reports/track; thesis 5.6)
+  noise_sigma: 0.5                  # joints shifted by clip(N(0, 0.5), -1, 1) x 40 px (thesis 5.6.1)
+  noise_clip_px: 40.0               # at 640x480, scaled to the image diagonal
+  p_invisible: 0.1
+  p_missed: 0.1                     # ground-truth detections dropped in the multi-object runs
+  box_jitter: 0.03
+  decays: [-0.5, -0.2, 0.0, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0]
+  tsne_samples: 1500
+  negative_pairs: 3000
+  recover_iou: 0.5

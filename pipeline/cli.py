@@ -121,6 +121,25 @@ def evaluate(
                f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
 
 
+@app.command("track-bench")
+def track_bench(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="folder with seq_* splits (default data/composite)")] = None,
+    detector: Annotated[Path | None, typer.Option(help="trained detector (default models/detector/model.pt; "
+                                                       "the network part is skipped without one)")] = None,
+    pose: Annotated[list[Path] | None, typer.Option(help="pose networks (default the pipeline's)")] = None,
+    out: Annotated[Path | None, typer.Option(help="report folder (default reports/track)")] = None,
+) -> None:
+    """Benchmark the kinematic-chain tracker on the sequences: similarities, prediction, HOTA against ByteTrack."""
+    from stages import track_bench as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), data=data, detector_file=detector, pose_files=pose,
+                                     out_dir=out))
+    typer.echo(f"track-bench: method B F1@0.5 {metrics.get('gt.method_b.f1_0.5', float('nan')):.3f}, robot IDF1 "
+               f"kinematic {metrics.get('robot.gt.kinematic.idf1', float('nan')):.3f} / ByteTrack "
+               f"{metrics.get('robot.gt.bytetrack.idf1', float('nan')):.3f}")
+
+
 @app.command("run")
 def run_app(
     source: Annotated[str, typer.Argument(help="video file, image, folder of images, glob, camera index, or a "

@@ -20,7 +20,7 @@ from ropose.pose.model import PoseModelConfig
 from ropose.pose.train import PoseTrainConfig
 from ropose.sim.config import SimConfig
 from ropose.structures import Strict
-from ropose.track.config import TrackerConfig
+from ropose.track.config import TrackBenchConfig, TrackerConfig
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -75,6 +75,7 @@ class Params(Strict):
     pose: PoseParams
     detector: DetectorParams
     track: TrackerConfig = TrackerConfig()
+    track_bench: TrackBenchConfig = TrackBenchConfig()
     app: AppConfig = AppConfig()
 
     def sim_config(self) -> SimConfig:

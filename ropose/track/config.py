@@ -42,6 +42,8 @@ class TrackerConfig(Strict):
     min_pairs: int = Field(3, ge=1, description="joint pairs visible in both that a pose comparison needs")
     keypoint_score: float = Field(0.5, ge=0, le=1, description="a keypoint at this score or above is seen")
     assignment: Assignment = Assignment.GREEDY
+    iou_fallback: float | None = Field(0.5, ge=0, le=1, description="a second pass matches what the chains "
+                                       "left by box overlap alone at this IoU (null: the thesis's one pass)")
     confirm_hits: int = Field(1, ge=1, description="matches before a track reports its id")
     max_missed: int = Field(10, ge=0, description="frames unseen before a track is lost")
     max_predicted: int = Field(10, ge=0, description="frames a track lives on poses found in its own predicted "
@@ -50,8 +52,25 @@ class TrackerConfig(Strict):
     reid_frames: int = Field(100, ge=0, description="frames a lost track waits for re-identification")
     history: int = Field(10, ge=1, description="H: motions the prediction weighs")
     decay: float = Field(0.3, description="k of the history weights exp(-k h)")
-    method: Method = Method.JOINTS
+    method: Method = Method.CORNERS
     box_enlarge: float = Field(0.2, ge=0, description="method A's box: the joints' box grown by this share")
 
     def weights(self) -> SimilarityWeights:
         return SimilarityWeights(self.angle_weight, self.iou_weight, self.min_pairs)
+
+
+class TrackBenchConfig(Strict):
+    """`params.yaml: track_bench`: how the tracking benchmark corrupts ground truth (thesis 5.6.1) and
+    what it sweeps."""
+
+    noise_sigma: float = Field(0.5, gt=0, description="joint shift clip(N(0, sigma), -1, 1) x noise_clip_px")
+    noise_clip_px: float = Field(40.0, ge=0, description="at 640x480; scaled to the image diagonal")
+    p_invisible: float = Field(0.1, ge=0, le=1, description="chance a joint is marked not found")
+    p_missed: float = Field(0.1, ge=0, le=1, description="chance a ground-truth detection is dropped (a "
+                            "detector's miss) in the multi-object runs on ground truth")
+    box_jitter: float = Field(0.03, ge=0, description="ground-truth boxes shifted by N(0, this x their size)")
+    decays: list[float] = Field(default_factory=lambda: [-0.5, -0.2, 0.0, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0],
+                                min_length=1, description="the k values of fig. 5.10")
+    tsne_samples: int = Field(1500, ge=0, description="descriptors embedded by t-SNE (0: no plot)")
+    negative_pairs: int = Field(3000, ge=0, description="pairs of different instances for the histogram")
+    recover_iou: float = Field(0.5, ge=0, le=1, description="a box finds a ground-truth robot at this IoU")

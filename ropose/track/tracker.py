@@ -147,11 +147,18 @@ class CategoryTracker:
         unmatched = np.flatnonzero(claims < 0)
         active = np.flatnonzero(~t.lost & free_tracks)
         if len(active) and len(unmatched):
-            boxes, pkp = self.predicted(frame)
-            tdesc = describe(pkp[active], boxes[active], image_size, 0.5)
+            # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
+            boxes, _ = self.predicted(frame)
+            last = np.concatenate([t.keypoints[active, 0], t.visible[active, 0, :, None]], axis=2)
+            tdesc = describe(last, t.boxes[active, 0], image_size, 0.5)
             desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
             sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights())
             r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
+            if cfg.iou_fallback is not None:  # what the chains left, by box overlap alone
+                rest_r, rest_c = np.setdiff1d(np.arange(len(active)), r), np.setdiff1d(np.arange(len(unmatched)), c)
+                iou = iou_matrix(boxes[active[rest_r]], found.boxes[unmatched[rest_c]])
+                r2, c2 = assign(iou, cfg.iou_fallback, cfg.assignment)
+                r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
             hit = unmatched[c]
             t.observe(active[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit])
             ids[hit] = t.ids[active[r]]

@@ -120,6 +120,37 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     assert 0 < pose["e2e.found_fraction"] <= 1 and "e2e.pck_0.5" in pose
 
 
+def test_repro_benchmarks_the_tracker(ci_repro: Path) -> None:
+    metrics = json.loads((ci_repro / "reports/track/metrics.json").read_text())
+    # on ground truth the corner motion predicts the next box (measured on this profile: F1@0.5 1.0, mIoU 0.97)
+    assert metrics["gt.method_b.f1_0.5"] >= 0.95 and metrics["gt.method_b.miou"] > metrics["gt.method_a.miou"]
+    # consecutive poses are more alike than other instances' (the descriptor separates them)
+    assert metrics["similarity.ground_truth.mean"] > 0.9
+    # on the same corrupted ground truth it keeps the robot's id at least as well as ByteTrack (measured: equal)
+    assert metrics["robot.gt.kinematic.idf1"] >= metrics["robot.gt.bytetrack.idf1"] - 0.02 > 0.5
+    assert metrics["robot.gt.kinematic.id_switches"] <= metrics["robot.gt.bytetrack.id_switches"]
+    assert "net.misses_without_tracking" in metrics and metrics["net.robots"] > 0
+    for plot in ("similarity.png", "prediction_error.png", "prediction_error.json"):
+        assert (ci_repro / "reports/track/plots" / plot).is_file()
+
+
+def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Path) -> None:
+    from ropose.app.outputs import read_records
+    from ropose.evaluate.run_records import score_records
+
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    _run(["ropose", "run", "data/composite/seq_0", "--out", "runs/ci", "--no-progress", "--video"], ci_repro, env)
+    records = list(read_records(ci_repro / "runs/ci/frames.jsonl"))
+    seq = open_split(ci_repro / "data/composite/seq_0")
+    assert len(records) == len(seq) and (ci_repro / "runs/ci/annotated.mp4").stat().st_size > 0
+    _run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", "runs/ci/recording.rrd"], ci_repro, env)
+    # the ci detector's boxes are loose (AP50 0.4): at IoU 0.3 it finds most robots of the sequence
+    # (measured: 0.93), and every found robot has its keypoints and a track id
+    scored = score_records(records, seq, match_iou=0.3)
+    assert scored["found_fraction"] >= 0.5 and scored["instances"] == len(seq), scored
+    assert all(i.get("track_id", -1) >= 1 for r in records for i in r["instances"] if i["category"] == "robot")
+
+
 def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     import mlflow
 
@@ -144,6 +175,8 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     assert "val_robot.ap_50" in detector.data.metrics and detector.data.params["detector.model.family"]
     (evaluate_detector,) = _runs(ci_repro, "evaluate_detector")
     assert "robot.coco_AP" in evaluate_detector.data.metrics
+    (track,) = _runs(ci_repro, "track_bench")
+    assert "gt.method_b.f1_0.5" in track.data.metrics
 
 
 def test_repro_writes_curves_and_headlines_people_read(ci_repro: Path) -> None:
@@ -152,7 +185,7 @@ def test_repro_writes_curves_and_headlines_people_read(ci_repro: Path) -> None:
         curve = json.loads((ci_repro / f"reports/{stage}/curve.json").read_text())
         card = json.loads((ci_repro / f"models/{model}/card.json").read_text())
         assert [r["epoch"] for r in curve] == list(range(len(card["epochs"]))) and score in curve[0]
-    for stage in ("evaluate", "evaluate_detector"):
+    for stage in ("evaluate", "evaluate_detector", "track"):
         headline = json.loads((ci_repro / f"reports/{stage}/headline.json").read_text())
         full = json.loads((ci_repro / f"reports/{stage}/metrics.json").read_text())
         assert 4 <= len(headline) < len(full) and all(full[k] == v for k, v in headline.items())

@@ -1,0 +1,77 @@
+"""Scoring what `ropose run` wrote (its JSON lines) against a labelled split, with the project's own
+metrics: PCK against the thesis's reference length (a robot the run did not find counts all its
+joints wrong, as the end-to-end evaluation does) and HOTA / MOTA / IDF1 of its track ids. Reading
+the file the command wrote, not its objects, keeps the command and the evaluation from drifting apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ropose.dataset.frame import SplitReader
+from ropose.evaluate.tracking import mot_metrics
+from ropose.instances import Instances
+from ropose.metrics.boxes import iou_matrix
+from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors
+from ropose.pose.data import reference_length
+from ropose.skeleton import get_skeleton
+from ropose.structures import Category, Visibility
+
+
+def score_records(records: Iterable[Mapping[str, Any]], reader: SplitReader, category: Category = Category.ROBOT,
+                  match_iou: float = 0.5) -> dict[str, float]:
+    """The run's ``category`` instances against the labels of ``reader``'s frames (matched by the record's
+    name, camera/index), one-to-one at IoU >= ``match_iou``."""
+    from ropose.app.outputs import records_to_instances
+
+    skeleton_name = reader.metadata.skeletons.get(category.value, "arm7")
+    skeleton = get_skeleton(skeleton_name)
+    pred, gt, valid, refs = [], [], [], []
+    streams: dict[str, tuple[list[Instances], list[Instances]]] = {}  # ids restart with each camera's stream
+    found = total = 0
+    for rec in records:
+        camera, _, index = str(rec["name"]).partition("/")
+        if not index.isdigit() or rec.get("error"):
+            continue
+        frame = reader.frame(camera, int(index))
+        w, h = frame.intrinsics.width, frame.intrinsics.height
+        labels = [i for i in frame.label.instances_of(category) if i.box is not None]
+        mine = records_to_instances(rec, category.value)
+        truth = Instances.from_labels(labels)
+        iou = iou_matrix(truth.boxes, mine.boxes)
+        rows, cols = linear_sum_assignment(-iou) if iou.size else (np.zeros(0, int), np.zeros(0, int))
+        ok = iou[rows, cols] >= match_iou
+        matched = dict(zip(rows[ok].tolist(), cols[ok].tolist(), strict=True))
+        for r, label in enumerate(labels):
+            total += 1
+            vis = label.visibility() != Visibility.OUTSIDE
+            guess = np.full((len(label.keypoints), 2), np.inf)
+            if r in matched and mine.keypoints is not None and mine.keypoints.shape[1] == len(label.keypoints):
+                found += 1
+                guess = mine.keypoints[matched[r], :, :2]
+            pred.append(guess)
+            gt.append(label.uv())
+            valid.append(vis)
+            refs.append(reference_length(label, category, skeleton, w, h))
+        streams.setdefault(camera, ([], []))[0].append(truth)
+        streams[camera][1].append(mine)
+    out: dict[str, float] = {"instances": total, "found_fraction": round(found / total, 5) if total else 0.0}
+    if not total:
+        return out
+    errors = KeypointErrors.compute(np.stack(pred), np.stack(gt), np.stack(valid), np.array(refs))
+    # a joint of a robot the run missed sits at infinity: it counts, and it is wrong
+    errors = KeypointErrors(np.where(np.stack(valid) & ~np.isfinite(errors.distance) & (np.array(refs)[:, None] > 0),
+                                     np.inf, errors.distance), errors.ref_length)
+    for alpha in THRESHOLDS:
+        out[f"pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
+    parts = [(mot_metrics(t, m), sum(map(len, t))) for t, m in streams.values()]
+    parts = [(m, n) for m, n in parts if m]
+    if parts:
+        n = sum(w for _, w in parts)
+        out |= {f"track.{k}": round(sum(m[k] * w for m, w in parts) / n if k not in ("id_switches", "fragmentations")
+                                    else sum(m[k] for m, _ in parts), 5) for k in parts[0][0]}
+    return out

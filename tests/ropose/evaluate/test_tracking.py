@@ -1,0 +1,81 @@
+"""The tracking benchmark's measures on synthetic ground truth whose answers are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropose.evaluate import tracking as T
+from ropose.instances import Instances
+from ropose.track.config import Method, SimilarityWeights, TrackerConfig
+from tests.ropose.track.test_tracker import ARM_A, ARM_B, box_of, chain
+
+SIZE = (640, 480)
+
+
+def stream(frames: int = 12, cross: bool = False) -> T.GroundTruth:
+    """Two robots moving at constant velocity (+4 px/frame right and left), ids 1 and 2."""
+    out = []
+    for f in range(frames):
+        a = chain((150 + 4 * f, 240), ARM_A)
+        b = chain((450 - 4 * f, 240 if not cross else 250), ARM_B)
+        out.append(Instances(np.stack([box_of(a), box_of(b)]), np.ones(2), np.array(["robot"] * 2),
+                             np.stack([a, b]), np.array([1, 2])))
+    return T.GroundTruth("s", SIZE, list(range(frames)), out)
+
+
+def test_displacement_follows_the_thesis_noise_model() -> None:
+    kp = np.zeros((2000, 7, 3))
+    kp[..., 2] = 1
+    out = T.displace(kp, np.random.default_rng(0), SIZE, p_invisible=0.1)
+    shift = out[..., :2]
+    assert np.abs(shift).max() <= 40.0 + 1e-9 and 0.35 < shift.std() / 40.0 < 0.5  # clip(N(0, .5), -1, 1)
+    assert abs((out[..., 2] == 0).mean() - 0.1) < 0.02
+
+
+def test_consecutive_similarity_is_high_and_drops_with_noise() -> None:
+    clean = T.consecutive_similarities([stream()], SimilarityWeights())
+    rng = np.random.default_rng(0)
+    noisy = T.consecutive_similarities([stream()], SimilarityWeights(), lambda k, s: T.displace(k, rng, s))
+    assert len(clean) == 2 * 11 and clean.min() > 0.99 and noisy.mean() < clean.mean()
+    other = T.other_instance_similarities([stream(), stream()], SimilarityWeights(), 50, rng)
+    assert np.isfinite(other).any()
+
+
+def test_constant_motion_is_predicted_exactly_by_both_methods_and_k_matters_not() -> None:
+    w = T.history_windows([stream()], history=10)
+    assert len(w.at) == 2 * 11
+    moving = (w.frames >= 0).sum(axis=1) >= 2  # seen once: no motion known yet, it stays (4 px behind)
+    for k in (0.0, 0.3, 1.0):
+        errors = T.joint_errors(w, k)
+        assert np.nanmax(errors[moving]) < 1e-6 and np.allclose(errors[~moving], 4.0)
+    boxes_b, _ = T.predict_windows(w, Method.CORNERS, 0.3)
+    assert np.allclose(boxes_b[moving], w.truth_boxes[moving])
+    boxes_a, _ = T.predict_windows(w, Method.JOINTS, 0.3, enlarge=0.0)
+    ious = T.box_ious(boxes_a, w.truth_boxes)
+    assert T.box_f1(ious, 0.5) == 1.0 and ious.max() < 1  # the joints' box is inside the labelled box
+
+
+def test_f1_of_one_box_per_truth_is_its_hit_rate() -> None:
+    assert T.box_f1(np.array([0.9, 0.6, 0.3, 0.1]), 0.5) == pytest.approx(0.5)
+    assert np.isnan(T.box_f1(np.zeros(0), 0.5))
+
+
+def test_mot_metrics_count_an_id_swap() -> None:
+    gt = stream(10)
+    perfect = [g.with_track_ids(g.track_ids + 10) for g in gt.instances]  # type: ignore[operator]
+    m = T.mot_metrics(gt.instances, perfect)
+    assert m["hota"] == pytest.approx(1) and m["idf1"] == pytest.approx(1) and m["id_switches"] == 0
+    swapped = perfect[:5] + [g.with_track_ids(g.track_ids[::-1]) for g in perfect[5:]]  # type: ignore[index]
+    s = T.mot_metrics(gt.instances, swapped)
+    assert s["id_switches"] == 2 and s["idf1"] < 0.6 and s["mota"] < 1
+
+
+@pytest.mark.parametrize("name", ["kinematic", "iou", "bytetrack"])
+def test_every_tracker_follows_two_clean_robots(name: str) -> None:
+    gt = stream(15)
+    fn = {"kinematic": lambda: T.kinematic_tracker(TrackerConfig(), 7, "robot"),
+          "iou": lambda: T.iou_tracker(TrackerConfig(), "robot"), "bytetrack": lambda: T.bytetrack(10)}[name]()
+    tracked = T.run_tracker(fn, gt.instances, gt.frames, gt.image_size)
+    m = T.mot_metrics(gt.instances, tracked)
+    assert m["idf1"] > 0.9 and m["id_switches"] == 0, m
