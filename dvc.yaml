@@ -82,6 +82,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/errors.py
+      - ropose/exported.py
       - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
@@ -127,6 +128,7 @@ stages:
       - ropose/dataset/writer.py
       - ropose/detect
       - ropose/errors.py
+      - ropose/exported.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -177,6 +179,7 @@ stages:
       - ropose/evaluate/__init__.py
       - ropose/evaluate/groups.py
       - ropose/evaluate/plots.py
+      - ropose/exported.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -239,6 +242,7 @@ stages:
       - ropose/evaluate/plots.py
       - ropose/evaluate/pose.py
       - ropose/evaluate/tables.py
+      - ropose/exported.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -308,6 +312,7 @@ stages:
       - ropose/evaluate/plots.py
       - ropose/evaluate/track_plots.py
       - ropose/evaluate/tracking.py
+      - ropose/exported.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py

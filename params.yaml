@@ -278,6 +278,7 @@ app:
   min_joints: 3
   cover_iou: 0.5
   bf16: true
+  runtime: torch
 track_bench:
   noise_sigma: 0.5
   noise_clip_px: 40.0

@@ -161,6 +161,7 @@ def run_app(
     detector_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
     pose_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
     device: Annotated[str | None, typer.Option(help="auto | cpu | cuda (overrides run.device)")] = None,
+    runtime: Annotated[str | None, typer.Option(help="torch | onnx (ONNX Runtime on the CPU)")] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
@@ -169,7 +170,7 @@ def run_app(
 
     overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
                                    "redetect_every": redetect_every, "detector_views": detector_views,
-                                   "pose_views": pose_views}.items() if v is not None}
+                                   "pose_views": pose_views, "runtime": runtime}.items() if v is not None}
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,

@@ -15,6 +15,11 @@ class Views(StrEnum):
     CARD = "card"  # the test-time views the model card was tuned with (what the evaluation runs)
 
 
+class Runtime(StrEnum):
+    TORCH = "torch"  # eager torch: bf16 + channels_last where the CPU has bf16, CUDA where there is one
+    ONNX = "onnx"  # ONNX Runtime on the CPU, fp32: the faster path on CPUs without bf16 (reports/bench/app.md)
+
+
 class AppConfig(Strict):
     """`params.yaml: app`; every field has a `ropose run` option."""
 
@@ -29,3 +34,4 @@ class AppConfig(Strict):
     cover_iou: float = Field(0.5, ge=0, le=1, description="a detection overlapping a predicted box this much "
                              "covers it")
     bf16: bool = True
+    runtime: Runtime = Runtime.TORCH

@@ -62,10 +62,11 @@ class Models:
     def load(cls, detector: Path, poses: list[Path], cfg: AppConfig, device: str = "auto") -> Models:
         """Load each once; a pose network's category (robot, person) comes from its own model card, and two
         for one category are refused."""
-        det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE)
+        det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE,
+                            runtime=cfg.runtime)
         found: dict[str, PoseEstimator] = {}
         for path in poses:
-            est = PoseEstimator.load(path, device, cfg.bf16)
+            est = PoseEstimator.load(path, device, cfg.bf16, runtime=cfg.runtime)
             if cfg.pose_views == Views.SINGLE:
                 est.card = est.card.model_copy(update={"decode": single_view(est.card.decode)})
             if est.category in found:

@@ -170,10 +170,16 @@ class Detector:
 
     @classmethod
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 8,
-             single_view: bool = False) -> Detector:
-        """``single_view``: without the test-time views (one pass, at its own tuned cuts)."""
+             single_view: bool = False, runtime: str = "torch") -> Detector:
+        """``single_view``: without the test-time views (one pass, at its own tuned cuts); ``runtime``
+        "onnx": the network on ONNX Runtime (CPU, fp32; exported beside the checkpoint on first use)."""
         model, cfg = load_detector(Path(path))
         cfg = cfg.single_view() if single_view else cfg
+        if runtime == "onnx":
+            from ropose.exported import onnx_detector
+
+            return cls(onnx_detector(model.eval(), cfg.input_size, Path(path)), cfg, torch.device("cpu"), False,
+                       batch_size)
         dev = resolve_device(device)
         return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)
 

@@ -123,14 +123,21 @@ class PoseEstimator:
 
     @classmethod
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 32,
-             decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None) -> PoseEstimator:
+             decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None,
+             runtime: str = "torch") -> PoseEstimator:
         """``decode`` overrides the model card's decoding (e.g. one view for a live stream); a checkpoint of
-        another architecture than ``expected`` is refused by name."""
+        another architecture than ``expected`` is refused by name; ``runtime`` "onnx": the network on ONNX
+        Runtime (CPU, fp32; exported beside the checkpoint on first use)."""
         state = load_pose_checkpoint(Path(path), expected)
         model, cfg = pose_model_from_state(state)
         card = PoseCard.model_validate(state.get("card") or {})
         if decode is not None:
             card = card.model_copy(update={"decode": decode})
+        if runtime == "onnx":
+            from ropose.exported import onnx_pose_model
+
+            return cls(onnx_pose_model(model.eval(), cfg.input_size, Path(path)), cfg, card, torch.device("cpu"),
+                       False, batch_size)
         return cls.of(model, cfg, card, device, bf16, batch_size)
 
     @classmethod

@@ -1,0 +1,138 @@
+"""The streaming application's speed, path by path, measured in this one run on the same frames and models:
+eager fp32 against bf16 + channels_last and ONNX Runtime, detect-every-frame against tracking-first,
+with the per-stage breakdown and, where the frames have labels, the robot PCK and found fraction of
+what each path wrote (scored from its records, as `ropose run`'s output is). Writes reports/bench/app.md.
+
+    python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import torch
+
+from benchmarks.machine import describe
+from benchmarks.report import publish
+from pipeline.params import load_params
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
+from ropose.app.config import AppConfig, Runtime, Views
+from ropose.app.outputs import frame_record
+from ropose.app.source import SourceFrame, open_source
+from ropose.app.stream import STAGES, Models, StreamApp
+from ropose.dataset import open_split
+from ropose.evaluate.run_records import score_records
+from ropose.runtime import bf16_supported
+
+
+@dataclass(frozen=True)
+class Path_:
+    name: str
+    cfg: AppConfig
+
+
+def paths(base: AppConfig) -> list[Path_]:
+    single = base.model_copy(update={"detector_views": Views.SINGLE, "pose_views": Views.SINGLE, "tracking": True,
+                                     "tracking_first": False})
+    out = [Path_("eager fp32, test-time views", base.model_copy(update={
+               "detector_views": Views.CARD, "pose_views": Views.CARD, "bf16": False, "runtime": Runtime.TORCH})),
+           Path_("eager fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.TORCH}))]
+    if bf16_supported(torch.device("cpu")):
+        out.append(Path_("bf16 + channels_last", single.model_copy(update={"bf16": True, "runtime": Runtime.TORCH})))
+    out.append(Path_("ONNX Runtime fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.ONNX})))
+    fastest = out[-2] if bf16_supported(torch.device("cpu")) else out[-1]
+    out.append(Path_(f"{fastest.name}, tracking-first", fastest.cfg.model_copy(update={"tracking_first": True})))
+    return out
+
+
+def load_frames(source: str, count: int, size: tuple[int, int] | None) -> list[SourceFrame]:
+    frames = []
+    for f in open_source(source):
+        if f.image is None:
+            continue
+        image = f.image if size is None else cv2.resize(f.image, size, interpolation=cv2.INTER_LINEAR)
+        frames.append(SourceFrame(f.index, f.name, image, f.stream, f.timestamp, None, f.label))
+        if len(frames) == count:
+            break
+    return frames
+
+
+def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFrame]) -> tuple[float, dict, list]:  # type: ignore[no-untyped-def]
+    app = StreamApp(models, cfg, params_track)
+    for f in frames[:3]:  # warm-up: kernels chosen, ONNX sessions' first runs
+        app.process(f)
+    app = StreamApp(models, cfg, params_track)
+    stages = dict.fromkeys(STAGES, 0.0)
+    records = []
+    start = time.perf_counter()
+    for f in frames:
+        r = app.process(f)
+        for k, v in r.seconds.items():
+            stages[k] += v
+        records.append(frame_record(r))
+    total = time.perf_counter() - start
+    return len(frames) / total, {k: 1000 * v / len(frames) for k, v in stages.items()} | {
+        "detector runs": app.counts["detector_runs"]}, records
+
+
+def rescaled(record: dict, sx: float, sy: float) -> dict:  # type: ignore[type-arg]
+    """A record of a scaled frame in the original frame's pixels (so the labels score it)."""
+    items = []
+    for item in record["instances"]:
+        box = [item["box"][0] * sx, item["box"][1] * sy, item["box"][2] * sx, item["box"][3] * sy]
+        kp = [[x * sx, y * sy, c] for x, y, c in item.get("keypoints", [])]
+        items.append({**item, "box": box, **({"keypoints": kp} if "keypoints" in item else {})})
+    return {**record, "instances": items}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--source", default="data/composite/seq_0")
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--size", default="640x480", help="WxH the frames are scaled to (none: as they are)")
+    ap.add_argument("--detector", type=Path, default=Path(DETECTOR_MODEL) / MODEL_FILE)
+    ap.add_argument("--pose", type=Path, default=Path(POSE_MODEL) / MODEL_FILE)
+    ap.add_argument("--out", type=Path, default=Path("reports/bench/app.md"))
+    args = ap.parse_args()
+    params = load_params(args.params)
+    size = None if args.size == "none" else tuple(int(v) for v in args.size.split("x"))
+    frames = load_frames(args.source, args.frames, size)  # type: ignore[arg-type]
+    reader = open_split(args.source) if frames[0].label is not None else None
+    scale = (1.0, 1.0)
+    if reader is not None and size is not None:
+        cam = reader.metadata.cameras[frames[0].stream]
+        scale = (cam.width / size[0], cam.height / size[1])
+    rows, base_fps = [], None
+    for p in paths(params.app):
+        models = Models.load(args.detector, [args.pose], p.cfg, "cpu")
+        fps, stages, records = measure(models, p.cfg, params.track, frames)
+        base_fps = fps if p.name == "eager fp32" else base_fps
+        score = score_records([rescaled(r, *scale) for r in records], reader) if reader is not None else {}
+        rows.append((p.name, fps, stages, score))
+    h, w = frames[0].image.shape[:2]  # type: ignore[union-attr]
+    models = Models.load(args.detector, [args.pose], params.app, "cpu")
+    lines = [f"# ropose run: frames/s by path ({describe(torch.device('cpu'))})", "",
+             f"{len(frames)} frames of `{args.source}` at {w}x{h}; detector input {models.detector.cfg.input_size}, "
+             f"pose input {models.poses['robot'].cfg.input_size} (`{args.detector}`, `{args.pose}`); tracking on; "
+             "frames decoded beforehand (the decode is not in these figures). "
+             "Ratios against eager fp32 with one view, in this run.", "",
+             "| path | frames/s | x eager fp32 | detect ms | pose ms | track ms | detector runs | robots found | "
+             "PCK@0.5 |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, fps, st, sc in rows:
+        found = f"{sc['found_fraction']:.3f}" if sc else "-"
+        pck = f"{sc['pck_0.5']:.3f}" if sc else "-"
+        lines.append(f"| {name} | {fps:.1f} | {fps / base_fps:.2f} | {st['detect']:.1f} | {st['pose']:.1f} | "  # type: ignore[operator]
+                     f"{st['track']:.2f} | {int(st['detector runs'])} | {found} | {pck} |")
+    if reader is not None:
+        lines += ["", "Robots found (IoU >= 0.5) and PCK@0.5 (J0-J1 reference; a robot not found counts its joints "
+                  "wrong) of each path's records against the labels, in the labels' pixels."]
+    publish(args.out, lines)
+
+
+if __name__ == "__main__":
+    main()

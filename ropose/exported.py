@@ -1,0 +1,162 @@
+"""The networks exported to ONNX and run on ONNX Runtime: the fp32 path for CPUs without bf16.
+
+`torch.onnx.export` (the TorchScript exporter: the dynamo one needs onnxscript, and these are plain
+convolutional networks) writes each network's dense part beside its ``model.pt`` as ``model.onnx``,
+stamped with the checkpoint's SHA-256 so a retrained model is exported again, never run stale.
+Everything around the dense part stays the same torch code: the pose network's crops, flips and
+decoding, the detector's resizing, anchors, box decoding and NMS (torchvision's FCOS takes an
+ONNX-backed backbone and head in place of its own), so the two runtimes can differ only in the
+networks' arithmetic, which the tests bound.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import warnings
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from ropose.errors import RoposeError
+from ropose.io import atomic_write_bytes
+
+OPSET = 17
+SOURCE_KEY = "ropose.source_sha256"
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def session(path: Path) -> Any:
+    """An ONNX Runtime CPU session using as many threads as torch does (they never run at once)."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = torch.get_num_threads()
+    options.inter_op_num_threads = 1
+    # no busy-waiting after each run: its spinning threads would take the cores from torch's next op
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def _source_of(path: Path) -> str | None:
+    import onnx
+
+    try:
+        meta = onnx.load(str(path), load_external_data=False).metadata_props
+    except Exception:  # a truncated or foreign file: export again
+        return None
+    return next((p.value for p in meta if p.key == SOURCE_KEY), None)
+
+
+def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path, outputs: list[str],
+           any_size: bool = False) -> None:
+    """Export ``module`` to ``target`` atomically, stamped with ``source``'s hash; the batch axis is dynamic
+    and, with ``any_size``, the input's height and width (and the outputs' other axes) too."""
+    import onnx
+
+    buffer = io.BytesIO()
+    with torch.no_grad(), warnings.catch_warnings():
+        # the TorchScript exporter's deprecation notice, and its tracer's note on GroupNorm's constant check
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        torch.onnx.export(module.eval().float(), (example,), buffer, input_names=["x"], output_names=outputs,
+                          opset_version=OPSET, dynamic_axes=_axes(outputs, any_size), dynamo=False)
+    model = onnx.load_from_string(buffer.getvalue())
+    entry = model.metadata_props.add()
+    entry.key, entry.value = SOURCE_KEY, file_sha256(source)
+    atomic_write_bytes(target, model.SerializeToString())
+
+
+def _axes(outputs: list[str], any_size: bool) -> dict[str, dict[int, str]]:
+    if not any_size:
+        return {"x": {0: "batch"}, **{o: {0: "batch"} for o in outputs}}
+    return {"x": {0: "batch", 2: "height", 3: "width"}, **{o: {0: "batch", 1: f"{o}_n"} for o in outputs[:3]},
+            **{o: {} for o in outputs[3:]}}
+
+
+def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outputs: list[str],
+                    any_size: bool = False) -> Path:
+    """``source``'s ONNX file beside it, exported now unless one of this very checkpoint exists."""
+    target = source.with_suffix(".onnx")
+    if not (target.is_file() and _source_of(target) == file_sha256(source)):
+        try:
+            export(module, example, target, source, outputs, any_size)
+        except OSError as exc:
+            raise RoposeError(f"{target}: cannot write the ONNX export here ({exc})") from exc
+    return target
+
+
+class OnnxNet(nn.Module):
+    """A single-input, single-output network on ONNX Runtime, called like the torch module it replaces."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = path
+        self.session = session(path)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.session.run(None, {"x": x.float().contiguous().numpy()})[0]
+        return torch.from_numpy(out)
+
+
+def onnx_pose_model(model: nn.Module, input_size: tuple[int, int], source: Path) -> OnnxNet:
+    return OnnxNet(ensure_exported(model, torch.zeros(1, 3, *input_size), source, ["maps"]))
+
+
+class _Dense(nn.Module):
+    """A torchvision FCOS's backbone and head as one network: head outputs plus each level's map size."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.backbone, self.head = model.backbone, model.head
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        features = list(self.backbone(x).values())
+        out = self.head(features)
+        sizes = [torch._shape_as_tensor(f)[2:] for f in features]
+        return out["cls_logits"], out["bbox_regression"], out["bbox_ctrness"], *sizes
+
+
+class _OnnxBackbone(nn.Module):
+    """Runs the dense network and hands FCOS stand-ins of its feature maps (only their sizes are read:
+    the anchors), keeping the head outputs for `_StashedHead`."""
+
+    def __init__(self, path: Path, out_channels: int) -> None:
+        super().__init__()
+        self.session, self.out_channels, self.stash = session(path), out_channels, {}
+
+    def forward(self, x: torch.Tensor) -> OrderedDict[str, torch.Tensor]:
+        cls, reg, ctr, *sizes = self.session.run(None, {"x": x.float().contiguous().numpy()})
+        self.stash = {"cls_logits": torch.from_numpy(cls), "bbox_regression": torch.from_numpy(reg),
+                      "bbox_ctrness": torch.from_numpy(ctr)}
+        shell = x.new_zeros(())
+        return OrderedDict((str(i), shell.expand(x.shape[0], 1, int(h), int(w))) for i, (h, w) in enumerate(sizes))
+
+
+class _StashedHead(nn.Module):
+    def __init__(self, backbone: _OnnxBackbone) -> None:
+        super().__init__()
+        self.backbone = [backbone]  # a list: not a submodule twice
+
+    def forward(self, features: list[torch.Tensor]) -> dict[str, torch.Tensor]:
+        return self.backbone[0].stash
+
+
+def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path) -> nn.Module:
+    """``model`` (a torchvision FCOS) with its backbone and head running on ONNX Runtime."""
+    from torchvision.models.detection import FCOS
+
+    if not isinstance(model, FCOS):
+        raise RoposeError(f"{source}: the ONNX runtime runs FCOS detectors, not {type(model).__name__}")
+    names = [f"level{i}" for i in range(len(model.anchor_generator.sizes))]
+    path = ensure_exported(_Dense(model), torch.zeros(1, 3, *input_size), source,
+                           ["cls_logits", "bbox_regression", "bbox_ctrness", *names], any_size=True)
+    backbone = _OnnxBackbone(path, model.backbone.out_channels)
+    model.backbone, model.head = backbone, _StashedHead(backbone)
+    return model

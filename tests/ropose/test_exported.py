@@ -1,0 +1,62 @@
+"""The ONNX Runtime path gives what eager torch gives, within float32 rounding, and is never stale."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ropose.detect.predict import Detector
+from ropose.exported import SOURCE_KEY, _source_of, file_sha256
+from ropose.pose.predict import PoseEstimator
+from tests.helpers import tiny_model_files
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return tiny_model_files(tmp_path_factory.mktemp("models"))
+
+
+def _images() -> list[np.ndarray]:
+    rng = np.random.default_rng(3)
+    return [rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), rng.integers(0, 255, (200, 90, 3), dtype=np.uint8)]
+
+
+def test_pose_keypoints_match_eager_within_a_hundredth_of_a_pixel(files: tuple[Path, Path]) -> None:
+    _, pose = files
+    boxes = [np.array([[10, 10, 80, 90.0], [40, 20, 150, 110]]), np.array([[5, 30, 85, 190.0]])]
+    eager = PoseEstimator.load(pose, "cpu", bf16=False).keypoints(_images(), boxes)
+    onnx = PoseEstimator.load(pose, "cpu", runtime="onnx").keypoints(_images(), boxes)
+    for a, b in zip(eager, onnx, strict=True):
+        assert np.abs(a[..., :2] - b[..., :2]).max() < 0.01 and np.abs(a[..., 2] - b[..., 2]).max() < 1e-4
+
+
+def test_detector_boxes_match_eager_at_every_view_and_size(files: tuple[Path, Path]) -> None:
+    detector, _ = files
+    for single in (True, False):
+        eager = Detector.load(detector, "cpu", bf16=False, single_view=single).predict(_images())
+        onnx = Detector.load(detector, "cpu", single_view=single, runtime="onnx").predict(_images())
+        for a, b in zip(eager, onnx, strict=True):
+            assert len(a) == len(b) > 0 and (a.categories == b.categories).all()
+            assert np.abs(a.boxes - b.boxes).max() < 0.05 and np.abs(a.scores - b.scores).max() < 1e-4
+
+
+def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_path: Path) -> None:
+    pose = tmp_path / "pose.pt"
+    shutil.copy(files[1], pose)
+    PoseEstimator.load(pose, runtime="onnx")
+    onnx = pose.with_suffix(".onnx")
+    assert _source_of(onnx) == file_sha256(pose)
+    state = torch.load(pose, weights_only=False)
+    next(iter(state["model"].values())).add_(1.0)  # retrained
+    torch.save(state, pose)
+    PoseEstimator.load(pose, runtime="onnx")
+    assert _source_of(onnx) == file_sha256(pose)
+    onnx.write_bytes(b"not onnx")  # a broken file is replaced, not run
+    PoseEstimator.load(pose, runtime="onnx")
+    assert _source_of(onnx) == file_sha256(pose) and SOURCE_KEY
