@@ -8,6 +8,7 @@ the evaluation measures for it.
 
 from __future__ import annotations
 
+import copy
 import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from ropose.pose.data import normalise
 from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
-from ropose.runtime import autocast, resolve_device
+from ropose.runtime import autocast, bf16_supported, resolve_device
 from ropose.skeleton import get_skeleton
 from ropose.structures import Box
 
@@ -36,6 +37,10 @@ def input_to_image(coords: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve(a, (coords.double() - t[:, None, :]).transpose(1, 2)).transpose(1, 2)
 
 
+def weights_dtype(model: nn.Module) -> torch.dtype:
+    return next((p.dtype for p in model.parameters()), torch.float32)
+
+
 @torch.no_grad()
 def forward_maps(model: nn.Module, x: torch.Tensor, device: torch.device, bf16: bool, flipped: View = (),
                  flip_permutation: Sequence[int] | None = None) -> torch.Tensor:
@@ -43,8 +48,12 @@ def forward_maps(model: nn.Module, x: torch.Tensor, device: torch.device, bf16: 
     back. No shift is needed after a flip: map pixel j and input pixel x flip together (decode.py's
     convention). A left-right mirror swaps left and right joints: ``flip_permutation`` (the skeleton's)
     puts each joint's map back in its channel; a robot's chain has no pairs to swap."""
-    with autocast(device, bf16):
-        out = model(x.flip(flipped) if flipped else x)
+    x = x.flip(flipped) if flipped else x
+    if weights_dtype(model) == torch.bfloat16:  # an inference copy in bf16: no per-call weight casts
+        out = model(x.to(torch.bfloat16))
+    else:
+        with autocast(device, bf16):
+            out = model(x)
     out = out.float()
     if not flipped:
         return out
@@ -144,9 +153,13 @@ class PoseEstimator:
     def of(cls, model: nn.Module, cfg: PoseModelConfig, card: PoseCard | None = None, device: str = "auto",
            bf16: bool = True, batch_size: int = 32) -> PoseEstimator:
         """A network in memory (e.g. an untrained baseline) as an estimator, moved to the device (channels_last:
-        its inputs are made so too)."""
+        its inputs are made so too). With ``bf16`` on a CPU that has it, the estimator keeps its own bf16 copy
+        of the weights: autocast would cast every weight on every call (1.2-1.6x slower at a live stream's
+        batch sizes: docs/experiments.md), and the keypoints are the same to a hundredth of a pixel (median)."""
         dev = resolve_device(device)
         model = model.to(dev).to(memory_format=torch.channels_last)
+        if bf16 and dev.type == "cpu" and bf16_supported(dev):
+            model = copy.deepcopy(model).to(torch.bfloat16)
         return cls(model.eval(), cfg, card or PoseCard(), dev, bf16, batch_size)
 
     @property
