@@ -36,7 +36,12 @@ stages:
     deps:
       - data/sim
       - ropose/__init__.py
-      - ropose/composite
+      - ropose/composite/__init__.py
+      - ropose/composite/backgrounds.py
+      - ropose/composite/chroma.py
+      - ropose/composite/clutter.py
+      - ropose/composite/photometric.py
+      - ropose/composite/runner.py
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
       - ropose/dataset/original.py
@@ -283,10 +288,43 @@ stages:
       - reports/evaluate/plots/methods.png:
           cache: false
 
+  crossings:
+    cmd: ropose crossings
+    deps:
+      - data/sim                 # the green-screen seq_* splits the second arm is cut from
+      - data/composite           # the seq_* splits it is pasted into
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/clutter.py
+      - ropose/composite/crossing.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/draw.py
+      - ropose/errors.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - stages/crossings.py
+    params:
+      - run.seed
+      - crossings
+    outs:
+      - data/tracks
+      - reports/crossings/metrics.json:
+          cache: false
+
   track_bench:
     cmd: ropose track-bench
     deps:
       - data/composite           # its seq_* splits (how many: sim.sequences.count)
+      - data/tracks              # the crossings
       - models/detector/model.pt
       - models/pose_robot/model.pt
       - ropose/__init__.py

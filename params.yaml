@@ -251,14 +251,22 @@ detector:
     workers: 2
     bf16: true
     channels_last: true
+crossings:
+  sequences: 2
+  scale:
+  - 0.8
+  - 1.0
+  sweeps: 1.0
+  margin: 0.35
 track:
   similarity_threshold: 0.65
   angle_weight: 0.5
   iou_weight: 0.25
   min_pairs: 3
+  gate: 3.0
   keypoint_score: 0.5
   assignment: greedy
-  iou_fallback: 0.5
+  iou_fallback: 0.2
   confirm_hits: 1
   max_missed: 10
   max_predicted: 10

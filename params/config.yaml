@@ -164,14 +164,21 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     bf16: true
     channels_last: true
 
+crossings:              # data/tracks/cross_k: a second arm crossing each seq's (the tracker's test)
+  sequences: 2                      # front and behind alternate
+  scale: [0.8, 1.0]
+  sweeps: 1.0                       # left-right-left sweeps per sequence, beyond both borders
+  margin: 0.35
+
 track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   similarity_threshold: 0.65        # the least similarity that matches (the thesis)
   angle_weight: 0.5                 # w_alpha; the length takes 1 - w_alpha
   iou_weight: 0.25                  # w_IoU of eq. 4.10
   min_pairs: 3                      # joint pairs visible in both that a pose comparison needs
+  gate: 3.0                         # poses compared only for boxes within 3 box diagonals (speed; null: all)
   keypoint_score: 0.5               # a keypoint at this score or above counts as found
   assignment: greedy                # greedy (the thesis) | hungarian
-  iou_fallback: 0.5                 # then what is left by box IoU alone (null: the thesis's one pass;
+  iou_fallback: 0.2                 # then what is left by box IoU alone, at ByteTrack's 0.2 (null: the thesis's one pass;
                                     # why: docs/experiments.md)
   confirm_hits: 1
   max_missed: 10                    # frames unseen before a track is lost

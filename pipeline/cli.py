@@ -121,6 +121,18 @@ def evaluate(
                f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
 
 
+@app.command()
+def crossings(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    out: Annotated[Path | None, typer.Option(help="output folder (default data/tracks)")] = None,
+) -> None:
+    """Add a second arm crossing each sequence's (in front, behind, out of view and back): the tracker's test."""
+    from stages import crossings as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), out_dir=out))
+    typer.echo(f"crossings: {int(metrics['frames'])} frames in {metrics['seconds']} s")
+
+
 @app.command("track-bench")
 def track_bench(
     params: ParamsOpt = Path(PARAMS_FILE),
@@ -135,9 +147,10 @@ def track_bench(
 
     metrics = _run(lambda: stage.run(params, repo_root(), data=data, detector_file=detector, pose_files=pose,
                                      out_dir=out))
-    typer.echo(f"track-bench: method B F1@0.5 {metrics.get('gt.method_b.f1_0.5', float('nan')):.3f}, robot IDF1 "
-               f"kinematic {metrics.get('robot.gt.kinematic.idf1', float('nan')):.3f} / ByteTrack "
-               f"{metrics.get('robot.gt.bytetrack.idf1', float('nan')):.3f}")
+    nan = float("nan")
+    typer.echo(f"track-bench: method B F1@0.5 {metrics.get('gt.method_b.f1_0.5', nan):.3f}; crossing robots' IDF1 "
+               f"kinematic {metrics.get('robot.gt.cross.kinematic.idf1', nan):.3f}, ByteTrack "
+               f"{metrics.get('robot.gt.cross.bytetrack.idf1', nan):.3f}")
 
 
 @app.command("run")

@@ -9,6 +9,7 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ropose.app.config import AppConfig
+from ropose.composite.crossing import CrossingConfig
 from ropose.composite.runner import CompositeConfig
 from ropose.detect.data import DetectDataConfig
 from ropose.detect.model import DetectorConfig
@@ -76,6 +77,7 @@ class Params(Strict):
     detector: DetectorParams
     track: TrackerConfig = TrackerConfig()
     track_bench: TrackBenchConfig = TrackBenchConfig()
+    crossings: CrossingConfig = CrossingConfig()
     app: AppConfig = AppConfig()
 
     def sim_config(self) -> SimConfig:

@@ -9,6 +9,7 @@ PARAMS_FILE = "params.yaml"
 PARAMS_DIR = "params"
 SIM_DATA = "data/sim"
 COMPOSITE_DATA = "data/composite"
+TRACK_DATA = "data/tracks"  # the crossings stage's sequences with two arms
 POSE_MODEL = "models/pose_robot"
 DETECTOR_MODEL = "models/detector"
 REPORTS = "reports"

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.params import Params, load_params
-from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, report_dir
+from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, TRACK_DATA, report_dir
 from pipeline.stage import write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.app.source import open_source
@@ -35,10 +35,12 @@ from ropose.track.config import Assignment, Method, TrackBenchConfig, TrackerCon
 from ropose.track.descriptor import describe
 
 STAGE = "track_bench"
+REPORT = "track"  # reports/track
 PERSON_MODEL = "models/pose_person"
-HEADLINE = ("gt.method_a.f1_0.5", "gt.method_b.f1_0.5", "gt.method_a.displaced.f1_0.5", "robot.gt.kinematic.idf1",
-            "robot.gt.bytetrack.idf1", "robot.gt.kinematic.id_switches", "robot.gt.bytetrack.id_switches",
-            "net.misses_without_tracking", "net.misses_with_tracking", "net.recovered_fraction")
+HEADLINE = ("gt.method_a.f1_0.5", "gt.method_b.f1_0.5", "gt.method_b.displaced.f1_0.5",
+            "robot.gt.cross.kinematic.idf1", "robot.gt.cross.bytetrack.idf1", "robot.gt.cross.kinematic.id_switches",
+            "robot.gt.cross.bytetrack.id_switches", "net.misses_without_tracking", "net.misses_with_tracking",
+            "net.recovered_fraction")
 
 
 def markdown_table(head: list[str], rows: list[list[str]]) -> str:
@@ -156,24 +158,31 @@ def trackers(cfg: TrackerConfig, joints: int, category: str, fps: float) -> dict
             "iou": T.iou_tracker(cfg, category), "bytetrack": T.bytetrack(fps)}
 
 
+def group_of(gt: T.GroundTruth) -> str:
+    """seq (one arm, people standing) or cross (a second arm crossing it): ``seq_0/cam0`` -> ``seq``."""
+    return gt.name.split("_", 1)[0]
+
+
 def mot_part(per_category: dict[str, list[T.GroundTruth]], cfg: TrackerConfig, bench: TrackBenchConfig,
              rng: np.random.Generator, fps: float) -> tuple[dict[str, float], list[list[str]]]:
+    """Every tracker on the same corrupted ground truth, per category and per group of sequences."""
     metrics: dict[str, float] = {}
     table = []
     for category, streams in per_category.items():
-        runs: dict[str, tuple[list[Instances], list[Instances]]] = {}
+        runs: dict[tuple[str, str], tuple[list[Instances], list[Instances], list[T.GroundTruth]]] = {}
         for gt in streams:
             dets = corrupted_detections(gt, bench, rng)
             joints = next((d.keypoints.shape[1] for d in dets if d.keypoints is not None), 0)
             for name, fn in trackers(cfg, joints, category, fps).items():
-                truth, tracked = runs.setdefault(name, ([], []))
+                truth, tracked, members = runs.setdefault((group_of(gt), name), ([], [], []))
                 truth += gt.instances
                 tracked += T.run_tracker(fn, dets, gt.frames, gt.image_size)
-        for name, (truth, tracked) in runs.items():
-            m = mot_over_streams(truth, tracked, streams)
-            metrics |= {f"{category}.gt.{name}.{k}": round(v, 5) for k, v in m.items()}
+                members.append(gt)
+        for (group, name), (truth, tracked, members) in sorted(runs.items()):
+            m = mot_over_streams(truth, tracked, members)
+            metrics |= {f"{category}.gt.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
             if m:
-                table.append([category, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
+                table.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
                               str(int(m["id_switches"]))])
     return metrics, table
 
@@ -228,23 +237,26 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
     fps = 10.0
     for category, streams in per_category.items():
         offsets = np.cumsum([0, *(len(s.frames) for s in streams)])
-        runs: dict[str, list[Instances]] = {"application": []}
-        truth = [i for s in streams for i in s.instances]
+        runs: dict[tuple[str, str], tuple[list[Instances], list[Instances], list[T.GroundTruth]]] = {}
         for s, gt in enumerate(streams):
             mine = results[offsets[s]:offsets[s + 1]]
             dets = [r.instances.get(category, Instances.empty())[~r.from_tracker.get(category, np.zeros(0, bool))]
                     for r in mine]
-            runs["application"] += [r.instances.get(category, Instances.empty()) for r in mine]
             joints = next((d.keypoints.shape[1] for d in dets if d.keypoints is not None and len(d)), 0)
-            for name, fn in trackers(params.track, joints, category, fps).items():
-                runs.setdefault(name, [])
-                runs[name] += T.run_tracker(fn, [d if d.keypoints is not None else d.with_keypoints(
-                    np.zeros((len(d), joints, 3))) for d in dets], gt.frames, gt.image_size)
-        for name, tracked in runs.items():
-            m = mot_over_streams(truth, tracked, streams)
-            metrics |= {f"{category}.net.{name}.{k}": round(v, 5) for k, v in m.items()}
+            dets = [d if d.keypoints is not None else d.with_keypoints(np.zeros((len(d), joints, 3))) for d in dets]
+            outputs = {"application": [r.instances.get(category, Instances.empty()) for r in mine]}
+            outputs |= {name: T.run_tracker(fn, dets, gt.frames, gt.image_size)
+                        for name, fn in trackers(params.track, joints, category, fps).items()}
+            for name, tracked in outputs.items():
+                truth, found, members = runs.setdefault((group_of(gt), name), ([], [], []))
+                truth += gt.instances
+                found += tracked
+                members.append(gt)
+        for (group, name), (truth, tracked, members) in sorted(runs.items()):
+            m = mot_over_streams(truth, tracked, members)
+            metrics |= {f"{category}.net.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
             if m:
-                table.append([category, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
+                table.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
                               str(int(m["id_switches"]))])
     return metrics, table
 
@@ -254,7 +266,9 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
     params = load_params(params_file)
     cfg, bench = params.track, params.track_bench
     splits = sequence_splits(data or root / COMPOSITE_DATA)
-    report = out_dir or report_dir(STAGE, root)
+    if data is None and (root / TRACK_DATA).is_dir():
+        splits += sorted(p for p in (root / TRACK_DATA).glob("cross_*") if p.is_dir())
+    report = out_dir or report_dir(REPORT, root)
     plots = report / "plots"
     readers = [open_split(p) for p in splits]
     per_category = {c.value: [s for p, r in zip(splits, readers, strict=True) for s in T.ground_truth(r, c, p.name)]
@@ -276,8 +290,9 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         if detector.is_file() and poses:
             net, net_table = network_part(params, root, splits, detector, poses, per_category)
             metrics |= net
-        head = ["category", "tracker", "HOTA", "MOTA", "IDF1", "ID switches"]
-        text = ["# Tracking benchmark (seq_* splits)", "", "Predicted boxes on ground truth (thesis table 5.7):", "",
+        head = ["category", "sequences", "tracker", "HOTA", "MOTA", "IDF1", "ID switches"]
+        text = ["# Tracking benchmark (seq_* and cross_* splits)", "",
+                "Predicted boxes on ground truth (thesis table 5.7):", "",
                 markdown_table(["method", "history", "F1@0.2", "F1@0.5", "F1@0.8", "mIoU"], box_table), "",
                 "Trackers on the same corrupted ground truth (jittered boxes, dropped detections, displaced joints):",
                 "", markdown_table(head, gt_table), ""]

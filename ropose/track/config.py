@@ -40,9 +40,11 @@ class TrackerConfig(Strict):
     angle_weight: float = Field(0.5, ge=0, le=1, description="w_alpha of eq. 4.8 (the length takes the rest)")
     iou_weight: float = Field(0.25, ge=0, le=1, description="w_IoU of eq. 4.10")
     min_pairs: int = Field(3, ge=1, description="joint pairs visible in both that a pose comparison needs")
+    gate: float | None = Field(3.0, gt=0, description="poses are compared only between boxes whose centres lie "
+                               "within this many box diagonals (null: every pair)")
     keypoint_score: float = Field(0.5, ge=0, le=1, description="a keypoint at this score or above is seen")
     assignment: Assignment = Assignment.GREEDY
-    iou_fallback: float | None = Field(0.5, ge=0, le=1, description="a second pass matches what the chains "
+    iou_fallback: float | None = Field(0.2, ge=0, le=1, description="a second pass matches what the chains "
                                        "left by box overlap alone at this IoU (null: the thesis's one pass)")
     confirm_hits: int = Field(1, ge=1, description="matches before a track reports its id")
     max_missed: int = Field(10, ge=0, description="frames unseen before a track is lost")

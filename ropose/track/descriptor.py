@@ -68,28 +68,43 @@ def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, in
                       vis[:, base] & vis[:, target], areas, diagonal)
 
 
-def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights) -> tuple[np.ndarray, np.ndarray]:
+def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, compare: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(Na, Nb) mean per-pair similarity over the pairs valid in both (eq. 4.9), and (Na, Nb) whether at
-    least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing)."""
-    both = a.valid[:, None, :] & b.valid[None, :, :]
-    d_angle = np.abs(np.remainder(a.angles[:, None, :] - b.angles[None, :, :] + np.pi, 2 * np.pi) - np.pi)
-    b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9)[..., None] / a.diagonal
-    d_len = np.abs(a.lengths[:, None, :] - b.lengths[None, :, :])
+    least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing). ``compare`` (Na, Nb):
+    only those instance pairs are computed (the rest count as not comparable)."""
+    rows, cols = np.nonzero(np.ones((len(a), len(b)), bool) if compare is None else compare)
+    both = a.valid[rows] & b.valid[cols]  # (P, pairs)
+    d_angle = np.abs(np.remainder(a.angles[rows] - b.angles[cols] + np.pi, 2 * np.pi) - np.pi)
+    b_norm = np.maximum(np.sqrt((a.areas[rows] + b.areas[cols]) / 2.0), 1e-9)[:, None] / a.diagonal
+    d_len = np.abs(a.lengths[rows] - b.lengths[cols])
     # per pair: w (1 - |d_angle| / pi) + (1 - w)(1 - |d_len| / b_norm), each part clipped to [0, 1]
     sim_angle = 1.0 - d_angle / np.pi  # already in [0, 1]: |d_angle| <= pi after wrapping
     sim_len = np.maximum(1.0 - d_len / b_norm, 0.0)
     per_pair = (weights.angle * sim_angle + (1.0 - weights.angle) * sim_len) * both
-    count = both.sum(axis=2)
-    mean = per_pair.sum(axis=2) / np.maximum(count, 1)
-    enough = count >= weights.min_pairs
-    return np.where(enough, mean, 0.0), enough
+    count = both.sum(axis=1)
+    mean, enough = np.zeros((len(a), len(b))), np.zeros((len(a), len(b)), bool)
+    ok = count >= weights.min_pairs
+    mean[rows[ok], cols[ok]] = per_pair[ok].sum(axis=1) / count[ok]
+    enough[rows[ok], cols[ok]] = True
+    return mean, enough
+
+
+def near(boxes_a: np.ndarray, boxes_b: np.ndarray, diagonals: float) -> np.ndarray:
+    """(Na, Nb) whether two boxes' centres lie within ``diagonals`` x their mean diagonal of each other: the
+    instance pairs worth comparing by pose between consecutive frames."""
+    ca, cb = (boxes_a[:, :2] + boxes_a[:, 2:]) / 2, (boxes_b[:, :2] + boxes_b[:, 2:]) / 2
+    da, db = np.hypot(*(boxes_a[:, 2:] - boxes_a[:, :2]).T), np.hypot(*(boxes_b[:, 2:] - boxes_b[:, :2]).T)
+    dist = np.linalg.norm(ca[:, None] - cb[None], axis=2)
+    return dist <= diagonals * (da[:, None] + db[None]) / 2
 
 
 def similarity(a: Descriptor, boxes_a: np.ndarray, b: Descriptor, boxes_b: np.ndarray,
-               weights: SimilarityWeights) -> np.ndarray:
+               weights: SimilarityWeights, gate: float | None = None) -> np.ndarray:
     """(Na, Nb) similarity in [0, 1]: (1 - w_IoU) pose + w_IoU IoU (eq. 4.10). Where the two poses share
     too few visible joint pairs to compare, the boxes' IoU alone (a person seen from behind, a robot
-    whose decoder found two joints: they still follow by position, never by a made-up pose)."""
-    pose, enough = pose_similarity(a, b, weights)
+    whose decoder found two joints: they still follow by position, never by a made-up pose). ``gate``:
+    poses compared only for boxes `near` by that many diagonals (the rest by IoU, which is 0 there)."""
+    pose, enough = pose_similarity(a, b, weights, None if gate is None else near(boxes_a, boxes_b, gate))
     iou = iou_matrix(boxes_a, boxes_b)
     return np.clip(np.where(enough, (1.0 - weights.iou) * pose + weights.iou * iou, iou), 0.0, 1.0)

@@ -66,18 +66,22 @@ def box_of_points(points: np.ndarray, seen: np.ndarray, enlarge: float) -> tuple
     return np.where(ok[:, None], boxes, 0.0), ok
 
 
+def corner_boxes(boxes: np.ndarray, frames: np.ndarray, at: np.ndarray | int, decay: float) -> np.ndarray:
+    """Method B: (T, 4) boxes at frame ``at`` from the motion of the (T, S, 4) history's two corners."""
+    filled = frames >= 0
+    corners, _ = predict_points(boxes.reshape(*boxes.shape[:2], 2, 2), np.repeat(filled[..., None], 2, axis=2),
+                                frames, at, decay)
+    out = corners.reshape(-1, 4)
+    return np.concatenate([np.minimum(out[:, :2], out[:, 2:]), np.maximum(out[:, :2], out[:, 2:])], axis=1)
+
+
 def predict_boxes(method: Method, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
                   frames: np.ndarray, at: np.ndarray | int, decay: float, enlarge: float
                   ) -> tuple[np.ndarray, np.ndarray]:
     """(T, 4) predicted boxes at frame ``at`` and (T, K, 2) predicted joints, from histories (T, S, K, 2)
     ``keypoints`` with (T, S, K) ``visible`` and (T, S, 4) ``boxes``. Method A takes the box around the
     predicted joints where at least two were seen, else (and always for method B) the corners' motion."""
-    filled = frames >= 0
-    corners, _ = predict_points(boxes.reshape(*boxes.shape[:2], 2, 2), np.repeat(filled[..., None], 2, axis=2),
-                                frames, at, decay)
-    by_corners = corners.reshape(-1, 4)
-    by_corners = np.concatenate([np.minimum(by_corners[:, :2], by_corners[:, 2:]),
-                                 np.maximum(by_corners[:, :2], by_corners[:, 2:])], axis=1)
+    by_corners = corner_boxes(boxes, frames, at, decay)
     joints, seen = predict_points(keypoints, visible, frames, at, decay)
     if method == Method.CORNERS:
         return by_corners, joints

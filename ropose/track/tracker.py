@@ -24,9 +24,9 @@ from scipy.optimize import linear_sum_assignment
 
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
-from ropose.track.config import Assignment, TrackerConfig
+from ropose.track.config import Assignment, Method, TrackerConfig
 from ropose.track.descriptor import describe, pose_similarity, similarity, visible_joints
-from ropose.track.motion import predict_boxes
+from ropose.track.motion import corner_boxes, predict_boxes
 
 
 @dataclass
@@ -113,17 +113,25 @@ class CategoryTracker:
     cfg: TrackerConfig
     joints: int
     tracks: Tracks = field(init=False)
+    version: int = 0  # bumped at the end of every update: the cached prediction is of one state
+    _cache: tuple[tuple[int, int], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         self.tracks = Tracks.empty(self.cfg.history + 1, self.joints)
 
-    def predicted(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
-        """Every track's (T, 4) box and (T, K, 3) joints (score 1 where seen in its newest slot) at ``frame``."""
-        t = self.tracks
-        boxes, joints = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
-                                      self.cfg.decay, self.cfg.box_enlarge)
-        kp = np.concatenate([joints, t.visible[:, 0, :, None].astype(np.float64)], axis=2)
-        return boxes, kp
+    def predicted(self, frame: int) -> np.ndarray:
+        """Every track's (T, 4) box at ``frame`` (computed once per frame and state: `Tracker.predict` and the
+        next `update` ask for the same)."""
+        key = (frame, self.version)
+        if self._cache is None or self._cache[0] != key:
+            t = self.tracks
+            if self.cfg.method == Method.CORNERS:
+                boxes = corner_boxes(t.boxes, t.frames, frame, self.cfg.decay)
+            else:
+                boxes, _ = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
+                                         self.cfg.decay, self.cfg.box_enlarge)
+            self._cache = (key, boxes)
+        return self._cache[1]
 
     def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int) -> tuple[np.ndarray, int]:
         """Match ``found`` (this category, keypoints (N, K, 3)) at ``frame``; their ids and the next free id.
@@ -131,6 +139,8 @@ class CategoryTracker:
         An instance that already carries a track id (the pose found in a box this tracker predicted) updates
         that track and no other; it never starts a track, and is left without an id if its track is gone."""
         cfg, t = self.cfg, self.tracks
+        if not len(t) and not len(found):
+            return np.zeros(0, np.int64), next_id
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
         vis = visible_joints(kp, cfg.keypoint_score)
         ids = np.full(len(found), NO_TRACK, np.int64)
@@ -148,11 +158,11 @@ class CategoryTracker:
         active = np.flatnonzero(~t.lost & free_tracks)
         if len(active) and len(unmatched):
             # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
-            boxes, _ = self.predicted(frame)
+            boxes = self.predicted(frame)
             last = np.concatenate([t.keypoints[active, 0], t.visible[active, 0, :, None]], axis=2)
             tdesc = describe(last, t.boxes[active, 0], image_size, 0.5)
             desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
-            sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights())
+            sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights(), cfg.gate)
             r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
             if cfg.iou_fallback is not None:  # what the chains left, by box overlap alone
                 rest_r, rest_c = np.setdiff1d(np.arange(len(active)), r), np.setdiff1d(np.arange(len(unmatched)), c)
@@ -178,6 +188,7 @@ class CategoryTracker:
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched])
         ids[unmatched] = new_ids
         self._age(frame)
+        self.version += 1
         confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
         return np.where(np.isin(ids, confirmed), ids, NO_TRACK), next_id + len(unmatched)
 
@@ -248,7 +259,9 @@ class Tracker:
         for category, tracker in self.by_category.items():
             t = tracker.tracks
             keep = ~t.lost & (t.hits >= self.cfg.confirm_hits) & (frame - t.found <= self.cfg.max_predicted)
-            boxes, _ = tracker.predicted(frame)
+            if not len(t):
+                continue
+            boxes = tracker.predicted(frame)
             boxes = np.clip(boxes[keep], 0, [w, h, w, h])
             parts.append(Instances(boxes, t.scores[keep], np.full(int(keep.sum()), category), None, t.ids[keep]))
         return Instances.cat(parts) if parts else Instances.empty()

@@ -126,10 +126,14 @@ def test_repro_benchmarks_the_tracker(ci_repro: Path) -> None:
     assert metrics["gt.method_b.f1_0.5"] >= 0.95 and metrics["gt.method_b.miou"] > metrics["gt.method_a.miou"]
     # consecutive poses are more alike than other instances' (the descriptor separates them)
     assert metrics["similarity.ground_truth.mean"] > 0.9
-    # on the same corrupted ground truth it keeps the robot's id at least as well as ByteTrack (measured: equal)
-    assert metrics["robot.gt.kinematic.idf1"] >= metrics["robot.gt.bytetrack.idf1"] - 0.02 > 0.5
-    assert metrics["robot.gt.kinematic.id_switches"] <= metrics["robot.gt.bytetrack.id_switches"]
+    # on the same corrupted ground truth of one arm it keeps the robot's id as well as ByteTrack (measured: equal)
+    assert metrics["robot.gt.seq.kinematic.idf1"] >= metrics["robot.gt.seq.bytetrack.idf1"] - 0.02 > 0.5
+    assert metrics["robot.gt.seq.kinematic.id_switches"] <= metrics["robot.gt.seq.bytetrack.id_switches"]
+    # the crossings were tracked too (their figures on this tiny profile: docs/experiments.md)
+    assert 0 < metrics["robot.gt.cross.kinematic.idf1"] <= 1 and "robot.gt.cross.bytetrack.hota" in metrics
     assert "net.misses_without_tracking" in metrics and metrics["net.robots"] > 0
+    crossings = json.loads((ci_repro / "reports/crossings/metrics.json").read_text())
+    assert crossings["cross_0.frames_with_two_robots"] > 0 and open_split(ci_repro / "data/tracks/cross_1")
     for plot in ("similarity.png", "prediction_error.png", "prediction_error.json"):
         assert (ci_repro / "reports/track/plots" / plot).is_file()
 

@@ -1,0 +1,73 @@
+"""Tracker speed: updates per second (and the box prediction the application asks for each frame) with 1,
+5 and 20 instances of a 7-joint chain moving through the image, greedy and Hungarian, measured in this
+one run. Writes reports/bench/track.md; not a test.
+
+    python -m benchmarks.bench_track [--frames 400]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmarks.machine import describe
+from benchmarks.report import publish
+from ropose.instances import Instances
+from ropose.track.config import Assignment, TrackerConfig
+from ropose.track.tracker import Tracker
+
+SIZE = (640, 480)
+
+
+def scene(n: int, frames: int, seed: int = 0) -> list[Instances]:
+    """n chains of random shapes drifting with their own velocities (some cross), all joints found."""
+    rng = np.random.default_rng(seed)
+    shapes, origins = rng.uniform(-np.pi, np.pi, (n, 6)), rng.uniform(60, 420, (n, 2))
+    velocity = rng.uniform(-3, 3, (n, 2))
+    out = []
+    for f in range(frames):
+        angles = shapes + 0.01 * f
+        steps = 25.0 * np.stack([np.cos(angles), np.sin(angles)], axis=2)
+        xy = np.concatenate([(origins + velocity * f)[:, None], (origins + velocity * f)[:, None] + np.cumsum(
+            steps, axis=1)], axis=1)
+        kp = np.concatenate([xy, np.ones((n, 7, 1))], axis=2)
+        boxes = np.concatenate([xy.min(axis=1) - 8, xy.max(axis=1) + 8], axis=1)
+        out.append(Instances(boxes, np.ones(n), np.array(["robot"] * n), kp))
+    return out
+
+
+def per_frame_ms(frames: list[Instances], assignment: Assignment) -> float:
+    tracker = Tracker(TrackerConfig(assignment=assignment), {"robot": 7, "person": 15})
+    for f, inst in enumerate(frames[:20]):  # warm-up
+        tracker.update(f, inst, SIZE)
+    tracker = Tracker(TrackerConfig(assignment=assignment), {"robot": 7, "person": 15})
+    start = time.perf_counter()
+    for f, inst in enumerate(frames):
+        tracker.predict(f, SIZE)
+        tracker.update(f, inst, SIZE)
+    return 1000 * (time.perf_counter() - start) / len(frames)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--out", type=Path, default=Path("reports/bench/track.md"))
+    args = ap.parse_args()
+    lines = [f"# Tracker speed ({describe(torch.device('cpu'))})", "",
+             f"Per frame: `Tracker.predict` (the boxes the application adds) and `Tracker.update`, {args.frames} "
+             "frames of 640x480, 7-joint chains with every joint found, robots and people tracked (no people here).",
+             "", "| instances | greedy ms/frame | greedy updates/s | Hungarian ms/frame | Hungarian updates/s |",
+             "|---|---|---|---|---|"]
+    for n in (1, 5, 20):
+        frames = scene(n, args.frames)
+        g, h = per_frame_ms(frames, Assignment.GREEDY), per_frame_ms(frames, Assignment.HUNGARIAN)
+        lines.append(f"| {n} | {g:.3f} | {1000 / g:.0f} | {h:.3f} | {1000 / h:.0f} |")
+    publish(args.out, lines)
+
+
+if __name__ == "__main__":
+    main()
