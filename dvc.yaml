@@ -389,8 +389,8 @@ stages:
       - reports/track/plots/prediction_error.json:
           cache: false
           x: k
-          y: [clean, displaced]
-          title: predicted-joint error (px) over the history weight k (H = 10, seq splits)
+          y: displaced
+          title: predicted-joint error (px) of displaced joints over the history weight k (H = 10)
       - reports/track/plots/similarity.png:
           cache: false
       - reports/track/plots/prediction_error.png:
