@@ -169,7 +169,7 @@ def mot_part(per_category: dict[str, list[T.GroundTruth]], cfg: TrackerConfig, b
     metrics: dict[str, float] = {}
     table = []
     for category, streams in per_category.items():
-        runs: dict[tuple[str, str], tuple[list[Instances], list[Instances], list[T.GroundTruth]]] = {}
+        runs: Runs = {}
         for gt in streams:
             dets = corrupted_detections(gt, bench, rng)
             joints = next((d.keypoints.shape[1] for d in dets if d.keypoints is not None), 0)
@@ -178,13 +178,27 @@ def mot_part(per_category: dict[str, list[T.GroundTruth]], cfg: TrackerConfig, b
                 truth += gt.instances
                 tracked += T.run_tracker(fn, dets, gt.frames, gt.image_size)
                 members.append(gt)
-        for (group, name), (truth, tracked, members) in sorted(runs.items()):
-            m = mot_over_streams(truth, tracked, members)
-            metrics |= {f"{category}.gt.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
-            if m:
-                table.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
-                              str(int(m["id_switches"]))])
+        scored, rows = score_runs(runs, category, "gt")
+        metrics |= scored
+        table += rows
     return metrics, table
+
+
+Runs = dict[tuple[str, str], tuple[list[Instances], list[Instances], list[T.GroundTruth]]]
+
+
+def score_runs(runs: Runs, category: str, source: str) -> tuple[dict[str, float], list[list[str]]]:
+    """Each (group, tracker)'s truth and tracks scored: metrics under ``{category}.{source}.{group}.{tracker}``
+    and a report row."""
+    metrics: dict[str, float] = {}
+    rows = []
+    for (group, name), (truth, tracked, members) in sorted(runs.items()):
+        m = mot_over_streams(truth, tracked, members)
+        metrics |= {f"{category}.{source}.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
+        if m:
+            rows.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
+                         str(int(m["id_switches"]))])
+    return metrics, rows
 
 
 def mot_over_streams(truth: list[Instances], tracked: list[Instances], streams: list[T.GroundTruth]
@@ -237,7 +251,7 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
     fps = 10.0
     for category, streams in per_category.items():
         offsets = np.cumsum([0, *(len(s.frames) for s in streams)])
-        runs: dict[tuple[str, str], tuple[list[Instances], list[Instances], list[T.GroundTruth]]] = {}
+        runs: Runs = {}
         for s, gt in enumerate(streams):
             mine = results[offsets[s]:offsets[s + 1]]
             dets = [r.instances.get(category, Instances.empty())[~r.from_tracker.get(category, np.zeros(0, bool))]
@@ -252,12 +266,9 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
                 truth += gt.instances
                 found += tracked
                 members.append(gt)
-        for (group, name), (truth, tracked, members) in sorted(runs.items()):
-            m = mot_over_streams(truth, tracked, members)
-            metrics |= {f"{category}.net.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
-            if m:
-                table.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
-                              str(int(m["id_switches"]))])
+        scored, rows = score_runs(runs, category, "net")
+        metrics |= scored
+        table += rows
     return metrics, table
 
 
