@@ -274,7 +274,7 @@ track:
   reid_frames: 100
   history: 10
   decay: 0.3
-  method: corners
+  method: kalman
   box_enlarge: 0.2
 app:
   detector_views: single

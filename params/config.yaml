@@ -188,7 +188,7 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   reid_frames: 100                  # frames a lost track waits for re-identification
   history: 10                       # H
   decay: 0.3                        # k of the history weights exp(-k h)
-  method: corners                   # corners (method B) | joints (method A, the thesis: why not, docs/experiments.md)
+  method: kalman                    # kalman (C) | corners (B) | joints (A, the thesis); why: docs/experiments.md
   box_enlarge: 0.2
 
 app:                    # `ropose run`, the streaming application (each has a CLI option)

@@ -118,7 +118,7 @@ def prediction_part(streams: list[T.GroundTruth], cfg: TrackerConfig, bench: Tra
     track_plots.error_over_decay(decays, errors, best, out / "prediction_error.png",
                                  f"predicted joints, H = {cfg.history} (seq_*)")
     table = []
-    for method, letter in ((Method.JOINTS, "a"), (Method.CORNERS, "b")):
+    for method, letter in ((Method.JOINTS, "a"), (Method.CORNERS, "b"), (Method.KALMAN, "c")):
         for name, w in windows.items():
             boxes, _ = T.predict_windows(w, method, cfg.decay, cfg.box_enlarge)
             ious = T.box_ious(boxes, w.truth_boxes)
@@ -148,13 +148,16 @@ def corrupted_detections(gt: T.GroundTruth, bench: TrackBenchConfig, rng: np.ran
 
 
 def trackers(cfg: TrackerConfig, joints: int, category: str, fps: float) -> dict[str, T.TrackFn]:
-    """The kinematic tracker as configured, as the thesis had it (greedy, one pass) and with a Hungarian
-    assignment; the plain IoU tracker; ByteTrack."""
-    thesis = cfg.model_copy(update={"assignment": Assignment.GREEDY, "iou_fallback": None})
+    """The kinematic tracker as configured; with method B's corner motion instead of its box filter; matching
+    as the thesis did (greedy, one pass, no IoU second pass); with a Hungarian assignment. The plain IoU
+    tracker (same lifecycle and motion); ByteTrack."""
+    one_pass = cfg.model_copy(update={"assignment": Assignment.GREEDY, "iou_fallback": None})
+    corners = cfg.model_copy(update={"method": Method.CORNERS})
+    hungarian = cfg.model_copy(update={"assignment": Assignment.HUNGARIAN})
     return {"kinematic": T.kinematic_tracker(cfg, joints, category),
-            "kinematic_thesis": T.kinematic_tracker(thesis, joints, category),
-            "kinematic_hungarian": T.kinematic_tracker(cfg.model_copy(update={"assignment": Assignment.HUNGARIAN}),
-                                                       joints, category),
+            "kinematic_corners": T.kinematic_tracker(corners, joints, category),
+            "kinematic_one_pass": T.kinematic_tracker(one_pass, joints, category),
+            "kinematic_hungarian": T.kinematic_tracker(hungarian, joints, category),
             "iou": T.iou_tracker(cfg, category), "bytetrack": T.bytetrack(fps)}
 
 

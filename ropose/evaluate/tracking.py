@@ -20,7 +20,7 @@ from ropose.metrics.boxes import iou_matrix
 from ropose.structures import Category
 from ropose.track.config import Method, SimilarityWeights, TrackerConfig
 from ropose.track.descriptor import describe, pose_similarity
-from ropose.track.motion import predict_boxes
+from ropose.track.motion import kalman_boxes, kalman_start, kalman_step, predict_boxes
 from ropose.track.tracker import Tracker
 
 THESIS_DIAGONAL = 800.0  # the thesis's 640x480 frames: its +-40 px noise scales with the image diagonal
@@ -169,8 +169,23 @@ def history_windows(streams: Sequence[GroundTruth], history: int,
 
 
 def predict_windows(w: Windows, method: Method, decay: float, enlarge: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4) predicted boxes and (N, K, 2) joints at each window's frame."""
-    return predict_boxes(method, w.keypoints, w.visible, w.boxes, w.frames, w.at, decay, enlarge)
+    """(N, 4) predicted boxes and (N, K, 2) joints at each window's frame (method C: the Kalman filter run
+    through the window's history, oldest first, then moved on; its joints are method A's)."""
+    boxes, joints = predict_boxes(method, w.keypoints, w.visible, w.boxes, w.frames, w.at, decay, enlarge)
+    if method != Method.KALMAN:
+        return boxes, joints
+    filled = w.frames >= 0
+    oldest = filled.sum(axis=1) - 1
+    rows = np.arange(len(w.at))
+    x, p = kalman_start(w.boxes[rows, oldest])
+    last = w.frames[rows, oldest].astype(np.float64)
+    for slot in range(w.frames.shape[1] - 2, -1, -1):  # newer slots, in time order
+        step = filled[:, slot] & (slot < oldest)
+        if step.any():
+            dt = w.frames[step, slot] - last[step]
+            x[step], p[step] = kalman_step(x[step], p[step], dt, w.boxes[step, slot])
+            last[step] = w.frames[step, slot]
+    return kalman_boxes(x, last, w.at), joints
 
 
 def joint_errors(w: Windows, decay: float) -> np.ndarray:

@@ -22,10 +22,12 @@ class SimilarityWeights:
 
 
 class Method(StrEnum):
-    """A: per-joint motion, the box from the predicted joints; B: the two box corners' motion."""
+    """A: per-joint motion, the box from the predicted joints; B: the two box corners' motion; C: a
+    constant-velocity Kalman filter on the box."""
 
     JOINTS = "joints"
     CORNERS = "corners"
+    KALMAN = "kalman"
 
 
 class Assignment(StrEnum):
@@ -54,7 +56,7 @@ class TrackerConfig(Strict):
     reid_frames: int = Field(100, ge=0, description="frames a lost track waits for re-identification")
     history: int = Field(10, ge=1, description="H: motions the prediction weighs")
     decay: float = Field(0.3, description="k of the history weights exp(-k h)")
-    method: Method = Method.CORNERS
+    method: Method = Method.KALMAN
     box_enlarge: float = Field(0.2, ge=0, description="method A's box: the joints' box grown by this share")
 
     def weights(self) -> SimilarityWeights:

@@ -87,3 +87,51 @@ def predict_boxes(method: Method, keypoints: np.ndarray, visible: np.ndarray, bo
         return by_corners, joints
     by_joints, ok = box_of_points(joints, seen, enlarge)
     return np.where(ok[:, None], by_joints, by_corners), joints
+
+
+# Method C: a constant-velocity Kalman filter on the box (SORT's and ByteTrack's model, on cx, cy, w, h), its
+# noise a share of the box's size per axis as ByteTrack sets it (position 1/20, velocity 1/160)
+_POSITION_NOISE, _VELOCITY_NOISE = 1 / 20, 1 / 160
+
+
+def _cxcywh(boxes: np.ndarray) -> np.ndarray:
+    return np.concatenate([(boxes[:, :2] + boxes[:, 2:]) / 2, np.maximum(boxes[:, 2:] - boxes[:, :2], 1.0)], 1)
+
+
+def _scale(z: np.ndarray) -> np.ndarray:
+    return np.concatenate([z[:, 2:], z[:, 2:]], axis=1)  # (N, 4): w, h, w, h
+
+
+def kalman_start(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 8) states (cx, cy, w, h and their per-frame velocities) and (N, 8, 8) covariances for new tracks."""
+    z = _cxcywh(boxes)
+    s = _scale(z)
+    std = np.concatenate([2 * _POSITION_NOISE * s, 10 * _VELOCITY_NOISE * s], axis=1)
+    return np.concatenate([z, np.zeros_like(z)], axis=1), np.einsum("ni,ij->nij", std ** 2, np.eye(8))
+
+
+def kalman_step(x: np.ndarray, p: np.ndarray, dt: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Predict each state ``dt`` frames on, then correct it with its measured (N, 4) xyxy box."""
+    n = len(x)
+    f = np.tile(np.eye(8), (n, 1, 1))
+    f[:, np.arange(4), np.arange(4) + 4] = dt[:, None]
+    s = _scale(x[:, :4])
+    q = np.einsum("ni,ij->nij", np.concatenate([(_POSITION_NOISE * s) ** 2, (_VELOCITY_NOISE * s) ** 2], 1)
+                  * np.maximum(dt, 1)[:, None], np.eye(8))
+    x = np.einsum("nij,nj->ni", f, x)
+    p = f @ p @ f.transpose(0, 2, 1) + q
+    z = _cxcywh(boxes)
+    r = np.einsum("ni,ij->nij", (_POSITION_NOISE * _scale(z)) ** 2, np.eye(4))
+    innovation = p[:, :4, :4] + r
+    gain = np.linalg.solve(innovation, p[:, :4, :]).transpose(0, 2, 1)  # (N, 8, 4): P H^T S^-1
+    x = x + np.einsum("nij,nj->ni", gain, z - x[:, :4])
+    p = p - gain @ p[:, :4, :]
+    return x, p
+
+
+def kalman_boxes(x: np.ndarray, last: np.ndarray, at: np.ndarray | int) -> np.ndarray:
+    """(T, 4) xyxy boxes of the states ``x`` (filtered at frames ``last``) moved on to frame ``at``."""
+    dt = (np.broadcast_to(np.asarray(at, dtype=np.float64), last.shape) - last)[:, None]
+    z = x[:, :4] + dt * x[:, 4:]
+    half = np.maximum(z[:, 2:], 0.0) / 2
+    return np.concatenate([z[:, :2] - half, z[:, :2] + half], axis=1)

@@ -26,7 +26,7 @@ from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.track.config import Assignment, Method, TrackerConfig
 from ropose.track.descriptor import describe, pose_similarity, similarity, visible_joints
-from ropose.track.motion import corner_boxes, predict_boxes
+from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, kalman_step, predict_boxes
 
 
 @dataclass
@@ -42,12 +42,14 @@ class Tracks:
     hits: np.ndarray  # (T,)
     lost: np.ndarray  # (T,) bool
     found: np.ndarray  # (T,) the last frame an instance it did not predict matched it
+    kf_x: np.ndarray  # (T, 8) method C's box state (cx, cy, w, h, velocities) at the newest slot's frame
+    kf_p: np.ndarray  # (T, 8, 8) its covariance
 
     @classmethod
     def empty(cls, slots: int, joints: int) -> Tracks:
         return cls(np.zeros(0, np.int64), np.zeros((0, slots, joints, 2)), np.zeros((0, slots, joints), bool),
                    np.zeros((0, slots, 4)), np.zeros((0, slots), np.int64), np.zeros(0), np.zeros(0, np.int64),
-                   np.zeros(0, bool), np.zeros(0, np.int64))
+                   np.zeros(0, bool), np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros((0, 8, 8)))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -61,6 +63,9 @@ class Tracks:
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
                 scores: np.ndarray, predicted: bool = False) -> None:
         """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box)."""
+        if len(rows):
+            dt = (frame - self.frames[rows, 0]).astype(np.float64)
+            self.kf_x[rows], self.kf_p[rows] = kalman_step(self.kf_x[rows], self.kf_p[rows], dt, boxes)
         for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
                           ("frames", np.full(len(rows), frame))):
             hist = getattr(self, name)
@@ -80,7 +85,7 @@ class Tracks:
         frames = np.full((n, slots), -1, np.int64)
         frames[:, 0] = frame
         born = Tracks(ids, kp, vis, bx, frames, scores, np.ones(n, np.int64), np.zeros(n, bool),
-                      np.full(n, frame, np.int64))
+                      np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)))
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
 
@@ -127,6 +132,8 @@ class CategoryTracker:
             t = self.tracks
             if self.cfg.method == Method.CORNERS:
                 boxes = corner_boxes(t.boxes, t.frames, frame, self.cfg.decay)
+            elif self.cfg.method == Method.KALMAN:
+                boxes = kalman_boxes(t.kf_x, t.frames[:, 0].astype(np.float64), frame)
             else:
                 boxes, _ = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
                                          self.cfg.decay, self.cfg.box_enlarge)

@@ -51,6 +51,10 @@ def test_constant_motion_is_predicted_exactly_by_both_methods_and_k_matters_not(
         assert np.nanmax(errors[moving]) < 1e-6 and np.allclose(errors[~moving], 4.0)
     boxes_b, _ = T.predict_windows(w, Method.CORNERS, 0.3)
     assert np.allclose(boxes_b[moving], w.truth_boxes[moving])
+    boxes_c, _ = T.predict_windows(w, Method.KALMAN, 0.3)  # a filter converges on constant motion, not at once
+    late = (w.frames >= 0).sum(axis=1) >= 8
+    assert np.abs(boxes_c[late] - w.truth_boxes[late]).max() < 1.0
+    assert np.abs(boxes_c[late] - w.truth_boxes[late]).mean() < np.abs(boxes_c[~late] - w.truth_boxes[~late]).mean()
     boxes_a, _ = T.predict_windows(w, Method.JOINTS, 0.3, enlarge=0.0)
     ious = T.box_ious(boxes_a, w.truth_boxes)
     assert T.box_f1(ious, 0.5) == 1.0 and ious.max() < 1  # the joints' box is inside the labelled box

@@ -220,7 +220,7 @@ def test_predicted_boxes_cover_a_missed_detection_and_uncovered_keeps_only_those
 
 
 def test_a_category_without_keypoints_follows_by_its_boxes() -> None:
-    t = Tracker(TrackerConfig(), {"person": 0})
+    t = Tracker(TrackerConfig(method="corners"), {"person": 0})
     boxes = [np.array([[100.0 + 4 * f, 100, 160 + 4 * f, 220]]) for f in range(4)]
     ids = [t.update(f, Instances(b, np.ones(1), np.array(["person"]), np.zeros((1, 0, 3))), SIZE).track_ids[0]
            for f, b in enumerate(boxes)]
@@ -250,3 +250,12 @@ def test_a_track_fed_only_by_its_own_predictions_dies() -> None:
             t.update(f, frame_of([chain((150, 240), ARM_A)]).with_track_ids(pred.track_ids), SIZE)
     t.update(5, frame_of([]), SIZE)
     assert t.by_category["robot"].tracks.lost.tolist() == [True] and tid >= 1
+
+
+def test_the_kalman_box_filter_follows_constant_motion_and_across_a_gap() -> None:
+    t = tracker(method="kalman")
+    poses = [chain((100 + 6 * f, 240 - 2 * f), ARM_A) for f in range(20)]
+    for f in range(15):
+        t.update(f, frame_of([poses[f]]), SIZE)
+    assert np.abs(t.predict(15, SIZE).boxes[0] - box_of(poses[15])).max() < 1.0
+    assert np.abs(t.predict(19, SIZE).boxes[0] - box_of(poses[19])).max() < 2.0  # four frames on
