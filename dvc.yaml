@@ -288,6 +288,73 @@ stages:
       - reports/evaluate/plots/methods.png:
           cache: false
 
+  calibrate:
+    cmd: ropose calibrate
+    deps:
+      - data/composite           # its seq_* splits: static cameras, joint angles recorded
+      - models/detector/model.pt
+      - models/pose_robot/model.pt
+      - ropose/__init__.py
+      - ropose/calib
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/plots.py
+      - ropose/exported.py
+      - ropose/geometry.py
+      - ropose/instances.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/pose/__init__.py
+      - ropose/pose/crop.py
+      - ropose/pose/data.py
+      - ropose/pose/decode.py
+      - ropose/pose/loss.py
+      - ropose/pose/model.py
+      - ropose/pose/predict.py
+      - ropose/pose/targets.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/sim/__init__.py
+      - ropose/sim/robots.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - ropose/training.py
+      - stages/calibrate.py
+    params:
+      - run.seed
+      - calibrate
+    outs:
+      - reports/calibrate/metrics.json:
+          cache: false
+      - reports/calibrate/report.md:
+          cache: false
+    metrics:
+      - reports/calibrate/headline.json:
+          cache: false
+    plots:
+      - reports/calibrate/plots/translation_mm.json:
+          cache: false
+          x: frames
+          y: network
+          title: camera position error (mm) over the frames used, network keypoints
+      - reports/calibrate/plots/translation_mm.png:
+          cache: false
+      - reports/calibrate/plots/rotation_deg.png:
+          cache: false
+
   crossings:
     cmd: ropose crossings
     deps:

@@ -251,6 +251,28 @@ detector:
     workers: 2
     bf16: true
     channels_last: true
+calibrate:
+  pnp:
+    max_points: 50
+    min_spacing_m: 0.05
+    min_confidence: 0.0
+    ransac_px: 8.0
+    ransac_iterations: 500
+    bootstrap: 50
+  frames:
+  - 1
+  - 5
+  - 10
+  - 20
+  - 50
+  - 100
+  noise_px:
+  - 0.5
+  - 1.0
+  - 2.0
+  - 4.0
+  trials: 5
+  flag_rmse_px: 5.0
 crossings:
   sequences: 2
   scale:

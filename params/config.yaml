@@ -164,6 +164,19 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     bf16: true
     channels_last: true
 
+calibrate:              # the camera from robot keypoints (thesis 3.4; ropose/calib/), measured on the seq splits
+  pnp:
+    max_points: 50                  # best-rated correspondences kept (the thesis: 50)...
+    min_spacing_m: 0.05             # ...at least 5 cm apart in 3D
+    min_confidence: 0.0
+    ransac_px: 8.0
+    ransac_iterations: 500
+    bootstrap: 50                   # refits on resampled inliers for the uncertainty
+  frames: [1, 5, 10, 20, 50, 100]
+  noise_px: [0.5, 1.0, 2.0, 4.0]    # ground-truth pixels plus this Gaussian noise
+  trials: 5                         # random frame subsets per setting
+  flag_rmse_px: 5.0
+
 crossings:              # data/tracks/cross_k: a second arm crossing each seq's (the tracker's test)
   sequences: 2                      # front and behind alternate
   scale: [0.8, 1.0]

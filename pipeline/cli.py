@@ -122,6 +122,27 @@ def evaluate(
 
 
 @app.command()
+def calibrate(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    data: Annotated[Path | None, typer.Option(help="folder with seq_* splits (default data/composite)")] = None,
+    detector: Annotated[Path | None, typer.Option(help="trained detector (default models/detector/model.pt)")] = None,
+    pose: Annotated[Path | None, typer.Option(help="robot pose network (default models/pose_robot/model.pt)")] = None,
+    out: Annotated[Path | None, typer.Option(help="report folder (default reports/calibrate)")] = None,
+) -> None:
+    """Measure camera calibration from robot keypoints (EPnP + RANSAC + LM) on the static-camera sequences."""
+    from stages import calibrate as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), data=data, detector_file=detector, pose_file=pose,
+                                     out_dir=out))
+    most = max((int(k.split(".")[1].split("_")[1]) for k in metrics if k.startswith("gt_1px.frames_")), default=0)
+    nan = float("nan")
+    typer.echo(f"calibrate: ground truth + 1 px, {most} frames: "
+               f"{metrics.get(f'gt_1px.frames_{most}.translation_mm', nan):.1f} mm, "
+               f"{metrics.get(f'gt_1px.frames_{most}.rotation_deg', nan):.3f} deg; network keypoints: "
+               f"{metrics.get(f'network.frames_{most}.translation_mm', nan):.1f} mm")
+
+
+@app.command()
 def crossings(
     params: ParamsOpt = Path(PARAMS_FILE),
     out: Annotated[Path | None, typer.Option(help="output folder (default data/tracks)")] = None,

@@ -9,6 +9,7 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ropose.app.config import AppConfig
+from ropose.calib.config import CalibrateConfig
 from ropose.composite.crossing import CrossingConfig
 from ropose.composite.runner import CompositeConfig
 from ropose.detect.data import DetectDataConfig
@@ -78,6 +79,7 @@ class Params(Strict):
     track: TrackerConfig = TrackerConfig()
     track_bench: TrackBenchConfig = TrackBenchConfig()
     crossings: CrossingConfig = CrossingConfig()
+    calibrate: CalibrateConfig = CalibrateConfig()
     app: AppConfig = AppConfig()
 
     def sim_config(self) -> SimConfig:

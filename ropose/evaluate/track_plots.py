@@ -45,3 +45,4 @@ def embedding(points: np.ndarray, groups: np.ndarray, path: Path, title: str) ->
     ax.set(title=title, xticks=[], yticks=[])
     ax.legend(fontsize=6, markerscale=3, ncol=2)
     _save(fig, path)
+

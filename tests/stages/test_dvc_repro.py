@@ -139,6 +139,16 @@ def test_repro_benchmarks_the_tracker(ci_repro: Path) -> None:
         assert (ci_repro / "reports/track/plots" / plot).is_file()
 
 
+def test_repro_measures_calibration(ci_repro: Path) -> None:
+    metrics = json.loads((ci_repro / "reports/calibrate/metrics.json").read_text())
+    # ground-truth pixels: less noise and more frames give a better camera (measured on this profile,
+    # 20 frames: 0.5 px 37 mm against 4 px 526 mm; 1 px: 1 frame 166 mm, 20 frames 74 mm)
+    assert metrics["gt_0.5px.frames_20.translation_mm"] < metrics["gt_4px.frames_20.translation_mm"]
+    assert metrics["gt_1px.frames_20.translation_mm"] < metrics["gt_1px.frames_1.translation_mm"]
+    assert metrics["gt_0.5px.frames_20.reprojection_px"] < 1.5 and "network.frames_20.failed" in metrics
+    assert (ci_repro / "reports/calibrate/plots/translation_mm.png").is_file()
+
+
 def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Path) -> None:
     from ropose.app.outputs import read_records
     from ropose.evaluate.run_records import score_records

@@ -1,0 +1,124 @@
+"""Calibration measured on sequences whose camera is known (thesis 3.4 and 5.x): translation and rotation
+error and reprojection error over the number of frames used, for ground-truth pixels plus Gaussian noise
+and for the pose network's keypoints.
+
+A sequence's camera is static and its labels record the joint angles, so every frame gives 2D-3D
+correspondences: 3D from forward kinematics of the angles (never the labels' 3D), 2D from the source.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ropose.calib.config import CalibrateConfig
+from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, solve
+from ropose.dataset.frame import SplitReader
+from ropose.structures import CameraIntrinsics, Category, Visibility
+
+
+@dataclass(frozen=True)
+class Sequence_:
+    """One static camera's frames: base-frame keypoints by forward kinematics, the labels' pixels and
+    in-image flags, the true camera_from_base, the intrinsics."""
+
+    name: str
+    points: list[np.ndarray]
+    pixels: list[np.ndarray]
+    in_image: list[np.ndarray]
+    truth: np.ndarray
+    intrinsics: CameraIntrinsics
+    frames: list[int]
+
+
+def sequences(reader: SplitReader, name: str) -> list[Sequence_]:
+    """Every camera of a split as a calibration problem (its robot's base at the world origin, as the
+    simulator puts it)."""
+    fk = ForwardKinematics(reader.metadata.robot_type)
+    out = []
+    for camera in reader.cameras:
+        pts, px, inside, idx, truth = [], [], [], [], None
+        for i in reader.indices(camera):
+            label = reader.frame(camera, i).label
+            robots = [r for r in label.instances_of(Category.ROBOT) if r.joint_positions and r.keypoints[0].world]
+            if not robots:
+                continue
+            robot = robots[0]
+            pts.append(fk.points(np.array(robot.joint_positions)))
+            px.append(robot.uv())
+            inside.append(robot.visibility() != Visibility.OUTSIDE)
+            idx.append(i)
+            truth = np.linalg.inv(label.camera_pose.matrix())
+        if truth is not None:
+            out.append(Sequence_(f"{name}/{camera}", pts, px, inside, truth, reader.metadata.cameras[camera], idx))
+    return out
+
+
+Source = Callable[[Sequence_, np.ndarray, np.random.Generator], list[np.ndarray]]
+
+
+def ground_truth_source(noise_px: float) -> Source:
+    """The labels' pixels plus N(0, noise_px) per axis, confidence 1 inside the image."""
+    def keypoints(seq: Sequence_, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+        return [np.concatenate([seq.pixels[f] + rng.normal(0, noise_px, seq.pixels[f].shape),
+                                np.where(seq.in_image[f], 1.0, np.nan)[:, None]], axis=1) for f in frames]
+    return keypoints
+
+
+def errors_over_frames(seqs: Sequence[Sequence_], source: Source, cfg: CalibrateConfig, seed: int
+                       ) -> dict[int, dict[str, float]]:
+    """Per frame count: median translation (mm), rotation (deg) and reprojection (px) errors over sequences
+    and trials, and the share of attempts that failed (fewer than 4 usable points, no consensus)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for n in cfg.frames:
+        mm, deg, rmse, failed, tries = [], [], [], 0, 0
+        for seq in seqs:
+            if n > len(seq.points):
+                continue
+            for _ in range(cfg.trials):
+                frames = rng.choice(len(seq.points), n, replace=False)
+                kps = source(seq, frames, rng)
+                corr = Correspondences.of_frames([seq.points[f] for f in frames], kps)
+                tries += 1
+                try:
+                    cal = solve(corr, seq.intrinsics, cfg.pnp.model_copy(update={"bootstrap": 0}))
+                except CalibrationError:
+                    failed += 1
+                    continue
+                t, r = pose_errors(cal.camera_from_base, seq.truth)
+                mm.append(t)
+                deg.append(r)
+                rmse.append(cal.rmse_px)
+        if tries:
+            out[n] = {"translation_mm": float(np.median(mm)) if mm else float("nan"),
+                      "rotation_deg": float(np.median(deg)) if deg else float("nan"),
+                      "reprojection_px": float(np.median(rmse)) if rmse else float("nan"),
+                      "failed": failed / tries, "attempts": tries}
+    return out
+
+
+def fixed_source(keypoints: dict[str, list[np.ndarray]]) -> Source:
+    """Keypoints found once per frame (e.g. by the networks), looked up by sequence name."""
+    def pick(seq: Sequence_, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+        return [keypoints[seq.name][f] for f in frames]
+    return pick
+
+
+def network_keypoints(reader: SplitReader, seq: Sequence_, find: Callable[[np.ndarray], np.ndarray | None],
+                      min_score: float) -> list[np.ndarray]:
+    """Per frame of ``seq``, the (K, 3) keypoints ``find`` gives for its image (the most confident robot),
+    those under ``min_score`` set to NaN (left out); all NaN where it found no robot."""
+    camera = seq.name.split("/")[-1]
+    out = []
+    for i, frame in enumerate(seq.frames):
+        kp = find(reader.frame(camera, frame).rgb())
+        if kp is None:
+            kp = np.full((len(seq.points[i]), 3), np.nan)
+        kp = kp.copy()
+        kp[kp[:, 2] < min_score] = np.nan
+        out.append(kp)
+    return out

@@ -1,0 +1,73 @@
+"""Forward kinematics of a registered arm: joint angles -> the keypoints' 3D positions in its base frame.
+
+This is what the controller knows about a real robot, so calibration needs no 3D labels: only the
+recorded joint angles and the arm's URDF (the simulator's registry, `ropose.sim.robots.ROBOTS`),
+evaluated by pybullet without rendering.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from ropose.errors import RoposeError
+from ropose.geometry import F64
+from ropose.sim.robots import ROBOTS, resolved_urdf
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """pybullet prints its build banner on the C stdout: keep it off the user's terminal."""
+    fd = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+class ForwardKinematics:
+    """The keypoint frames (J0..J6 for a UR arm) of ``robot`` at any joint angles, base frame, metres."""
+
+    def __init__(self, robot: str) -> None:
+        if robot not in ROBOTS:
+            raise RoposeError(f"unknown robot '{robot}'; registered: {sorted(ROBOTS)}")
+        spec = ROBOTS[robot]
+        with _quiet():
+            self.client = BulletClient(connection_mode=pb.DIRECT)
+            self.body = self.client.loadURDF(str(resolved_urdf(spec)), useFixedBase=True)
+        names = {self.client.getJointInfo(self.body, j)[12].decode(): j for j in range(self.client.getNumJoints(
+            self.body))}
+        base = self.client.getBodyInfo(self.body)[0].decode()
+        self.links = [-1 if n == base else names[n] for n in spec.keypoint_links]
+        self.joints = [j for j in range(self.client.getNumJoints(self.body))
+                       if self.client.getJointInfo(self.body, j)[2] == pb.JOINT_REVOLUTE]
+        self.robot = robot
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    def points(self, q: np.ndarray) -> F64:
+        """(K, 3) keypoints for joint angles ``q`` (rad), one per revolute joint."""
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        if len(q) != self.dof or not np.isfinite(q).all():
+            raise ValueError(f"{self.robot}: expected {self.dof} finite joint angles, got {q.tolist()}")
+        for j, angle in zip(self.joints, q, strict=True):
+            self.client.resetJointState(self.body, j, float(angle))
+        out = np.empty((len(self.links), 3))
+        for i, link in enumerate(self.links):
+            if link == -1:
+                out[i] = self.client.getBasePositionAndOrientation(self.body)[0]
+            else:
+                out[i] = self.client.getLinkState(self.body, link, computeForwardKinematics=True)[4]
+        return out

@@ -1,0 +1,103 @@
+"""Calibration from keypoints: the true pose back from exact correspondences, noise bounded, distortion
+handled, degenerate input refused by name."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from ropose.calib.config import PnPConfig
+from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, select, solve
+from ropose.errors import RoposeError
+from ropose.geometry import look_at_rotation
+from ropose.structures import CameraIntrinsics
+
+K = CameraIntrinsics(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)
+
+
+def camera_from_base(eye: tuple[float, float, float]) -> np.ndarray:
+    world_from_camera = np.eye(4)
+    world_from_camera[:3, :3] = look_at_rotation(np.array(eye), np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 1.0]))
+    world_from_camera[:3, 3] = eye
+    return np.linalg.inv(world_from_camera)
+
+
+def project(points: np.ndarray, pose: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
+    rvec = cv2.Rodrigues(pose[:3, :3])[0]
+    dist = np.asarray(k.distortion, dtype=np.float64)
+    return cv2.projectPoints(points, rvec, pose[:3, 3], k.matrix(), dist)[0].reshape(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def arm_points() -> list[np.ndarray]:
+    fk = ForwardKinematics("ur10")
+    rng = np.random.default_rng(0)
+    return [fk.points(rng.uniform(-1.5, 1.5, fk.dof)) for _ in range(30)]
+
+
+def correspondences(arm_points: list[np.ndarray], pose: np.ndarray, k: CameraIntrinsics, noise: float = 0.0,
+                    seed: int = 0) -> Correspondences:
+    rng = np.random.default_rng(seed)
+    kps = [np.concatenate([project(p, pose, k) + rng.normal(0, noise, (len(p), 2)), np.ones((len(p), 1))], axis=1)
+           for p in arm_points]
+    return Correspondences.of_frames(arm_points, kps)
+
+
+def test_forward_kinematics_has_seven_keypoints_from_the_base() -> None:
+    fk = ForwardKinematics("ur10")
+    p = fk.points(np.zeros(fk.dof))
+    assert p.shape == (7, 3) and np.allclose(p[0], 0) and np.linalg.norm(p[-1]) > 1.0
+    with pytest.raises(ValueError, match="6 finite joint angles"):
+        fk.points(np.zeros(5))
+    with pytest.raises(RoposeError, match="unknown robot"):
+        ForwardKinematics("kuka")
+
+
+@pytest.mark.parametrize("distortion", [[], [-0.25, 0.08, 0.001, -0.001, 0.0]])
+def test_exact_correspondences_give_the_true_pose(arm_points: list[np.ndarray], distortion: list[float]) -> None:
+    k = K.model_copy(update={"distortion": distortion})
+    truth = camera_from_base((3.0, -2.0, 1.8))
+    cal = solve(correspondences(arm_points, truth, k), k, PnPConfig())
+    mm, deg = pose_errors(cal.camera_from_base, truth)
+    assert mm < 0.1 and deg < 0.01 and cal.rmse_px < 1e-3 and cal.inliers == cal.used == 50
+
+
+def test_noise_is_bounded_and_reported_and_more_frames_help(arm_points: list[np.ndarray]) -> None:
+    truth = camera_from_base((2.5, 1.5, 1.2))
+    errors = {}
+    for frames in (2, 30):
+        trials = [pose_errors(solve(correspondences(arm_points[:frames], truth, K, 1.0, s), K,
+                                    PnPConfig(bootstrap=0)).camera_from_base, truth)[0] for s in range(5)]
+        errors[frames] = float(np.median(trials))
+    assert errors[30] < errors[2] and errors[30] < 30.0  # mm, at 1 px
+    cal = solve(correspondences(arm_points, truth, K, 1.0), K, PnPConfig())
+    assert 0.5 < cal.rmse_px < 2.0 and np.isfinite(cal.position_std_m) and cal.position_std_m > 0
+
+
+def test_outliers_are_left_out_by_ransac(arm_points: list[np.ndarray]) -> None:
+    truth = camera_from_base((3.0, 2.0, 1.5))
+    corr = correspondences(arm_points, truth, K)
+    wrong = np.random.default_rng(1).random(len(corr)) < 0.2
+    corr.pixels[wrong] += 60.0
+    cal = solve(corr, K, PnPConfig(max_points=200))
+    assert pose_errors(cal.camera_from_base, truth)[0] < 1.0 and cal.inliers < cal.used
+
+
+def test_selection_keeps_the_best_rated_points_apart() -> None:
+    pts = np.array([[0, 0, 0], [0.01, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0], [1, 1, 1], [2, 2, 2.0]])
+    corr = Correspondences(pts, np.zeros((7, 2)), np.array([0.5, 0.9, 0.8, 0.2, 0.1, 0.7, 0.6]), np.zeros(7, int))
+    kept = select(corr, PnPConfig(max_points=4, min_spacing_m=0.05, min_confidence=0.15))
+    assert kept.confidence.tolist() == [0.9, 0.8, 0.7, 0.6]  # 0.5 is 1 cm from 0.9; 0.1 under the floor
+
+
+def test_degenerate_input_is_refused(arm_points: list[np.ndarray]) -> None:
+    truth = camera_from_base((3.0, 0.0, 1.5))
+    few = correspondences(arm_points[:1], truth, K)[np.arange(3)]
+    with pytest.raises(CalibrationError, match="at least 4"):
+        solve(few, K, PnPConfig())
+    line = np.stack([np.linspace(0, 1, 8), np.zeros(8), np.zeros(8)], axis=1)
+    on_line = Correspondences(line, project(line, truth, K), np.ones(8), np.zeros(8, int))
+    with pytest.raises(CalibrationError, match="one line"):
+        solve(on_line, K, PnPConfig(min_spacing_m=0.0))
