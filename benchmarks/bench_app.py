@@ -30,22 +30,22 @@ from ropose.runtime import bf16_supported
 
 
 @dataclass(frozen=True)
-class Path_:
+class RunPath:
     name: str
     cfg: AppConfig
 
 
-def paths(base: AppConfig) -> list[Path_]:
+def paths(base: AppConfig) -> list[RunPath]:
     single = base.model_copy(update={"detector_views": Views.SINGLE, "pose_views": Views.SINGLE, "tracking": True,
                                      "tracking_first": False})
-    out = [Path_("eager fp32, test-time views", base.model_copy(update={
+    out = [RunPath("eager fp32, test-time views", base.model_copy(update={
                "detector_views": Views.CARD, "pose_views": Views.CARD, "bf16": False, "runtime": Runtime.TORCH})),
-           Path_("eager fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.TORCH}))]
+           RunPath("eager fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.TORCH}))]
     if bf16_supported(torch.device("cpu")):
-        out.append(Path_("bf16 + channels_last", single.model_copy(update={"bf16": True, "runtime": Runtime.TORCH})))
-    out.append(Path_("ONNX Runtime fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.ONNX})))
+        out.append(RunPath("bf16 + channels_last", single.model_copy(update={"bf16": True, "runtime": Runtime.TORCH})))
+    out.append(RunPath("ONNX Runtime fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.ONNX})))
     fastest = out[-2] if bf16_supported(torch.device("cpu")) else out[-1]
-    out.append(Path_(f"{fastest.name}, tracking-first", fastest.cfg.model_copy(update={"tracking_first": True})))
+    out.append(RunPath(f"{fastest.name}, tracking-first", fastest.cfg.model_copy(update={"tracking_first": True})))
     return out
 
 

@@ -21,7 +21,7 @@ from ropose.structures import CameraIntrinsics, Category, Visibility
 
 
 @dataclass(frozen=True)
-class Sequence_:
+class CalibrationSequence:
     """One static camera's frames: base-frame keypoints by forward kinematics, the labels' pixels and
     in-image flags, the true camera_from_base, the intrinsics."""
 
@@ -34,7 +34,7 @@ class Sequence_:
     frames: list[int]
 
 
-def sequences(reader: SplitReader, name: str) -> list[Sequence_]:
+def sequences(reader: SplitReader, name: str) -> list[CalibrationSequence]:
     """Every camera of a split as a calibration problem (its robot's base at the world origin, as the
     simulator puts it)."""
     fk = ForwardKinematics(reader.metadata.robot_type)
@@ -53,22 +53,23 @@ def sequences(reader: SplitReader, name: str) -> list[Sequence_]:
             idx.append(i)
             truth = np.linalg.inv(label.camera_pose.matrix())
         if truth is not None:
-            out.append(Sequence_(f"{name}/{camera}", pts, px, inside, truth, reader.metadata.cameras[camera], idx))
+            intrinsics = reader.metadata.cameras[camera]
+            out.append(CalibrationSequence(f"{name}/{camera}", pts, px, inside, truth, intrinsics, idx))
     return out
 
 
-Source = Callable[[Sequence_, np.ndarray, np.random.Generator], list[np.ndarray]]
+Source = Callable[[CalibrationSequence, np.ndarray, np.random.Generator], list[np.ndarray]]
 
 
 def ground_truth_source(noise_px: float) -> Source:
     """The labels' pixels plus N(0, noise_px) per axis, confidence 1 inside the image."""
-    def keypoints(seq: Sequence_, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+    def keypoints(seq: CalibrationSequence, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
         return [np.concatenate([seq.pixels[f] + rng.normal(0, noise_px, seq.pixels[f].shape),
                                 np.where(seq.in_image[f], 1.0, np.nan)[:, None]], axis=1) for f in frames]
     return keypoints
 
 
-def errors_over_frames(seqs: Sequence[Sequence_], source: Source, cfg: CalibrateConfig, seed: int
+def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg: CalibrateConfig, seed: int
                        ) -> dict[int, dict[str, float]]:
     """Per frame count: median translation (mm), rotation (deg) and reprojection (px) errors over sequences
     and trials, and the share of attempts that failed (fewer than 4 usable points, no consensus)."""
@@ -103,12 +104,12 @@ def errors_over_frames(seqs: Sequence[Sequence_], source: Source, cfg: Calibrate
 
 def fixed_source(keypoints: dict[str, list[np.ndarray]]) -> Source:
     """Keypoints found once per frame (e.g. by the networks), looked up by sequence name."""
-    def pick(seq: Sequence_, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+    def pick(seq: CalibrationSequence, frames: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
         return [keypoints[seq.name][f] for f in frames]
     return pick
 
 
-def network_keypoints(reader: SplitReader, seq: Sequence_, find: Callable[[np.ndarray], np.ndarray | None],
+def network_keypoints(reader: SplitReader, seq: CalibrationSequence, find: Callable[[np.ndarray], np.ndarray | None],
                       min_score: float) -> list[np.ndarray]:
     """Per frame of ``seq``, the (K, 3) keypoints ``find`` gives for its image (the most confident robot),
     those under ``min_score`` set to NaN (left out); all NaN where it found no robot."""
