@@ -134,6 +134,7 @@ stages:
       - ropose/detect
       - ropose/errors.py
       - ropose/exported.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -185,6 +186,7 @@ stages:
       - ropose/evaluate/groups.py
       - ropose/evaluate/plots.py
       - ropose/exported.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -248,6 +250,7 @@ stages:
       - ropose/evaluate/pose.py
       - ropose/evaluate/tables.py
       - ropose/exported.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -312,7 +315,9 @@ stages:
       - ropose/errors.py
       - ropose/evaluate/__init__.py
       - ropose/evaluate/plots.py
+      - ropose/evaluate/tables.py
       - ropose/exported.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py
@@ -328,7 +333,10 @@ stages:
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/sim/__init__.py
+      - ropose/sim/config.py
       - ropose/sim/robots.py
+      - ropose/sim/scene.py
+      - ropose/sim/textures.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -361,13 +369,12 @@ stages:
       - data/sim                 # the green-screen seq_* splits the second arm is cut from
       - data/composite           # the seq_* splits it is pasted into
       - ropose/__init__.py
-      - ropose/composite/__init__.py
-      - ropose/composite/clutter.py
-      - ropose/composite/crossing.py
+      - ropose/composite
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
       - ropose/dataset/original.py
       - ropose/dataset/reader.py
+      - ropose/dataset/resume.py
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/draw.py
@@ -415,9 +422,11 @@ stages:
       - ropose/errors.py
       - ropose/evaluate/__init__.py
       - ropose/evaluate/plots.py
+      - ropose/evaluate/tables.py
       - ropose/evaluate/track_plots.py
       - ropose/evaluate/tracking.py
       - ropose/exported.py
+      - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py
       - ropose/io.py

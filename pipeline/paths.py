@@ -11,6 +11,7 @@ SIM_DATA = "data/sim"
 COMPOSITE_DATA = "data/composite"
 TRACK_DATA = "data/tracks"  # the crossings stage's sequences with two arms
 POSE_MODEL = "models/pose_robot"
+PERSON_MODEL = "models/pose_person"  # the person network, where one is trained
 DETECTOR_MODEL = "models/detector"
 REPORTS = "reports"
 MLFLOW_DB = "mlflow.db"
@@ -32,3 +33,8 @@ BACKBONE_FILE = "backbone.pt"  # the detector's trained backbone (torchvision Re
 CHECKPOINTS = "checkpoints"
 POSE_REGISTERED = "ropose-pose-robot"
 DETECTOR_REGISTERED = "ropose-detector"
+
+
+def trained_pose_models(root: Path) -> list[Path]:
+    """The pipeline's pose networks that exist: the robot's and, where trained, the person's."""
+    return [p for p in (root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE) if p.is_file()]

@@ -2,7 +2,7 @@
 
 `torch.onnx.export` (the TorchScript exporter: the dynamo one needs onnxscript, and these are plain
 convolutional networks) writes each network's dense part beside its ``model.pt`` as ``model.onnx``,
-stamped with the checkpoint's SHA-256 so a retrained model is exported again, never run stale.
+stamped with the checkpoint's hash so a retrained model is exported again, never run stale.
 Everything around the dense part stays the same torch code: the pose network's crops, flips and
 decoding, the detector's resizing, anchors, box decoding and NMS (torchvision's FCOS takes an
 ONNX-backed backbone and head in place of its own), so the two runtimes can differ only in the
@@ -11,7 +11,6 @@ networks' arithmetic, which the tests bound.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import warnings
 from collections import OrderedDict
@@ -22,14 +21,11 @@ import torch
 from torch import nn
 
 from ropose.errors import RoposeError
+from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_bytes
 
 OPSET = 17
 SOURCE_KEY = "ropose.source_sha256"
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def session(path: Path) -> Any:
@@ -69,7 +65,7 @@ def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path,
                           opset_version=OPSET, dynamic_axes=_axes(outputs, any_size), dynamo=False)
     model = onnx.load_from_string(buffer.getvalue())
     entry = model.metadata_props.add()
-    entry.key, entry.value = SOURCE_KEY, file_sha256(source)
+    entry.key, entry.value = SOURCE_KEY, file_hash(source)
     atomic_write_bytes(target, model.SerializeToString())
 
 
@@ -84,7 +80,7 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
                     any_size: bool = False) -> Path:
     """``source``'s ONNX file beside it, exported now unless one of this very checkpoint exists."""
     target = source.with_suffix(".onnx")
-    if not (target.is_file() and _source_of(target) == file_sha256(source)):
+    if not (target.is_file() and _source_of(target) == file_hash(source)):
         try:
             export(module, example, target, source, outputs, any_size)
         except OSError as exc:

@@ -26,6 +26,7 @@ from ropose.calib.evaluate import (
 from ropose.dataset import open_split
 from ropose.detect.predict import Detector
 from ropose.errors import DataError
+from ropose.evaluate.tables import rows_table
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.pose.predict import PoseEstimator
 
@@ -86,12 +87,11 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         atomic_write_json(plots / "translation_mm.json", [
             {"frames": n, **{s: by_n.get(n, {}).get("translation_mm") for s, by_n in curves.items()}}
             for n in cfg.frames])
-        rows = ["| source | frames | translation mm | rotation deg | reprojection px | failed |",
-                "|---|---|---|---|---|---|"]
-        rows += [f"| {s} | {n} | {m['translation_mm']:.1f} | {m['rotation_deg']:.3f} | {m['reprojection_px']:.2f} | "
-                 f"{m['failed']:.2f} |" for s, by_n in curves.items() for n, m in by_n.items()]
+        rows = [[s, n, f"{m['translation_mm']:.1f}", f"{m['rotation_deg']:.3f}", f"{m['reprojection_px']:.2f}",
+                 f"{m['failed']:.2f}"] for s, by_n in curves.items() for n, m in by_n.items()]
+        table = rows_table(["source", "frames", "translation mm", "rotation deg", "reprojection px", "failed"], rows)
         title = "# Calibration from robot keypoints (seq_* splits)\n\n"
-        atomic_write_text(report / "report.md", title + "\n".join(rows) + "\n")
+        atomic_write_text(report / "report.md", title + table + "\n")
         write_metrics(mlf, metrics, report / "metrics.json")
         most = max((n for by_n in curves.values() for n in by_n), default=0)  # the most frames every sequence has
         write_headline(report / "headline.json", metrics, tuple(f"{s}.frames_{most}.{k}" for s in HEADLINE_SOURCES

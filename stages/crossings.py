@@ -11,6 +11,7 @@ from pipeline.paths import COMPOSITE_DATA, SIM_DATA, TRACK_DATA, report_dir
 from pipeline.stage import write_metrics
 from pipeline.tracking import stage_run
 from ropose.composite.crossing import pairs, write_crossing
+from ropose.composite.runner import sample_frames
 from ropose.dataset import open_split
 from ropose.draw import contact_sheet, draw_label
 from ropose.errors import DataError
@@ -40,8 +41,7 @@ def run(params_file: Path, root: Path, out_dir: Path | None = None) -> dict[str,
             split = out / f"cross_{k}"
             frames += write_crossing(pair, split, cfg, k)
             reader = open_split(split)
-            picks = [reader.frame(reader.cameras[0], i) for i in reader.indices(reader.cameras[0])[::max(
-                1, len(reader) // 8)]][:8]
+            picks = sample_frames(split, 8)
             write_png(report / "sheets" / f"cross_{k}.png", contact_sheet([draw_label(f.rgb(), f.label) for f in picks],
                                                                           4, 320))
             two = sum(1 for f in reader if len(f.label.instances_of(Category.ROBOT)) >= 2)

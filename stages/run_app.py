@@ -14,7 +14,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from pipeline.params import format_validation_error, load_params
-from pipeline.paths import MODEL_FILE, POSE_MODEL
+from pipeline.paths import MODEL_FILE, POSE_MODEL, trained_pose_models
 from ropose.app.config import AppConfig
 from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
 from ropose.app.runner import RunSummary, run_stream
@@ -23,7 +23,6 @@ from ropose.app.stream import Models, StreamApp
 from ropose.errors import ConfigError, DataError
 from ropose.track.config import TrackerConfig
 
-PERSON_MODEL = "models/pose_person"
 JSONL_FILE, RRD_FILE, VIDEO_FILE, IMAGES_DIR = "frames.jsonl", "recording.rrd", "annotated.mp4", "annotated"
 
 
@@ -57,7 +56,7 @@ def model_files(root: Path, detector: Path, poses: list[Path]) -> tuple[Path, li
     """The detector and the pose networks: those named, else the pipeline's (the person network where
     it was trained); a named file that is missing is an error."""
     if not poses:
-        poses = [p for p in (root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE) if p.is_file()]
+        poses = trained_pose_models(root)
         if not poses:
             raise DataError(root / POSE_MODEL / MODEL_FILE, "no pose network: train one (`dvc repro`) or pass --pose")
     for path in (detector, *poses):

@@ -12,13 +12,14 @@ the whole application.
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.params import Params, load_params
-from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, TRACK_DATA, report_dir
+from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, TRACK_DATA, report_dir, trained_pose_models
 from pipeline.stage import write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.app.source import open_source
@@ -27,6 +28,7 @@ from ropose.dataset import open_split
 from ropose.errors import DataError
 from ropose.evaluate import track_plots
 from ropose.evaluate import tracking as T
+from ropose.evaluate.tables import rows_table
 from ropose.instances import Instances
 from ropose.io import atomic_write_json, atomic_write_text
 from ropose.metrics.boxes import iou_matrix
@@ -36,16 +38,10 @@ from ropose.track.descriptor import describe
 
 STAGE = "track_bench"
 REPORT = "track"  # reports/track
-PERSON_MODEL = "models/pose_person"
 HEADLINE = ("gt.method_a.f1_0.5", "gt.method_b.f1_0.5", "gt.method_b.displaced.f1_0.5",
             "robot.gt.cross.kinematic.idf1", "robot.gt.cross.bytetrack.idf1", "robot.gt.cross.kinematic.id_switches",
             "robot.gt.cross.bytetrack.id_switches", "net.misses_without_tracking", "net.misses_with_tracking",
             "net.recovered_fraction")
-
-
-def markdown_table(head: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
 
 
 def sequence_splits(data: Path) -> list[Path]:
@@ -196,7 +192,7 @@ def score_runs(runs: Runs, category: str, source: str) -> tuple[dict[str, float]
     metrics: dict[str, float] = {}
     rows = []
     for (group, name), (truth, tracked, members) in sorted(runs.items()):
-        m = mot_over_streams(truth, tracked, members)
+        m = T.mot_over_streams(streams_of(truth, tracked, members))
         metrics |= {f"{category}.{source}.{group}.{name}.{k}": round(v, 5) for k, v in m.items()}
         if m:
             rows.append([category, group, name, *(f"{m[k]:.3f}" for k in ("hota", "mota", "idf1")),
@@ -204,22 +200,11 @@ def score_runs(runs: Runs, category: str, source: str) -> tuple[dict[str, float]
     return metrics, rows
 
 
-def mot_over_streams(truth: list[Instances], tracked: list[Instances], streams: list[T.GroundTruth]
-                     ) -> dict[str, float]:
-    """The metrics of each stream, combined: HOTA-style ratios weighted by ground-truth detections,
-    switches summed (ids never cross streams)."""
-    parts, start = [], 0
-    for gt in streams:
-        n = len(gt.frames)
-        parts.append((T.mot_metrics(truth[start:start + n], tracked[start:start + n]),
-                      sum(len(i) for i in gt.instances)))
-        start += n
-    parts = [(m, w) for m, w in parts if m]
-    if not parts:
-        return {}
-    total = sum(w for _, w in parts)
-    return {k: (sum(m[k] for m, _ in parts) if k in ("id_switches", "fragmentations") else
-                sum(m[k] * w for m, w in parts) / total) for k in parts[0][0]}
+def streams_of(truth: list[Instances], tracked: list[Instances], streams: list[T.GroundTruth]
+               ) -> list[tuple[list[Instances], list[Instances]]]:
+    """Frame lists concatenated over ``streams``, cut back into one (truth, tracked) pair per stream."""
+    bounds = np.cumsum([0, *(len(gt.frames) for gt in streams)])
+    return [(truth[a:b], tracked[a:b]) for a, b in itertools.pairwise(bounds)]
 
 
 def network_part(params: Params, root: Path, splits: list[Path], detector: Path, poses: list[Path],
@@ -251,7 +236,7 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
                 "net.recovered_fraction": round(recovered / misses, 5) if misses else 1.0,
                 "net.recovered_miou": round(float(np.mean(recovered_iou)), 5) if recovered_iou else 0.0}
     table = []
-    fps = 10.0
+    fps = params.sim.sequences.fps
     for category, streams in per_category.items():
         offsets = np.cumsum([0, *(len(s.frames) for s in streams)])
         runs: Runs = {}
@@ -288,7 +273,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
     per_category = {c.value: [s for p, r in zip(splits, readers, strict=True) for s in T.ground_truth(r, c, p.name)]
                     for c in (Category.ROBOT, Category.PERSON)}
     detector = detector_file or root / DETECTOR_MODEL / MODEL_FILE
-    poses = pose_files or [p for p in (root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE) if p.is_file()]
+    poses = pose_files or trained_pose_models(root)
     logged = {"sequences": len(splits), "frames": sum(len(r) for r in readers), "detector": str(detector)}
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf:
         rng = np.random.default_rng(params.run.seed)
@@ -298,7 +283,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         tsne_part(robots, bench, params.run.seed, plots)
         pred, box_table = prediction_part(robots, cfg, bench, rng, plots)
         metrics |= pred
-        mot, gt_table = mot_part(per_category, cfg, bench, rng, 10.0)
+        mot, gt_table = mot_part(per_category, cfg, bench, rng, params.sim.sequences.fps)
         metrics |= mot
         net_table: list[list[str]] = []
         if detector.is_file() and poses:
@@ -307,14 +292,14 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         head = ["category", "sequences", "tracker", "HOTA", "MOTA", "IDF1", "ID switches"]
         text = ["# Tracking benchmark (seq_* and cross_* splits)", "",
                 "Predicted boxes on ground truth (thesis table 5.7):", "",
-                markdown_table(["method", "history", "F1@0.2", "F1@0.5", "F1@0.8", "mIoU"], box_table), "",
+                rows_table(["method", "history", "F1@0.2", "F1@0.5", "F1@0.8", "mIoU"], box_table), "",
                 "Trackers on the same corrupted ground truth (jittered boxes, dropped detections, displaced joints):",
-                "", markdown_table(head, gt_table), ""]
+                "", rows_table(head, gt_table), ""]
         if net_table:
             missed, left = int(metrics["net.misses_without_tracking"]), int(metrics["net.misses_with_tracking"])
             text += [f"With the trained networks: robots the detector missed {missed}, after the tracker's boxes "
                      f"{left} (recovered mIoU {metrics['net.recovered_miou']:.3f}).", "",
-                     markdown_table(head, net_table), ""]
+                     rows_table(head, net_table), ""]
         atomic_write_text(report / "report.md", "\n".join(text))
         atomic_write_json(plots / "prediction_error.json", [
             {"k": k, **{n: metrics.get(f"gt.joint_error_px.{n}.k_{k:g}") for n in ("clean", "displaced")}}

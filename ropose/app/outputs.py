@@ -19,11 +19,11 @@ import cv2
 import numpy as np
 
 from ropose.app.stream import FrameResult
+from ropose.draw import _BOX_COLOURS, _pt
 from ropose.instances import Instances
 from ropose.skeleton import get_skeleton
 
 CLASS_IDS = {"robot": 1, "person": 2}
-_COLOURS = {"robot": (255, 80, 40), "person": (40, 160, 255)}
 
 
 class Sink(Protocol):
@@ -93,7 +93,7 @@ def draw_instances(rgb: np.ndarray, instances: Instances, skeleton: str | None, 
     where the score reaches ``keypoint_score``."""
     sk = get_skeleton(skeleton) if skeleton else None
     for i in range(len(instances)):
-        colour = _COLOURS.get(str(instances.categories[i]), (255, 255, 255))
+        colour = _BOX_COLOURS.get(str(instances.categories[i]), (255, 255, 255))
         x0, y0, x1, y1 = (round(float(v)) for v in instances.boxes[i])
         cv2.rectangle(rgb, (x0, y0), (x1, y1), colour, thickness)
         tid = "" if instances.track_ids is None or instances.track_ids[i] < 0 else f" #{instances.track_ids[i]}"
@@ -105,14 +105,10 @@ def draw_instances(rgb: np.ndarray, instances: Instances, skeleton: str | None, 
         seen = np.isfinite(kp).all(axis=1) & (kp[:, 2] >= keypoint_score)
         for a, b in sk.edges:
             if seen[a] and seen[b]:
-                cv2.line(rgb, _point(kp[a]), _point(kp[b]), colour, thickness, cv2.LINE_AA)
+                cv2.line(rgb, _pt(kp[a]), _pt(kp[b]), colour, thickness, cv2.LINE_AA)
         for j in np.flatnonzero(seen):
-            cv2.circle(rgb, _point(kp[j]), 2 + thickness, sk.colors[j] if sk.colors else colour, -1, cv2.LINE_AA)
+            cv2.circle(rgb, _pt(kp[j]), 2 + thickness, sk.colors[j] if sk.colors else colour, -1, cv2.LINE_AA)
     return rgb
-
-
-def _point(p: np.ndarray) -> tuple[int, int]:
-    return round(float(p[0])), round(float(p[1]))
 
 
 def annotate(result: FrameResult, skeletons: Mapping[str, str], keypoint_score: float) -> np.ndarray | None:
@@ -218,7 +214,7 @@ class RerunSink:
             name = self.skeletons.get(category)
             sk = get_skeleton(name) if name else None
             classes.append(rr.ClassDescription(
-                info=rr.AnnotationInfo(id=class_id, label=category, color=_COLOURS[category]),
+                info=rr.AnnotationInfo(id=class_id, label=category, color=_BOX_COLOURS[category]),
                 keypoint_annotations=[rr.AnnotationInfo(id=i, label=k) for i, k in enumerate(sk.keypoints)] if sk
                 else [], keypoint_connections=list(sk.edges) if sk else []))
         self.recording.log("camera", rr.AnnotationContext(classes), static=True)

@@ -120,25 +120,27 @@ class StreamApp:
         tracker = self._tracker_for(frame, size)
         seconds = dict.fromkeys(STAGES, 0.0)
         predicted = tracker.predict(frame.index, size) if tracker is not None else Instances.empty()
+        tried: dict[str, Instances] | None = None  # the tracker's boxes posed already, on a frame tracked first
         if self.cfg.tracking_first and tracker is not None and len(predicted) and \
                 self.since_detect + 1 < self.cfg.redetect_every:
-            posed, extra = self._pose(image, Instances.empty(), predicted, seconds)
-            if self._confident(posed, extra, len(predicted)):
+            tried, extra = self._pose(image, Instances.empty(), predicted, seconds)
+            if self._confident(tried, extra, len(predicted)):
                 self.since_detect += 1
-                return self._track(frame, tracker, posed, extra, False, seconds)
+                return self._track(frame, tracker, tried, extra, False, seconds)
         t0 = time.perf_counter()
         detections = self.models.detector.predict([image])[0]
         seconds["detect"] = time.perf_counter() - t0
         self.counts["detector_runs"] += 1
         self.since_detect = 0
         rois = uncovered(predicted, detections, self.cfg.cover_iou) if tracker is not None else Instances.empty()
-        posed, extra = self._pose(image, detections, rois, seconds)
+        posed, extra = self._pose(image, detections, rois, seconds, tried)
         return self._track(frame, tracker, posed, extra, True, seconds)
 
-    def _pose(self, image: np.ndarray, detections: Instances, rois: Instances, seconds: dict[str, float]
-              ) -> tuple[dict[str, Instances], dict[str, np.ndarray]]:
+    def _pose(self, image: np.ndarray, detections: Instances, rois: Instances, seconds: dict[str, float],
+              tried: dict[str, Instances] | None = None) -> tuple[dict[str, Instances], dict[str, np.ndarray]]:
         """Per category with a pose network: its detections and tracker boxes with keypoints, the tracker
-        boxes kept only where their pose has ``min_joints`` joints; and which rows came from the tracker."""
+        boxes kept only where their pose has ``min_joints`` joints; and which rows came from the tracker.
+        ``tried``: the tracker's boxes as posed already this frame (their poses are reused, not rerun)."""
         t0 = time.perf_counter()
         posed, extra = {}, {}
         for category in self.models.categories():
@@ -148,14 +150,17 @@ class StreamApp:
                 posed[category], extra[category] = det.with_keypoints(np.zeros((len(det), 0, 3))), np.zeros(
                     len(det), bool)
                 continue
-            both = Instances.cat([det.with_track_ids(np.full(len(det), -1)), roi])
+            both = Instances.cat([det.with_track_ids(np.full(len(det), -1)), roi if tried is None else roi[:0]])
             both = est.predict([image], [both])[0] if len(both) else both.with_keypoints(
                 np.zeros((0, est.cfg.num_joints, 3)))
+            if tried is not None:  # those of the tracker's boxes no detection covers, as posed before
+                done = tried[category]
+                both = Instances.cat([both, done[np.isin(done.track_ids, roi.track_ids)]])  # type: ignore[arg-type]
             from_tracker = np.arange(len(both)) >= len(det)
             seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score).sum(axis=1)  # type: ignore[arg-type]
             keep = ~from_tracker | (seen >= self.cfg.min_joints)
             posed[category], extra[category] = both[keep], from_tracker[keep]
-        seconds["pose"] = time.perf_counter() - t0
+        seconds["pose"] += time.perf_counter() - t0
         return posed, extra
 
     def _confident(self, posed: dict[str, Instances], extra: dict[str, np.ndarray], wanted: int) -> bool:

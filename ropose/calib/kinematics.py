@@ -7,11 +7,6 @@ evaluated by pybullet without rendering.
 
 from __future__ import annotations
 
-import contextlib
-import io
-import os
-from collections.abc import Iterator
-
 import numpy as np
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
@@ -19,20 +14,7 @@ from pybullet_utils.bullet_client import BulletClient
 from ropose.errors import RoposeError
 from ropose.geometry import F64
 from ropose.sim.robots import ROBOTS, resolved_urdf
-
-
-@contextlib.contextmanager
-def _quiet() -> Iterator[None]:
-    """pybullet prints its build banner on the C stdout: keep it off the user's terminal."""
-    fd = os.dup(1)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 1)
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                yield
-        finally:
-            os.dup2(fd, 1)
-            os.close(fd)
+from ropose.sim.scene import _quiet_stdout
 
 
 class ForwardKinematics:
@@ -42,7 +24,7 @@ class ForwardKinematics:
         if robot not in ROBOTS:
             raise RoposeError(f"unknown robot '{robot}'; registered: {sorted(ROBOTS)}")
         spec = ROBOTS[robot]
-        with _quiet():
+        with _quiet_stdout():
             self.client = BulletClient(connection_mode=pb.DIRECT)
             self.body = self.client.loadURDF(str(resolved_urdf(spec)), useFixedBase=True)
         names = {self.client.getJointInfo(self.body, j)[12].decode(): j for j in range(self.client.getNumJoints(

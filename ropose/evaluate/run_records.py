@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ropose.dataset.frame import SplitReader
-from ropose.evaluate.tracking import mot_metrics
+from ropose.evaluate.tracking import mot_over_streams
 from ropose.instances import Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors
@@ -68,10 +68,5 @@ def score_records(records: Iterable[Mapping[str, Any]], reader: SplitReader, cat
                                      np.inf, errors.distance), errors.ref_length)
     for alpha in THRESHOLDS:
         out[f"pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
-    parts = [(mot_metrics(t, m), sum(map(len, t))) for t, m in streams.values()]
-    parts = [(m, n) for m, n in parts if m]
-    if parts:
-        n = sum(w for _, w in parts)
-        out |= {f"track.{k}": round(sum(m[k] * w for m, w in parts) / n if k not in ("id_switches", "fragmentations")
-                                    else sum(m[k] for m, _ in parts), 5) for k in parts[0][0]}
+    out |= {f"track.{k}": round(v, 5) for k, v in mot_over_streams(list(streams.values())).items()}
     return out

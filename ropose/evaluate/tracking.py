@@ -207,8 +207,11 @@ def box_f1(ious: np.ndarray, threshold: float) -> float:
 
 
 def box_ious(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Row-wise IoU of two (N, 4) box arrays."""
-    return np.array([iou_matrix(p[None], t[None])[0, 0] for p, t in zip(predicted, truth, strict=True)])
+    """Row-wise IoU of two (N, 4) xyxy box arrays."""
+    lt, rb = np.maximum(predicted[:, :2], truth[:, :2]), np.minimum(predicted[:, 2:], truth[:, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=1)
+    union = np.prod(predicted[:, 2:] - predicted[:, :2], axis=1) + np.prod(truth[:, 2:] - truth[:, :2], axis=1) - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
 
 
 # ---- whole trackers ----------------------------------------------------------------------------------
@@ -278,3 +281,18 @@ def mot_metrics(truth: Sequence[Instances], tracked: Sequence[Instances]) -> dic
     return {"hota": float(np.mean(hota["HOTA"])), "deta": float(np.mean(hota["DetA"])),
             "assa": float(np.mean(hota["AssA"])), "mota": float(clear["MOTA"]), "idf1": float(ident["IDF1"]),
             "id_switches": float(clear["IDSW"]), "fragmentations": float(clear["Frag"])}
+
+
+COUNTS = ("id_switches", "fragmentations")  # summed over streams; the rest are ratios, weighted
+
+
+def mot_over_streams(streams: Sequence[tuple[Sequence[Instances], Sequence[Instances]]]) -> dict[str, float]:
+    """`mot_metrics` of several streams (truth, tracked per frame) combined: ratios weighted by each stream's
+    ground-truth detections, counts summed (a tracker's ids restart with each stream)."""
+    parts = [(mot_metrics(truth, tracked), sum(map(len, truth))) for truth, tracked in streams]
+    parts = [(m, w) for m, w in parts if m]
+    if not parts:
+        return {}
+    total = sum(w for _, w in parts)
+    return {k: (sum(m[k] for m, _ in parts) if k in COUNTS else sum(m[k] * w for m, w in parts) / total)
+            for k in parts[0][0]}

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from ropose.detect.predict import Detector
-from ropose.exported import SOURCE_KEY, _source_of, file_sha256
+from ropose.exported import _source_of
+from ropose.fingerprint import file_hash
 from ropose.pose.predict import PoseEstimator
 from tests.helpers import tiny_model_files
 
@@ -51,12 +52,12 @@ def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_pa
     shutil.copy(files[1], pose)
     PoseEstimator.load(pose, runtime="onnx")
     onnx = pose.with_suffix(".onnx")
-    assert _source_of(onnx) == file_sha256(pose)
+    assert _source_of(onnx) == file_hash(pose)
     state = torch.load(pose, weights_only=False)
     next(iter(state["model"].values())).add_(1.0)  # retrained
     torch.save(state, pose)
     PoseEstimator.load(pose, runtime="onnx")
-    assert _source_of(onnx) == file_sha256(pose)
+    assert _source_of(onnx) == file_hash(pose)
     onnx.write_bytes(b"not onnx")  # a broken file is replaced, not run
     PoseEstimator.load(pose, runtime="onnx")
-    assert _source_of(onnx) == file_sha256(pose) and SOURCE_KEY
+    assert _source_of(onnx) == file_hash(pose)
