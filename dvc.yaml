@@ -473,3 +473,123 @@ stages:
           cache: false
       - reports/track/plots/tsne.png:
           cache: false
+
+  domain:
+    cmd: ropose domain
+    deps:
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/backgrounds.py
+      - ropose/composite/chroma.py
+      - ropose/composite/clutter.py
+      - ropose/composite/photometric.py
+      - ropose/composite/runner.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/resume.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/draw.py
+      - ropose/errors.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/sim
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - stages/domain.py
+    params:
+      - run.seed
+      - sim
+      - composite
+      - finetune.domain
+    outs:
+      - data/domain:
+          persist: true
+      - reports/domain/metrics.json:
+          cache: false
+    plots:
+      - reports/domain/sheets:
+          cache: false
+
+  finetune:
+    cmd: ropose finetune
+    deps:
+      - data/domain/composite       # seq_* splits: the first finetune.domain.mining_sequences are mined
+      - data/composite/train        # the original frames mixed in
+      - data/composite/test         # the original test split, before and after
+      - models/detector/model.pt    # the parent
+      - models/pose_robot/model.pt
+      - ropose/__init__.py
+      - ropose/app/__init__.py
+      - ropose/app/config.py
+      - ropose/app/outputs.py
+      - ropose/app/source.py
+      - ropose/app/stream.py
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect
+      - ropose/draw.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/tables.py
+      - ropose/exported.py
+      - ropose/finetune
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/instances.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/boxes.py
+      - ropose/pose/__init__.py
+      - ropose/pose/crop.py
+      - ropose/pose/data.py
+      - ropose/pose/decode.py
+      - ropose/pose/loss.py
+      - ropose/pose/model.py
+      - ropose/pose/predict.py
+      - ropose/pose/targets.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - ropose/track
+      - ropose/training.py
+      - stages/finetune.py
+    params:
+      - run.seed
+      - run.device
+      - detector.model
+      - detector.data
+      - track
+      - app
+      - finetune
+    outs:
+      - data/finetune/mined
+      - models/detector_finetuned
+      - reports/finetune/metrics.json:   # every figure; `dvc metrics show` prints the headline
+          cache: false
+      - reports/finetune/mined.png:
+          cache: false
+    metrics:
+      - reports/finetune/headline.json:
+          cache: false
+    plots:
+      - reports/finetune/curve.json:
+          cache: false
+          x: epoch
+          y: domain_robot_recall_0_5
+          title: held-out recall@0.5 of the new domain over finetune epochs (0 = the parent)
+      - reports/finetune/curve.png:
+          cache: false

@@ -329,3 +329,41 @@ track_bench:
   tsne_samples: 1500
   negative_pairs: 3000
   recover_iou: 0.5
+finetune:
+  domain:
+    sim:
+      splits: {}
+      sequences:
+        count: 6
+        frames: 100
+      camera:
+        radius:
+        - 6.0
+        - 9.0
+      appearance:
+        light_ambient:
+        - 0.3
+        - 0.5
+    composite:
+      clutter:
+        probability: 0.0
+        split_probability: {}
+    mining_sequences: 4
+  mining:
+    min_joints: 5
+    keypoint_score: 0.5
+    box_enlarge: 0.075
+    min_box_side: 8.0
+    max_inside: 0.5
+    every: 1
+  original_share: 1.0
+  curve_epochs: 5
+  train:
+    epochs: 3
+    batch_size: 8
+    optimizer: sgd
+    lr: 1.0e-05
+    lr_decay: 0.0
+    momentum: 0.0
+    freeze: backbone
+    workers: 2

@@ -226,3 +226,32 @@ track_bench:            # the tracking benchmark (reports/track; thesis 5.6)
   tsne_samples: 1500
   negative_pairs: 3000
   recover_iou: 0.5
+
+finetune:               # self-supervised detector finetune on a new domain (thesis 4.3, 5.7; ropose/finetune/)
+  domain:                           # the new cell: these keys over sim and composite, sequences only
+    sim:
+      splits: {}
+      sequences: {count: 6, frames: 100}
+      camera: {radius: [6.0, 9.0]}  # further away than any training camera (2-6 m)
+      appearance: {light_ambient: [0.3, 0.5]}
+    composite:
+      clutter: {probability: 0.0, split_probability: {}}
+    mining_sequences: 4             # seq_0..3 mined, the rest held out
+  mining:
+    min_joints: 5                   # joints scoring keypoint_score or more in a tracker-predicted box's pose
+    keypoint_score: 0.5
+    box_enlarge: 0.075               # the joints' box to the arm's: reports/bench/mined_box.md
+    min_box_side: 8.0
+    max_inside: 0.5                 # a mined box this much inside a detection is a part of it, not a miss
+    every: 1
+  original_share: 1.0               # original training frames mixed in per mined frame
+  curve_epochs: 5                   # epochs measured on the held-out part (thesis fig. 5.14)
+  train:
+    epochs: 3                       # the model kept: after this many
+    batch_size: 8
+    optimizer: sgd                  # the thesis: SGD, lr 1e-5, no momentum
+    lr: 1.0e-05
+    lr_decay: 0.0                   # constant
+    momentum: 0.0
+    freeze: backbone                # only the detection heads train
+    workers: 2

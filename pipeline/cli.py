@@ -154,6 +154,31 @@ def crossings(
     typer.echo(f"crossings: {int(metrics['frames'])} frames in {metrics['seconds']} s")
 
 
+@app.command()
+def domain(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    out: Annotated[Path | None, typer.Option(help="output folder (default data/domain)")] = None,
+) -> None:
+    """Render and composite the finetune's new domain (`finetune.domain` over the sim and composite settings)."""
+    from stages import domain as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), out_dir=out))
+    typer.echo(f"domain: {int(metrics['sequences'])} sequences, {int(metrics['frames'])} frames in "
+               f"{metrics['seconds']} s")
+
+
+@app.command()
+def finetune(params: ParamsOpt = Path(PARAMS_FILE)) -> None:
+    """Mine the new domain with the detector, tracker and pose network, finetune the detector's heads on it,
+    and measure before and after (reports/finetune)."""
+    from stages import finetune as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root()))
+    gain = metrics.get("gain.domain.robot.recall_0.5", 0.0)
+    typer.echo(f"finetune: {int(metrics['mining.admitted'])} frames mined, held-out recall@0.5 gain {gain:+.3f}, "
+               f"{metrics['seconds']} s")
+
+
 @app.command("track-bench")
 def track_bench(
     params: ParamsOpt = Path(PARAMS_FILE),
@@ -198,6 +223,8 @@ def run_app(
     runtime: Annotated[str | None, typer.Option(help="torch | onnx (ONNX Runtime on the CPU)")] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    finetune_every: Annotated[int, typer.Option(min=0, help="finetune the detector's heads in the background on "
+                                                       "every N frames mined (0: off; settings: params finetune)")] = 0,
 ) -> None:
     """Run the detector, pose networks and tracker on your own video, images or camera."""
     from stages import run_app as stage
@@ -208,7 +235,7 @@ def run_app(
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,
-                            limit, progress)
+                            limit, progress, finetune_every)
     except (RoposeError, ValueError, OSError) as exc:
         _fail(exc)
     typer.echo(stage.summary_text(summary, out))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
@@ -16,6 +16,7 @@ from ropose.detect.data import DetectDataConfig
 from ropose.detect.model import DetectorConfig
 from ropose.detect.train import DetectTrainConfig
 from ropose.errors import ConfigError
+from ropose.finetune.config import FinetuneConfig
 from ropose.pose.data import PoseDataConfig
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import PoseModelConfig
@@ -69,6 +70,28 @@ class DetectorParams(Strict):
     train: DetectTrainConfig
 
 
+class DomainParams(Strict):
+    """The finetune's new domain: the pipeline's own sim and composite settings with these keys replaced
+    (nested keys merge), rendered as sequences only; the first ``mining_sequences`` are mined, the rest held out."""
+
+    sim: dict[str, Any] = Field(default_factory=dict)
+    composite: dict[str, Any] = Field(default_factory=dict)
+    mining_sequences: int = Field(2, ge=1)
+
+
+class FinetuneParams(FinetuneConfig):
+    domain: DomainParams = DomainParams()
+
+
+def merged(base: M, overrides: dict[str, Any], source: str) -> M:
+    """``base`` with ``overrides`` deep-merged into it, validated again (a wrong key names ``source``)."""
+    def merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+        return {**a, **{k: merge(a[k], v) if isinstance(v, dict) and isinstance(a.get(k), dict) and v else v
+                        for k, v in b.items()}}
+
+    return _validate(type(base), merge(base.model_dump(mode="json"), overrides), source)
+
+
 class Params(Strict):
     run: RunParams
     mlflow: MlflowParams = MlflowParams()
@@ -81,6 +104,7 @@ class Params(Strict):
     crossings: CrossingConfig = CrossingConfig()
     calibrate: CalibrateConfig = CalibrateConfig()
     app: AppConfig = AppConfig()
+    finetune: FinetuneParams = FinetuneParams()
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""
@@ -88,6 +112,12 @@ class Params(Strict):
 
     def composite_config(self) -> CompositeConfig:
         return self.composite.model_copy(update={"seed": self.run.seed})
+
+    def domain_configs(self) -> tuple[SimConfig, CompositeConfig]:
+        """The finetune's new domain: sim and composite with `finetune.domain`'s keys over the pipeline's."""
+        d = self.finetune.domain
+        return (merged(self.sim_config(), d.sim, "finetune.domain.sim"),
+                merged(self.composite_config(), d.composite, "finetune.domain.composite"))
 
     def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:
         """Model, data and training settings; the crops follow the model's input, the run sets seed and device."""

@@ -21,9 +21,14 @@ from ropose.app.runner import RunSummary, run_stream
 from ropose.app.source import open_source
 from ropose.app.stream import Models, StreamApp
 from ropose.errors import ConfigError, DataError
+from ropose.finetune.config import FinetuneConfig
+from ropose.finetune.online import OnlineFinetuner
+from ropose.skeleton import ARM_7, HUMANOID_15
+from ropose.structures import Category
 from ropose.track.config import TrackerConfig
 
 JSONL_FILE, RRD_FILE, VIDEO_FILE, IMAGES_DIR = "frames.jsonl", "recording.rrd", "annotated.mp4", "annotated"
+FINETUNE_DIR = "finetune"  # --finetune-every: each round's mined frames and detector
 
 
 @dataclass(frozen=True)
@@ -80,16 +85,28 @@ def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoi
     return found
 
 
+def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -> OnlineFinetuner:
+    """`--finetune-every N`: mining and finetune settings from params.yaml's `finetune` (the library's
+    defaults without one); each round's detector in out/finetune."""
+    cfg = load_params(params_file).finetune if params_file.is_file() else FinetuneConfig()
+    skeletons = {Category.ROBOT.value: ARM_7.name, Category.PERSON.value: HUMANOID_15.name,
+                 **{c: est.card.skeleton for c, est in models.poses.items()}}
+    return OnlineFinetuner(models.detector, FinetuneConfig.model_validate(cfg.model_dump(include=set(
+        FinetuneConfig.model_fields))), every, out / FINETUNE_DIR, skeletons)
+
+
 def run(source: str, params_file: Path, root: Path, detector: Path, poses: list[Path], out: Path,
         outputs: Outputs, overrides: dict[str, Any], device: str | None = None, limit: int | None = None,
-        progress: bool = True) -> RunSummary:
+        progress: bool = True, finetune_every: int = 0) -> RunSummary:
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
     detector, poses = model_files(root, detector, poses)
     stream = open_source(source)
     models = Models.load(detector, poses, app_cfg, device_name)
     app = StreamApp(models, app_cfg, track_cfg)
-    return run_stream(stream, app, sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score), progress,
-                      limit)
+    found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score)
+    if finetune_every:
+        found.append(online_finetuner(params_file, models, finetune_every, out))
+    return run_stream(stream, app, found, progress, limit)
 
 
 def summary_text(summary: RunSummary, out: Path) -> str:

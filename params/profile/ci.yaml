@@ -36,3 +36,11 @@ detector:
 composite:
   clutter:
     split_probability: {train: 0.3}  # what the ci suite's thresholds were measured with
+finetune:
+  domain:
+    sim:
+      splits: {}
+      sequences: {count: 4, frames: 60}
+      camera: {radius: [4.5, 6.5]}
+      appearance: {light_ambient: [0.3, 0.5]}
+    mining_sequences: 3

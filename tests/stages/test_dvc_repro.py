@@ -149,6 +149,28 @@ def test_repro_measures_calibration(ci_repro: Path) -> None:
     assert (ci_repro / "reports/calibrate/plots/translation_mm.png").is_file()
 
 
+def test_repro_finetunes_the_detector_on_what_it_mined(ci_repro: Path) -> None:
+    metrics = json.loads((ci_repro / "reports/finetune/metrics.json").read_text())
+    # the far cameras of the new domain make the ci detector miss; the tracker and pose network give some of
+    # those frames back (measured on this profile: 6 of 180 frames, all six mined boxes right at IoU 0.5)
+    assert metrics["mining.admitted"] > 0 and metrics["finetuned"] == 1
+    assert metrics["self_supervision.precision_0.5"] >= 0.5, metrics
+    mined = open_split(ci_repro / "data/finetune/mined")
+    assert len(mined) == metrics["mining.admitted"]
+    assert all(f.label.provenance["parent_model"] for f in mined)
+    for key in ("before.domain.robot.recall_0.5", "after.domain.robot.ap_50", "gain.original.robot.ap_50"):
+        assert key in metrics
+    curve = json.loads((ci_repro / "reports/finetune/curve.json").read_text())
+    assert [r["epoch"] for r in curve] == list(range(6))
+    (run,) = _runs(ci_repro, "finetune")
+    import mlflow
+
+    client = mlflow.MlflowClient()
+    versions = client.search_model_versions("name='ropose-detector'")
+    tagged = [v for v in versions if v.tags.get("lineage") == "finetune"]
+    assert len(tagged) == 1 and tagged[0].tags["parent_model"] == run.data.params["parent_model"]
+
+
 def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Path) -> None:
     from ropose.app.outputs import read_records
     from ropose.evaluate.run_records import score_records

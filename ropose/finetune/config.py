@@ -1,0 +1,48 @@
+"""`params.yaml: finetune`: what mining admits as a label, and how the detector's heads are finetuned on it."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from ropose.detect.train import DetectTrainConfig, Freeze
+from ropose.schedules import LrSchedule
+from ropose.structures import Strict
+from ropose.training import OptimizerName
+
+
+class MiningConfig(Strict):
+    """Which frames become training samples: those where the tracker's predicted box, which no detection
+    covered, led to a pose with at least ``min_joints`` joints scoring ``keypoint_score`` or more."""
+
+    min_joints: int = Field(5, ge=1, description="joints above keypoint_score the pose in a predicted box needs")
+    keypoint_score: float = Field(0.5, ge=0, le=1, description="a joint counts as found at this score")
+    box_enlarge: float = Field(0.075, ge=0, description="the joints' box grown by this x its diagonal per side "
+                               "(the labels' boxes hold the links' pixels too: reports/bench/mined_box.md)")
+    min_box_side: float = Field(8.0, ge=0, description="px; a mined box thinner than this is not admitted")
+    max_inside: float = Field(0.5, ge=0, le=1, description="a mined box lying this much (its own area's share) "
+                              "inside a detection of its category is that detection's, not a miss")
+    every: int = Field(1, ge=1, description="keep every n-th admitted frame of a sequence (near-duplicates)")
+
+
+class FinetuneTrainConfig(DetectTrainConfig):
+    """The detector's training settings, with the thesis's finetune defaults: SGD at a small constant lr,
+    no momentum, only the detection heads trained."""
+
+    epochs: int = Field(default=3, ge=1)
+    optimizer: OptimizerName = "sgd"
+    lr: float = Field(default=1e-5, gt=0)
+    lr_schedule: LrSchedule = "exponential"
+    lr_decay: float = Field(default=0.0, ge=0, description="0: a constant lr")
+    warmup_steps: int = Field(default=0, ge=0)
+    momentum: float = Field(default=0.0, ge=0)
+    weight_decay: float = Field(default=0.0, ge=0)
+    freeze: Freeze = "backbone"
+    tune_threshold: bool = Field(default=False, description="keep the parent detector's score cuts")
+
+
+class FinetuneConfig(Strict):
+    mining: MiningConfig = MiningConfig()
+    train: FinetuneTrainConfig = FinetuneTrainConfig()
+    original_share: float = Field(1.0, ge=0, description="original training frames mixed in per mined frame")
+    curve_epochs: int = Field(5, ge=1, description="epochs measured on the held-out part for the curve "
+                              "(at least train.epochs; the model kept is the one after train.epochs)")

@@ -1,0 +1,139 @@
+"""Online finetuning while streaming (the thesis's `yolo_online_finetune`): a sink of the streaming
+application that mines every frame it sees, finetunes a copy of the detector in a background thread
+every ``every`` new samples, and swaps the new weights into the running detector between frames.
+
+The running detector is never trained in place: training builds its own model from a snapshot of the
+current weights, so inference and training never share a tensor, and the swap (`load_state_dict`
+on the caller's thread, after a frame's sinks and before the next frame) is the only write. Each
+round's weights are exported into ``work_dir`` with the cuts the detector runs at, so the user keeps them.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ropose.app.stream import FrameResult
+from ropose.dataset import open_split
+from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.model import KIND, DetectorConfig
+from ropose.detect.predict import Detector
+from ropose.detect.thresholds import export_detector
+from ropose.errors import RoposeError
+from ropose.finetune.config import FinetuneConfig
+from ropose.finetune.mine import MinedFrame, MiningCounts, admit
+from ropose.finetune.samples import write_mined
+from ropose.finetune.train import finetune_detector
+from ropose.io import atomic_write_json
+from ropose.training import save_checkpoint
+
+ROUNDS_FILE = "rounds.json"
+
+
+@dataclass
+class Round:
+    """One background finetune: on how many samples, its exported weights, and its error if it failed."""
+
+    samples: int
+    model_file: Path
+    error: str | None = None
+    thread: threading.Thread | None = field(default=None, repr=False)
+
+
+class OnlineFinetuner:
+    """A `Sink`: ``write`` mines the frame, starts a round when ``every`` new samples wait and none runs,
+    and swaps in a finished round's weights."""
+
+    def __init__(self, detector: Detector, cfg: FinetuneConfig, every: int, work_dir: Path,
+                 skeletons: dict[str, str], data_cfg: DetectDataConfig | None = None, robot_type: str = "robot",
+                 background: bool = True) -> None:
+        if not isinstance(detector.model, torch.nn.Module) or not hasattr(detector.model, "head"):
+            raise RoposeError("online finetuning needs the torch detector (runtime torch), not an exported one")
+        if every < 1:
+            raise RoposeError(f"online finetuning: every must be at least 1 sample, got {every}")
+        self.detector, self.cfg, self.every, self.work_dir = detector, cfg, every, work_dir
+        self.skeletons, self.robot_type, self.background = skeletons, robot_type, background
+        self.data_cfg = data_cfg or DetectDataConfig()
+        # a thread shares the process's cores with inference: no DataLoader workers
+        self.train_cfg = cfg.model_copy(update={"curve_epochs": cfg.train.epochs,
+                                                "train": cfg.train.model_copy(update={"workers": 0})})
+        self.samples: list[MinedFrame] = []
+        self.counts = MiningCounts()
+        self.rounds: list[Round] = []
+        self.swaps = 0
+        self.running: Round | None = None
+
+    # --- Sink --------------------------------------------------------------------------------------
+    def write(self, result: FrameResult) -> None:
+        self.counts.frames += 1
+        instances, reason = admit(result, self.cfg.mining)
+        if instances is None:
+            self.counts.reasons[reason] += 1
+        else:
+            image = result.frame.image
+            assert image is not None
+            self.counts.admitted += 1
+            self.samples.append(MinedFrame(result.frame.stream, result.frame.name, result.frame.index, image.copy(),
+                                           instances))
+        self.swap()
+        trained = self.rounds[-1].samples if self.rounds else 0
+        if self.running is None and len(self.samples) - trained >= self.every:
+            self._start()
+
+    def close(self) -> None:
+        """Wait for a running round, swap it in (the stream has ended) and write what happened (rounds.json)."""
+        if self.running is not None and self.running.thread is not None:
+            self.running.thread.join()
+        self.swap()
+        atomic_write_json(self.work_dir / ROUNDS_FILE, self.summary())
+
+    def summary(self) -> dict[str, Any]:
+        return {"mining": self.counts.as_metrics(), "swaps": self.swaps,
+                "rounds": [{"samples": r.samples, "model": r.model_file.name, "error": r.error} for r in self.rounds]}
+
+    # --- rounds ------------------------------------------------------------------------------------
+    def swap(self) -> bool:
+        """Load a finished round's weights into the running detector; whether it did."""
+        done = self.running
+        if done is None or (done.thread is not None and done.thread.is_alive()):
+            return False
+        self.running = None
+        if done.error is not None:
+            return False
+        state = torch.load(done.model_file, weights_only=True, map_location="cpu")["model"]
+        self.detector.model.load_state_dict(state)
+        self.swaps += 1
+        return True
+
+    def _start(self) -> None:
+        k = len(self.rounds)
+        folder = self.work_dir / f"round_{k}"
+        parent = folder / "parent.pt"
+        cfg = self.detector.cfg
+        save_checkpoint(parent, self.detector.model, None, 0, KIND, cfg.model_dump())
+        samples = list(self.samples)
+        write_mined(samples, folder / "mined", self.robot_type, self.skeletons, self.cfg.mining.keypoint_score,
+                    {"online_round": k}, f"online-{k}-{len(samples)}")
+        rnd = Round(len(samples), self.work_dir / f"detector_{k}.pt")
+        self.rounds.append(rnd)
+        self.running = rnd
+        if self.background:
+            rnd.thread = threading.Thread(target=self._train, args=(rnd, folder, parent, cfg), daemon=True,
+                                          name=f"finetune-{k}")
+            rnd.thread.start()
+        else:
+            self._train(rnd, folder, parent, cfg)
+
+    def _train(self, rnd: Round, folder: Path, parent: Path, cfg: DetectorConfig) -> None:
+        try:
+            data = DetectionDataset([open_split(folder / "mined")], self.data_cfg, cfg.input_size, True,
+                                    self.train_cfg.train.seed)
+            done = finetune_detector(parent, cfg, self.train_cfg, data, folder / "checkpoints", progress=False)
+            export_detector(done.epochs[self.train_cfg.train.epochs - 1], rnd.model_file,
+                            {c.value: t for c, t in cfg.min_scores().items()}, cfg)
+        except Exception as exc:  # a failed round leaves the running detector as it was, and says why
+            rnd.error = f"{type(exc).__name__}: {exc}"

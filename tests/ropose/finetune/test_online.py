@@ -1,0 +1,64 @@
+"""Online finetuning while streaming: mined frames start a background round every N samples, and its
+weights replace the running detector's heads between frames (the backbone untouched)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ropose.app.source import SourceFrame
+from ropose.app.stream import FrameResult
+from ropose.detect.model import head_parameter_names
+from ropose.detect.predict import Detector
+from ropose.errors import RoposeError
+from ropose.finetune.config import FinetuneConfig, FinetuneTrainConfig, MiningConfig
+from ropose.finetune.online import ROUNDS_FILE, OnlineFinetuner
+from ropose.instances import Instances
+from tests.helpers import tiny_model_files
+
+SKELETONS = {"robot": "arm7", "person": "humanoid15"}
+
+
+def _result(i: int, missed: bool) -> FrameResult:
+    rng = np.random.default_rng(i)
+    image = rng.integers(0, 255, (96, 128, 3), dtype=np.uint8)
+    kp = np.stack([30 + np.arange(7) * 8.0, 20 + np.arange(7) * 6.0, np.full(7, 0.9)], axis=1)
+    robots = Instances(np.array([[25.0, 15.0, 90.0, 70.0]]), np.array([0.8]), np.array(["robot"]), kp[None])
+    return FrameResult(SourceFrame(i, f"f{i}", image, "0"), {"robot": robots}, {"robot": np.array([missed])}, True, {})
+
+
+@pytest.fixture()
+def detector(tmp_path: Path) -> Detector:
+    path, _ = tiny_model_files(tmp_path / "models")
+    return Detector.load(path, "cpu", bf16=False, single_view=True)
+
+
+def test_rounds_run_in_the_background_and_swap_in_only_new_heads(detector: Detector, tmp_path: Path) -> None:
+    cfg = FinetuneConfig(mining=MiningConfig(min_joints=5),
+                         train=FinetuneTrainConfig(epochs=2, lr=0.02, momentum=0.9, batch_size=2))
+    before = {k: v.clone() for k, v in detector.model.state_dict().items()}
+    sink = OnlineFinetuner(detector, cfg, every=2, work_dir=tmp_path / "ft", skeletons=SKELETONS)
+    for i in range(6):
+        sink.write(_result(i, missed=i % 3 != 2))  # frames 2 and 5 were detected: nothing to mine
+    sink.close()
+    assert sink.counts.admitted == 4 and sink.counts.reasons["no_miss"] == 2
+    assert sink.swaps >= 1 and all(r.error is None for r in sink.rounds), sink.rounds
+    after = detector.model.state_dict()
+    heads = set(head_parameter_names(detector.model, detector.cfg))
+    moved = [k for k in before if not torch.equal(before[k], after[k])]
+    assert moved and set(moved) <= heads
+    summary = json.loads((tmp_path / "ft" / ROUNDS_FILE).read_text())
+    assert summary["swaps"] == sink.swaps and summary["rounds"][0]["samples"] == 2
+    assert (tmp_path / "ft" / summary["rounds"][0]["model"]).is_file()
+
+
+def test_an_exported_runtime_or_a_zero_interval_is_refused(detector: Detector, tmp_path: Path) -> None:
+    with pytest.raises(RoposeError, match="every"):
+        OnlineFinetuner(detector, FinetuneConfig(), every=0, work_dir=tmp_path, skeletons=SKELETONS)
+    onnx = Detector(object(), detector.cfg, detector.device)  # type: ignore[arg-type]
+    with pytest.raises(RoposeError, match="runtime torch"):
+        OnlineFinetuner(onnx, FinetuneConfig(), every=1, work_dir=tmp_path, skeletons=SKELETONS)
