@@ -169,8 +169,8 @@ class Audit:
         return self.correct / self.mined if self.mined else math.nan
 
     def as_metrics(self) -> dict[str, float]:
-        return {"mined_boxes": self.mined, "correct": self.correct, "precision_0.5": self.precision,
-                "loose": self.loose, "ghost": self.ghost, "duplicate": self.duplicate,
+        precision = {"precision_0.5": self.precision} if self.mined else {}  # none mined: no precision to state
+        return {"mined_boxes": self.mined, "correct": self.correct, **precision, "loose": self.loose, "ghost": self.ghost, "duplicate": self.duplicate,
                 "unlabelled_ground_truth": self.unlabelled, "wrong_frames": self.wrong_frames}
 
 
