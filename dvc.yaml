@@ -298,6 +298,8 @@ stages:
       - models/detector/model.pt
       - models/pose_robot/model.pt
       - ropose/__init__.py
+      - ropose/app/__init__.py
+      - ropose/app/source.py
       - ropose/calib
       - ropose/composite/__init__.py
       - ropose/composite/photometric.py
@@ -334,6 +336,7 @@ stages:
       - ropose/schedules.py
       - ropose/sim/__init__.py
       - ropose/sim/config.py
+      - ropose/sim/labels.py
       - ropose/sim/robots.py
       - ropose/sim/scene.py
       - ropose/sim/textures.py
@@ -544,7 +547,13 @@ stages:
       - ropose/evaluate/__init__.py
       - ropose/evaluate/tables.py
       - ropose/exported.py
-      - ropose/finetune
+      - ropose/finetune/__init__.py
+      - ropose/finetune/config.py
+      - ropose/finetune/evaluate.py
+      - ropose/finetune/mine.py
+      - ropose/finetune/plots.py
+      - ropose/finetune/samples.py
+      - ropose/finetune/train.py
       - ropose/fingerprint.py
       - ropose/geometry.py
       - ropose/instances.py

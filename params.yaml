@@ -273,6 +273,14 @@ calibrate:
   - 4.0
   trials: 5
   flag_rmse_px: 5.0
+  flag_position_std_m: 0.05
+label_recording:
+  robot: ur10
+  max_gap_s: 0.02
+  near: 0.05
+  far: 50.0
+  occlusion_tolerance_m: 0.12
+  occlusion_window_px: 2
 crossings:
   sequences: 2
   scale:

@@ -176,6 +176,15 @@ calibrate:              # the camera from robot keypoints (thesis 3.4; ropose/ca
   noise_px: [0.5, 1.0, 2.0, 4.0]    # ground-truth pixels plus this Gaussian noise
   trials: 5                         # random frame subsets per setting
   flag_rmse_px: 5.0
+  flag_position_std_m: 0.05        # bootstrap spread of the camera position above this: flagged
+
+label_recording:        # `ropose label-recording`: a real recording + joint log + calibration -> labels
+  robot: ur10
+  max_gap_s: 0.02                   # an image takes the joint sample nearest its time, if this close
+  near: 0.05
+  far: 50.0
+  occlusion_tolerance_m: 0.12       # the simulator's
+  occlusion_window_px: 2
 
 crossings:              # data/tracks/cross_k: a second arm crossing each seq's (the tracker's test)
   sequences: 2                      # front and behind alternate

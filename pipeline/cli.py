@@ -142,6 +142,61 @@ def calibrate(
                f"{metrics.get(f'network.frames_{most}.translation_mm', nan):.1f} mm")
 
 
+@app.command("calibrate-camera")
+def calibrate_camera(
+    source: Annotated[str, typer.Argument(help="the recording of a static camera: a video, a folder of images "
+                                               "named by their time in seconds, or a glob")],
+    joints: Annotated[Path, typer.Option(help="joint log: CSV (time, q0..qN) or JSON [{time, joints}]")],
+    intrinsics: Annotated[Path, typer.Option(help="camera intrinsics JSON (width, height, fx, fy, cx, cy, "
+                                                  "distortion)")],
+    out: Annotated[Path, typer.Option(help="the calibration JSON to write (what label-recording reads)")],
+    params: ParamsOpt = Path(PARAMS_FILE),
+    clicked: Annotated[Path | None, typer.Option(help="hand-clicked pixels JSON {frames: [{image, pixels: "
+                                                      "{J0: [u, v], ...}}]} instead of the networks")] = None,
+    detector: Annotated[Path | None, typer.Option(help="trained detector (default models/detector)")] = None,
+    pose: Annotated[Path | None, typer.Option(help="robot pose network (default models/pose_robot)")] = None,
+    frames: Annotated[int, typer.Option(min=1, help="frames the networks look at, evenly spread")] = 50,
+    fps: Annotated[float | None, typer.Option(help="frame rate (default: the video's; images: their names)")] = None,
+    start: Annotated[float, typer.Option(help="seconds added to every frame's time (the clocks' offset)")] = 0.0,
+) -> None:
+    """Calibrate a static camera to the robot base from a recording: the networks' keypoints or clicked pixels."""
+    from stages import calibrate_camera as stage
+
+    cfg = stage.settings(params)
+    result, gathered = _run(lambda: stage.run(source, joints, intrinsics, out, cfg, repo_root(), clicked, detector,
+                                              pose, frames, fps, start))
+    typer.echo(f"calibrate-camera ({result.source}, {result.frames} frames; {gathered.no_joints} without a joint "
+               f"sample, {gathered.no_keypoints} without keypoints): reprojection {result.rmse_px:.2f} px, "
+               f"{result.inliers} of {result.used} inliers -> {out}")
+    if result.flagged:
+        typer.echo(f"warning: {result.flagged}", err=True)
+
+
+@app.command("label-recording")
+def label_recording(
+    source: Annotated[str, typer.Argument(help="the recording: a video, a folder of images named by their time "
+                                               "in seconds, or a glob")],
+    joints: Annotated[Path, typer.Option(help="joint log: CSV (time, q0..qN) or JSON [{time, joints}]")],
+    intrinsics: Annotated[Path, typer.Option(help="camera intrinsics JSON (width, height, fx, fy, cx, cy, "
+                                                  "distortion)")],
+    calibration: Annotated[Path, typer.Option(help="calibration JSON: {camera_from_base: 4x4}")],
+    out: Annotated[Path, typer.Option(help="the dataset split to write")],
+    params: ParamsOpt = Path(PARAMS_FILE),
+    fps: Annotated[float | None, typer.Option(help="frame rate (default: the video's; images: their names)")] = None,
+    start: Annotated[float, typer.Option(help="seconds added to every frame's time (the clocks' offset)")] = 0.0,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Label a recording of a real robot from its joint log and a calibrated camera: a dataset split."""
+    from pipeline.params import load_params
+    from stages import label_recording as stage
+
+    cfg = load_params(params).label_recording if params.is_file() else stage.LabelConfig()
+    summary = _run(lambda: stage.run(source, joints, intrinsics, calibration, out, cfg, start, fps, progress))
+    typer.echo(f"label-recording: {summary.labelled} of {summary.frames} frames labelled "
+               f"({summary.no_joints} without a joint sample within {cfg.max_gap_s} s, {summary.unreadable} "
+               f"unreadable) -> {out}")
+
+
 @app.command()
 def crossings(
     params: ParamsOpt = Path(PARAMS_FILE),

@@ -9,7 +9,7 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ropose.app.config import AppConfig
-from ropose.calib.config import CalibrateConfig
+from ropose.calib.config import CalibrateConfig, LabelConfig
 from ropose.composite.crossing import CrossingConfig
 from ropose.composite.runner import CompositeConfig
 from ropose.detect.data import DetectDataConfig
@@ -105,6 +105,7 @@ class Params(Strict):
     calibrate: CalibrateConfig = CalibrateConfig()
     app: AppConfig = AppConfig()
     finetune: FinetuneParams = FinetuneParams()
+    label_recording: LabelConfig = LabelConfig()
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""

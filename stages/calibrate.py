@@ -16,6 +16,7 @@ from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODE
 from pipeline.stage import write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.calib import plots as calib_plots
+from ropose.calib.camera import network_finder
 from ropose.calib.evaluate import (
     errors_over_frames,
     fixed_source,
@@ -33,16 +34,6 @@ from ropose.pose.predict import PoseEstimator
 STAGE = "calibrate"
 HEADLINE_SOURCES = ("gt_1px", "network")
 HEADLINE_KEYS = ("translation_mm", "rotation_deg", "reprojection_px")
-
-
-def most_confident_robot(detector: Detector, estimator: PoseEstimator):  # type: ignore[no-untyped-def]
-    def find(image: np.ndarray) -> np.ndarray | None:
-        robots = detector.predict([image])[0].of("robot")
-        if not len(robots):
-            return None
-        best = robots[np.array([int(np.argmax(robots.scores))])]
-        return estimator.predict([image], [best])[0].keypoints[0]  # type: ignore[index]
-    return find
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, detector_file: Path | None = None,
@@ -68,7 +59,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         if detector.is_file() and pose.is_file():
             det = Detector.load(detector, params.run.device, single_view=True)
             est = PoseEstimator.load(pose, params.run.device)
-            find = most_confident_robot(det, est)
+            find = network_finder(det, est, est.card.decode.threshold)
             table = {s.name: network_keypoints(readers[s.name.split("/")[0]], s, find, est.card.decode.threshold)
                      for s in flat}
             curves["network"] = errors_over_frames(flat, fixed_source(table), cfg, params.run.seed)

@@ -145,8 +145,7 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
         metrics: dict[str, float] = {"mining_seconds": round(time.perf_counter() - start, 2),
                                      **{f"mining.{k}": v for k, v in counts.as_metrics().items()},
                                      **{f"self_supervision.{k}": round(v, 5) for k, v in checked.as_metrics().items()}}
-        if mined:
-            mined_sheet(mined, skeletons, ft.mining.keypoint_score, 16, report / "mined.png")
+        mined_sheet(mined, skeletons, ft.mining.keypoint_score, 16, report / "mined.png")
         datasets = {"domain": DetectionDataset([open_split(s) for s in held_out], data_cfg, parent_cfg.input_size,
                                                False, 0),
                     "original": DetectionDataset([open_split(root / COMPOSITE_DATA / "test")], data_cfg,
@@ -195,8 +194,8 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
         shutil.rmtree(out / CHECKPOINTS, ignore_errors=True)  # the epochs are measured; model.pt is the one kept
         mlf.log_artifact(str(report / "curve.png"))
         mlf.log_artifact(str(report / "report.md"))
+        mlf.log_artifact(str(report / "mined.png"))
         if mined:
-            mlf.log_artifact(str(report / "mined.png"))
             model, _ = load_detector(out / MODEL_FILE)
             import mlflow.pytorch  # noqa: F401  (mlf.pytorch)
 

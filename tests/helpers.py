@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 from typing import Any
@@ -207,3 +208,27 @@ def tiny_model_files(folder: Path, seed: int = 0) -> tuple[Path, Path]:
                     checkpoint_config(pose_cfg))
     export_pose_model(folder / "pose_best.pt", folder / "pose.pt", PoseCard())
     return folder / "detector.pt", folder / "pose.pt"
+
+
+# --- a recording of a (simulated) real robot ------------------------------------------------------------
+def write_simulated_recording(root: Path) -> Path:
+    """seq_0 of a small simulation as a user would have it: images named by their time, the controller's
+    joint log (its clock 4 ms off), the intrinsics, and the camera's true pose as a calibration file."""
+    from ropose.dataset import open_split
+    from ropose.sim.recorder import generate
+    from ropose.structures import Category
+
+    generate(small_sim_config(splits={}, sequences={"count": 1, "frames": 6}, humans={"count": [0, 0]}), root / "sim")
+    seq = open_split(root / "sim/seq_0")
+    (root / "images").mkdir()
+    rows = []
+    for f in seq:
+        t = f.label.timestamp
+        cv2.imwrite(str(root / "images" / f"{t:.3f}.png"), cv2.cvtColor(f.rgb(), cv2.COLOR_RGB2BGR))
+        rows.append([t + 0.004, *f.label.instances_of(Category.ROBOT)[0].joint_positions])
+    with (root / "joints.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows([["time", *(f"q{i}" for i in range(6))], *rows])
+    (root / "intrinsics.json").write_text(seq.metadata.cameras["cam0"].model_dump_json())
+    pose = np.linalg.inv(next(iter(seq)).label.camera_pose.matrix())
+    (root / "calibration.json").write_text(json.dumps({"camera_from_base": pose.tolist()}))
+    return root

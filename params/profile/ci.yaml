@@ -41,6 +41,7 @@ finetune:
     sim:
       splits: {}
       sequences: {count: 4, frames: 60}
-      camera: {radius: [4.5, 6.5]}
+      camera: {radius: [4.0, 5.5]}
+      humans: {count: [0, 0]}       # the ci networks take a humanoid for an arm (reports/finetune/mined.png)
       appearance: {light_ambient: [0.3, 0.5]}
     mining_sequences: 3

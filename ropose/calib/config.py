@@ -3,8 +3,13 @@ neither OpenCV's solver nor pybullet."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 from pydantic import Field
 
+from ropose.errors import DataError
+from ropose.geometry import F64
 from ropose.structures import Strict
 
 
@@ -28,3 +33,43 @@ class CalibrateConfig(Strict):
     noise_px: list[float] = Field(default_factory=lambda: [0.5, 1.0, 2.0, 4.0], min_length=1)
     trials: int = Field(5, ge=1, description="random frame subsets (and noise draws) per setting")
     flag_rmse_px: float = Field(5.0, gt=0, description="a calibration reprojecting worse than this is flagged")
+    flag_position_std_m: float = Field(0.05, gt=0, description="a calibration whose camera position spreads more "
+                                       "than this over the bootstrap is flagged")
+
+
+class LabelConfig(Strict):
+    """`ropose label-recording`'s settings."""
+
+    robot: str = "ur10"
+    max_gap_s: float = Field(0.02, ge=0, description="an image takes the joint sample nearest its time, if "
+                             "this close; farther ones are skipped and counted")
+    near: float = Field(0.05, gt=0, description="m: points closer to the camera count as outside")
+    far: float = Field(50.0, gt=0)
+    occlusion_tolerance_m: float = Field(0.12, ge=0, description="as the simulator's labels")
+    occlusion_window_px: int = Field(2, ge=0)
+
+
+class CameraCalibration(Strict):
+    """A calibration file: the camera's pose relative to the robot base (camera_from_base, 4x4, metres), and,
+    where `ropose calibrate-camera` wrote it, how it was found and how good it is."""
+
+    camera_from_base: list[list[float]] = Field(min_length=4, max_length=4)
+    source: str | None = Field(None, description="network | clicked | a user's own")
+    frames: int | None = Field(None, ge=0, description="frames whose keypoints were used")
+    rmse_px: float | None = Field(None, ge=0, description="reprojection RMSE over the inliers")
+    inliers: int | None = Field(None, ge=0)
+    used: int | None = Field(None, ge=0, description="correspondences the solver kept (selection)")
+    position_std_m: float | None = Field(None, description="bootstrap spread of the camera position, m (null: not "
+                                         "measured)")
+    rotation_std_deg: float | None = None
+    flagged: str | None = Field(None, description="why this calibration should not be trusted, if it should not")
+
+    def matrix(self, source: Path) -> F64:
+        m = np.asarray(self.camera_from_base, dtype=np.float64)
+        if m.shape != (4, 4) or not np.allclose(m[3], [0, 0, 0, 1]):
+            raise DataError(source, "camera_from_base must be a 4x4 rigid transform (last row 0 0 0 1)",
+                            field="camera_from_base")
+        r = m[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or np.linalg.det(r) < 0:
+            raise DataError(source, "camera_from_base's rotation is not a proper rotation", field="camera_from_base")
+        return m

@@ -170,8 +170,9 @@ class Audit:
 
     def as_metrics(self) -> dict[str, float]:
         precision = {"precision_0.5": self.precision} if self.mined else {}  # none mined: no precision to state
-        return {"mined_boxes": self.mined, "correct": self.correct, **precision, "loose": self.loose, "ghost": self.ghost, "duplicate": self.duplicate,
-                "unlabelled_ground_truth": self.unlabelled, "wrong_frames": self.wrong_frames}
+        return {"mined_boxes": self.mined, "correct": self.correct, **precision, "loose": self.loose,
+                "ghost": self.ghost, "duplicate": self.duplicate, "unlabelled_ground_truth": self.unlabelled,
+                "wrong_frames": self.wrong_frames}
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

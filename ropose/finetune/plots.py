@@ -63,7 +63,14 @@ def draw_mined(frame: MinedFrame, skeletons: Mapping[str, str], keypoint_score: 
 
 def mined_sheet(frames: list[MinedFrame], skeletons: Mapping[str, str], keypoint_score: float, count: int,
                 path: Path) -> None:
-    """Up to ``count`` admitted frames, evenly spread over the mining, as one contact sheet."""
+    """Up to ``count`` admitted frames, evenly spread over the mining, as one contact sheet (with none, a tile
+    that says so: the sheet is always there to look at)."""
+    if not frames:
+        tile = np.full((120, 320, 3), 40, np.uint8)
+        cv2.putText(tile, "no frame was mined", (60, 65), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+        atomic_write_bytes(path, encode_png(tile))
+        return
     picks = [frames[int(i)] for i in np.unique(np.linspace(0, len(frames) - 1, min(count, len(frames))).round())]
     atomic_write_bytes(path, encode_png(contact_sheet([draw_mined(f, skeletons, keypoint_score) for f in picks], 4,
                                                       320)))

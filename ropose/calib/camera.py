@@ -1,0 +1,130 @@
+"""Calibrating a user's camera from a recording: the 2D keypoints of some of its frames (the pose network's, or
+pixels clicked by hand), the 3D ones by forward kinematics of the joint angles logged nearest each frame, one
+solve over all of them (`ropose.calib.pnp.solve`), and the result as the calibration file that
+`ropose label-recording` reads, flagged where it should not be trusted."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from ropose.app.source import SourceFrame
+from ropose.calib.config import CameraCalibration, PnPConfig
+from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.pnp import Calibration, Correspondences, solve
+from ropose.calib.recording import JointLog, frame_time
+from ropose.detect.predict import Detector
+from ropose.errors import DataError
+from ropose.io import read_model
+from ropose.pose.predict import PoseEstimator
+from ropose.skeleton import Skeleton
+from ropose.structures import CameraIntrinsics, Strict
+
+Keypoints = np.ndarray  # (K, 3) x, y, confidence; NaN rows: not found
+
+
+class ClickedFrame(Strict):
+    """One frame's hand-clicked pixels: which image (its file name, as the recording names it) and, per
+    joint name, its (u, v); joints not clicked are left out."""
+
+    image: str
+    pixels: dict[str, tuple[float, float]] = Field(min_length=1)
+
+
+class ClickedFile(Strict):
+    frames: list[ClickedFrame] = Field(min_length=1)
+
+
+def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
+    """Per image name, its (K, 3) keypoints with confidence 1 (NaN where not clicked); a joint name the
+    skeleton does not have names the file and field."""
+    clicked = read_model(path, ClickedFile)
+    out: dict[str, Keypoints] = {}
+    for i, frame in enumerate(clicked.frames):
+        kp = np.full((skeleton.num_keypoints, 3), np.nan)
+        for name, (u, v) in frame.pixels.items():
+            if name not in skeleton.keypoints:
+                known = ", ".join(skeleton.keypoints)
+                raise DataError(path, f"no joint '{name}' in the {skeleton.name} skeleton ({known})",
+                                field=f"frames.{i}.pixels.{name}")
+            kp[skeleton.index(name)] = (u, v, 1.0)
+        out[frame.image] = kp
+    return out
+
+
+@dataclass
+class Gathered:
+    """Per used frame its base-frame points and keypoints; frames without a joint sample, and without keypoints."""
+
+    points: list[np.ndarray]
+    keypoints: list[Keypoints]
+    no_joints: int = 0
+    no_keypoints: int = 0
+
+
+def gather(frames: Iterable[SourceFrame], log: JointLog, fk: ForwardKinematics, find: Callable[[SourceFrame],
+           Keypoints | None], max_gap: float, fps: float | None = None, start: float = 0.0) -> Gathered:
+    """The correspondences' ingredients: ``find`` gives a frame's keypoints (or None), forward kinematics
+    of the joint sample nearest its time the 3D points."""
+    out = Gathered([], [])
+    for frame in frames:
+        if frame.image is None and frame.label is None:
+            continue
+        q = log.nearest(frame_time(frame, fps, start), max_gap)
+        if q is None:
+            out.no_joints += 1
+            continue
+        kp = find(frame)
+        if kp is None or not np.isfinite(kp).all(axis=1).any():
+            out.no_keypoints += 1
+            continue
+        out.points.append(fk.points(q))
+        out.keypoints.append(kp)
+    return out
+
+
+def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:
+    """One solve over every gathered frame (a `CalibrationError` names why it cannot be done)."""
+    if not gathered.points:
+        raise DataError(Path("calibrate-camera"), f"no frame to calibrate from ({gathered.no_joints} without a joint "
+                        f"sample in time, {gathered.no_keypoints} without keypoints)")
+    return solve(Correspondences.of_frames(gathered.points, gathered.keypoints), intrinsics, cfg)
+
+
+def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: float,
+                     flag_position_std_m: float) -> CameraCalibration:
+    """What `ropose label-recording` reads, with the solve's quality; flagged where the reprojection error or
+    the bootstrap spread is above its threshold."""
+    def finite(x: float) -> float | None:
+        return x if math.isfinite(x) else None
+
+    reasons = []
+    if cal.rmse_px > flag_rmse_px:
+        reasons.append(f"reprojection RMSE {cal.rmse_px:.2f} px > {flag_rmse_px} px")
+    if math.isfinite(cal.position_std_m) and cal.position_std_m > flag_position_std_m:
+        reasons.append(f"camera position spread {cal.position_std_m * 1000:.0f} mm > "
+                       f"{flag_position_std_m * 1000:.0f} mm")
+    return CameraCalibration(camera_from_base=cal.camera_from_base.tolist(), source=source, frames=frames,
+                             rmse_px=cal.rmse_px, inliers=cal.inliers, used=cal.used,
+                             position_std_m=finite(cal.position_std_m), rotation_std_deg=finite(cal.rotation_std_deg),
+                             flagged="; ".join(reasons) or None)
+
+
+def network_finder(detector: Detector, estimator: PoseEstimator, min_score: float) -> Callable[[np.ndarray],
+                                                                                                Keypoints | None]:
+    """An image's keypoints by the networks: the detector's most confident robot through the pose network,
+    keypoints under ``min_score`` set to NaN (left out); None where no robot was found."""
+    def find(image: np.ndarray) -> Keypoints | None:
+        robots = detector.predict([image])[0].of("robot")
+        if not len(robots):
+            return None
+        best = robots[np.array([int(np.argmax(robots.scores))])]
+        kp = estimator.predict([image], [best])[0].keypoints[0].copy()  # type: ignore[index]
+        kp[kp[:, 2] < min_score] = np.nan
+        return kp
+    return find

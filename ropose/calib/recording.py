@@ -1,0 +1,261 @@
+"""Labelling a real recording (thesis 3.3.2.2, RoPose-Real): images of a calibrated static camera plus the
+robot controller's joint log become a dataset in the project's format, with no markers and no ROS.
+
+Per image: the joint angles logged nearest its time (within ``max_gap_s``, else the frame is skipped and
+counted); forward kinematics of the registered robot; the keypoints projected with the camera's lens
+distortion; visibility by the image bounds and by a depth test against the robot model rendered from
+the calibrated camera (self-occlusion labelled); the box from that render's silhouette. A distorted
+camera is rendered as a pinhole camera on a canvas large enough for every pixel of the distorted
+image, and the render is remapped into the distorted image before boxes, masks and depth tests.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from ropose import __version__
+from ropose.app.source import Source, SourceFrame
+from ropose.calib.config import LabelConfig
+from ropose.dataset.schema import DatasetMetadata
+from ropose.dataset.writer import SplitWriter, frame_paths
+from ropose.errors import DataError
+from ropose.fingerprint import combine
+from ropose.geometry import F64, invert_transform, transform_points
+from ropose.sim.config import SimConfig
+from ropose.sim.labels import keypoint_visibility
+from ropose.sim.robots import ROBOTS
+from ropose.sim.scene import Render, Scene
+from ropose.skeleton import get_skeleton
+from ropose.structures import (
+    Box,
+    CameraIntrinsics,
+    Category,
+    FrameLabel,
+    InstanceLabel,
+    KeypointLabel,
+    Pose,
+    Visibility,
+)
+
+GENERATOR = "ropose.calib.recording"
+CAMERA = "cam0"
+
+
+@dataclass(frozen=True)
+class JointLog:
+    """Timestamps (N,) in seconds, increasing, and joint angles (N, dof) in radians."""
+
+    times: F64
+    angles: F64
+    source: Path
+
+    def nearest(self, t: float, max_gap: float) -> F64 | None:
+        """The angles logged nearest ``t``, or None if none is within ``max_gap`` seconds."""
+        i = int(np.searchsorted(self.times, t))
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.times)), key=lambda j: abs(self.times[j] - t))
+        return self.angles[best] if abs(self.times[best] - t) <= max_gap else None
+
+
+def read_joint_log(path: Path, dof: int) -> JointLog:
+    """A CSV (header: time, then one column per joint) or JSON ([{"time": t, "joints": [...]}, ...]) joint log;
+    a row of another length than ``dof``, a non-number or time that goes backwards names the file and row."""
+    if not path.is_file():
+        raise DataError(path, "joint log not found")
+    rows: list[tuple[float, list[float]]] = []
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(path.read_text(encoding="utf-8"))
+            if not isinstance(data, list):
+                raise DataError(path, "a JSON joint log is a list of {\"time\": t, \"joints\": [...]}")
+            rows = [(float(r["time"]), [float(v) for v in r["joints"]]) for r in data]
+        else:
+            with path.open(newline="", encoding="utf-8") as f:
+                table = list(csv.reader(f))
+            rows = [(float(r[0]), [float(v) for v in r[1:]]) for r in table[1:] if r]
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
+        raise DataError(path, f"cannot read the joint log: {exc}") from None
+    if not rows:
+        raise DataError(path, "the joint log has no samples")
+    for i, (t, q) in enumerate(rows):
+        if len(q) != dof:
+            raise DataError(path, f"row {i + 1} has {len(q)} joint angles; the robot has {dof} (a log of another "
+                            "robot model?)", field=f"row {i + 1}")
+        if not (math.isfinite(t) and all(math.isfinite(v) for v in q)):
+            raise DataError(path, f"row {i + 1} holds a non-finite number", field=f"row {i + 1}")
+        if i and t <= rows[i - 1][0]:
+            raise DataError(path, f"row {i + 1}: time {t} does not increase", field=f"row {i + 1}")
+    return JointLog(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), path)
+
+
+def check_intrinsics(k: CameraIntrinsics, image: np.ndarray, source: Path) -> None:
+    h, w = image.shape[:2]
+    if (k.width, k.height) != (w, h):
+        raise DataError(source, f"the intrinsics are for {k.width}x{k.height} images, the recording's are {w}x{h}",
+                        field="width")
+
+
+def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:
+    """A pinhole camera (same focal length) whose image holds every ray of ``k``'s distorted image, and the
+    maps that sample it at each pixel of the distorted image (cv2.remap)."""
+    dist = np.asarray(k.distortion, dtype=np.float64)
+    if not len(dist) or not dist.any():
+        return k, np.empty(0), np.empty(0)
+    w, h = k.width, k.height
+    border = np.array([[x, y] for x in np.linspace(0, w - 1, 33) for y in (0, h - 1)] +
+                      [[x, y] for y in np.linspace(0, h - 1, 25) for x in (0, w - 1)], dtype=np.float64)
+    ideal = cv2.undistortPoints(border.reshape(-1, 1, 2), k.matrix(), dist, P=k.matrix()).reshape(-1, 2)
+    lo = np.minimum(ideal.min(axis=0), 0) - 2
+    hi = np.maximum(ideal.max(axis=0), [w - 1, h - 1]) + 2
+    canvas = CameraIntrinsics(width=int(np.ceil(hi[0] - lo[0])) + 1, height=int(np.ceil(hi[1] - lo[1])) + 1,
+                              fx=k.fx, fy=k.fy, cx=k.cx - lo[0], cy=k.cy - lo[1])
+    # where each pixel of the distorted image looks in the pinhole canvas (undistortPoints of the whole grid;
+    # cv2.initUndistortRectifyMap maps the other way)
+    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
+    ideal = cv2.undistortPoints(grid.reshape(-1, 1, 2), k.matrix(), dist, P=canvas.matrix()).reshape(h, w, 2)
+    return canvas, ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
+
+
+class RecordingLabeller:
+    """Labels of ``robot`` at any joint angles, seen by one calibrated camera."""
+
+    def __init__(self, intrinsics: CameraIntrinsics, camera_from_base: F64, cfg: LabelConfig) -> None:
+        if cfg.robot not in ROBOTS:
+            raise DataError(Path(cfg.robot), f"unknown robot; registered: {sorted(ROBOTS)}", field="robot")
+        self.k, self.cfg = intrinsics, cfg
+        self.world_from_camera = invert_transform(camera_from_base)  # the robot base is the world origin
+        self.canvas, self.map_x, self.map_y = _pinhole_canvas(intrinsics)
+        sim = SimConfig(robot=cfg.robot, renderer="tiny", humans={"count": (0, 0)},
+                        camera={"near": cfg.near, "far": cfg.far}, self_collision=False)  # type: ignore[arg-type]
+        self.scene = Scene(sim, max_humans=0)
+        self.skeleton = get_skeleton(ROBOTS[cfg.robot].skeleton)
+        self.dof = len(self.scene.robot_joints)
+
+    def render(self) -> Render:
+        """The robot as the camera sees it, in the camera's own (distorted) pixels."""
+        r = self.scene.render(self.world_from_camera, self.canvas)
+        if not self.map_x.size:
+            return r
+        def remap(a: np.ndarray) -> np.ndarray:
+            return cv2.remap(a, self.map_x, self.map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=-1)
+
+        return Render(rgb=np.zeros((self.k.height, self.k.width, 3), np.uint8), body=remap(r.body.astype(np.float32))
+                      .astype(np.int32), depth=remap(r.depth))
+
+    def project(self, points_world: F64) -> tuple[F64, F64]:
+        """(N, 2) pixels with the lens distortion, (N,) depths along the optical axis."""
+        cam = transform_points(invert_transform(self.world_from_camera), points_world)
+        dist = np.asarray(self.k.distortion, dtype=np.float64)
+        z = cam[:, 2]
+        safe = np.where(z[:, None] > self.cfg.near, cam, np.array([0.0, 0.0, 1.0]))  # behind: any finite value
+        uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.k.matrix(),
+                               dist if len(dist) else None)[0].reshape(-1, 2)
+        return uv, z
+
+    def label(self, q: F64) -> tuple[InstanceLabel, np.ndarray]:
+        """The robot's label at joint angles ``q`` and its (H, W) bool silhouette."""
+        self.scene.set_robot(q)
+        points = self.scene.robot_keypoints()
+        render = self.render()
+        uv, z = self.project(points)
+        vis = keypoint_visibility(uv, z, render, self.scene.robot, self.cfg.near, self.cfg.occlusion_tolerance_m,
+                                  self.cfg.occlusion_window_px)
+        cam = transform_points(invert_transform(self.world_from_camera), points)
+        silhouette = render.body == self.scene.robot
+        keypoints = [KeypointLabel(name=n, u=float(p[0]), v=float(p[1]), visibility=s, world=pw.tolist(),
+                                   camera=pc.tolist())
+                     for n, p, s, pw, pc in zip(self.skeleton.keypoints, uv, vis, points, cam, strict=True)]
+        label = InstanceLabel(instance_id=1, category=Category.ROBOT, model=self.cfg.robot, skeleton=self.skeleton.name,
+                              box=Box.from_mask(silhouette), keypoints=keypoints, joint_positions=list(map(float, q)))
+        return label, silhouette
+
+    def close(self) -> None:
+        self.scene.close()
+
+
+# --- a recording -> a dataset split ------------------------------------------------------------------
+@dataclass
+class LabelSummary:
+    """Frames seen, labelled, skipped for lack of a joint sample within max_gap_s, and unreadable."""
+
+    frames: int = 0
+    labelled: int = 0
+    no_joints: int = 0
+    unreadable: int = 0
+
+    def as_metrics(self) -> dict[str, int]:
+        return {"frames": self.frames, "labelled": self.labelled, "skipped_no_joints": self.no_joints,
+                "unreadable": self.unreadable}
+
+
+def frame_time(frame: SourceFrame, fps: float | None, start: float) -> float:
+    """A frame's time in the joint log's clock: ``start`` plus its index / ``fps`` where a rate is given (a
+    video's own), else its own timestamp, else the number its file is named by (e.g. 1718000123.250.png)."""
+    if fps:
+        return start + frame.index / fps
+    if frame.timestamp is not None:
+        return start + frame.timestamp
+    try:
+        return start + float(Path(frame.name).stem)
+    except ValueError:
+        raise DataError(Path(frame.name), "no time for this frame: name the images by their time in seconds, "
+                        "or give the recording's frame rate (--fps)") from None
+
+
+def label_recording(source: Source, log: JointLog, labeller: RecordingLabeller, out: Path, start: float = 0.0,
+                    fps: float | None = None, intrinsics_file: Path = Path("intrinsics"), progress: bool = True
+                    ) -> LabelSummary:
+    """Write ``source``'s frames that have a joint sample as the split ``out`` (replaced; written into a temporary
+    folder first); every label's provenance names its image and the gap to its joint sample. Intrinsics for
+    another image size are refused, naming ``intrinsics_file``."""
+    if log.angles.shape[1] != labeller.dof:
+        raise DataError(log.source, f"{log.angles.shape[1]} joints per row; {labeller.cfg.robot} has {labeller.dof}")
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    meta = DatasetMetadata(robot_type=labeller.cfg.robot, simulated=False, greenscreened=False, generator=GENERATOR,
+                           generator_version=__version__, cameras={CAMERA: labeller.k},
+                           skeletons={Category.ROBOT.value: labeller.skeleton.name}, occlusion_labelled=True,
+                           config_hash=combine(labeller.cfg.model_dump_json(), str(log.source)),
+                           settings={"joint_log": str(log.source), "start_s": start, "fps": fps,
+                                     "labels": labeller.cfg.model_dump(mode="json")})
+    writer = SplitWriter(tmp, meta)
+    writer.write_metadata()
+    summary, labels = LabelSummary(), []
+    pose = Pose.from_matrix(labeller.world_from_camera)
+    for frame in tqdm(source, total=source.count, unit="frame", desc="label-recording", disable=not progress):
+        summary.frames += 1
+        if frame.image is None:
+            summary.unreadable += 1
+            continue
+        if summary.labelled == 0 and summary.no_joints == 0:
+            check_intrinsics(labeller.k, frame.image, intrinsics_file)
+        t = frame_time(frame, fps, start)
+        q = log.nearest(t, labeller.cfg.max_gap_s)
+        if q is None:
+            summary.no_joints += 1
+            continue
+        instance, silhouette = labeller.label(q)
+        index = summary.labelled
+        image, mask = frame_paths(index)
+        gap = float(np.min(np.abs(log.times - t)))
+        label = FrameLabel(frame=index, camera=CAMERA, image=image, mask=mask, timestamp=t, camera_pose=pose,
+                           instances=[instance] if instance.box is not None or any(
+                               k.visibility != Visibility.OUTSIDE for k in instance.keypoints) else [],
+                           provenance={"image": frame.name, "gap_s": round(gap, 6)})
+        writer.write_frame(label, frame.image, silhouette.astype(np.uint8))
+        labels.append(label)
+        summary.labelled += 1
+    writer.write_manifest(labels)
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    return summary

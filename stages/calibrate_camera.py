@@ -1,0 +1,90 @@
+"""`ropose calibrate-camera SOURCE`: a user's static camera calibrated to the robot base from a recording and its
+joint log, with the pose network's keypoints (no marker) or pixels clicked by hand; writes the calibration file
+`ropose label-recording` reads (not a DVC stage: the `calibrate` stage measures the method on simulated
+sequences; the library: ropose/calib/camera.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from itertools import islice
+from pathlib import Path
+
+from pipeline.params import load_params
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
+from ropose.app.source import SourceFrame, open_source
+from ropose.calib.camera import Gathered, Keypoints, calibrate, calibration_file, gather, network_finder, read_clicked
+from ropose.calib.config import CalibrateConfig, CameraCalibration, LabelConfig
+from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.recording import read_joint_log
+from ropose.detect.predict import Detector
+from ropose.errors import DataError
+from ropose.io import atomic_write_model, read_model
+from ropose.pose.predict import PoseEstimator
+from ropose.sim.robots import ROBOTS
+from ropose.skeleton import get_skeleton
+from ropose.structures import CameraIntrinsics
+
+
+def spread(frames: Iterator[SourceFrame], count: int | None, wanted: int) -> Iterator[SourceFrame]:
+    """At most ``wanted`` frames, evenly spaced where the count is known (a static camera's neighbours add
+    little), else the first ones."""
+    if count is None:
+        return islice(frames, wanted)
+    step = max(1, count // wanted)
+    return islice((f for f in frames if f.index % step == 0), wanted)
+
+
+@dataclass(frozen=True)
+class Settings:
+    label: LabelConfig
+    calibrate: CalibrateConfig
+    device: str = "auto"
+    seed: int = 0
+
+
+def settings(params_file: Path) -> Settings:
+    """params.yaml's `label_recording`, `calibrate` and run settings; the library's defaults without one (the
+    command also works outside a checkout)."""
+    if not params_file.is_file():
+        return Settings(LabelConfig(), CalibrateConfig())
+    p = load_params(params_file)
+    return Settings(p.label_recording, p.calibrate, p.run.device, p.run.seed)
+
+
+def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings, root: Path,
+        clicked: Path | None = None, detector: Path | None = None, pose: Path | None = None, frames: int = 50,
+        fps: float | None = None, start: float = 0.0) -> tuple[CameraCalibration, Gathered]:
+    label_cfg, cal_cfg = params.label, params.calibrate
+    k = read_model(intrinsics, CameraIntrinsics)
+    fk = ForwardKinematics(label_cfg.robot)
+    log = read_joint_log(joints, fk.dof)
+    stream = open_source(source)
+    if clicked is not None:
+        table = read_clicked(clicked, get_skeleton(ROBOTS[label_cfg.robot].skeleton))
+
+        def find(frame: SourceFrame) -> Keypoints | None:
+            return table.get(frame.name)
+
+        picked: Iterator[SourceFrame] = (f for f in stream if f.name in table)
+        name = "clicked"
+    else:
+        det_file, pose_file = detector or root / DETECTOR_MODEL / MODEL_FILE, pose or root / POSE_MODEL / MODEL_FILE
+        for path in (det_file, pose_file):
+            if not path.is_file():
+                raise DataError(path, "model file is missing (train the pipeline, or pass --clicked pixels)")
+        est = PoseEstimator.load(pose_file, params.device)
+        net = network_finder(Detector.load(det_file, params.device, single_view=True), est,
+                             est.card.decode.threshold)
+
+        def find(frame: SourceFrame) -> Keypoints | None:
+            return None if frame.image is None else net(frame.image)
+
+        picked = spread(iter(stream), stream.count, frames)
+        name = "network"
+    gathered = gather(picked, log, fk, find, label_cfg.max_gap_s, fps or stream.fps, start)
+    pnp = cal_cfg.pnp.model_copy(update={"seed": params.seed})
+    result = calibration_file(calibrate(gathered, k, pnp), name, len(gathered.points), cal_cfg.flag_rmse_px,
+                              cal_cfg.flag_position_std_m)
+    atomic_write_model(out, result)
+    return result, gathered

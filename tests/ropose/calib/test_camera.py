@@ -1,0 +1,72 @@
+"""Calibrating a recording's camera from clicked pixels (or any keypoints) and its joint log; the file written
+says how good the solve is and flags a bad one."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ropose.app.source import open_source
+from ropose.calib.camera import calibrate, calibration_file, gather, read_clicked
+from ropose.calib.config import CameraCalibration, PnPConfig
+from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.pnp import Calibration, pose_errors
+from ropose.calib.recording import read_joint_log
+from ropose.dataset import open_split
+from ropose.errors import DataError
+from ropose.skeleton import ARM_7
+from ropose.structures import Category, Visibility
+from tests.helpers import write_simulated_recording
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = write_simulated_recording(tmp_path_factory.mktemp("rec"))
+    frames = []
+    for f in open_split(root / "sim/seq_0"):
+        robot = f.label.instances_of(Category.ROBOT)[0]
+        frames.append({"image": f"{f.label.timestamp:.3f}.png", "pixels": {
+            k.name: [k.u, k.v] for k in robot.keypoints if k.visibility != Visibility.OUTSIDE}})
+    (root / "clicked.json").write_text(json.dumps({"frames": frames}))
+    return root
+
+
+def test_clicked_pixels_give_the_true_camera(recording: Path) -> None:
+    table = read_clicked(recording / "clicked.json", ARM_7)
+    fk = ForwardKinematics("ur10")
+    log = read_joint_log(recording / "joints.csv", fk.dof)
+    gathered = gather(open_source(recording / "images"), log, fk, lambda f: table.get(f.name), 0.02)
+    assert len(gathered.points) == 6 and gathered.no_joints == 0
+    k = open_split(recording / "sim/seq_0").metadata.cameras["cam0"]
+    cal = calibrate(gathered, k, PnPConfig(bootstrap=10))
+    truth = CameraCalibration.model_validate_json((recording / "calibration.json").read_text()).matrix(recording)
+    mm, deg = pose_errors(cal.camera_from_base, truth)
+    assert mm < 5 and deg < 0.2 and cal.rmse_px < 0.5, (mm, deg, cal.rmse_px)
+
+
+def test_a_joint_the_skeleton_lacks_names_the_field(tmp_path: Path) -> None:
+    path = tmp_path / "clicked.json"
+    path.write_text(json.dumps({"frames": [{"image": "a.png", "pixels": {"J0": [1, 2], "J9": [3, 4]}}]}))
+    with pytest.raises(DataError, match=r"frames\.0\.pixels\.J9"):
+        read_clicked(path, ARM_7)
+
+
+def test_nothing_to_calibrate_from_says_why(recording: Path) -> None:
+    fk = ForwardKinematics("ur10")
+    log = read_joint_log(recording / "joints.csv", fk.dof)
+    gathered = gather(open_source(recording / "images"), log, fk, lambda f: None, 0.02)
+    assert gathered.no_keypoints == 6
+    with pytest.raises(DataError, match="6 without keypoints"):
+        calibrate(gathered, open_split(recording / "sim/seq_0").metadata.cameras["cam0"], PnPConfig())
+
+
+def test_a_poor_solve_is_flagged_and_written_without_nan() -> None:
+    cal = Calibration(np.eye(4), rmse_px=7.5, inliers=20, used=30, position_std_m=0.2, rotation_std_deg=float("nan"))
+    out = calibration_file(cal, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05)
+    assert out.flagged is not None and "7.50 px" in out.flagged and "200 mm" in out.flagged
+    assert out.rotation_std_deg is None and CameraCalibration.model_validate_json(out.model_dump_json()) == out
+    good = calibration_file(cal, "network", 40, flag_rmse_px=10.0, flag_position_std_m=0.5)
+    assert good.flagged is None

@@ -1,0 +1,101 @@
+"""Labelling a recording: a simulated "recording" (its images, a joint log written from its labels, its
+intrinsics and true camera) is labelled as the simulator labelled it; distortion, time matching and bad
+input are handled."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ropose.app.source import open_source
+from ropose.calib.config import CameraCalibration, LabelConfig
+from ropose.calib.recording import RecordingLabeller, label_recording, read_joint_log
+from ropose.dataset import open_split
+from ropose.errors import DataError
+from ropose.metrics.boxes import iou_matrix
+from ropose.structures import Category
+from tests.helpers import write_simulated_recording
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_simulated_recording(tmp_path_factory.mktemp("rec"))
+
+
+def _labeller(root: Path, distortion: list[float] | None = None) -> RecordingLabeller:
+    k = open_split(root / "sim/seq_0").metadata.cameras["cam0"]
+    if distortion is not None:
+        k = k.model_copy(update={"distortion": distortion})
+    cal = CameraCalibration.model_validate_json((root / "calibration.json").read_text())
+    return RecordingLabeller(k, cal.matrix(root / "calibration.json"), LabelConfig())
+
+
+def test_a_simulated_recording_is_labelled_as_the_simulator_labelled_it(recording: Path) -> None:
+    labeller = _labeller(recording)
+    log = read_joint_log(recording / "joints.csv", labeller.dof)
+    summary = label_recording(open_source(recording / "images"), log, labeller, recording / "out", progress=False)
+    assert summary.labelled == summary.frames == 6 and summary.no_joints == 0
+    truth, got = list(open_split(recording / "sim/seq_0")), list(open_split(recording / "out"))
+    for t, g in zip(truth, got, strict=True):
+        a, b = t.label.instances_of(Category.ROBOT)[0], g.label.instances_of(Category.ROBOT)[0]
+        assert np.abs(a.uv() - b.uv()).max() < 0.5  # the issue's bound; the same projection gives ~1e-9
+        assert (a.visibility() == b.visibility()).mean() >= 6 / 7
+        assert iou_matrix(np.array([a.box.as_xyxy()]), np.array([b.box.as_xyxy()]))[0, 0] > 0.95
+        assert g.label.provenance["gap_s"] == pytest.approx(0.004, abs=1e-6)
+        assert (g.mask() > 0).sum() > 0
+
+
+def test_frames_without_a_joint_sample_close_enough_are_skipped_and_counted(recording: Path) -> None:
+    labeller = _labeller(recording)
+    log = read_joint_log(recording / "joints.csv", labeller.dof)
+    labeller.cfg = LabelConfig(max_gap_s=0.001)
+    summary = label_recording(open_source(recording / "images"), log, labeller, recording / "strict", progress=False)
+    assert summary.labelled == 0 and summary.no_joints == 6 and len(open_split(recording / "strict")) == 0
+
+
+def test_a_distorted_camera_projects_with_its_distortion_and_boxes_hold_the_arm(recording: Path) -> None:
+    distortion = [-0.25, 0.05, 0.0, 0.0, 0.0]
+    labeller = _labeller(recording, distortion)
+    q = read_joint_log(recording / "joints.csv", labeller.dof).angles[0]
+    label, silhouette = labeller.label(q)
+    k = labeller.k
+    cam = np.array([kp.camera for kp in label.keypoints])
+    expected = cv2.projectPoints(cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                                 np.array(distortion))[0].reshape(-1, 2)
+    assert np.abs(label.uv() - expected).max() < 1e-6
+    pinhole, _ = _labeller(recording).label(q)
+    assert not np.allclose(label.uv(), pinhole.uv())  # barrel distortion pulls the joints inwards
+    inside = [kp for kp in label.keypoints if kp.visibility == 2]
+    assert inside and label.box is not None and silhouette.shape == (k.height, k.width)
+    for kp in inside:  # a visible joint lies on the arm, so inside its box
+        assert label.box.x0 - 1 <= kp.u <= label.box.x1 + 1 and label.box.y0 - 1 <= kp.v <= label.box.y1 + 1
+
+
+def test_bad_joint_logs_and_calibrations_name_the_file_and_row(recording: Path, tmp_path: Path) -> None:
+    short = tmp_path / "short.csv"
+    short.write_text("time,q0,q1\n0.0,0.1,0.2\n")
+    with pytest.raises(DataError, match="row 1 has 2 joint angles"):
+        read_joint_log(short, 6)
+    back = tmp_path / "back.json"
+    back.write_text(json.dumps([{"time": 1.0, "joints": [0] * 6}, {"time": 0.5, "joints": [0] * 6}]))
+    with pytest.raises(DataError, match=r"row 2: time 0\.5 does not increase"):
+        read_joint_log(back, 6)
+    nan = tmp_path / "nan.csv"
+    nan.write_text("time,a,b,c,d,e,f\n0.0,nan,0,0,0,0,0\n")
+    with pytest.raises(DataError, match="non-finite"):
+        read_joint_log(nan, 6)
+    skewed = CameraCalibration(camera_from_base=[[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    with pytest.raises(DataError, match="not a proper rotation"):
+        skewed.matrix(tmp_path / "cal.json")
+
+
+def test_intrinsics_for_another_image_size_are_refused(recording: Path) -> None:
+    labeller = _labeller(recording)
+    labeller.k = labeller.k.model_copy(update={"width": 320, "height": 240})
+    log = read_joint_log(recording / "joints.csv", labeller.dof)
+    with pytest.raises(DataError, match="320x240 images, the recording's are 160x120"):
+        label_recording(open_source(recording / "images"), log, labeller, recording / "bad", progress=False)
