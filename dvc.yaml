@@ -530,6 +530,7 @@ stages:
       - ropose/app/__init__.py
       - ropose/app/config.py
       - ropose/app/outputs.py
+      - ropose/app/overlay.py
       - ropose/app/source.py
       - ropose/app/stream.py
       - ropose/composite/__init__.py

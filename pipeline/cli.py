@@ -280,6 +280,10 @@ def run_app(
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     finetune_every: Annotated[int, typer.Option(min=0, help="finetune the detector's heads in the background on "
                                                        "every N frames mined (0: off; settings: params finetune)")] = 0,
+    calibration: Annotated[Path | None, typer.Option(help="a calibration file: draw the robot base frame into the "
+                                                          "video, images and Rerun recording")] = None,
+    intrinsics: Annotated[Path | None, typer.Option(help="the camera's intrinsics JSON, where the calibration "
+                                                         "file has none")] = None,
 ) -> None:
     """Run the detector, pose networks and tracker on your own video, images or camera."""
     from stages import run_app as stage
@@ -290,7 +294,7 @@ def run_app(
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,
-                            limit, progress, finetune_every)
+                            limit, progress, finetune_every, calibration, intrinsics)
     except (RoposeError, ValueError, OSError) as exc:
         _fail(exc)
     typer.echo(stage.summary_text(summary, out))

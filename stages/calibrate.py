@@ -33,7 +33,7 @@ from ropose.pose.predict import PoseEstimator
 
 STAGE = "calibrate"
 HEADLINE_SOURCES = ("gt_1px", "network")
-HEADLINE_KEYS = ("translation_mm", "rotation_deg", "reprojection_px")
+HEADLINE_KEYS = ("translation_mm", "rotation_deg", "reprojection_px", "pair_translation_mm")
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, detector_file: Path | None = None,
@@ -79,8 +79,11 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
             {"frames": n, **{s: by_n.get(n, {}).get("translation_mm") for s, by_n in curves.items()}}
             for n in cfg.frames])
         rows = [[s, n, f"{m['translation_mm']:.1f}", f"{m['rotation_deg']:.3f}", f"{m['reprojection_px']:.2f}",
-                 f"{m['failed']:.2f}"] for s, by_n in curves.items() for n, m in by_n.items()]
-        table = rows_table(["source", "frames", "translation mm", "rotation deg", "reprojection px", "failed"], rows)
+                 f"{m['failed']:.2f}", f"{m.get('pair_translation_mm', float('nan')):.1f}",
+                 f"{m.get('pair_rotation_deg', float('nan')):.3f}"]
+                for s, by_n in curves.items() for n, m in by_n.items()]
+        table = rows_table(["source", "frames", "translation mm", "rotation deg", "reprojection px", "failed",
+                            "camera-to-camera mm", "camera-to-camera deg"], rows)
         title = "# Calibration from robot keypoints (seq_* splits)\n\n"
         atomic_write_text(report / "report.md", title + table + "\n")
         write_metrics(mlf, metrics, report / "metrics.json")

@@ -85,6 +85,6 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
     gathered = gather(picked, log, fk, find, label_cfg.max_gap_s, fps or stream.fps, start)
     pnp = cal_cfg.pnp.model_copy(update={"seed": params.seed})
     result = calibration_file(calibrate(gathered, k, pnp), name, len(gathered.points), cal_cfg.flag_rmse_px,
-                              cal_cfg.flag_position_std_m)
+                              cal_cfg.flag_position_std_m, k)
     atomic_write_model(out, result)
     return result, gathered

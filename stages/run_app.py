@@ -17,14 +17,17 @@ from pipeline.params import format_validation_error, load_params
 from pipeline.paths import MODEL_FILE, POSE_MODEL, trained_pose_models
 from ropose.app.config import AppConfig
 from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
+from ropose.app.overlay import BaseFrame
 from ropose.app.runner import RunSummary, run_stream
 from ropose.app.source import open_source
 from ropose.app.stream import Models, StreamApp
+from ropose.calib.config import CameraCalibration
 from ropose.errors import ConfigError, DataError
 from ropose.finetune.config import FinetuneConfig
 from ropose.finetune.online import OnlineFinetuner
+from ropose.io import read_model
 from ropose.skeleton import ARM_7, HUMANOID_15
-from ropose.structures import Category
+from ropose.structures import CameraIntrinsics, Category
 from ropose.track.config import TrackerConfig
 
 JSONL_FILE, RRD_FILE, VIDEO_FILE, IMAGES_DIR = "frames.jsonl", "recording.rrd", "annotated.mp4", "annotated"
@@ -70,19 +73,31 @@ def model_files(root: Path, detector: Path, poses: list[Path]) -> tuple[Path, li
     return detector, poses
 
 
-def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoint_score: float) -> list[Sink]:
+def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoint_score: float,
+          overlay: BaseFrame | None = None) -> list[Sink]:
     skeletons = {c: est.card.skeleton for c, est in models.poses.items()}
     found: list[Sink] = []
     if outputs.jsonl:
         found.append(JsonLinesSink(out / JSONL_FILE))
     if outputs.rrd or outputs.spawn or outputs.serve:
         found.append(RerunSink(out / RRD_FILE if outputs.rrd else None, skeletons, keypoint_score,
-                               spawn=outputs.spawn, serve=outputs.serve))
+                               spawn=outputs.spawn, serve=outputs.serve, overlay=overlay))
     if outputs.video:
-        found.append(VideoSink(out / VIDEO_FILE, fps or 10.0, skeletons, keypoint_score))
+        found.append(VideoSink(out / VIDEO_FILE, fps or 10.0, skeletons, keypoint_score, overlay))
     if outputs.images:
-        found.append(ImagesSink(out / IMAGES_DIR, skeletons, keypoint_score))
+        found.append(ImagesSink(out / IMAGES_DIR, skeletons, keypoint_score, overlay))
     return found
+
+
+def base_frame(calibration: Path, intrinsics: Path | None) -> BaseFrame:
+    """The overlay of `--calibration`: its camera, with the intrinsics it carries (calibrate-camera writes
+    them) or those of `--intrinsics`."""
+    cal = read_model(calibration, CameraCalibration)
+    k = read_model(intrinsics, CameraIntrinsics) if intrinsics is not None else cal.intrinsics
+    if k is None:
+        raise DataError(calibration, "has no intrinsics: pass --intrinsics (or calibrate with "
+                        "`ropose calibrate-camera`, which writes them)", field="intrinsics")
+    return BaseFrame(cal.matrix(calibration), k)
 
 
 def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -> OnlineFinetuner:
@@ -97,13 +112,15 @@ def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -
 
 def run(source: str, params_file: Path, root: Path, detector: Path, poses: list[Path], out: Path,
         outputs: Outputs, overrides: dict[str, Any], device: str | None = None, limit: int | None = None,
-        progress: bool = True, finetune_every: int = 0) -> RunSummary:
+        progress: bool = True, finetune_every: int = 0, calibration: Path | None = None,
+        intrinsics: Path | None = None) -> RunSummary:
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
     detector, poses = model_files(root, detector, poses)
     stream = open_source(source)
     models = Models.load(detector, poses, app_cfg, device_name)
     app = StreamApp(models, app_cfg, track_cfg)
-    found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score)
+    overlay = base_frame(calibration, intrinsics) if calibration is not None else None
+    found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score, overlay)
     if finetune_every:
         found.append(online_finetuner(params_file, models, finetune_every, out))
     return run_stream(stream, app, found, progress, limit)

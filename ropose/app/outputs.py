@@ -18,6 +18,7 @@ from typing import IO, Any, Protocol
 import cv2
 import numpy as np
 
+from ropose.app.overlay import AXIS_COLOURS, BaseFrame
 from ropose.app.stream import FrameResult
 from ropose.draw import _BOX_COLOURS, _pt
 from ropose.instances import Instances
@@ -111,11 +112,15 @@ def draw_instances(rgb: np.ndarray, instances: Instances, skeleton: str | None, 
     return rgb
 
 
-def annotate(result: FrameResult, skeletons: Mapping[str, str], keypoint_score: float) -> np.ndarray | None:
-    """The frame with every instance drawn (None for an unreadable frame)."""
+def annotate(result: FrameResult, skeletons: Mapping[str, str], keypoint_score: float,
+             overlay: BaseFrame | None = None) -> np.ndarray | None:
+    """The frame with every instance drawn, and the calibrated base frame where given (None for an unreadable
+    frame)."""
     if result.frame.image is None:
         return None
     canvas = result.frame.image.copy()
+    if overlay is not None:
+        overlay.draw(canvas)
     for category, inst in result.instances.items():
         draw_instances(canvas, inst, skeletons.get(category), keypoint_score)
     return canvas
@@ -129,11 +134,12 @@ class VideoSink:
     fps: float
     skeletons: Mapping[str, str]
     keypoint_score: float
+    overlay: BaseFrame | None = None
     writer: cv2.VideoWriter | None = None
     size: tuple[int, int] | None = None
 
     def write(self, result: FrameResult) -> None:
-        image = annotate(result, self.skeletons, self.keypoint_score)
+        image = annotate(result, self.skeletons, self.keypoint_score, self.overlay)
         if image is None:
             return
         if self.writer is None:
@@ -170,9 +176,10 @@ class ImagesSink:
     folder: Path
     skeletons: Mapping[str, str]
     keypoint_score: float
+    overlay: BaseFrame | None = None
 
     def write(self, result: FrameResult) -> None:
-        image = annotate(result, self.skeletons, self.keypoint_score)
+        image = annotate(result, self.skeletons, self.keypoint_score, self.overlay)
         if image is not None:
             self.folder.mkdir(parents=True, exist_ok=True)
             name = result.frame.name.replace("/", "_").replace(" ", "_")
@@ -193,6 +200,7 @@ class RerunSink:
     keypoint_score: float
     spawn: bool = False
     serve: bool = False
+    overlay: BaseFrame | None = None
     jpeg_quality: int = 85
     recording: Any = None
     shown: set[str] = field(default_factory=set)
@@ -218,6 +226,10 @@ class RerunSink:
                 keypoint_annotations=[rr.AnnotationInfo(id=i, label=k) for i, k in enumerate(sk.keypoints)] if sk
                 else [], keypoint_connections=list(sk.edges) if sk else []))
         self.recording.log("camera", rr.AnnotationContext(classes), static=True)
+        segments = self.overlay.segments() if self.overlay is not None else None
+        if segments is not None:  # a static camera: the base frame is drawn once for every frame
+            self.recording.log("camera/base_frame", rr.LineStrips2D(segments, colors=list(AXIS_COLOURS),
+                                                                     labels=["x", "y", "z"]), static=True)
 
     def write(self, result: FrameResult) -> None:
         rr, rec, f = self.rr, self.recording, result.frame

@@ -97,7 +97,7 @@ def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) 
 
 
 def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: float,
-                     flag_position_std_m: float) -> CameraCalibration:
+                     flag_position_std_m: float, intrinsics: CameraIntrinsics | None = None) -> CameraCalibration:
     """What `ropose label-recording` reads, with the solve's quality; flagged where the reprojection error or
     the bootstrap spread is above its threshold."""
     def finite(x: float) -> float | None:
@@ -112,7 +112,7 @@ def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: f
     return CameraCalibration(camera_from_base=cal.camera_from_base.tolist(), source=source, frames=frames,
                              rmse_px=cal.rmse_px, inliers=cal.inliers, used=cal.used,
                              position_std_m=finite(cal.position_std_m), rotation_std_deg=finite(cal.rotation_std_deg),
-                             flagged="; ".join(reasons) or None)
+                             flagged="; ".join(reasons) or None, intrinsics=intrinsics)
 
 
 def network_finder(detector: Detector, estimator: PoseEstimator, min_score: float) -> Callable[[np.ndarray],

@@ -10,7 +10,7 @@ from pydantic import Field
 
 from ropose.errors import DataError
 from ropose.geometry import F64
-from ropose.structures import Strict
+from ropose.structures import CameraIntrinsics, Strict
 
 
 class PnPConfig(Strict):
@@ -63,6 +63,7 @@ class CameraCalibration(Strict):
                                          "measured)")
     rotation_std_deg: float | None = None
     flagged: str | None = Field(None, description="why this calibration should not be trusted, if it should not")
+    intrinsics: CameraIntrinsics | None = Field(None, description="the camera it was found for")
 
     def matrix(self, source: Path) -> F64:
         m = np.asarray(self.camera_from_base, dtype=np.float64)

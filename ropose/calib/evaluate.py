@@ -72,14 +72,18 @@ def ground_truth_source(noise_px: float) -> Source:
 def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg: CalibrateConfig, seed: int
                        ) -> dict[int, dict[str, float]]:
     """Per frame count: median translation (mm), rotation (deg) and reprojection (px) errors over sequences
-    and trials, and the share of attempts that failed (fewer than 4 usable points, no consensus)."""
+    and trials, and the share of attempts that failed (fewer than 4 usable points, no consensus); and, where
+    there are several cameras, the median error of the camera-to-camera poses that follow from each trial's
+    calibrations (`pair_errors`)."""
     rng = np.random.default_rng(seed)
     out = {}
     for n in cfg.frames:
         mm, deg, rmse, failed, tries = [], [], [], 0, 0
+        found: dict[str, list[np.ndarray | None]] = {}
         for seq in seqs:
             if n > len(seq.points):
                 continue
+            found[seq.name] = []
             for _ in range(cfg.trials):
                 frames = rng.choice(len(seq.points), n, replace=False)
                 kps = source(seq, frames, rng)
@@ -89,7 +93,9 @@ def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg:
                     cal = solve(corr, seq.intrinsics, cfg.pnp.model_copy(update={"bootstrap": 0}))
                 except CalibrationError:
                     failed += 1
+                    found[seq.name].append(None)
                     continue
+                found[seq.name].append(cal.camera_from_base)
                 t, r = pose_errors(cal.camera_from_base, seq.truth)
                 mm.append(t)
                 deg.append(r)
@@ -99,6 +105,26 @@ def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg:
                       "rotation_deg": float(np.median(deg)) if deg else float("nan"),
                       "reprojection_px": float(np.median(rmse)) if rmse else float("nan"),
                       "failed": failed / tries, "attempts": tries}
+            pairs = pair_errors({s.name: s.truth for s in seqs}, found)
+            if pairs:
+                out[n] |= {"pair_translation_mm": float(np.median([p[0] for p in pairs])),
+                           "pair_rotation_deg": float(np.median([p[1] for p in pairs])), "pairs": len(pairs)}
+    return out
+
+
+def pair_errors(truth: dict[str, np.ndarray], found: dict[str, list[np.ndarray | None]]) -> list[tuple[float, float]]:
+    """Camera-to-camera errors (mm, deg) of every pair of cameras and every trial both calibrated: the pose of
+    camera b in camera a's frame, from the two calibrations to the shared robot base, against the truth's.
+    The seq_* cameras all look at one robot base at the world origin, so any two are such a pair."""
+    out = []
+    names = sorted(found)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            for ca, cb in zip(found[a], found[b], strict=False):
+                if ca is None or cb is None:
+                    continue
+                est, true = ca @ np.linalg.inv(cb), truth[a] @ np.linalg.inv(truth[b])  # a_from_b
+                out.append(pose_errors(est, true))
     return out
 
 

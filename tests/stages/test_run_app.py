@@ -61,3 +61,29 @@ def test_bad_input_is_one_line(files: tuple[Path, Path, Path], tmp_path: Path, w
                                  str(tmp_path / "o"), "--no-progress"])
     assert result.exit_code == 2, result.output
     assert message in result.output and "Traceback" not in result.output
+
+
+def test_a_calibration_draws_the_base_frame_into_the_outputs(files: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    import json
+
+    from ropose.app.overlay import BaseFrame
+    from ropose.structures import CameraIntrinsics
+
+    k = CameraIntrinsics(width=160, height=120, fx=131.25, fy=131.25, cx=79.5, cy=59.5)
+    camera_from_base = np.eye(4)
+    camera_from_base[:3, 3] = [-0.1, 0.0, 1.5]  # the base 1.5 m in front, a little left of the centre
+    (tmp_path / "cal.json").write_text(json.dumps({"camera_from_base": camera_from_base.tolist()}))
+    out = tmp_path / "out"
+    result = _run([str(files[2]), "--out", str(out), "--images", "--calibration", str(tmp_path / "cal.json")], files,
+                  tmp_path)
+    assert result.exit_code != 0 and "intrinsics" in result.output  # type: ignore[attr-defined]
+    (tmp_path / "k.json").write_text(k.model_dump_json())
+    result = _run([str(files[2]), "--out", str(out), "--images", "--calibration", str(tmp_path / "cal.json"),
+                   "--intrinsics", str(tmp_path / "k.json")], files, tmp_path)
+    assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
+    segs = BaseFrame(camera_from_base, k).segments()
+    assert segs is not None
+    x_mid = np.round(segs[0].mean(axis=0)).astype(int)
+    image = cv2.cvtColor(cv2.imread(str(next((out / "annotated").glob("*.jpg")))), cv2.COLOR_BGR2RGB)
+    pixel = image[x_mid[1], x_mid[0]].astype(int)
+    assert pixel[0] > 150 and pixel[1] < 110 and pixel[2] < 110, pixel  # the x axis's red (230, 40, 40), as JPEG
