@@ -70,3 +70,31 @@ def test_a_poor_solve_is_flagged_and_written_without_nan() -> None:
     assert out.rotation_std_deg is None and CameraCalibration.model_validate_json(out.model_dump_json()) == out
     good = calibration_file(cal, "network", 40, flag_rmse_px=10.0, flag_position_std_m=0.5)
     assert good.flagged is None
+
+
+def test_a_distorted_camera_is_calibrated_with_its_distortion_and_not_without(recording: Path) -> None:
+    """Pixels of a camera with barrel distortion (as label-recording projects them): the solve with the
+    coefficients finds the true camera, the same pixels taken as a pinhole camera's do not."""
+    from ropose.calib.config import LabelConfig
+    from ropose.calib.recording import RecordingLabeller
+
+    distortion = [-0.3, 0.08, 0.0, 0.0, 0.0]
+    k = open_split(recording / "sim/seq_0").metadata.cameras["cam0"].model_copy(update={"distortion": distortion})
+    truth = CameraCalibration.model_validate_json((recording / "calibration.json").read_text()).matrix(recording)
+    labeller = RecordingLabeller(k, truth, LabelConfig())
+    fk = ForwardKinematics("ur10")
+    log = read_joint_log(recording / "joints.csv", fk.dof)
+    table = {}
+    for name, q in zip((p.name for p in sorted((recording / "images").iterdir())), log.angles, strict=True):
+        label, _ = labeller.label(q)
+        table[name] = np.array([[kp.u, kp.v, 1.0 if kp.visibility != Visibility.OUTSIDE else np.nan]
+                                for kp in label.keypoints])
+    gathered = gather(open_source(recording / "images"), log, fk, lambda f: table.get(f.name), 0.02)
+    with_it = calibrate(gathered, k, PnPConfig(bootstrap=0))
+    without = calibrate(gathered, k.model_copy(update={"distortion": []}), PnPConfig(bootstrap=0, ransac_px=50.0))
+    mm, deg = pose_errors(with_it.camera_from_base, truth)
+    assert mm < 5 and deg < 0.2 and with_it.rmse_px < 0.5, (mm, deg)
+    mm_without, _ = pose_errors(without.camera_from_base, truth)
+    # measured: 143 mm off, yet reprojecting at 0.05 px: the pose absorbs the distortion of a small arm near
+    # the image centre, so a low RMSE does not prove the intrinsics right
+    assert mm_without > 10 * max(mm, 1.0), (mm_without, without.rmse_px)
