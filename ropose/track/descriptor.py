@@ -16,6 +16,7 @@ Two of the thesis's formulas are mended here, both in ROPOSE_FACTS.md's list of 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -39,6 +40,7 @@ class Descriptor:
         return len(self.angles)
 
 
+@cache
 def joint_pairs(num_joints: int) -> tuple[np.ndarray, np.ndarray]:
     """The ordered pairs (base i, target k), i != k: num_joints x (num_joints - 1) of them."""
     base, target = np.nonzero(~np.eye(num_joints, dtype=bool))
@@ -49,7 +51,7 @@ def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
     """(N, K) bool: a joint counts where its score reaches ``min_score`` and its coordinates are finite
     (a NaN keypoint is treated as not found, never as a number)."""
     kp = np.asarray(keypoints, dtype=np.float64)
-    return np.isfinite(kp).all(axis=2) & (np.nan_to_num(kp[..., 2], nan=0.0) >= min_score)
+    return np.isfinite(kp).all(axis=2) & (kp[..., 2] >= min_score)  # a NaN score compares False
 
 
 def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, int], min_score: float) -> Descriptor:

@@ -102,26 +102,34 @@ def _scale(z: np.ndarray) -> np.ndarray:
     return np.concatenate([z[:, 2:], z[:, 2:]], axis=1)  # (N, 4): w, h, w, h
 
 
+def _diagonal(v: np.ndarray) -> np.ndarray:
+    """(N, D) -> (N, D, D) diagonal matrices (what einsum("ni,ij->nij", v, eye) gives, without the product)."""
+    n, d = v.shape
+    out = np.zeros((n, d, d))
+    out[:, np.arange(d), np.arange(d)] = v
+    return out
+
+
 def kalman_start(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 8) states (cx, cy, w, h and their per-frame velocities) and (N, 8, 8) covariances for new tracks."""
     z = _cxcywh(boxes)
     s = _scale(z)
     std = np.concatenate([2 * _POSITION_NOISE * s, 10 * _VELOCITY_NOISE * s], axis=1)
-    return np.concatenate([z, np.zeros_like(z)], axis=1), np.einsum("ni,ij->nij", std ** 2, np.eye(8))
+    return np.concatenate([z, np.zeros_like(z)], axis=1), _diagonal(std ** 2)
 
 
 def kalman_step(x: np.ndarray, p: np.ndarray, dt: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Predict each state ``dt`` frames on, then correct it with its measured (N, 4) xyxy box."""
     n = len(x)
-    f = np.tile(np.eye(8), (n, 1, 1))
+    f = _diagonal(np.ones((n, 8)))
     f[:, np.arange(4), np.arange(4) + 4] = dt[:, None]
     s = _scale(x[:, :4])
-    q = np.einsum("ni,ij->nij", np.concatenate([(_POSITION_NOISE * s) ** 2, (_VELOCITY_NOISE * s) ** 2], 1)
-                  * np.maximum(dt, 1)[:, None], np.eye(8))
+    q = _diagonal(np.concatenate([(_POSITION_NOISE * s) ** 2, (_VELOCITY_NOISE * s) ** 2], 1)
+                  * np.maximum(dt, 1)[:, None])
     x = np.einsum("nij,nj->ni", f, x)
     p = f @ p @ f.transpose(0, 2, 1) + q
     z = _cxcywh(boxes)
-    r = np.einsum("ni,ij->nij", (_POSITION_NOISE * _scale(z)) ** 2, np.eye(4))
+    r = _diagonal((_POSITION_NOISE * _scale(z)) ** 2)
     innovation = p[:, :4, :4] + r
     gain = np.linalg.solve(innovation, p[:, :4, :]).transpose(0, 2, 1)  # (N, 8, 4): P H^T S^-1
     x = x + np.einsum("nij,nj->ni", gain, z - x[:, :4])

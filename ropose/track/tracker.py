@@ -111,6 +111,13 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
     return np.array(rows, np.int64), np.array(cols, np.int64)
 
 
+def _others(n: int, taken: np.ndarray) -> np.ndarray:
+    """0..n-1 without ``taken``, in order (np.setdiff1d of a range)."""
+    keep = np.ones(n, bool)
+    keep[taken] = False
+    return np.flatnonzero(keep)
+
+
 @dataclass
 class CategoryTracker:
     """The tracks of one category (one skeleton of ``joints`` keypoints)."""
@@ -172,7 +179,7 @@ class CategoryTracker:
             sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights(), cfg.gate)
             r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
             if cfg.iou_fallback is not None:  # what the chains left, by box overlap alone
-                rest_r, rest_c = np.setdiff1d(np.arange(len(active)), r), np.setdiff1d(np.arange(len(unmatched)), c)
+                rest_r, rest_c = _others(len(active), r), _others(len(unmatched), c)
                 iou = iou_matrix(boxes[active[rest_r]], found.boxes[unmatched[rest_c]])
                 r2, c2 = assign(iou, cfg.iou_fallback, cfg.assignment)
                 r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
@@ -197,7 +204,8 @@ class CategoryTracker:
         self._age(frame)
         self.version += 1
         confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
-        return np.where(np.isin(ids, confirmed), ids, NO_TRACK), next_id + len(unmatched)
+        shown = (ids[:, None] == confirmed[None, :]).any(axis=1)  # np.isin, without its overhead at these sizes
+        return np.where(shown, ids, NO_TRACK), next_id + len(unmatched)
 
     def _age(self, frame: int) -> None:
         """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own
@@ -244,14 +252,18 @@ class Tracker:
             self.last_frame = frame
             for category, tracker in self.by_category.items():
                 where = [np.flatnonzero(p.categories == category) for p in parts]
-                found = [p[w] for p, w in zip(parts, where, strict=True) if len(w)]
+                if not len(tracker.tracks) and not any(len(w) for w in where):
+                    continue  # nothing of this category, before or now
+                # a part of this category alone is taken as it is (no copy)
+                found = [p if len(w) == len(p) else p[w] for p, w in zip(parts, where, strict=True) if len(w)]
                 for f in found:
                     if f.keypoints is not None and f.keypoints.shape[1] != tracker.joints:
                         raise ValueError(f"tracker: {category} instances have {f.keypoints.shape[1]} keypoints, "
                                          f"its skeleton {tracker.joints}")
                 if not found:
                     found = [Instances.empty(tracker.joints)]
-                mine, self.next_id = tracker.update(frame, Instances.cat(found), image_size, self.next_id)
+                both = found[0] if len(found) == 1 else Instances.cat(found)
+                mine, self.next_id = tracker.update(frame, both, image_size, self.next_id)
                 counts = np.cumsum([0, *(len(w) for w in where)])
                 for i, w in enumerate(where):
                     ids[i][w] = mine[counts[i]:counts[i + 1]]
