@@ -51,6 +51,23 @@ ROWS = [  # (report, key, what it is, goal)
     ("evaluate", "e2e.found_fraction", "evaluate: robots the detector found (test)", ""),
     ("evaluate", "e2e.pck_0.2", "evaluate: end-to-end PCK@0.2 (detector boxes, misses wrong)", ""),
     ("evaluate", "e2e.pck_0.5", "evaluate: end-to-end PCK@0.5", ""),
+    ("calibrate", "gt_1px.frames_50.translation_mm", "calibrate: camera error (mm), ground truth + 1 px, 50 frames",
+     "<= 5"),
+    ("calibrate", "network.frames_50.translation_mm", "calibrate: camera error (mm), network keypoints, 50 frames",
+     "<= 20"),
+    ("calibrate", "network.frames_50.rotation_deg", "calibrate: camera error (deg), network keypoints, 50 frames",
+     "<= 1"),
+    ("calibrate", "gt_1px.frames_50.pair_translation_mm", "calibrate: camera-to-camera error (mm), ground truth + 1 px",
+     ""),
+    ("track", "robot.gt.cross.kinematic.idf1", "track_bench: crossing robots IDF1, kinematic tracker", ""),
+    ("track", "robot.gt.cross.bytetrack.idf1", "track_bench: crossing robots IDF1, ByteTrack", ""),
+    ("track", "robot.gt.cross.kinematic.id_switches", "track_bench: crossing robots ID switches, kinematic", ""),
+    ("track", "robot.gt.cross.bytetrack.id_switches", "track_bench: crossing robots ID switches, ByteTrack", ""),
+    ("track", "net.recovered_fraction", "track_bench: detector misses the tracker's boxes recover", ""),
+    ("finetune", "mining.admitted", "finetune: frames mined on the new domain", ""),
+    ("finetune", "self_supervision.precision_0.5", "finetune: mined boxes right at IoU 0.5", ""),
+    ("finetune", "gain.domain.robot.recall_0.5", "finetune: held-out domain recall@0.5 gain (one pass)", ">= 0.10"),
+    ("finetune", "gain.original.robot.ap_50", "finetune: original test AP50 change (one pass)", ">= -0.01"),
 ]
 
 
