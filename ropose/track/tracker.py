@@ -111,6 +111,30 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
     return np.array(rows, np.int64), np.array(cols, np.int64)
 
 
+BORDER_PX = 2.0  # a box this close to an image border is cut by it
+
+
+def border_overlap(a: np.ndarray, b: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(Na, Nb) IoU; where both boxes touch the same image border, the intersection over the smaller box
+    instead: an arm entering or leaving shows a growing or shrinking part of itself, whose box lies inside
+    its box of the frame before or after (by IoU a sliver never matches the larger part)."""
+    iou = iou_matrix(a, b)
+    if not iou.size:
+        return iou
+    w, h = image_size
+    def sides(x: np.ndarray) -> np.ndarray:  # (N, 4) touches left, top, right, bottom
+        return np.stack([x[:, 0] <= BORDER_PX, x[:, 1] <= BORDER_PX, x[:, 2] >= w - BORDER_PX,
+                         x[:, 3] >= h - BORDER_PX], axis=1)
+    shared = (sides(a)[:, None, :] & sides(b)[None, :, :]).any(axis=2)
+    if not shared.any():
+        return iou
+    lt, rb = np.maximum(a[:, None, :2], b[None, :, :2]), np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
+    area = lambda x: np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)  # noqa: E731
+    smaller = np.minimum(area(a)[:, None], area(b)[None, :])
+    return np.where(shared, np.maximum(iou, inter / np.maximum(smaller, 1e-9)), iou)
+
+
 def _others(n: int, taken: np.ndarray) -> np.ndarray:
     """0..n-1 without ``taken``, in order (np.setdiff1d of a range)."""
     keep = np.ones(n, bool)
@@ -180,7 +204,7 @@ class CategoryTracker:
             r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
             if cfg.iou_fallback is not None:  # what the chains left, by box overlap alone
                 rest_r, rest_c = _others(len(active), r), _others(len(unmatched), c)
-                iou = iou_matrix(boxes[active[rest_r]], found.boxes[unmatched[rest_c]])
+                iou = border_overlap(boxes[active[rest_r]], found.boxes[unmatched[rest_c]], image_size)
                 r2, c2 = assign(iou, cfg.iou_fallback, cfg.assignment)
                 r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
             hit = unmatched[c]

@@ -7,7 +7,7 @@ from ropose.instances import NO_TRACK, Instances
 from ropose.track.config import Assignment, Method, SimilarityWeights, TrackerConfig
 from ropose.track.descriptor import describe, joint_pairs, similarity
 from ropose.track.motion import history_weights, predict_boxes, predict_points
-from ropose.track.tracker import Tracker, assign, uncovered
+from ropose.track.tracker import Tracker, assign, border_overlap, uncovered
 
 SIZE = (640, 480)
 
@@ -259,3 +259,18 @@ def test_the_kalman_box_filter_follows_constant_motion_and_across_a_gap() -> Non
         t.update(f, frame_of([poses[f]]), SIZE)
     assert np.abs(t.predict(15, SIZE).boxes[0] - box_of(poses[15])).max() < 1.0
     assert np.abs(t.predict(19, SIZE).boxes[0] - box_of(poses[19])).max() < 2.0  # four frames on
+
+
+def test_an_arm_entering_at_a_border_keeps_its_id_as_its_visible_part_grows() -> None:
+    # measured on the default crossings: the arm's box grows from a 4 px sliver to 12 px within a frame, IoU 0.03
+    frames = [np.array([[0.0, 91.0, 4.0, 106.0]]), np.array([[0.0, 74.0, 12.0, 235.0]]),
+              np.array([[0.0, 70.0, 22.0, 240.0]])]
+    tracker = Tracker(TrackerConfig(), {"robot": 7})
+    ids = []
+    for f, box in enumerate(frames):
+        inst = Instances(box, np.ones(1), np.array(["robot"]), np.zeros((1, 7, 3)))  # no joint found yet
+        ids.append(int(tracker.update(f, inst, (640, 480)).track_ids[0]))  # type: ignore[index]
+    assert ids[0] >= 1 and ids == [ids[0]] * 3
+    assert border_overlap(frames[0], frames[1], (640, 480))[0, 0] == 1.0  # the sliver lies inside the larger part
+    away = frames[0] + [100.0, 0.0, 100.0, 0.0]  # the same boxes off the border: plain IoU
+    assert border_overlap(away, frames[1] + [100.0, 0.0, 100.0, 0.0], (640, 480))[0, 0] < 0.05
