@@ -132,7 +132,8 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf, \
             folder_lock(out, STAGE):
         start = time.perf_counter()
-        models = Models.load(parent, [pose], params.app, params.run.device)
+        # torch, whatever app.runtime says: an ONNX export would be written into the detector's own DVC out
+        models = Models.load(parent, [pose], params.app.model_copy(update={"runtime": "torch"}), params.run.device)
         mined, counts, checked = mine(params, models, mining_splits)
         config_hash = combine(lineage["parent_model"], lineage["pose_model"], ft.mining.model_dump_json(),
                               *(open_split(s).metadata.config_hash or s.name for s in mining_splits))
