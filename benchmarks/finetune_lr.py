@@ -22,7 +22,7 @@ from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MINED_DATA, MODEL_FILE
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
-from ropose.finetune.evaluate import detector_report
+from ropose.finetune.evaluate import detector_report, single_view_cuts
 from ropose.finetune.train import MixedDataset, finetune_detector, original_share, parent_config
 from stages.finetune import domain_splits
 
@@ -64,7 +64,7 @@ def main() -> None:
             done = finetune_detector(parent, cfg, run_cfg, train_set, work, progress=False)
             seconds = time.perf_counter() - start
             for k, epoch in enumerate(done.epochs, start=1):
-                got = detector_report(epoch, sets, device, bf16, batch, cuts_from=parent)
+                got = detector_report(epoch, sets, device, bf16, batch, single_view_cuts(cfg))
                 rows.append([f"{lr:g}", f"{momentum:g}", str(k), *(f"{got[key]:.4f}" for key in KEYS),
                              f"{seconds:.0f}" if k == len(done.epochs) else ""])
             shutil.rmtree(work, ignore_errors=True)

@@ -34,7 +34,7 @@ from ropose.detect.model import load_detector
 from ropose.detect.thresholds import export_detector
 from ropose.errors import DataError
 from ropose.evaluate.tables import rows_table
-from ropose.finetune.evaluate import detector_report
+from ropose.finetune.evaluate import detector_report, single_view_cuts
 from ropose.finetune.mine import Audit, MinedFrame, MiningCounts, audit, mine_stream
 from ropose.finetune.plots import curve_plot, mined_sheet
 from ropose.finetune.samples import write_mined
@@ -170,8 +170,9 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
             train_set = MixedDataset([mined_set, mix])
             done = finetune_detector(parent, parent_cfg, ft, train_set, out / CHECKPOINTS,
                                      on_epoch=lambda e, _: log_epoch(mlf, e))
+            cuts = single_view_cuts(parent_cfg)
             reports += [detector_report(epoch, datasets, train_cfg.device, train_cfg.bf16, train_cfg.batch_size,
-                                        cuts_from=parent) for epoch in done.epochs]
+                                        cuts) for epoch in done.epochs]
             chosen = done.epochs[train_cfg.epochs - 1]
             export_detector(chosen, out / MODEL_FILE, parent_cfg.class_thresholds or
                             {c.value: t for c, t in parent_cfg.min_scores().items()}, parent_cfg,

@@ -131,7 +131,8 @@ class RecordingLabeller:
         if cfg.robot not in ROBOTS:
             raise DataError(Path(cfg.robot), f"unknown robot; registered: {sorted(ROBOTS)}", field="robot")
         self.k, self.cfg = intrinsics, cfg
-        self.world_from_camera = invert_transform(camera_from_base)  # the robot base is the world origin
+        self.camera_from_world = camera_from_base  # the robot base is the world origin
+        self.world_from_camera = invert_transform(camera_from_base)
         self.canvas, self.map_x, self.map_y = _pinhole_canvas(intrinsics)
         sim = SimConfig(robot=cfg.robot, renderer="tiny", humans={"count": (0, 0)},
                         camera={"near": cfg.near, "far": cfg.far}, self_collision=False)  # type: ignore[arg-type]
@@ -151,25 +152,24 @@ class RecordingLabeller:
         return Render(rgb=np.zeros((self.k.height, self.k.width, 3), np.uint8), body=remap(r.body.astype(np.float32))
                       .astype(np.int32), depth=remap(r.depth))
 
-    def project(self, points_world: F64) -> tuple[F64, F64]:
-        """(N, 2) pixels with the lens distortion, (N,) depths along the optical axis."""
-        cam = transform_points(invert_transform(self.world_from_camera), points_world)
+    def project(self, cam: F64) -> F64:
+        """(N, 2) pixels, with the lens distortion, of (N, 3) points in the camera frame."""
         dist = np.asarray(self.k.distortion, dtype=np.float64)
         z = cam[:, 2]
         safe = np.where(z[:, None] > self.cfg.near, cam, np.array([0.0, 0.0, 1.0]))  # behind: any finite value
         uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.k.matrix(),
                                dist if len(dist) else None)[0].reshape(-1, 2)
-        return uv, z
+        return uv
 
     def label(self, q: F64) -> tuple[InstanceLabel, np.ndarray]:
         """The robot's label at joint angles ``q`` and its (H, W) bool silhouette."""
         self.scene.set_robot(q)
         points = self.scene.robot_keypoints()
         render = self.render()
-        uv, z = self.project(points)
-        vis = keypoint_visibility(uv, z, render, self.scene.robot, self.cfg.near, self.cfg.occlusion_tolerance_m,
-                                  self.cfg.occlusion_window_px)
-        cam = transform_points(invert_transform(self.world_from_camera), points)
+        cam = transform_points(self.camera_from_world, points)
+        uv = self.project(cam)
+        vis = keypoint_visibility(uv, cam[:, 2], render, self.scene.robot, self.cfg.near,
+                                  self.cfg.occlusion_tolerance_m, self.cfg.occlusion_window_px)
         silhouette = render.body == self.scene.robot
         keypoints = [KeypointLabel(name=n, u=float(p[0]), v=float(p[1]), visibility=s, world=pw.tolist(),
                                    camera=pc.tolist())

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import load_detector
+from ropose.detect.model import DetectorConfig, load_detector
 from ropose.detect.thresholds import class_frames
 from ropose.metrics.boxes import box_report
 from ropose.runtime import resolve_device
@@ -14,14 +14,17 @@ from ropose.runtime import resolve_device
 REPORTED = ("ap_50", "coco_AP", "f1_0.2", "f1_0.5", "f1_0.8", "precision_0.5", "recall_0.5", "miou")
 
 
+def single_view_cuts(cfg: DetectorConfig) -> dict[str, float]:
+    """Each class's score cut at one pass (what the streaming application runs at)."""
+    return {c.value: t for c, t in cfg.single_view().min_scores().items()}
+
+
 def detector_report(model_file: Path, datasets: dict[str, DetectionDataset], device: str, bf16: bool,
-                    batch_size: int, cuts_from: Path | None = None) -> dict[str, float]:
-    """``{set}.{class}.{metric}`` of one checkpoint on each named dataset, one pass, each class cut at the
-    single-view threshold of ``cuts_from`` (default: the checkpoint's own): before and after compare at
-    the same cuts."""
+                    batch_size: int, cuts: dict[str, float] | None = None) -> dict[str, float]:
+    """``{set}.{class}.{metric}`` of one checkpoint on each named dataset, one pass, each class cut at
+    ``cuts`` (default: the checkpoint's own single-view cuts): before and after compare at the parent's."""
     model, cfg = load_detector(model_file)
-    cuts_cfg = load_detector(cuts_from)[1] if cuts_from is not None else cfg
-    cuts = {c.value: t for c, t in cuts_cfg.single_view().min_scores().items()}
+    cuts = cuts or single_view_cuts(cfg)
     model = model.to(resolve_device(device))
     out: dict[str, float] = {}
     for name, dataset in datasets.items():

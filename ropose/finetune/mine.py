@@ -24,6 +24,7 @@ from ropose.app.source import SourceFrame
 from ropose.app.stream import FrameResult, StreamApp
 from ropose.finetune.config import MiningConfig
 from ropose.instances import Instances
+from ropose.metrics.boxes import iou_matrix
 from ropose.pose.crop import enlarge_box
 from ropose.structures import Box
 from ropose.track.descriptor import visible_joints
@@ -175,13 +176,6 @@ class Audit:
                 "wrong_frames": self.wrong_frames}
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    lo, hi = np.maximum(a[:, None, :2], b[None, :, :2]), np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.prod(np.clip(hi - lo, 0, None), axis=2)
-    area = lambda x: np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)  # noqa: E731
-    return inter / np.maximum(area(a)[:, None] + area(b)[None, :] - inter, 1e-9)
-
-
 def audit(frames: list[MinedFrame], truth: dict[tuple[str, str], Instances]) -> Audit:
     """``truth``: per (stream, frame name) its ground-truth instances (`Instances.from_labels`)."""
     n = correct = loose = ghost = dup = unlabelled = wrong = 0
@@ -192,7 +186,7 @@ def audit(frames: list[MinedFrame], truth: dict[tuple[str, str], Instances]) -> 
             g = gt.of(category).boxes
             labelled = np.array([i.box.as_xyxy() for i in f.instances if i.category == category]).reshape(-1, 4)
             rules = [i.rule for i in f.instances if i.category == category]
-            iou = _iou(labelled, g) if len(g) else np.zeros((len(labelled), 0))
+            iou = iou_matrix(labelled, g) if len(g) else np.zeros((len(labelled), 0))
             taken = np.zeros(len(g), bool)
             for r in np.argsort([rule != DETECTOR_RULE for rule in rules], kind="stable"):  # detections first
                 best = int(iou[r].argmax()) if len(g) else -1
