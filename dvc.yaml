@@ -71,52 +71,59 @@ stages:
           cache: false
 
   train_pose:
-    cmd: ropose train-pose
-    deps:
-      - data/composite/train
-      - data/composite/val
-      - models/detector/backbone.pt   # pose.model.pretrained_weights: the pose backbone starts from it
-      - ropose/__init__.py
-      - ropose/composite/__init__.py
-      - ropose/composite/photometric.py
-      - ropose/dataset/__init__.py
-      - ropose/dataset/cache.py
-      - ropose/dataset/frame.py
-      - ropose/dataset/original.py
-      - ropose/dataset/reader.py
-      - ropose/dataset/schema.py
-      - ropose/dataset/writer.py
-      - ropose/errors.py
-      - ropose/exported.py
-      - ropose/fingerprint.py
-      - ropose/geometry.py
-      - ropose/instances.py
-      - ropose/io.py
-      - ropose/lock.py
-      - ropose/metrics/__init__.py
-      - ropose/metrics/keypoints.py
-      - ropose/pose
-      - ropose/runtime.py
-      - ropose/schedules.py
-      - ropose/skeleton.py
-      - ropose/structures.py
-      - ropose/training.py
-      - stages/train_pose.py
-    params:
-      - run
-      - pose              # pose.decode too: model.pt carries it (a finished run only re-exports)
-    outs:
-      # persist: an interrupted training resumes from its last checkpoint (same settings only)
-      - models/pose_robot:
-          persist: true
-      - reports/train_pose/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
-          cache: false
-    plots:
-      - reports/train_pose/curve.json:
-          cache: false
-          x: epoch
-          y: val_pck_0_2
-          title: pose training (val PCK@0.2 ranks the epochs)
+    # one definition, one network per category: train_pose@robot (params pose), train_pose@person (pose_person
+    # over pose); the robot's run also lists `pose` as its extra key (DVC keeps one)
+    foreach:
+      robot: {params: pose}
+      person: {params: pose_person}
+    do:
+      cmd: ropose train-pose --category ${key}
+      deps:
+        - data/composite/train
+        - data/composite/val
+        - models/detector/backbone.pt   # pose.model.pretrained_weights: the pose backbone starts from it
+        - ropose/__init__.py
+        - ropose/composite/__init__.py
+        - ropose/composite/photometric.py
+        - ropose/dataset/__init__.py
+        - ropose/dataset/cache.py
+        - ropose/dataset/frame.py
+        - ropose/dataset/original.py
+        - ropose/dataset/reader.py
+        - ropose/dataset/schema.py
+        - ropose/dataset/writer.py
+        - ropose/errors.py
+        - ropose/exported.py
+        - ropose/fingerprint.py
+        - ropose/geometry.py
+        - ropose/instances.py
+        - ropose/io.py
+        - ropose/lock.py
+        - ropose/metrics/__init__.py
+        - ropose/metrics/keypoints.py
+        - ropose/pose
+        - ropose/runtime.py
+        - ropose/schedules.py
+        - ropose/skeleton.py
+        - ropose/structures.py
+        - ropose/training.py
+        - stages/train_pose.py
+      params:
+        - run
+        - pose              # pose.decode too: model.pt carries it (a finished run only re-exports)
+        - ${item.params}
+      outs:
+        # persist: an interrupted training resumes from its last checkpoint (same settings only)
+        - models/pose_${key}:
+            persist: true
+        - reports/train_pose/${key}/metrics.json:   # its figures (`dvc metrics show` keeps to the headlines)
+            cache: false
+      plots:
+        - reports/train_pose/${key}/curve.json:
+            cache: false
+            x: epoch
+            y: val_pck_0_2
+            title: ${key} pose training (val PCK@0.2 ranks the epochs)
 
   train_detector:
     cmd: ropose train-detector
@@ -224,72 +231,78 @@ stages:
           cache: false
 
   evaluate:
-    cmd: ropose evaluate
-    deps:
-      - data/composite/test
-      - data/composite/train
-      - models/pose_robot/model.pt
-      - models/detector/model.pt
-      - ropose/__init__.py
-      - ropose/composite/__init__.py
-      - ropose/composite/photometric.py
-      - ropose/dataset/__init__.py
-      - ropose/dataset/cache.py
-      - ropose/dataset/frame.py
-      - ropose/dataset/original.py
-      - ropose/dataset/reader.py
-      - ropose/dataset/schema.py
-      - ropose/dataset/writer.py
-      - ropose/detect/__init__.py
-      - ropose/detect/data.py
-      - ropose/detect/model.py
-      - ropose/detect/predict.py
-      - ropose/errors.py
-      - ropose/evaluate/__init__.py
-      - ropose/evaluate/plots.py
-      - ropose/evaluate/pose.py
-      - ropose/evaluate/tables.py
-      - ropose/exported.py
-      - ropose/fingerprint.py
-      - ropose/geometry.py
-      - ropose/instances.py
-      - ropose/io.py
-      - ropose/lock.py
-      - ropose/metrics
-      - ropose/pose/__init__.py
-      - ropose/pose/crop.py
-      - ropose/pose/data.py
-      - ropose/pose/decode.py
-      - ropose/pose/loss.py
-      - ropose/pose/model.py
-      - ropose/pose/predict.py
-      - ropose/pose/targets.py
-      - ropose/runtime.py
-      - ropose/schedules.py
-      - ropose/skeleton.py
-      - ropose/structures.py
-      - ropose/training.py
-      - stages/evaluate.py
-    params:
-      - pose
-    outs:
-      - reports/evaluate/metrics.json:   # every figure; `dvc metrics show` prints the headline
-          cache: false
-    metrics:
-      - reports/evaluate/headline.json:
-          cache: false
-    plots:
-      - reports/evaluate/plots/pck_curve.json:
-          cache: false
-          x: alpha
-          y: combined
-          title: PCK over alpha (test split, ground-truth boxes)
-      - reports/evaluate/plots/pck_curves.png:
-          cache: false
-      - reports/evaluate/plots/pixel_errors.png:
-          cache: false
-      - reports/evaluate/plots/methods.png:
-          cache: false
+    # evaluate@robot, evaluate@person: each network on the test split (reports/evaluate/CATEGORY)
+    foreach:
+      robot: {params: pose}
+      person: {params: pose_person}
+    do:
+      cmd: ropose evaluate --category ${key}
+      deps:
+        - data/composite/test
+        - data/composite/train
+        - models/pose_${key}/model.pt
+        - models/detector/model.pt
+        - ropose/__init__.py
+        - ropose/composite/__init__.py
+        - ropose/composite/photometric.py
+        - ropose/dataset/__init__.py
+        - ropose/dataset/cache.py
+        - ropose/dataset/frame.py
+        - ropose/dataset/original.py
+        - ropose/dataset/reader.py
+        - ropose/dataset/schema.py
+        - ropose/dataset/writer.py
+        - ropose/detect/__init__.py
+        - ropose/detect/data.py
+        - ropose/detect/model.py
+        - ropose/detect/predict.py
+        - ropose/errors.py
+        - ropose/evaluate/__init__.py
+        - ropose/evaluate/plots.py
+        - ropose/evaluate/pose.py
+        - ropose/evaluate/tables.py
+        - ropose/exported.py
+        - ropose/fingerprint.py
+        - ropose/geometry.py
+        - ropose/instances.py
+        - ropose/io.py
+        - ropose/lock.py
+        - ropose/metrics
+        - ropose/pose/__init__.py
+        - ropose/pose/crop.py
+        - ropose/pose/data.py
+        - ropose/pose/decode.py
+        - ropose/pose/loss.py
+        - ropose/pose/model.py
+        - ropose/pose/predict.py
+        - ropose/pose/targets.py
+        - ropose/runtime.py
+        - ropose/schedules.py
+        - ropose/skeleton.py
+        - ropose/structures.py
+        - ropose/training.py
+        - stages/evaluate.py
+      params:
+        - pose
+        - ${item.params}
+      outs:
+        - reports/evaluate/${key}/metrics.json:   # every figure; `dvc metrics show` prints the headline
+            cache: false
+      metrics:
+        - reports/evaluate/${key}/headline.json:
+            cache: false
+      plots:
+        - reports/evaluate/${key}/plots/pck_curve.json:
+            cache: false
+            x: alpha
+            y: combined
+            title: ${key} PCK over alpha (test split, ground-truth boxes)
+        - reports/evaluate/${key}/plots/pck_curves.png:
+            cache: false
+        - reports/evaluate/${key}/plots/pixel_errors.png:
+            cache: false
+        - reports/evaluate/${key}/plots/methods.png:
+            cache: false
 
   calibrate:
     cmd: ropose calibrate
@@ -337,6 +350,7 @@ stages:
       - ropose/sim/__init__.py
       - ropose/sim/config.py
       - ropose/sim/labels.py
+      - ropose/sim/motions.py
       - ropose/sim/robots.py
       - ropose/sim/scene.py
       - ropose/sim/textures.py

@@ -50,6 +50,23 @@ sim:
     height:
     - 1.55
     - 1.95
+    girth:
+    - 0.85
+    - 1.25
+    motions:
+      walk: 3.0
+      run: 1.0
+      punch: 2.0
+      kick: 1.0
+      dance_a: 1.0
+      dance_b: 1.0
+      jump: 1.0
+      spin: 1.0
+      getup_faceup: 1.0
+      getup_facedown: 1.0
+      crawl: 0.5
+    random_pose: 0.15
+    pose_noise: 0.15
     pose_scale: 1.0
     max_tries: 30
   sequences:
@@ -64,6 +81,12 @@ sim:
     waypoint_range: 1.5
     max_joint_step: 0.12
     fps: 10.0
+    walkers:
+    - 0
+    - 2
+    walk_distance:
+    - 1.8
+    - 3.5
   appearance:
     robot_rgba:
     - 0.78
@@ -190,6 +213,7 @@ pose:
       translation: 0.1
       flip: 0.5
     photometric: null
+    skip_unreadable: false
   train:
     epochs: 20
     batch_size: 32
@@ -212,6 +236,24 @@ pose:
     threshold: 0.7
     flip_test: true
     rotate_test: true
+pose_person:
+  model:
+    num_joints: 15
+  data:
+    min_visible: 4
+    flip_pairs:
+    - - right_shoulder
+      - left_shoulder
+    - - right_elbow
+      - left_elbow
+    - - right_wrist
+      - left_wrist
+    - - right_hip
+      - left_hip
+    - - right_knee
+      - left_knee
+    - - right_ankle
+      - left_ankle
 detector:
   model:
     family: fcos_resnet18
@@ -230,6 +272,7 @@ detector:
     pretrained_backbone: null
   data:
     min_box_side: 2.0
+    skip_unreadable: false
     augment:
       enabled: true
       scale: 0.25

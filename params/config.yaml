@@ -35,6 +35,12 @@ sim:
     count: [0, 2]
     distance: [1.2, 3.5]
     height: [1.55, 1.95]
+    girth: [0.85, 1.25]         # torso and limb thickness: 3 builds x 3 heights
+    # a person's pose: a random frame of a motion-capture clip (pybullet_data's DeepMimic clips of this humanoid)
+    motions: {walk: 3.0, run: 1.0, punch: 2.0, kick: 1.0, dance_a: 1.0, dance_b: 1.0, jump: 1.0, spin: 1.0,
+              getup_faceup: 1.0, getup_facedown: 1.0, crawl: 0.5}
+    random_pose: 0.15           # else random joint angles within limits (scaled by pose_scale)
+    pose_noise: 0.15            # rad each clip joint may turn more
     pose_scale: 1.0
     max_tries: 30
   sequences:
@@ -45,6 +51,8 @@ sim:
     waypoint_range: 1.5
     max_joint_step: 0.12
     fps: 10.0
+    walkers: [0, 2]             # people walking past (motion capture), crossing in front of and behind the arm
+    walk_distance: [1.8, 3.5]   # m, their closest approach to the base (beyond the arm's reach)
   appearance:                  # renderer-side randomisation (2D effects: composite)
     robot_rgba: [0.78, 0.80, 0.84, 1.0]
     human_rgba: [0.80, 0.72, 0.64, 1.0]
@@ -111,6 +119,7 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     min_visible: 2
     augment: {enabled: true, scale: 0.1, rotation_deg: 180.0, translation: 0.1, flip: 0.5}
     photometric: null               # per-sample 2D effects on the crop (composite already applied them)
+    skip_unreadable: false          # true: frames whose image cannot be read are left out and counted (else: stop)
   train:
     epochs: 20                      # training epochs (a run resumes with more: the exponential lr ignores the total)
     batch_size: 32
@@ -130,6 +139,15 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
   decode: {upsample: bicubic, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true,
            rotate_test: true}
 
+
+pose_person:            # the person keypoint network (ColRoPose, thesis 4.1): these keys over `pose`
+  model:
+    num_joints: 15      # humanoid15
+  data:
+    min_visible: 4      # a person with fewer joints in the image is skipped (and counted)
+    # a mirror swaps these channels (flip augmentation and the flip test)
+    flip_pairs: [[right_shoulder, left_shoulder], [right_elbow, left_elbow], [right_wrist, left_wrist],
+                 [right_hip, left_hip], [right_knee, left_knee], [right_ankle, left_ankle]]
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:
     family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
@@ -146,6 +164,7 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     pretrained_backbone: null       # a local torchvision state dict of the backbone, if you have one
   data:
     min_box_side: 2.0               # px; thinner label boxes are dropped (and counted)
+    skip_unreadable: false          # true: frames whose image cannot be read are left out and counted (else: stop)
     augment: {enabled: true, scale: 0.25, translation: 0.1, flip: 0.5}
   train:
     epochs: 18                      # training epochs

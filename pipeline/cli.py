@@ -11,11 +11,14 @@ import typer
 
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PARAMS_DIR, PARAMS_FILE, repo_root
 from ropose.errors import RoposeError
+from ropose.structures import Category
 
 app = typer.Typer(help="ropose: robot and human keypoints from RGB cameras, as a reproducible pipeline.",
                   no_args_is_help=True, pretty_exceptions_enable=False)
 
 ParamsOpt = Annotated[Path, typer.Option("--params", help="params.yaml to read")]
+CategoryOpt = Annotated[Category, typer.Option(help="which keypoint network: robot (params pose) or person "
+                                                    "(pose_person over pose)")]
 
 
 def _fail(exc: Exception) -> NoReturn:
@@ -62,14 +65,18 @@ def composite(
 def train_pose(
     params: ParamsOpt = Path(PARAMS_FILE),
     data: Annotated[Path | None, typer.Option(help="folder with train/ and val/ (default data/composite)")] = None,
-    out: Annotated[Path | None, typer.Option(help="model folder (default models/pose_robot)")] = None,
+    out: Annotated[Path | None, typer.Option(help="model folder (default models/pose_CATEGORY)")] = None,
     resume: Annotated[bool, typer.Option(help="continue an interrupted run with the same settings")] = True,
+    category: CategoryOpt = Category.ROBOT,
 ) -> None:
-    """Train the robot keypoint network (simple baseline on a ResNet); runs under torchrun too."""
+    """Train a keypoint network (simple baseline on a ResNet): the robot's (params `pose`) or a person's
+    (`pose_person` over it); runs under torchrun too."""
     from stages import train_pose as stage
 
-    metrics = _run(lambda: stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume))
-    typer.echo(f"train-pose: best epoch {int(metrics['best_epoch'])}")
+    metrics = _run(lambda: stage.run(params, repo_root(), data_dir=data, out_dir=out, resume=resume,
+                                     category=category.value))
+    typer.echo(f"train-pose ({category.value}): best epoch {int(metrics['best_epoch'])}, "
+               f"{int(metrics['skipped_train_instances'])} training instances skipped (too few joints in view)")
 
 
 @app.command("train-detector")
@@ -106,19 +113,21 @@ def evaluate_detector(
 def evaluate(
     params: ParamsOpt = Path(PARAMS_FILE),
     data: Annotated[Path | None, typer.Option(help="test split: any dataset folder, ours or original RoPose")] = None,
-    model: Annotated[Path | None, typer.Option(help="trained model (default models/pose_robot/model.pt)")] = None,
-    out: Annotated[Path | None, typer.Option(help="report folder (default reports/evaluate)")] = None,
+    model: Annotated[Path | None, typer.Option(help="trained model (default models/pose_CATEGORY/model.pt)")] = None,
+    out: Annotated[Path | None, typer.Option(help="report folder (default reports/evaluate/CATEGORY)")] = None,
     train_data: Annotated[Path | None, typer.Option(help="training split for the mean-pose baseline")] = None,
     detector: Annotated[Path | None, typer.Option(help="detector for the end-to-end numbers (default "
                                                        "models/detector/model.pt, skipped if absent)")] = None,
+    category: CategoryOpt = Category.ROBOT,
 ) -> None:
-    """Measure the pose network: PCK, pixel errors, decoding methods, baselines."""
+    """Measure a pose network: PCK, COCO keypoint AP (OKS), pixel errors, decoding methods, baselines."""
     from stages import evaluate as stage
 
     metrics = _run(lambda: stage.run(params, repo_root(), data=data, model_file=model, out_dir=out,
-                                     train_data=train_data, detector_file=detector))
-    typer.echo(f"evaluate: PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
-               f"@0.8 {metrics['pck_0.8']:.3f} over {int(metrics['test_instances'])} instances")
+                                     train_data=train_data, detector_file=detector, category=category.value))
+    typer.echo(f"evaluate ({category.value}): PCK@0.2 {metrics['pck_0.2']:.3f}, @0.5 {metrics['pck_0.5']:.3f}, "
+               f"@0.8 {metrics['pck_0.8']:.3f}, OKS AP {metrics['oks.AP']:.3f} over "
+               f"{int(metrics['test_instances'])} instances")
 
 
 @app.command()

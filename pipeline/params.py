@@ -22,6 +22,8 @@ from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import PoseModelConfig
 from ropose.pose.train import PoseTrainConfig
 from ropose.sim.config import SimConfig
+from ropose.sim.robots import HUMAN, ROBOTS
+from ropose.skeleton import get_skeleton
 from ropose.structures import Strict
 from ropose.track.config import TrackBenchConfig, TrackerConfig
 
@@ -41,6 +43,7 @@ class MlflowParams(Strict):
 
 # pose.data settings that follow from pose.model: set in params they must agree with it
 DERIVED_POSE_DATA = ("input_size", "stride", "background_map")
+POSE_CATEGORIES = ("robot", "person")  # one keypoint network each (dvc.yaml: train_pose@robot, train_pose@person)
 
 
 class PoseParams(Strict):
@@ -83,13 +86,15 @@ class FinetuneParams(FinetuneConfig):
     domain: DomainParams = DomainParams()
 
 
+def deep_merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """``a`` with ``b``'s keys over it; a dict under a key merges into ``a``'s dict there."""
+    return {**a, **{k: deep_merge(a[k], v) if isinstance(v, dict) and isinstance(a.get(k), dict) and v else v
+                    for k, v in b.items()}}
+
+
 def merged(base: M, overrides: dict[str, Any], source: str) -> M:
     """``base`` with ``overrides`` deep-merged into it, validated again (a wrong key names ``source``)."""
-    def merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-        return {**a, **{k: merge(a[k], v) if isinstance(v, dict) and isinstance(a.get(k), dict) and v else v
-                        for k, v in b.items()}}
-
-    return _validate(type(base), merge(base.model_dump(mode="json"), overrides), source)
+    return _validate(type(base), deep_merge(base.model_dump(mode="json"), overrides), source)
 
 
 class Params(Strict):
@@ -98,6 +103,8 @@ class Params(Strict):
     sim: SimConfig
     composite: CompositeConfig
     pose: PoseParams
+    pose_person: dict[str, Any] = Field(default_factory=dict, description="the person network: these keys over "
+                                        "`pose` (nested keys merge; pose.data.category is person)")
     detector: DetectorParams
     track: TrackerConfig = TrackerConfig()
     track_bench: TrackBenchConfig = TrackBenchConfig()
@@ -120,9 +127,39 @@ class Params(Strict):
         return (merged(self.sim_config(), d.sim, "finetune.domain.sim"),
                 merged(self.composite_config(), d.composite, "finetune.domain.composite"))
 
-    def pose_configs(self) -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:
+    def pose_params(self, category: str = "robot") -> PoseParams:
+        """The keypoint network of ``category``: `pose` for the robot, `pose_person` over it for a person."""
+        if category == "robot":
+            return self.pose
+        if category != "person":
+            raise ConfigError(f"unknown pose category '{category}'; known: {', '.join(POSE_CATEGORIES)}")
+        if self.pose_person.get("data", {}).get("category", "person") != "person":
+            raise ConfigError("pose_person.data.category: the person network's category is person")
+        base = self.pose.model_dump(mode="json")
+        base["data"] = {k: v for k, v in base["data"].items() if k not in DERIVED_POSE_DATA}  # they follow the model
+        return _validate(PoseParams, deep_merge(base, {**self.pose_person, "data": {
+            **self.pose_person.get("data", {}), "category": "person"}}), "pose_person")
+
+    @model_validator(mode="after")
+    def _poses_fit_skeletons(self) -> Params:
+        """Each category's network against the skeleton the simulator labels it with: joints and flip pairs."""
+        for category in POSE_CATEGORIES:
+            p = self.pose_params(category)
+            source = "pose" if category == "robot" else "pose_person"
+            skeleton = get_skeleton(ROBOTS[self.sim.robot].skeleton if category == "robot" else HUMAN.skeleton)
+            if p.model.num_joints != skeleton.num_keypoints:
+                raise ConfigError(f"{source}.model.num_joints is {p.model.num_joints} but the {category} skeleton "
+                                  f"'{skeleton.name}' has {skeleton.num_keypoints} keypoints")
+            if p.data.flip_pairs is not None:
+                try:
+                    skeleton.with_flip_pairs(p.data.flip_pairs)
+                except ValueError as exc:
+                    raise ConfigError(f"{source}.data.flip_pairs: {exc}") from None
+        return self
+
+    def pose_configs(self, category: str = "robot") -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:
         """Model, data and training settings; the crops follow the model's input, the run sets seed and device."""
-        p = self.pose
+        p = self.pose_params(category)
         data = PoseDataConfig.model_validate({**p.data.model_dump(), **p.derived_data()})
         train = p.train.model_copy(update={"seed": self.run.seed, "device": self.run.device})
         return p.model, data, train

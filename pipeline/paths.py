@@ -12,6 +12,7 @@ COMPOSITE_DATA = "data/composite"
 TRACK_DATA = "data/tracks"  # the crossings stage's sequences with two arms
 POSE_MODEL = "models/pose_robot"
 PERSON_MODEL = "models/pose_person"  # the person network, where one is trained
+POSE_MODELS = {"robot": POSE_MODEL, "person": PERSON_MODEL}  # per category: dvc.yaml's train_pose@robot, @person
 DETECTOR_MODEL = "models/detector"
 DOMAIN_DATA = "data/domain"  # the finetune's new domain: sim/ and composite/ seq_* splits
 MINED_DATA = "data/finetune/mined"  # the frames mining admitted, as a dataset split
@@ -26,8 +27,10 @@ def repo_root() -> Path:
     return Path(os.environ.get("DVC_ROOT") or Path.cwd()).resolve()
 
 
-def report_dir(stage: str, root: Path | None = None) -> Path:
-    return (root or repo_root()) / REPORTS / stage
+def report_dir(stage: str, root: Path | None = None, item: str | None = None) -> Path:
+    """reports/STAGE, or reports/STAGE/ITEM for one item of a foreach stage (train_pose@person)."""
+    base = (root or repo_root()) / REPORTS / stage
+    return base if item is None else base / item
 
 # what the training stages write into their model folders, and the names their models are registered under
 ADHOC_REPORT = "report"  # where a data stage run into another --out writes its report (inside that out)
@@ -35,6 +38,7 @@ MODEL_FILE = "model.pt"
 BACKBONE_FILE = "backbone.pt"  # the detector's trained backbone (torchvision ResNet names): the pose network's start
 CHECKPOINTS = "checkpoints"
 POSE_REGISTERED = "ropose-pose-robot"
+POSE_REGISTERED_AS = {"robot": POSE_REGISTERED, "person": "ropose-pose-person"}
 DETECTOR_REGISTERED = "ropose-detector"
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,22 @@ class Skeleton:
 
     def index(self, name: str) -> int:
         return self.keypoints.index(name)
+
+    def with_flip_pairs(self, pairs: Sequence[tuple[str, str]]) -> Skeleton:
+        """This skeleton with the left/right pairs ``pairs`` (by keypoint name) instead of its own; a name it
+        does not have, a keypoint paired with itself or in two pairs is a ValueError naming it."""
+        used: set[str] = set()
+        indices = []
+        for a, b in pairs:
+            for name in (a, b):
+                if name not in self.keypoints:
+                    raise ValueError(f"'{name}' is not a keypoint of skeleton {self.name} "
+                                     f"({', '.join(self.keypoints)})")
+                if name in used or a == b:
+                    raise ValueError(f"'{name}' is in more than one flip pair of skeleton {self.name}")
+                used.add(name)
+            indices.append((self.index(a), self.index(b)))
+        return replace(self, flip_pairs=tuple(indices))
 
     def flip_permutation(self) -> list[int]:
         """Index map that swaps left and right keypoints (identity where there is no pair)."""

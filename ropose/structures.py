@@ -10,7 +10,16 @@ from enum import IntEnum, StrEnum
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, NonNegativeInt, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeInt,
+    PositiveFloat,
+    field_validator,
+    model_validator,
+)
 
 from ropose.geometry import F64
 
@@ -27,6 +36,7 @@ def _ordered(v: tuple[float, float]) -> tuple[float, float]:
 Interval = Annotated[tuple[float, float], AfterValidator(_ordered)]  # a [low, high] range of a setting
 IntInterval = Annotated[tuple[int, int], AfterValidator(_ordered)]
 CountInterval = Annotated[tuple[NonNegativeInt, NonNegativeInt], AfterValidator(_ordered)]  # a range of counts
+PositiveInterval = Annotated[tuple[PositiveFloat, PositiveFloat], AfterValidator(_ordered)]  # e.g. a scale factor
 
 
 class Strict(BaseModel):

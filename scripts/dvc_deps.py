@@ -30,6 +30,7 @@ def main() -> None:
     text = path.read_text()
     stages = yaml.safe_load(text)["stages"]
     for name, stage in stages.items():
+        stage = stage.get("do", stage)  # a foreach stage's one definition
         stage_file = ROOT / "stages" / f"{stage['cmd'].split()[1].replace('-', '_')}.py"
         deps = compressed({f.relative_to(ROOT).as_posix() for f in import_closure(stage_file)})
         block = re.search(rf"\n  {re.escape(name)}:\n(.*?)(?=\n  \w[\w@-]*:\n|\Z)", text, re.S)

@@ -71,7 +71,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
                                      **{f"score_threshold_single_view.{k}": v
                                         for k, v in done.single_view_thresholds.items()},
                                      **{f"train_{k}": v for k, v in counts.items()},
-                                     **{f"skipped_{k}": v for k, v in sorted(train_set.skipped.items())}}
+                                     **{f"skipped_{k}": v for k, v in sorted(train_set.skipped.items())},
+                                     "unreadable_frames": len(train_set.unreadable) + len(val_set.unreadable)}
         if result.epochs:
             metrics["train_images_per_second"] = round(result.epochs[-1].images_per_second, 2)
             metrics["final_train_loss"] = round(result.epochs[-1].train_loss, 5)

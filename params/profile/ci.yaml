@@ -8,10 +8,12 @@ sim:
   camera:
     radius: [2.0, 4.0]
   humans:
-    count: [0, 1]
+    count: [1, 2]                 # enough people near the arm for the person network to learn from
+    distance: [1.2, 2.5]
   sequences:
     count: 1
     frames: 30
+    walkers: [1, 1]
 pose:
   model:
     input_size: [128, 96]

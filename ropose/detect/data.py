@@ -33,6 +33,8 @@ class DetectAugmentConfig(Strict):
 
 class DetectDataConfig(Strict):
     min_box_side: float = Field(default=2.0, ge=0, description="px in the image; thinner boxes are dropped")
+    skip_unreadable: bool = Field(default=False, description="leave out and count frames whose image cannot be "
+                                  "read (found before epoch 0) instead of stopping at the first")
     augment: DetectAugmentConfig = DetectAugmentConfig()
 
 
@@ -146,7 +148,22 @@ class DetectionDataset(torch.utils.data.Dataset):
         self.cache = FrameCache()
 
     def preload(self, max_bytes: int, threads: int = 2) -> bool:
-        return self.cache.load(self.readers, self.keys, max_bytes, threads)
+        """As `PoseDataset.preload`: the frames in memory if they fit; unreadable ones left out and counted
+        with ``skip_unreadable``, else the first stops the run here, before epoch 0."""
+        loaded = self.cache.load(self.readers, self.keys, max_bytes, threads, skip_unreadable=self.cfg.skip_unreadable)
+        if self.cfg.skip_unreadable:
+            bad = self.cache.unreadable if loaded else self.cache.scan(self.readers, self.keys, threads)
+            keep = [i for i, key in enumerate(self.keys) if key not in bad]
+            if not keep:
+                raise RoposeError(f"every frame of {', '.join(str(r.root) for r in self.readers)} is unreadable")
+            self.keys = [self.keys[i] for i in keep]
+            self.targets = [self.targets[i] for i in keep]
+            self.sizes = [self.sizes[i] for i in keep]
+        return loaded
+
+    @property
+    def unreadable(self) -> dict[FrameKey, str]:
+        return self.cache.unreadable
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

@@ -15,8 +15,9 @@ from torch.utils.data import DataLoader
 from ropose.dataset.frame import SplitReader
 from ropose.metrics.boxes import iou_matrix
 from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors
+from ropose.metrics.oks import PredictedPose, TruePose, oks_ap
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
-from ropose.pose.data import PoseDataConfig, PoseDataset, index_frames
+from ropose.pose.data import PoseDataConfig, PoseDataset, in_image_count, index_frames
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.predict import PoseEstimator, input_to_image
 from ropose.structures import Box, Detection, FrameKey
@@ -45,6 +46,8 @@ class PoseEvaluation:
     scores: dict[str, np.ndarray]  # (N, K) peak values per method
     visibility_valid: np.ndarray  # (N, K) joints inside the image
     loss: float
+    pred: dict[str, np.ndarray]  # (N, K, 2) image pixels per method
+    index: np.ndarray  # (N,) the dataset item of each row
 
 
 def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict[str, DecodeConfig],
@@ -54,12 +57,79 @@ def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict
     raw = estimator.predict_batches(loader, methods)
     errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
               for name in methods}
-    return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, raw["valid"], float(raw["loss"]))
+    return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, raw["valid"], float(raw["loss"]),
+                          {n: raw[f"pred/{n}"] for n in methods}, raw["index"])
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    image: int  # the frame's id in the OKS evaluation
+    poses: dict[int, TruePose]  # by the instance's position in the frame's label
+
+
+def true_poses(readers: Sequence[SplitReader], category: str, min_visible: int) -> dict[FrameKey, FrameTruth]:
+    """Every instance of ``category`` in every frame, as OKS ground truth keyed by its position in the
+    label: the scale is its mask's area (COCO's segment area; the box's where no mask was written), and one
+    with fewer than ``min_visible`` joints in the image is ignored (COCO's crowd), as the pose sets skip it."""
+    out: dict[FrameKey, FrameTruth] = {}
+    for r, reader in enumerate(readers):
+        for camera in reader.cameras:
+            size = reader.metadata.cameras[camera]
+            for index in reader.indices(camera):
+                frame = reader.frame(camera, index)
+                key = (r, camera, index)
+                image = len(out)
+                found = {pos: inst for pos, inst in enumerate(frame.label.instances) if inst.category == category}
+                mask = frame.mask() if found else None
+                poses = {}
+                for pos, inst in found.items():
+                    box = inst.box or keypoint_box(inst, size.width, size.height)
+                    xyxy = box.as_xyxy() if box is not None else (0.0, 0.0, 0.0, 0.0)
+                    area = float((mask == inst.instance_id).sum()) if mask is not None else \
+                        float((xyxy[2] - xyxy[0]) * (xyxy[3] - xyxy[1]))
+                    poses[pos] = TruePose(image, inst.uv(), inst.visibility(), xyxy, area,
+                                          ignore=in_image_count(inst) < min_visible or box is None)
+                out[key] = FrameTruth(image, poses)
+    return out
+
+
+def oks_with_boxes(evaluation: PoseEvaluation, method: str, dataset: PoseDataset,
+                   truths: Mapping[FrameKey, FrameTruth], sigmas: np.ndarray) -> dict[str, float]:
+    """OKS AP of the instances ``dataset`` cropped (one prediction each, scored by its mean peak): how well
+    the poses are placed when the boxes are right."""
+    true, predicted = [], []
+    for row, item in enumerate(evaluation.index.tolist()):
+        r, camera, frame_index, pos = dataset.index[item]
+        t = truths[(r, camera, frame_index)].poses[pos]
+        true.append(t)
+        predicted.append(PredictedPose(t.image, evaluation.pred[method][row],
+                                       float(np.mean(evaluation.scores[method][row]))))
+    return oks_ap(true, predicted, sigmas)
+
+
+def oks_end_to_end(estimator: PoseEstimator, readers: Sequence[SplitReader],
+                   detections: Mapping[FrameKey, Sequence[Detection]],
+                   truths: Mapping[FrameKey, FrameTruth], sigmas: np.ndarray) -> dict[str, float]:
+    """OKS AP of the pose network on every detection of its category in every frame, as COCO scores a
+    top-down system: a pose's score is its box's times its mean peak; missed people and poses on false
+    boxes both count."""
+    predicted = []
+    for key, truth in truths.items():
+        mine = [d for d in detections.get(key, ()) if d.category == estimator.category]
+        if not mine:
+            continue
+        r, camera, frame_index = key
+        image = readers[r].frame(camera, frame_index).rgb()
+        found = estimator.keypoints([image], [np.array([d.box.as_xyxy() for d in mine])])[0]
+        predicted += [PredictedPose(truth.image, kp[:, :2], d.score * float(kp[:, 2].mean()))
+                      for d, kp in zip(mine, found, strict=True)]
+    all_true = [t for truth in truths.values() for t in truth.poses.values()]
+    return oks_ap(all_true, predicted, sigmas)
 
 
 def _instance_transforms(readers: Sequence[SplitReader], cfg: PoseDataConfig):  # type: ignore[no-untyped-def]
     """(input-space keypoints, visibility, crop transform) of every usable instance, unaugmented."""
-    refs, frames = index_frames(readers, cfg.category, cfg.min_visible)  # labels read once
+    refs, frames, _ = index_frames(readers, cfg.category, cfg.min_visible)  # labels read once
     for r, cam, frame_index, pos in refs:
         frame = frames[(r, cam, frame_index)]
         inst = frame.label.instances[pos]
@@ -81,9 +151,10 @@ def mean_pose(readers: Sequence[SplitReader], cfg: PoseDataConfig) -> np.ndarray
     return total / np.maximum(count, 1.0)
 
 
-def mean_pose_errors(mean_input: np.ndarray, dataset: PoseDataset) -> KeypointErrors:
-    """The mean pose placed in every test crop, mapped back to image pixels."""
-    preds, gts, valid, refs = [], [], [], []
+def mean_pose_evaluation(mean_input: np.ndarray, dataset: PoseDataset) -> PoseEvaluation:
+    """The mean pose placed in every test crop, mapped back to image pixels (as method "primary", every
+    peak 1: it has no confidence to rank by)."""
+    preds, gts, valid, refs, index = [], [], [], [], []
     for item in DataLoader(dataset, batch_size=64, num_workers=0):
         m = item["matrix"]
         n = m.shape[0]
@@ -92,8 +163,11 @@ def mean_pose_errors(mean_input: np.ndarray, dataset: PoseDataset) -> KeypointEr
         gts.append(input_to_image(item["keypoints"], m).numpy())
         valid.append((item["visibility"] > 0).numpy())
         refs.append(item["ref_length"].numpy())
-    return KeypointErrors.compute(np.concatenate(preds), np.concatenate(gts), np.concatenate(valid),
-                                  np.concatenate(refs))
+        index.append(item["index"].numpy())
+    pred, ok = np.concatenate(preds), np.concatenate(valid)
+    errors = KeypointErrors.compute(pred, np.concatenate(gts), ok, np.concatenate(refs))
+    return PoseEvaluation({"primary": errors}, {"primary": np.ones(ok.shape)}, ok, float("nan"), {"primary": pred},
+                          np.concatenate(index))
 
 
 def match_detections(dataset: PoseDataset, detections: Mapping[FrameKey, Sequence[Detection]],

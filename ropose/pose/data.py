@@ -14,7 +14,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -40,7 +40,7 @@ from ropose.structures import Box, Category, FrameKey, InstanceLabel, Strict, Vi
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
-PERSON_REFERENCE = ("left_shoulder", "right_shoulder")
+PERSON_REFERENCE = (("left_shoulder", "right_hip"), ("right_shoulder", "left_hip"))  # the torso's diagonals
 
 InstanceRef = tuple[int, str, int, int]  # reader index, camera, frame index, position in label.instances
 
@@ -54,8 +54,12 @@ class PoseDataConfig(Strict):
     min_visible: int = Field(default=2, ge=1, description="instances with fewer joints in the image are skipped")
     detection_enlarge: float = Field(default=0.1, ge=0, description="a detector box's sides out by this x its "
                                      "diagonal (detector boxes hold the whole body, keypoint boxes only the joints)")
+    flip_pairs: tuple[tuple[str, str], ...] | None = Field(default=None, description="left/right keypoint pairs a "
+                                                           "mirror swaps, by name (null: the skeleton's own)")
     augment: AugmentConfig = AugmentConfig()
     photometric: PhotometricConfig | None = Field(default=None, description="applied to the crop when training")
+    skip_unreadable: bool = Field(default=False, description="leave out and count frames whose image cannot be "
+                                  "read (found before epoch 0) instead of stopping at the first")
     background_map: bool = True
 
     @model_validator(mode="after")
@@ -74,51 +78,64 @@ def in_image_count(instance: InstanceLabel) -> int:
     return int((instance.visibility() != Visibility.OUTSIDE).sum())
 
 
+class InstanceIndex(NamedTuple):
+    refs: list[InstanceRef]
+    frames: dict[FrameKey, Frame]  # the labels of the frames the refs point into, read once
+    skipped: int  # instances of the category with fewer than min_visible joints in the image (or no box)
+
+
 def index_instances(
     readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2
 ) -> list[InstanceRef]:
     """Every instance of ``category`` with at least ``min_visible`` joints in the image (labels only)."""
-    return index_frames(readers, category, min_visible)[0]
+    return index_frames(readers, category, min_visible).refs
 
 
-def index_frames(
-    readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2
-) -> tuple[list[InstanceRef], dict[FrameKey, Frame]]:
-    """`index_instances` with the frames (labels) they were found in, read once."""
+def index_frames(readers: Sequence[SplitReader], category: Category | str, min_visible: int = 2) -> InstanceIndex:
+    """`index_instances` with the frames (labels) they were found in, read once, and the count left out."""
     category = Category(category)
     out: list[InstanceRef] = []
     frames: dict[FrameKey, Frame] = {}
+    skipped = 0
     for r, reader in enumerate(readers):
         for camera in reader.cameras:
             size = reader.metadata.cameras[camera]
             for index in reader.indices(camera):
                 frame = reader.frame(camera, index)
-                refs = [(r, camera, index, pos) for pos, inst in enumerate(frame.label.instances)
-                        if inst.category == category and in_image_count(inst) >= min_visible
-                        and keypoint_box(inst, size.width, size.height) is not None]
+                refs, mine = [], 0
+                for pos, inst in enumerate(frame.label.instances):
+                    if inst.category != category:
+                        continue
+                    mine += 1
+                    if in_image_count(inst) >= min_visible and keypoint_box(inst, size.width, size.height) is not None:
+                        refs.append((r, camera, index, pos))
+                skipped += mine - len(refs)
                 if refs:
                     out += refs
                     frames[(r, camera, index)] = frame
     if not out:
         folders = ", ".join(str(r.root) for r in readers) or "(no folders)"
         raise RoposeError(f"no usable {category} instances (>= {min_visible} joints in the image) in: {folders}")
-    return out, frames
+    return InstanceIndex(out, frames, skipped)
 
 
 def reference_length(instance: InstanceLabel, category: Category, skeleton: Skeleton, width: int,
                      height: int) -> float:
-    """PCK's reference length in image pixels: J0-J1 for a robot, the shoulders for a person; the box
-    diagonal where those are missing (outside the image and not known to be in front of the camera)."""
+    """PCK's reference length in image pixels: J0-J1 for a robot; for a person the torso, the longer of its
+    two diagonals (shoulder to the other side's hip: unlike the shoulder width it keeps its length when the
+    person is seen from the side). The box diagonal where those are missing (outside the image and not known
+    to be in front of the camera)."""
     names = skeleton.keypoints
     if category == Category.PERSON:
-        pair = tuple(names.index(n) for n in PERSON_REFERENCE) if set(PERSON_REFERENCE) <= set(names) else None
+        pairs = [(names.index(a), names.index(b)) for a, b in PERSON_REFERENCE if a in names and b in names]
     else:
-        pair = (0, 1) if len(names) >= 2 else None
-    if pair is not None and all(_projected(instance, i) for i in pair):
-        uv = instance.uv()
-        length = float(np.linalg.norm(uv[pair[0]] - uv[pair[1]]))
-        if math.isfinite(length) and length > 0:
-            return length
+        pairs = [(0, 1)] if len(names) >= 2 else []
+    uv = instance.uv()
+    lengths = [float(np.linalg.norm(uv[a] - uv[b])) for a, b in pairs
+               if _projected(instance, a) and _projected(instance, b)]
+    length = max((v for v in lengths if math.isfinite(v)), default=0.0)
+    if length > 0:
+        return length
     box = instance.box or keypoint_box(instance, width, height)
     return 0.0 if box is None else math.hypot(box.width, box.height)
 
@@ -154,8 +171,14 @@ class PoseDataset(torch.utils.data.Dataset):
         self.seed = seed
         self.epoch = 0
         self.category = Category(cfg.category)
+        for reader in self.readers:
+            name = self.category.value
+            labelled = reader.metadata.skeletons.get(name, skeleton.name)
+            if labelled != skeleton.name:
+                raise DataError(reader.root, f"metadata.skeletons.{name}: the data's {name} instances are labelled "
+                                f"'{labelled}', this network's skeleton is '{skeleton.name}'")
         # the labels stay in memory: an item must not re-read its frame's JSON
-        self.index, self.frames = index_frames(self.readers, self.category, cfg.min_visible)
+        self.index, self.frames, self.skipped = index_frames(self.readers, self.category, cfg.min_visible)
         self.cache = FrameCache()
         self.boxes: list[Box] | None = None  # detector boxes replacing the labels' boxes, aligned with index
 
@@ -172,8 +195,22 @@ class PoseDataset(torch.utils.data.Dataset):
 
     def preload(self, max_bytes: int, threads: int = 2) -> bool:
         """Decode every frame into memory once if they fit in ``max_bytes`` (see `FrameCache`); call it
-        before a DataLoader starts its workers."""
-        return self.cache.load(self.readers, ((r, c, i) for r, c, i, _ in self.index), max_bytes, threads)
+        before a DataLoader starts its workers. With ``skip_unreadable`` the frames whose image cannot be
+        read are found here (decoded once, if they did not fit) and left out (``unreadable``); without it
+        a preload stops at the first, naming it, before epoch 0."""
+        keys = {(r, c, i) for r, c, i, _ in self.index}
+        loaded = self.cache.load(self.readers, keys, max_bytes, threads, skip_unreadable=self.cfg.skip_unreadable)
+        if self.cfg.skip_unreadable:
+            bad = self.cache.unreadable if loaded else self.cache.scan(self.readers, keys, threads)
+            self.index = [ref for ref in self.index if ref[:3] not in bad]
+            if not self.index:
+                raise RoposeError(f"every frame of {', '.join(str(r.root) for r in self.readers)} is unreadable")
+        return loaded
+
+    @property
+    def unreadable(self) -> dict[FrameKey, str]:
+        """Frames left out because their image could not be read (``skip_unreadable``), with the error."""
+        return self.cache.unreadable
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

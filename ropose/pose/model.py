@@ -17,6 +17,7 @@ from torchvision.models import ResNet, resnet18, resnet34, resnet50
 
 from ropose.errors import DataError
 from ropose.pose.decode import DecodeConfig
+from ropose.skeleton import Skeleton, get_skeleton
 from ropose.structures import Strict
 from ropose.training import check_architecture, load_checkpoint
 
@@ -204,7 +205,14 @@ class PoseCard(Strict):
     category: Literal["robot", "person"] = "robot"
     box_enlarge: float = Field(default=0.2, ge=0, description="a keypoint box's sides out by this x its diagonal")
     detection_enlarge: float = Field(default=0.1, ge=0, description="a detector box's sides out by this x its diagonal")
+    flip_pairs: tuple[tuple[str, str], ...] | None = Field(default=None, description="left/right pairs it was "
+                                                           "trained with, by name (null: the skeleton's own)")
     decode: DecodeConfig = DecodeConfig()
+
+    def skeleton_def(self) -> Skeleton:
+        """The skeleton with the flip pairs this model was trained with."""
+        skeleton = get_skeleton(self.skeleton)
+        return skeleton if self.flip_pairs is None else skeleton.with_flip_pairs(self.flip_pairs)
 
 
 def checkpoint_config(cfg: PoseModelConfig) -> dict[str, Any]:

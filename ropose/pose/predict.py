@@ -25,7 +25,6 @@ from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
 from ropose.runtime import autocast, bf16_supported, resolve_device
-from ropose.skeleton import get_skeleton
 from ropose.structures import Box
 
 View = tuple[int, ...]  # the input dims a test-time view flips (`DecodeConfig.views`)
@@ -128,7 +127,7 @@ class PoseEstimator:
     flip_permutation: list[int] = field(init=False)  # the skeleton's left/right swap for mirrored views
 
     def __post_init__(self) -> None:
-        self.flip_permutation = get_skeleton(self.card.skeleton).flip_permutation()
+        self.flip_permutation = self.card.skeleton_def().flip_permutation()
 
     @classmethod
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 32,

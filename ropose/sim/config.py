@@ -8,7 +8,8 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from ropose.structures import CameraIntrinsics, CountInterval, Interval, Strict
+from ropose.sim.motions import available_clips
+from ropose.structures import CameraIntrinsics, CountInterval, Interval, PositiveInterval, Strict
 
 
 class CameraSampling(Strict):
@@ -40,14 +41,39 @@ class CameraSampling(Strict):
         return v
 
 
+# Upright work-like motions weigh most; getting up from the floor covers crouching and kneeling, crawl
+# all fours; flips, cartwheels and rolls are left out (nobody does them beside a robot).
+DEFAULT_MOTIONS: dict[str, float] = {"walk": 3.0, "run": 1.0, "punch": 2.0, "kick": 1.0, "dance_a": 1.0,
+                                     "dance_b": 1.0, "jump": 1.0, "spin": 1.0, "getup_faceup": 1.0,
+                                     "getup_facedown": 1.0, "crawl": 0.5}
+
+
 class HumanSampling(Strict):
     """Humanoid figures (pybullet_data's humanoid) standing around the robot."""
 
     count: CountInterval = (0, 2)
     distance: Interval = Field(default=(1.2, 3.5), description="from the robot base, m")
     height: Interval = Field(default=(1.55, 1.95), description="standing height, m")
+    girth: PositiveInterval = Field(default=(0.85, 1.25), description="torso and limb thickness factor (3 builds "
+                            "from thin to broad, each at 3 heights)")
+    motions: dict[str, float] = Field(default_factory=lambda: dict(DEFAULT_MOTIONS), description="motion-capture "
+                                      "clip -> weight: a person's pose is a random frame of one (ropose.sim.motions)")
+    random_pose: float = Field(default=0.15, ge=0, le=1, description="chance of a random joint-angle pose instead "
+                               "(scaled by pose_scale); 1 when motions is empty")
+    pose_noise: float = Field(default=0.15, ge=0, le=1, description="a clip pose's joints turn by up to this, rad")
     pose_scale: float = Field(default=1.0, ge=0, description="scales the random joint angles")
     max_tries: int = Field(default=30, ge=1)
+
+    @field_validator("motions")
+    @classmethod
+    def _known_clips(cls, v: dict[str, float]) -> dict[str, float]:
+        known = available_clips()
+        unknown = sorted(set(v) - set(known))
+        if unknown:
+            raise ValueError(f"unknown motion clips {unknown}; installed: {list(known)}")
+        if any(w < 0 for w in v.values()) or (v and sum(v.values()) <= 0):
+            raise ValueError("motion weights must be >= 0 with a positive sum")
+        return v
 
 
 class SequenceSampling(Strict):
@@ -60,6 +86,10 @@ class SequenceSampling(Strict):
     waypoint_range: float = Field(default=1.5, gt=0, description="max joint change to the next waypoint, rad")
     max_joint_step: float = Field(default=0.12, gt=0, description="max joint change per frame, rad")
     fps: float = Field(default=10.0, gt=0, description="frame rate of the recorded sequence")
+    walkers: CountInterval = Field(default=(0, 1), description="people walking past (the `walk` clip), besides "
+                                   "the standing ones: they enter, cross the view and leave")
+    walk_distance: Interval = Field(default=(1.8, 3.5), description="a walker's closest approach to the base, m "
+                                    "(beyond the arm's reach: the trajectory never meets them)")
 
 
 # Light to dark, roughly the Fitzpatrick scale's six types as rendered sRGB (0-1).

@@ -8,6 +8,7 @@ draws from one stream in order, so a longer sequence starts with the frames of a
 
 from __future__ import annotations
 
+import itertools
 import math
 import zlib
 from collections.abc import Iterator
@@ -27,7 +28,9 @@ from ropose.geometry import (
     transform_points,
 )
 from ropose.sim.config import Appearance
-from ropose.sim.scene import RGBA, HumanState, Light, Look, Scene
+from ropose.sim.motions import BodyPose, clip_pose, load_clip, sample_pose
+from ropose.sim.robots import HUMAN
+from ropose.sim.scene import PARKED, RGBA, HumanState, Light, Look, Scene
 from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -78,17 +81,23 @@ def sample_joints(scene: Scene, rng: np.random.Generator, near: F64 | None = Non
     raise RoposeError(f"no collision-free joint configuration in {_MAX_CONFIG_TRIES} tries (check floor_clearance_m)")
 
 
-def _human_pose(scene: Scene, rng: np.random.Generator, scale: float) -> tuple[dict, dict]:
-    body = scene.humans[0][0]
-    names = {scene.client.getJointInfo(body, j)[1].decode(): j for j in range(scene.client.getNumJoints(body))}
+def _random_pose(rng: np.random.Generator, scale: float) -> BodyPose:
+    """Independent random joint angles within HUMAN_*_LIMITS x ``scale``, the root upright."""
     spherical = {}
     for name, limit in HUMAN_SPHERICAL_LIMITS.items():
         axis = random_unit_vector(rng)
         angle = rng.uniform(0, limit * scale)
         s = math.sin(angle / 2)
-        spherical[names[name]] = (float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), math.cos(angle / 2))
-    revolute = {names[n]: float(rng.uniform(lo * scale, hi * scale)) for n, (lo, hi) in HUMAN_REVOLUTE_RANGES.items()}
-    return spherical, revolute
+        spherical[name] = (float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), math.cos(angle / 2))
+    revolute = {n: float(rng.uniform(lo * scale, hi * scale)) for n, (lo, hi) in HUMAN_REVOLUTE_RANGES.items()}
+    return BodyPose((0.0, 0.0, 0.0, 1.0), spherical, revolute)
+
+
+def _human_pose(scene: Scene, rng: np.random.Generator) -> BodyPose:
+    cfg = scene.config.humans
+    if cfg.motions and rng.random() >= cfg.random_pose:
+        return sample_pose(rng, cfg.motions, cfg.pose_noise)
+    return _random_pose(rng, cfg.pose_scale)
 
 
 def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -102,8 +111,27 @@ def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float,
     )
 
 
+def human_state(scene: Scene, pose: BodyPose, xy: tuple[float, float], yaw: float, build: int) -> HumanState:
+    """``pose`` turned by ``yaw`` about the vertical, its root above ``xy`` (`stand_on_floor` sets the height)."""
+    names = scene.human_joint_indices
+    yaw_q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+    orientation = _quat_mul(_quat_mul(yaw_q, _Y_UP_TO_Z_UP), pose.root)
+    spherical = {names[n]: q for n, q in pose.spherical.items()}
+    revolute = {names[n]: a for n, a in pose.revolute.items()}
+    return HumanState((xy[0], xy[1], 0.0), orientation, build, spherical, revolute)
+
+
+def stand_on_floor(scene: Scene, body: int, state: HumanState) -> HumanState:
+    """``state`` lifted (or lowered) so that the posed ``body``'s lowest point touches the floor."""
+    scene.pose_human(body, state)
+    x, y, z = state.position
+    state = replace(state, position=(x, y, z - scene.body_min_z(body)))
+    scene.pose_human(body, state)
+    return state
+
+
 def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ...]:
-    """Humanoids standing on the floor around the robot, touching neither it nor each other."""
+    """People standing on the floor around the robot, touching neither it nor each other."""
     cfg = scene.config.humans
     wanted = int(rng.integers(cfg.count[0], cfg.count[1] + 1)) if scene.humans else 0
     placed: list[HumanState] = []
@@ -111,19 +139,13 @@ def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ..
     for slot in range(min(wanted, len(scene.humans))):
         for _ in range(cfg.max_tries):
             dist, az, yaw = rng.uniform(*cfg.distance), rng.uniform(0, 2 * math.pi), rng.uniform(0, 2 * math.pi)
-            scale_index = int(rng.integers(len(scene.human_scales)))
-            spherical, revolute = _human_pose(scene, rng, cfg.pose_scale)
-            yaw_q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
-            state = HumanState((dist * math.cos(az), dist * math.sin(az), 0.0), _quat_mul(yaw_q, _Y_UP_TO_Z_UP),
-                               scale_index, spherical, revolute)
-            body = scene.human_body(slot, scale_index)
-            scene.pose_human(body, state)
-            lift = -scene.body_min_z(body)
-            state = HumanState((state.position[0], state.position[1], lift), state.orientation, scale_index,
-                               spherical, revolute)
-            scene.pose_human(body, state)
+            build = int(rng.integers(len(scene.human_builds)))
+            pose = _human_pose(scene, rng)
+            body = scene.human_body(slot, build)
+            state = stand_on_floor(scene, body, human_state(scene, pose, (dist * math.cos(az), dist * math.sin(az)),
+                                                            yaw, build))
             if scene.bodies_touch(scene.robot, body, 0.05) or any(scene.bodies_touch(b, body, 0.02) for b in bodies):
-                scene.client.resetBasePositionAndOrientation(body, (0, 0, -1000), (0, 0, 0, 1))
+                scene.client.resetBasePositionAndOrientation(body, PARKED, (0, 0, 0, 1))
                 continue
             placed.append(state)
             bodies.append(body)
@@ -251,8 +273,52 @@ def _trajectory(scene: Scene, rng: np.random.Generator, q0: F64) -> Iterator[F64
             yield q
 
 
+@dataclass(frozen=True)
+class Walk:
+    """A person walking a straight line past the robot: the `walk` clip played at its own pace."""
+
+    slot: int
+    build: int
+    start_frame: int  # of the clip
+    closest: tuple[float, float]  # the point of the line nearest the base, m
+    heading: tuple[float, float]  # unit direction of travel
+    speed: float  # m/s
+    passing: float  # s into the sequence at which they pass the closest point
+
+
+def plan_walks(scene: Scene, rng: np.random.Generator, first_slot: int) -> list[Walk]:
+    """The walkers of one sequence, in the human slots from ``first_slot`` on."""
+    cfg = scene.config.sequences
+    wanted = int(rng.integers(cfg.walkers[0], cfg.walkers[1] + 1))
+    clip = load_clip("walk")
+    along, _ = clip.ground_speed()  # the clip walks along its +x
+    duration = cfg.frames / cfg.fps
+    walks = []
+    for slot in range(first_slot, min(first_slot + wanted, len(scene.humans))):
+        build = int(rng.integers(len(scene.human_builds)))
+        height = scene.human_builds[build][0] * HUMAN.nominal_height
+        az, dist = rng.uniform(0, 2 * math.pi), rng.uniform(*cfg.walk_distance)
+        turn = 1.0 if rng.random() < 0.5 else -1.0  # either way round the base
+        heading = (-math.sin(az) * turn, math.cos(az) * turn)  # tangent to the circle at the closest point
+        walks.append(Walk(slot, build, int(rng.integers(clip.frames)), (dist * math.cos(az), dist * math.sin(az)),
+                          heading, along * height, float(rng.uniform(0.2, 0.8)) * duration))
+    return walks
+
+
+def walk_state(scene: Scene, walk: Walk, t: float) -> HumanState:
+    """Where ``walk`` is at ``t`` s, in step: the clip's frame advances with the distance walked."""
+    clip = load_clip("walk")
+    frame = walk.start_frame + round(t / clip.frame_time)
+    pose = clip_pose(clip, frame)  # the clip's own root turn kept: the hips' sway of the gait
+    s = walk.speed * (t - walk.passing)
+    xy = (walk.closest[0] + walk.heading[0] * s, walk.closest[1] + walk.heading[1] * s)
+    state = human_state(scene, pose, xy, math.atan2(walk.heading[1], walk.heading[0]), walk.build)
+    return stand_on_floor(scene, scene.human_body(walk.slot, walk.build), state)
+
+
 def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
-    """Split seq_k: static camera(s) and humans, the arm moving along a random trajectory."""
+    """Split seq_k: static camera(s) and standing people, people walking past, the arm moving along a
+    random trajectory."""
     name = f"seq_{k}"
     cfg = scene.config.sequences
     rng = stream(scene.config.seed, "seq", k)
@@ -261,12 +327,16 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
     scene.set_robot(q0)
     cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
     look = sample_look(scene, rng)  # one look for the whole sequence: a robot does not repaint itself
+    joints = list(itertools.islice(_trajectory(scene, rng, q0), cfg.frames))
+    walks = plan_walks(scene, rng, len(humans))  # drawn after the arm's path: walkers leave it as it was
     plans: list[FramePlan] = []
     previous: F64 | None = None
-    for i, q in zip(range(cfg.frames), _trajectory(scene, rng, q0), strict=False):
+    for i, q in enumerate(joints):
         scene.set_robot(q)
         rounded = np.round(scene.robot_keypoints(), 3)
         redundant = previous is not None and bool(np.array_equal(rounded, previous))
         previous = rounded
-        plans.append(FramePlan(i, tuple(q.tolist()), humans, cameras, look, name, i / cfg.fps, redundant))
+        people = humans + tuple(walk_state(scene, w, i / cfg.fps) for w in walks)
+        plans.append(FramePlan(i, tuple(q.tolist()), people, cameras, look, name, i / cfg.fps, redundant))
+    scene.set_humans(list(humans))
     return plans

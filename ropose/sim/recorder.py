@@ -35,6 +35,9 @@ def camera_names(config: SimConfig) -> list[str]:
     return [f"cam{i}" for i in range(config.cameras_per_scene)]
 
 
+NO_BODY = -2  # a body id no pixel has (background is -1): keeps the mask's numbers where a person is unseen
+
+
 def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLabel]:
     """Render every camera of one planned frame, write image, mask and label; return the labels."""
     cfg = scene.config
@@ -52,21 +55,22 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
         render = scene.render(pose, cfg.intrinsics)
         common = dict(world_from_camera=pose, k=k, render=render, near=cfg.camera.near,
                       tolerance=cfg.occlusion_tolerance_m, window=cfg.occlusion_window_px)
-        # a person with no visible pixel is no instance of this image; the mask numbers the
-        # instances as the label does: robot 1, visible persons 2.. in order
-        seen = [(b, pts) for b, pts in zip(human_bodies, human_points, strict=True) if (render.body == b).any()]
+        # a person with no visible pixel is no instance of this image; the mask numbers the instances as
+        # the label does: robot 1, the person of human slot s is s + 2 in every frame (a sequence's track id)
+        seen = {slot: (b, pts) for slot, (b, pts) in enumerate(zip(human_bodies, human_points, strict=True))
+                if (render.body == b).any()}
         instances = [instance_label(instance_id=1, category=Category.ROBOT, model=spec.name, skeleton=arm.name,
                                     names=arm.keypoints, points_world=robot_points, body=scene.robot,
                                     joint_positions=plan.joints, **common)]
-        instances += [instance_label(instance_id=i + 2, category=Category.PERSON, model=HUMAN.name,
+        instances += [instance_label(instance_id=slot + 2, category=Category.PERSON, model=HUMAN.name,
                                      skeleton=person.name, names=person.keypoints, points_world=pts, body=body,
                                      **common)
-                      for i, (body, pts) in enumerate(seen)]
+                      for slot, (body, pts) in seen.items()]
         image, mask = frame_paths(plan.index, with_mask=cfg.write_masks)
         label = FrameLabel(frame=plan.index, camera=cam_name, image=image, mask=mask, sequence=plan.sequence,
                            timestamp=plan.timestamp, redundant=plan.redundant,
                            camera_pose=Pose.from_matrix(pose), instances=instances)
-        order = [scene.robot] + [b for b, _ in seen]
+        order = [scene.robot] + [seen[slot][0] if slot in seen else NO_BODY for slot in range(len(human_bodies))]
         writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb),
                            instance_mask(render, order) if cfg.write_masks else None)
         labels.append(label)

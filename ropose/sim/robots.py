@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from importlib import metadata
@@ -88,11 +89,15 @@ def resolved_urdf(spec: RobotSpec, cache_dir: Path | None = None) -> Path:
     source = base / spec.urdf
     if not source.is_file():
         raise RoposeError(f"URDF of robot '{spec.name}' not found: {source}")
-    text = source.read_text(encoding="utf-8").replace(_PACKAGE_PREFIX, f"{base}/")
+    return _cached_urdf(source.read_text(encoding="utf-8").replace(_PACKAGE_PREFIX, f"{base}/"), spec.name, cache_dir)
+
+
+def _cached_urdf(text: str, name: str, cache_dir: Path | None) -> Path:
+    """``text`` as a URDF file named by its content, written once (atomically: workers race for it)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     folder = cache_dir or Path(tempfile.gettempdir()) / "ropose-urdf"
     folder.mkdir(parents=True, exist_ok=True)
-    target = folder / f"{spec.name}-{digest}.urdf"
+    target = folder / f"{name}-{digest}.urdf"
     if not target.is_file():
         tmp = target.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text, encoding="utf-8")
@@ -100,8 +105,29 @@ def resolved_urdf(spec: RobotSpec, cache_dir: Path | None = None) -> Path:
     return target
 
 
-def human_urdf(spec: HumanSpec = HUMAN) -> Path:
+# the links whose shapes a build thickens: torso and limbs (the head, hands and feet keep their size)
+_GIRTH_LINKS = ("root", "chest", "right_hip", "right_knee", "right_shoulder", "right_elbow", "left_hip",
+                "left_knee", "left_shoulder", "left_elbow")
+_RADIUS = re.compile(r'radius\s*=\s*"([0-9.eE+-]+)"')
+
+
+def _thickened(urdf: str, girth: float) -> str:
+    """The URDF with every sphere and capsule radius of the torso and limb links times ``girth``; the joint
+    origins, and so the keypoints and the height, stay as they were."""
+    def link(match: re.Match[str]) -> str:
+        body = match.group(0)
+        if match.group(1) not in _GIRTH_LINKS:
+            return body
+        return _RADIUS.sub(lambda r: f'radius="{float(r.group(1)) * girth:.6f}"', body)
+
+    return re.sub(r'<link name="([^"]+)"\s*>.*?</link>', link, urdf, flags=re.S)
+
+
+def human_urdf(spec: HumanSpec = HUMAN, girth: float = 1.0, cache_dir: Path | None = None) -> Path:
+    """pybullet_data's humanoid; at another ``girth``, a thickened copy written once into a cache folder."""
     path = Path(pybullet_data.getDataPath()) / spec.urdf
     if not path.is_file():
         raise RoposeError(f"humanoid URDF not found: {path}")
-    return path
+    if girth == 1.0:
+        return path
+    return _cached_urdf(_thickened(path.read_text(encoding="utf-8", errors="replace"), girth), spec.name, cache_dir)

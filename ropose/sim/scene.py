@@ -140,13 +140,17 @@ class Scene:
         self.robot_links = list(range(-1, self.client.getNumJoints(self.robot)))
         self.textures = [self.client.loadTexture(str(p)) for p in write_textures(config)]
         self.active_humans: list[int] = []
-        n_humans = config.humans.count[1] if max_humans is None else max_humans
-        self.human_scales = self._human_scales()
+        n_humans = config.humans.count[1] + config.sequences.walkers[1] if max_humans is None else max_humans
+        self.human_builds = self._human_builds()
         self.humans: list[list[int]] = [self._load_humans() for _ in range(n_humans)]
         self.human_keypoint_links: list[int] = []
         self.human_parts: list[str] = []  # per human link, base first: what a dressed worker wears there
+        self.human_joint_indices: dict[str, int] = {}  # joint name -> pybullet joint index (all builds alike)
         if self.humans:
-            hl = self._links(self.humans[0][0])
+            body = self.humans[0][0]
+            self.human_joint_indices = {self.client.getJointInfo(body, j)[1].decode(): j
+                                        for j in range(self.client.getNumJoints(body))}
+            hl = self._links(body)
             self.human_keypoint_links = [hl[link] for _, link in HUMAN.link_of]
             worn = dict(HUMAN.clothing)
             self.human_parts = [worn.get(name, "skin") for name, _ in sorted(hl.items(), key=lambda kv: kv[1])]
@@ -178,16 +182,19 @@ class Scene:
                 moving.append(j)
         return moving
 
-    def _human_scales(self) -> list[float]:
-        """pybullet scales a body only at load time: keep a few sizes per humanoid slot."""
-        lo, hi = self.config.humans.height
-        return [h / HUMAN.nominal_height for h in np.linspace(lo, hi, 3)]
+    def _human_builds(self) -> list[tuple[float, float]]:
+        """pybullet sizes a body only at load time: keep a few builds per humanoid slot, (scale, girth) for
+        3 heights x 3 girths (fewer where an interval is a single value)."""
+        cfg = self.config.humans
+        heights = sorted({float(h) for h in np.linspace(*cfg.height, 3)})
+        girths = sorted({float(g) for g in np.linspace(*cfg.girth, 3)})
+        return [(h / HUMAN.nominal_height, g) for g in girths for h in heights]
 
     def _load_humans(self) -> list[int]:
         bodies = []
-        for scale in self.human_scales:
+        for scale, girth in self.human_builds:
             with _quiet_stdout():
-                b = self.client.loadURDF(str(human_urdf()), PARKED, useFixedBase=True, globalScaling=scale)
+                b = self.client.loadURDF(str(human_urdf(girth=girth)), PARKED, useFixedBase=True, globalScaling=scale)
             bodies.append(b)
         return bodies
 

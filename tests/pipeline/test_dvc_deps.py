@@ -29,7 +29,7 @@ def _covered(file: str, deps: list[str]) -> bool:
 
 @pytest.mark.parametrize("name", sorted(STAGES))
 def test_a_stage_depends_on_every_library_module_it_imports(name: str) -> None:
-    stage = STAGES[name]
+    stage = STAGES[name].get("do", STAGES[name])  # a foreach stage's one definition
     stage_file = ROOT / "stages" / f"{stage['cmd'].split()[1].replace('-', '_')}.py"
     assert stage_file.is_file(), f"dvc.yaml stage {name}: no {stage_file}"
     deps = [str(d) for d in stage["deps"]]

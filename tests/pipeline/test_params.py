@@ -98,3 +98,29 @@ def test_an_empty_params_file_says_so(tmp_path: Path) -> None:
     (tmp_path / "params.yaml").write_text("# nothing yet\n")
     with pytest.raises(ConfigError, match=r"params\.yaml: params file is empty"):
         load_params(tmp_path / "params.yaml")
+
+
+def test_the_person_network_takes_pose_with_pose_person_over_it(repo_root: Path) -> None:
+    params = validate_params(compose(repo_root / "params", "ci", ["pose.train.epochs=3",
+                                                                 "+pose_person.train.lr=0.0005"]))
+    model, data, train = params.pose_configs("person")
+    assert model.num_joints == 15 and data.category == "person" and data.input_size == params.pose.model.input_size
+    assert train.epochs == 3 and train.lr == 0.0005  # pose's value where pose_person is silent, else its own
+    assert params.pose_configs("robot")[2].lr == params.pose.train.lr and params.pose.data.category == "robot"
+    assert dict(data.flip_pairs)["right_wrist"] == "left_wrist"
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("pose_person.model.num_joints=7", "pose_person.model.num_joints is 7 but the person skeleton 'humanoid15' has 15"),
+    ("pose.model.num_joints=5", "pose.model.num_joints is 5 but the robot skeleton 'arm7' has 7"),
+    ("pose_person.data.flip_pairs=[[right_wrist,left_hand]]", "pose_person.data.flip_pairs: 'left_hand' is not a "
+                                                              "keypoint of skeleton humanoid15"),
+    ("pose_person.data.flip_pairs=[[right_wrist,left_wrist],[left_wrist,right_hip]]",
+     "'left_wrist' is in more than one flip pair"),
+    ("+pose_person.data.category=robot", "pose_person.data.category: the person network's category is person"),
+    ("+pose_person.model.depth=3", "pose_person: model.depth: unknown key"),
+])
+def test_a_person_network_that_does_not_fit_its_skeleton_is_refused(repo_root: Path, override: str,
+                                                                    message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
+        validate_params(compose(repo_root / "params", "ci", [override]))

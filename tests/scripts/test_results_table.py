@@ -11,8 +11,8 @@ from scripts import results_table
 
 def test_table_is_written_from_the_metrics_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "params.yaml").write_text("run: {profile: ci}\n")
-    (tmp_path / "reports/evaluate").mkdir(parents=True)
-    (tmp_path / "reports/evaluate/metrics.json").write_text(json.dumps({"pck_0.2": 0.123, "pck_0.5": 0.456}))
+    (tmp_path / "reports/evaluate/robot").mkdir(parents=True)
+    (tmp_path / "reports/evaluate/robot/metrics.json").write_text(json.dumps({"pck_0.2": 0.123, "pck_0.5": 0.456}))
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{results_table.START}\nold\n{results_table.END}\nrest\n")
     monkeypatch.setattr(sys, "argv", ["results_table", "--readme", str(readme)])

@@ -72,7 +72,7 @@ def test_repro_composites_every_split(ci_repro: Path) -> None:
 
 def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
     assert (ci_repro / "models/pose_robot/model.pt").is_file()
-    metrics = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
+    metrics = json.loads((ci_repro / "reports/evaluate/robot/metrics.json").read_text())
     # learned: far below the same network untrained in loss, and well above both baselines in PCK
     # (measured on this profile: PCK@0.8 0.27 against the mean pose's 0.07; median error 25 px against 34)
     assert metrics["loss"] < 0.5 * metrics["baseline.untrained.loss"]
@@ -81,8 +81,26 @@ def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
         assert metrics[f"pck_{alpha}"] > 4 * metrics[f"baseline.untrained.pck_{alpha}"], metrics
     assert metrics["px_median"] < metrics["baseline.mean_pose.px_median"]
     for plot in ("pck_curves.png", "pixel_errors.png", "methods.png", "pck_curve.json"):
-        assert (ci_repro / "reports/evaluate/plots" / plot).is_file()
-    assert "A_dark" in (ci_repro / "reports/evaluate/methods.md").read_text()
+        assert (ci_repro / "reports/evaluate/robot/plots" / plot).is_file()
+    assert "A_dark" in (ci_repro / "reports/evaluate/robot/methods.md").read_text()
+    assert metrics["oks.AP"] >= metrics["baseline.untrained.oks.AP"]
+
+
+def test_repro_trains_and_evaluates_the_person_network(ci_repro: Path) -> None:
+    from ropose.pose.predict import PoseEstimator
+
+    estimator = PoseEstimator.load(ci_repro / "models/pose_person/model.pt", "cpu")
+    assert estimator.card.skeleton == "humanoid15" and estimator.category == "person"
+    assert estimator.flip_permutation[3] == 6  # the right shoulder's channel swaps with the left's in a mirror
+    metrics = json.loads((ci_repro / "reports/evaluate/person/metrics.json").read_text())
+    # learned from the few ci people: above the untrained network and the mean pose in PCK (OKS AP needs
+    # errors of a few pixels on these small people, which the ci network does not reach: measured 0)
+    assert metrics["loss"] < 0.8 * metrics["baseline.untrained.loss"], metrics
+    assert metrics["pck_0.5"] > max(metrics["baseline.untrained.pck_0.5"], metrics["baseline.mean_pose.pck_0.5"])
+    assert metrics["px_median"] < metrics["baseline.mean_pose.px_median"]
+    assert metrics["oks.AP"] >= metrics["baseline.untrained.oks.AP"] and metrics["test_instances"] >= 20
+    for key in ("pck_0.5.left_wrist", "e2e.oks.AP", "e2e.pck_0.5", "skipped_instances"):
+        assert key in metrics, key
 
 
 def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
@@ -116,7 +134,7 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     # every miss has one kind: the kinds add up to the robots the groups count as missed
     missed = sum(count(g) * (1 - metrics[f"robot.groups.{g}.recall"]) for g in ("simulated", "pasted") if count(g))
     assert sum(metrics[f"robot.errors.miss.{k}"] for k in ("scored_low", "loose", "no_box")) == round(missed)
-    pose = json.loads((ci_repro / "reports/evaluate/metrics.json").read_text())
+    pose = json.loads((ci_repro / "reports/evaluate/robot/metrics.json").read_text())
     assert 0 < pose["e2e.found_fraction"] <= 1 and "e2e.pck_0.5" in pose
 
 
@@ -209,10 +227,11 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     (composite,) = _runs(ci_repro, "composite")
     assert composite.data.metrics["chroma_key_iou"] >= 0.98
     assert composite.data.params["composite.foreground"] == "mask"
-    (train,) = _runs(ci_repro, "train_pose")
-    assert train.data.metrics["val_loss"] > 0 and "pose.model.backbone" in train.data.params
-    (evaluate,) = _runs(ci_repro, "evaluate")
-    assert "pck_0.2" in evaluate.data.metrics
+    for category in ("robot", "person"):
+        (train,) = _runs(ci_repro, f"train_pose@{category}")
+        assert train.data.metrics["val_loss"] > 0 and train.data.params["pose.data.category"] == category
+        (evaluate,) = _runs(ci_repro, f"evaluate@{category}")
+        assert "pck_0.2" in evaluate.data.metrics and "oks.AP" in evaluate.data.metrics
     (detector,) = _runs(ci_repro, "train_detector")
     assert "val_robot.ap_50" in detector.data.metrics and detector.data.params["detector.model.family"]
     (evaluate_detector,) = _runs(ci_repro, "evaluate_detector")
@@ -222,18 +241,19 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
 
 
 def test_repro_writes_curves_and_headlines_people_read(ci_repro: Path) -> None:
-    for stage, model, score in (("train_pose", "pose_robot", "val_pck_0_2"),
+    for stage, model, score in (("train_pose/robot", "pose_robot", "val_pck_0_2"),
+                                ("train_pose/person", "pose_person", "val_pck_0_2"),
                                 ("train_detector", "detector", "val_robot_ap_50")):
         curve = json.loads((ci_repro / f"reports/{stage}/curve.json").read_text())
         card = json.loads((ci_repro / f"models/{model}/card.json").read_text())
         assert [r["epoch"] for r in curve] == list(range(len(card["epochs"]))) and score in curve[0]
-    for stage in ("evaluate", "evaluate_detector", "track"):
+    for stage in ("evaluate/robot", "evaluate/person", "evaluate_detector", "track"):
         headline = json.loads((ci_repro / f"reports/{stage}/headline.json").read_text())
         full = json.loads((ci_repro / f"reports/{stage}/metrics.json").read_text())
         assert 4 <= len(headline) < len(full) and all(full[k] == v for k, v in headline.items())
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     shown = _run(["dvc", "metrics", "show"], ci_repro, env)
-    assert "reports/evaluate/headline.json" in shown and "reports/evaluate/metrics.json" not in shown
+    assert "reports/evaluate/robot/headline.json" in shown and "reports/evaluate/robot/metrics.json" not in shown
 
 
 def test_second_repro_is_a_no_op(ci_repro: Path) -> None:

@@ -176,3 +176,34 @@ def test_given_boxes_replace_the_label_boxes(reader: SplitReader) -> None:
     assert item["crop_size"].tolist() == pytest.approx([160.0, 160.0 * 128 / 96])
     with pytest.raises(ValueError, match="boxes for"):
         ds.with_boxes(boxes[:-1])
+
+
+def test_people_with_too_few_joints_in_view_are_skipped_and_counted(reader: SplitReader) -> None:
+    person = CFG.model_copy(update={"category": "person", "min_visible": 1})
+    every = PoseDataset([reader], person, HUMANOID_15, train=False, seed=0)
+    strict = PoseDataset([reader], person.model_copy(update={"min_visible": 10}), HUMANOID_15, train=False, seed=0)
+    assert every.skipped + len(every) == strict.skipped + len(strict)
+    assert strict.skipped > every.skipped and len(strict) < len(every)
+
+
+def test_a_network_for_another_skeleton_refuses_the_data(reader: SplitReader) -> None:
+    person = CFG.model_copy(update={"category": "person"})
+    with pytest.raises(RoposeError, match=re.escape("metadata.skeletons.person: the data's person instances are "
+                                                    "labelled 'humanoid15', this network's skeleton is 'arm7'")):
+        PoseDataset([reader], person, ARM_7, train=False, seed=0)
+
+
+def test_a_person_is_measured_by_the_longer_torso_diagonal(reader: SplitReader) -> None:
+    ds = PoseDataset([reader], CFG.model_copy(update={"category": "person", "min_visible": 4}), HUMANOID_15,
+                     train=False, seed=0)
+    names = HUMANOID_15.keypoints
+    pairs = [(names.index(a), names.index(b)) for a, b in (("left_shoulder", "right_hip"),
+                                                            ("right_shoulder", "left_hip"))]
+    checked = 0
+    for i in range(len(ds)):
+        uv, vis = _label(ds, i)
+        if (vis[[p for pair in pairs for p in pair]] > 0).all():
+            expected = max(float(np.linalg.norm(uv[a] - uv[b])) for a, b in pairs)
+            assert ds[i]["ref_length"] == pytest.approx(expected)
+            checked += 1
+    assert checked > 0

@@ -87,7 +87,9 @@ def test_sequence_moves_smoothly_with_a_static_camera(tmp_path: Path) -> None:
     redundant = [f.label.redundant for f in frames]
     assert any(redundant) and not redundant[0]
     for prev, cur in itertools.pairwise(frames):
-        same = np.allclose(prev.label.instances[0].joints_world(), cur.label.instances[0].joints_world(), atol=5e-4)
+        # the plan's rule: the joints the same to the millimetre (a slow smoothstep end moves less than that)
+        same = np.array_equal(np.round(prev.label.instances[0].joints_world(), 3),
+                              np.round(cur.label.instances[0].joints_world(), 3))
         assert cur.label.redundant == same
     assert reader.manifest is not None and reader.manifest.redundant_frames == sum(redundant)
     assert [f.label.timestamp for f in frames[:2]] == [0.0, 1 / cfg.sequences.fps]
