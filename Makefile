@@ -17,9 +17,10 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e ".[dev]"
-	# ByteTrack, the tracking benchmark's reference: supervision asks for the GUI opencv-python, which would
-	# overwrite the headless OpenCV above (the same cv2 module); its other needs are in pyproject.toml
-	$(PY) -m pip install -q --no-deps supervision==0.26.1
+	# ByteTrack (supervision) and HOTA (trackeval), the tracking benchmark's references: both ask for the GUI
+	# opencv-python, unpinned, which would overwrite the headless OpenCV above (the same cv2 module) with the
+	# newest release; their other needs are in pyproject.toml or come with it (tabulate, pillow)
+	$(PY) -m pip install -q --no-deps supervision==0.26.1 trackeval==1.3.0
 	touch $@
 
 repro: install  ## run the whole DVC pipeline on params.yaml (the default profile)

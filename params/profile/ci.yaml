@@ -8,7 +8,7 @@ sim:
   camera:
     radius: [2.0, 4.0]
   humans:
-    count: [1, 2]                 # enough people near the arm for the person network to learn from
+    count: [0, 2]                 # enough people near the arm for the person network to learn from
     distance: [1.2, 2.5]
   sequences:
     count: 1
@@ -29,7 +29,7 @@ detector:
     fpn_channels: 64
     score_threshold: 0.2
   train:
-    epochs: 12
+    epochs: 14                      # 12 before the ci sim had people near the arm in most frames
     batch_size: 8
     lr: 0.002
     lr_schedule: exponential        # what the ci suite's thresholds were measured with

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import os
 from pathlib import Path
 
@@ -17,3 +19,11 @@ def test_atomic_files_get_ordinary_permissions(tmp_path: Path) -> None:
     assert (tmp_path / "a.bin").stat().st_mode & 0o777 == expected
     assert (tmp_path / "m.json").stat().st_mode & 0o777 == expected
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def test_json_files_hold_no_nan_or_infinity(tmp_path: Path) -> None:
+    path = tmp_path / "metrics.json"
+    atomic_write_json(path, {"recall": math.nan, "ok": 0.5, "rows": [1.0, math.inf, {"x": -math.inf}], "n": 3})
+    text = path.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"recall": None, "ok": 0.5, "rows": [1.0, None, {"x": None}], "n": 3}
