@@ -30,7 +30,7 @@ from ropose.geometry import (
 from ropose.sim.config import Appearance
 from ropose.sim.motions import BodyPose, clip_pose, load_clip, sample_pose
 from ropose.sim.robots import HUMAN
-from ropose.sim.scene import PARKED, RGBA, HumanState, Light, Look, Scene
+from ropose.sim.scene import RGBA, HumanState, Light, Look, Scene
 from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -145,7 +145,7 @@ def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ..
             state = stand_on_floor(scene, body, human_state(scene, pose, (dist * math.cos(az), dist * math.sin(az)),
                                                             yaw, build))
             if scene.bodies_touch(scene.robot, body, 0.05) or any(scene.bodies_touch(b, body, 0.02) for b in bodies):
-                scene.client.resetBasePositionAndOrientation(body, PARKED, (0, 0, 0, 1))
+                scene.park(body)
                 continue
             placed.append(state)
             bodies.append(body)

@@ -22,7 +22,8 @@ from ropose.sim.robots import HUMAN, ROBOTS, human_urdf, resolved_urdf
 from ropose.sim.textures import write_textures
 from ropose.structures import CameraIntrinsics
 
-PARKED = (0.0, 0.0, -1000.0)  # unused humanoids wait here, far beyond the far plane
+PARKED = (0.0, 0.0, -1000.0)  # unused humanoids wait below here, far beyond the far plane
+PARK_SPACING = 10.0  # m between parked bodies: overlapping ones would give the collision check every pair
 
 
 @dataclass(frozen=True)
@@ -195,6 +196,7 @@ class Scene:
         for scale, girth in self.human_builds:
             with _quiet_stdout():
                 b = self.client.loadURDF(str(human_urdf(girth=girth)), PARKED, useFixedBase=True, globalScaling=scale)
+            self.park(b)
             bodies.append(b)
         return bodies
 
@@ -230,12 +232,18 @@ class Scene:
             for si, body in enumerate(bodies):
                 state = states[slot] if slot < len(states) else None
                 if state is None or state.scale_index != si:
-                    self.client.resetBasePositionAndOrientation(body, PARKED, (0, 0, 0, 1))
+                    self.park(body)
                     continue
                 self.pose_human(body, state)
                 used.append(body)
         self.active_humans = used
         return used
+
+    def park(self, body: int) -> None:
+        """Move an unused humanoid out of sight, apart from the others (measured: 36 bodies parked on one spot
+        made every self-collision check of the arm cost 7 ms, the broadphase pairing them all)."""
+        self.client.resetBasePositionAndOrientation(body, (PARKED[0], PARKED[1], PARKED[2] - PARK_SPACING * body),
+                                                    (0, 0, 0, 1))
 
     def pose_human(self, body: int, state: HumanState) -> None:
         self.client.resetBasePositionAndOrientation(body, state.position, state.orientation)
