@@ -44,7 +44,6 @@ METHODS: dict[str, DecodeConfig] = {
 class PoseEvaluation:
     errors: dict[str, KeypointErrors]  # per decoding method
     scores: dict[str, np.ndarray]  # (N, K) peak values per method
-    visibility_valid: np.ndarray  # (N, K) joints inside the image
     loss: float
     pred: dict[str, np.ndarray]  # (N, K, 2) image pixels per method
     index: np.ndarray  # (N,) the dataset item of each row
@@ -57,7 +56,7 @@ def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict
     raw = estimator.predict_batches(loader, methods)
     errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
               for name in methods}
-    return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, raw["valid"], float(raw["loss"]),
+    return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, float(raw["loss"]),
                           {n: raw[f"pred/{n}"] for n in methods}, raw["index"])
 
 
@@ -166,7 +165,7 @@ def mean_pose_evaluation(mean_input: np.ndarray, dataset: PoseDataset) -> PoseEv
         index.append(item["index"].numpy())
     pred, ok = np.concatenate(preds), np.concatenate(valid)
     errors = KeypointErrors.compute(pred, np.concatenate(gts), ok, np.concatenate(refs))
-    return PoseEvaluation({"primary": errors}, {"primary": np.ones(ok.shape)}, ok, float("nan"), {"primary": pred},
+    return PoseEvaluation({"primary": errors}, {"primary": np.ones(ok.shape)}, float("nan"), {"primary": pred},
                           np.concatenate(index))
 
 
