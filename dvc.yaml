@@ -327,6 +327,7 @@ stages:
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
+      - ropose/draw.py
       - ropose/errors.py
       - ropose/evaluate/__init__.py
       - ropose/evaluate/plots.py
@@ -365,6 +366,8 @@ stages:
       - reports/calibrate/metrics.json:
           cache: false
       - reports/calibrate/report.md:
+          cache: false
+      - reports/calibrate/views.png:     # the tag painted in, and through the lens
           cache: false
     metrics:
       - reports/calibrate/headline.json:

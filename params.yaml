@@ -296,8 +296,8 @@ detector:
     channels_last: true
 calibrate:
   pnp:
-    max_points: 50
-    min_spacing_m: 0.05
+    max_points: 1000
+    min_spacing_m: 0.0
     min_confidence: 0.0
     ransac_px: 8.0
     ransac_iterations: 500
@@ -317,6 +317,20 @@ calibrate:
   trials: 5
   flag_rmse_px: 5.0
   flag_position_std_m: 0.05
+  tag:
+    family: 36h11
+    id: 0
+    size_m: 0.2
+    margin_m: 0.025
+    link: tool0
+    offset_m: 0.004
+  distortion:
+    coefficients:
+    - -0.3
+    - 0.08
+    - 0.0
+    - 0.0
+    - 0.0
 label_recording:
   robot: ur10
   max_gap_s: 0.02

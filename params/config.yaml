@@ -185,8 +185,8 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
 
 calibrate:              # the camera from robot keypoints (thesis 3.4; ropose/calib/), measured on the seq splits
   pnp:
-    max_points: 50                  # best-rated correspondences kept (the thesis: 50)...
-    min_spacing_m: 0.05             # ...at least 5 cm apart in 3D
+    max_points: 1000                # best-rated correspondences kept; the thesis kept 50...
+    min_spacing_m: 0.0              # ...at least 5 cm apart: half as accurate (reports/calibrate: *_n50_5cm)
     min_confidence: 0.0
     ransac_px: 8.0
     ransac_iterations: 500
@@ -196,6 +196,15 @@ calibrate:              # the camera from robot keypoints (thesis 3.4; ropose/ca
   trials: 5                         # random frame subsets per setting
   flag_rmse_px: 5.0
   flag_position_std_m: 0.05        # bootstrap spread of the camera position above this: flagged
+  tag:                              # an AprilTag on a plate on the flange (the marker baseline; ropose/calib/tag.py)
+    family: 36h11
+    id: 0
+    size_m: 0.2                     # its black square's edge; a 2.5 cm white margin around it
+    margin_m: 0.025
+    link: tool0                     # the plate in this link's xy plane, its face 4 mm along z
+    offset_m: 0.004
+  distortion:                       # the seq frames seen again through this lens (OpenCV's k1 k2 p1 p2 k3)
+    coefficients: [-0.3, 0.08, 0.0, 0.0, 0.0]
 
 label_recording:        # `ropose label-recording`: a real recording + joint log + calibration -> labels
   robot: ur10

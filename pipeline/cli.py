@@ -148,7 +148,9 @@ def calibrate(
     typer.echo(f"calibrate: ground truth + 1 px, {most} frames: "
                f"{metrics.get(f'gt_1px.frames_{most}.translation_mm', nan):.1f} mm, "
                f"{metrics.get(f'gt_1px.frames_{most}.rotation_deg', nan):.3f} deg; network keypoints: "
-               f"{metrics.get(f'network.frames_{most}.translation_mm', nan):.1f} mm")
+               f"{metrics.get(f'network.frames_{most}.translation_mm', nan):.1f} mm; AprilTag: "
+               f"{metrics.get(f'tag.frames_{most}.translation_mm', nan):.1f} mm (found in "
+               f"{metrics.get('tag.detected', nan):.0%} of the frames)")
 
 
 @app.command("calibrate-camera")
@@ -162,18 +164,20 @@ def calibrate_camera(
     params: ParamsOpt = Path(PARAMS_FILE),
     clicked: Annotated[Path | None, typer.Option(help="hand-clicked pixels JSON {frames: [{image, pixels: "
                                                       "{J0: [u, v], ...}}]} instead of the networks")] = None,
+    tag: Annotated[bool, typer.Option("--tag", help="the corners of an AprilTag on the flange instead of the "
+                                                   "networks (params calibrate.tag: family, id, size, link)")] = False,
     detector: Annotated[Path | None, typer.Option(help="trained detector (default models/detector)")] = None,
     pose: Annotated[Path | None, typer.Option(help="robot pose network (default models/pose_robot)")] = None,
     frames: Annotated[int, typer.Option(min=1, help="frames the networks look at, evenly spread")] = 50,
     fps: Annotated[float | None, typer.Option(help="frame rate (default: the video's; images: their names)")] = None,
     start: Annotated[float, typer.Option(help="seconds added to every frame's time (the clocks' offset)")] = 0.0,
 ) -> None:
-    """Calibrate a static camera to the robot base from a recording: the networks' keypoints or clicked pixels."""
+    """Calibrate a static camera to the robot base from a recording: network keypoints, clicked pixels or a tag."""
     from stages import calibrate_camera as stage
 
     cfg = stage.settings(params)
     result, gathered = _run(lambda: stage.run(source, joints, intrinsics, out, cfg, repo_root(), clicked, detector,
-                                              pose, frames, fps, start))
+                                              pose, frames, fps, start, tag))
     typer.echo(f"calibrate-camera ({result.source}, {result.frames} frames; {gathered.no_joints} without a joint "
                f"sample, {gathered.no_keypoints} without keypoints): reprojection {result.rmse_px:.2f} px, "
                f"{result.inliers} of {result.used} inliers -> {out}")

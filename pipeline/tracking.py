@@ -155,7 +155,8 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
     os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
     import mlflow
 
-    if Path.cwd().resolve() != Path(root).resolve():
+    root = Path(root).resolve()  # a relative root ('.') is the working folder; the store's URIs need it absolute
+    if Path.cwd().resolve() != root:
         raise RoposeError(f"stage_run: the MLflow store's artifact paths are relative to the repository root "
                            f"{root}, but the working folder is {Path.cwd()}; run the stage from the root")
     mlflow.set_tracking_uri(tracking_uri(root))

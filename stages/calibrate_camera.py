@@ -1,14 +1,17 @@
 """`ropose calibrate-camera SOURCE`: a user's static camera calibrated to the robot base from a recording and its
-joint log, with the pose network's keypoints (no marker) or pixels clicked by hand; writes the calibration file
-`ropose label-recording` reads (not a DVC stage: the `calibrate` stage measures the method on simulated
-sequences; the library: ropose/calib/camera.py)."""
+joint log, with the pose network's keypoints (no marker), pixels clicked by hand, or an AprilTag on the flange;
+writes the calibration file `ropose label-recording` reads (not a DVC stage: the `calibrate` stage measures the
+method on simulated sequences; the library: ropose/calib/camera.py)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
 from itertools import islice
 from pathlib import Path
+
+import numpy as np
 
 from pipeline.params import load_params
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
@@ -17,8 +20,9 @@ from ropose.calib.camera import Gathered, Keypoints, calibrate, calibration_file
 from ropose.calib.config import CalibrateConfig, CameraCalibration, LabelConfig
 from ropose.calib.kinematics import ForwardKinematics
 from ropose.calib.recording import read_joint_log
+from ropose.calib.tag import TagDetector, tag_points
 from ropose.detect.predict import Detector
-from ropose.errors import DataError
+from ropose.errors import DataError, RoposeError
 from ropose.io import atomic_write_model, read_model
 from ropose.pose.predict import PoseEstimator
 from ropose.sim.robots import ROBOTS
@@ -54,19 +58,32 @@ def settings(params_file: Path) -> Settings:
 
 def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings, root: Path,
         clicked: Path | None = None, detector: Path | None = None, pose: Path | None = None, frames: int = 50,
-        fps: float | None = None, start: float = 0.0) -> tuple[CameraCalibration, Gathered]:
+        fps: float | None = None, start: float = 0.0, tag: bool = False) -> tuple[CameraCalibration, Gathered]:
     label_cfg, cal_cfg = params.label, params.calibrate
     k = read_model(intrinsics, CameraIntrinsics)
     fk = ForwardKinematics(label_cfg.robot)
     log = read_joint_log(joints, fk.dof)
+    if tag and clicked is not None:
+        raise RoposeError("calibrate-camera: --tag and --clicked are two sources of 2D points; pass one")
     stream = open_source(source)
-    if clicked is not None:
+    points: Callable[[np.ndarray], np.ndarray] = fk.points
+    if tag:
+        detect = TagDetector(cal_cfg.tag)
+
+        def find(frame: SourceFrame) -> Keypoints | None:
+            corners = None if frame.image is None else detect(frame.image)
+            return None if corners is None else np.concatenate([corners, np.ones((4, 1))], axis=1)
+
+        points = partial(tag_points, fk, cfg=cal_cfg.tag)
+        picked: Iterator[SourceFrame] = spread(iter(stream), stream.count, frames)
+        name = "tag"
+    elif clicked is not None:
         table = read_clicked(clicked, get_skeleton(ROBOTS[label_cfg.robot].skeleton))
 
         def find(frame: SourceFrame) -> Keypoints | None:
             return table.get(frame.name)
 
-        picked: Iterator[SourceFrame] = (f for f in stream if f.name in table)
+        picked = (f for f in stream if f.name in table)
         name = "clicked"
     else:
         det_file, pose_file = detector or root / DETECTOR_MODEL / MODEL_FILE, pose or root / POSE_MODEL / MODEL_FILE
@@ -82,7 +99,7 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
 
         picked = spread(iter(stream), stream.count, frames)
         name = "network"
-    gathered = gather(picked, log, fk, find, label_cfg.max_gap_s, fps or stream.fps, start)
+    gathered = gather(picked, log, points, find, label_cfg.max_gap_s, fps or stream.fps, start)
     pnp = cal_cfg.pnp.model_copy(update={"seed": params.seed})
     result = calibration_file(calibrate(gathered, k, pnp), name, len(gathered.points), cal_cfg.flag_rmse_px,
                               cal_cfg.flag_position_std_m, k)

@@ -15,7 +15,6 @@ from pydantic import Field
 
 from ropose.app.source import SourceFrame
 from ropose.calib.config import CameraCalibration, PnPConfig
-from ropose.calib.kinematics import ForwardKinematics
 from ropose.calib.pnp import Calibration, Correspondences, solve
 from ropose.calib.recording import JointLog, frame_time
 from ropose.detect.predict import Detector
@@ -67,10 +66,12 @@ class Gathered:
     no_keypoints: int = 0
 
 
-def gather(frames: Iterable[SourceFrame], log: JointLog, fk: ForwardKinematics, find: Callable[[SourceFrame],
-           Keypoints | None], max_gap: float, fps: float | None = None, start: float = 0.0) -> Gathered:
-    """The correspondences' ingredients: ``find`` gives a frame's keypoints (or None), forward kinematics
-    of the joint sample nearest its time the 3D points."""
+def gather(frames: Iterable[SourceFrame], log: JointLog, points: Callable[[np.ndarray], np.ndarray],
+           find: Callable[[SourceFrame], Keypoints | None], max_gap: float, fps: float | None = None,
+           start: float = 0.0) -> Gathered:
+    """The correspondences' ingredients: ``find`` gives a frame's keypoints (or None), ``points`` the 3D ones in
+    the base frame from the joint sample nearest its time (forward kinematics: `ForwardKinematics.points`, or the
+    tag's corners)."""
     out = Gathered([], [])
     for frame in frames:
         if frame.image is None and frame.label is None:
@@ -83,7 +84,7 @@ def gather(frames: Iterable[SourceFrame], log: JointLog, fk: ForwardKinematics, 
         if kp is None or not np.isfinite(kp).all(axis=1).any():
             out.no_keypoints += 1
             continue
-        out.points.append(fk.points(q))
+        out.points.append(points(q))
         out.keypoints.append(kp)
     return out
 

@@ -4,6 +4,7 @@ neither OpenCV's solver nor pybullet."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -16,13 +17,33 @@ from ropose.structures import CameraIntrinsics, Strict
 class PnPConfig(Strict):
     """`params.yaml: calibrate.pnp`."""
 
-    max_points: int = Field(50, ge=4, description="best-rated correspondences kept (the thesis: 50)")
-    min_spacing_m: float = Field(0.05, ge=0, description="kept points at least this far apart in 3D")
+    max_points: int = Field(1000, ge=4, description="best-rated correspondences kept (the thesis: 50; measured: "
+                            "all of them halve the error, docs/stages/calibrate.md)")
+    min_spacing_m: float = Field(0.0, ge=0, description="kept points at least this far apart in 3D (the thesis: 0.05)")
     min_confidence: float = Field(0.0, ge=0, le=1, description="correspondences rated under this are dropped")
     ransac_px: float = Field(8.0, gt=0, description="RANSAC's reprojection threshold")
     ransac_iterations: int = Field(500, ge=1)
     bootstrap: int = Field(50, ge=0, description="refits on resampled inliers for the uncertainty (0: none)")
     seed: int = 0
+
+
+class TagConfig(Strict):
+    """`params.yaml: calibrate.tag`: an AprilTag on a square plate fixed to the flange (OpenCV's aruco)."""
+
+    family: Literal["16h5", "25h9", "36h10", "36h11"] = "36h11"
+    id: int = Field(0, ge=0, description="the tag's id in its family")
+    size_m: float = Field(0.2, gt=0, description="edge of the tag's black square (what detectors report)")
+    margin_m: float = Field(0.025, ge=0, description="white plate around the black square, each side")
+    link: str = Field("tool0", description="the URDF link the plate is fixed to: its xy plane, centred")
+    offset_m: float = Field(0.004, ge=0, description="the plate's face this far along the link's z axis")
+
+
+class DistortionConfig(Strict):
+    """`params.yaml: calibrate.distortion`: the seq_* frames seen again through a lens with these OpenCV
+    coefficients (k1 k2 p1 p2 k3), to show the solve handles a distorted camera."""
+
+    coefficients: list[float] = Field(default_factory=lambda: [-0.3, 0.08, 0.0, 0.0, 0.0], min_length=4,
+                                      max_length=5)
 
 
 class CalibrateConfig(Strict):
@@ -35,6 +56,8 @@ class CalibrateConfig(Strict):
     flag_rmse_px: float = Field(5.0, gt=0, description="a calibration reprojecting worse than this is flagged")
     flag_position_std_m: float = Field(0.05, gt=0, description="a calibration whose camera position spreads more "
                                        "than this over the bootstrap is flagged")
+    tag: TagConfig = TagConfig()
+    distortion: DistortionConfig = DistortionConfig()
 
 
 class LabelConfig(Strict):

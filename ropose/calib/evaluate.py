@@ -9,14 +9,19 @@ correspondences: 3D from forward kinematics of the angles (never the labels' 3D)
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
+from tqdm import tqdm
 
-from ropose.calib.config import CalibrateConfig
+from ropose.calib.config import CalibrateConfig, TagConfig
 from ropose.calib.kinematics import ForwardKinematics
+from ropose.calib.lens import Lens
 from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, solve
+from ropose.calib.tag import TagDetector, TagPainter, tag_points
 from ropose.dataset.frame import SplitReader
+from ropose.geometry import transform_points
 from ropose.structures import CameraIntrinsics, Category, Visibility
 
 
@@ -32,6 +37,7 @@ class CalibrationSequence:
     truth: np.ndarray
     intrinsics: CameraIntrinsics
     frames: list[int]
+    joints: list[np.ndarray]
 
 
 def sequences(reader: SplitReader, name: str) -> list[CalibrationSequence]:
@@ -40,22 +46,102 @@ def sequences(reader: SplitReader, name: str) -> list[CalibrationSequence]:
     fk = ForwardKinematics(reader.metadata.robot_type)
     out = []
     for camera in reader.cameras:
-        pts, px, inside, idx, truth = [], [], [], [], None
+        pts, px, inside, idx, joints, truth = [], [], [], [], [], None
         for i in reader.indices(camera):
             label = reader.frame(camera, i).label
             robots = [r for r in label.instances_of(Category.ROBOT) if r.joint_positions and r.keypoints[0].world]
             if not robots:
                 continue
             robot = robots[0]
-            pts.append(fk.points(np.array(robot.joint_positions)))
+            joints.append(np.array(robot.joint_positions))
+            pts.append(fk.points(joints[-1]))
             px.append(robot.uv())
             inside.append(robot.visibility() != Visibility.OUTSIDE)
             idx.append(i)
             truth = np.linalg.inv(label.camera_pose.matrix())
         if truth is not None:
             intrinsics = reader.metadata.cameras[camera]
-            out.append(CalibrationSequence(f"{name}/{camera}", pts, px, inside, truth, intrinsics, idx))
+            out.append(CalibrationSequence(f"{name}/{camera}", pts, px, inside, truth, intrinsics, idx, joints))
     return out
+
+
+def tag_sequence(seq: CalibrationSequence, fk: ForwardKinematics, cfg: TagConfig) -> CalibrationSequence:
+    """The same frames with the tag's four corners as the points (forward kinematics) and their true pixels."""
+    points = [tag_points(fk, q, cfg) for q in seq.joints]
+    pixels = [project(seq.intrinsics, transform_points(seq.truth, p)) for p in points]
+    inside = [np.isfinite(p).all(axis=1) for p in pixels]
+    return replace(seq, points=points, pixels=pixels, in_image=inside)
+
+
+def distorted_sequence(seq: CalibrationSequence, lens: Lens) -> CalibrationSequence:
+    """The same frames seen through ``lens``: pixels moved by it, the distorted camera's intrinsics."""
+    pixels = [lens.pixels(p) for p in seq.pixels]
+    inside = [a & lens.inside(p) for a, p in zip(seq.in_image, pixels, strict=True)]
+    return replace(seq, pixels=pixels, in_image=inside, intrinsics=lens.camera)
+
+
+def project(k: CameraIntrinsics, cam: np.ndarray) -> np.ndarray:
+    """(N, 2) pixels with ``k``'s distortion of (N, 3) camera-frame points; NaN for points behind the camera."""
+    out = cv2.projectPoints(cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                            np.asarray(k.distortion, dtype=np.float64))[0].reshape(-1, 2)
+    out[cam[:, 2] <= 0] = np.nan
+    return out
+
+
+Finder = Callable[[np.ndarray], np.ndarray | None]
+
+
+@dataclass
+class Views:
+    """Per view source, per frame (K, 3) keypoints (NaN: not found); and the kept frames as they were seen
+    (the tag painted in, and through the lens), the tag's corners drawn where it was found."""
+
+    keypoints: dict[str, list[np.ndarray]]
+    examples: list[np.ndarray]
+
+
+def view_keypoints(reader: SplitReader, seq: CalibrationSequence, painter: TagPainter, tag: TagDetector,
+                   lens: Lens | None, network: Finder | None, keep: Sequence[int] = ()) -> Views:
+    """The sources that see the frames of ``seq`` again: ``tag`` on the frame with the tag painted in; through
+    ``lens``, ``lens_tag`` and ``lens_network`` (the networks' keypoints). ``keep``: frame positions to show."""
+    camera = seq.name.split("/")[-1]
+    out: dict[str, list[np.ndarray]] = {"tag": []}
+    if lens is not None:
+        out |= {"lens_tag": []} | ({"lens_network": []} if network is not None else {})
+    k = len(seq.points[0]) if seq.points else 0
+    examples = []
+    for i, frame in enumerate(tqdm(seq.frames, desc=f"{seq.name}: tag and lens views", unit="frame", leave=False)):
+        painted = painter.paint(reader.frame(camera, frame).rgb(), seq.joints[i], seq.truth, seq.intrinsics)
+        out["tag"].append(_corners(tag(painted)))
+        seen = [painted]
+        if lens is not None:
+            seen.append(lens.image(painted))
+            out["lens_tag"].append(_corners(tag(seen[1])))
+            if network is not None:
+                kp = network(seen[1])
+                out["lens_network"].append(np.full((k, 3), np.nan) if kp is None else kp)
+        if i in keep:
+            examples += [draw_corners(im, out[name][-1]) for im, name in zip(seen, ("tag", "lens_tag"), strict=False)]
+    return Views(out, examples)
+
+
+def draw_corners(rgb: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """A copy with the tag's outline (green) and first corner (red) where it was found."""
+    out = rgb.copy()
+    if np.isfinite(corners).all():
+        cv2.polylines(out, [np.round(corners[:, :2]).astype(np.int32)], True, (0, 255, 0), 1, cv2.LINE_AA)
+        cv2.circle(out, tuple(np.round(corners[0, :2]).astype(int).tolist()), 3, (255, 0, 0), -1)
+    return out
+
+
+def _corners(found: np.ndarray | None) -> np.ndarray:
+    """(4, 3) tag corners with confidence 1, or NaN where the tag was not seen."""
+    return np.full((4, 3), np.nan) if found is None else np.concatenate([found, np.ones((4, 1))], axis=1)
+
+
+def detection_rate(keypoints: list[np.ndarray]) -> float:
+    """Share of frames with any keypoint found."""
+    return float(np.mean([np.isfinite(k).all(axis=1).any() for k in keypoints])) if keypoints else float("nan")
 
 
 Source = Callable[[CalibrationSequence, np.ndarray, np.random.Generator], list[np.ndarray]]

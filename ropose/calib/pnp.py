@@ -60,9 +60,14 @@ def select(corr: Correspondences, cfg: PnPConfig) -> Correspondences:
     ``min_spacing_m`` from every one kept before it (greedy in falling confidence)."""
     order = np.argsort(-corr.confidence, kind="stable")
     order = order[corr.confidence[order] >= cfg.min_confidence]
+    if cfg.min_spacing_m == 0:
+        return corr[order[:cfg.max_points]]
     kept: list[int] = []
+    chosen = np.empty((cfg.max_points, 3))
     for i in order.tolist():
-        if all(np.linalg.norm(corr.points[i] - corr.points[j]) >= cfg.min_spacing_m for j in kept):
+        p = corr.points[i]
+        if not kept or np.min(np.sum((chosen[:len(kept)] - p) ** 2, axis=1)) >= cfg.min_spacing_m ** 2:
+            chosen[len(kept)] = p
             kept.append(i)
             if len(kept) == cfg.max_points:
                 break

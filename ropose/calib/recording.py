@@ -25,6 +25,7 @@ from tqdm import tqdm
 from ropose import __version__
 from ropose.app.source import Source, SourceFrame
 from ropose.calib.config import LabelConfig
+from ropose.calib.lens import distortion_maps
 from ropose.dataset.schema import DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.errors import DataError
@@ -117,11 +118,7 @@ def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, 
     hi = np.maximum(ideal.max(axis=0), [w - 1, h - 1]) + 2
     canvas = CameraIntrinsics(width=int(np.ceil(hi[0] - lo[0])) + 1, height=int(np.ceil(hi[1] - lo[1])) + 1,
                               fx=k.fx, fy=k.fy, cx=k.cx - lo[0], cy=k.cy - lo[1])
-    # where each pixel of the distorted image looks in the pinhole canvas (undistortPoints of the whole grid;
-    # cv2.initUndistortRectifyMap maps the other way)
-    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
-    ideal = cv2.undistortPoints(grid.reshape(-1, 1, 2), k.matrix(), dist, P=canvas.matrix()).reshape(h, w, 2)
-    return canvas, ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
+    return canvas, *distortion_maps(k, canvas)
 
 
 class RecordingLabeller:

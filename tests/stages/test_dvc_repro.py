@@ -160,10 +160,20 @@ def test_repro_benchmarks_the_tracker(ci_repro: Path) -> None:
 def test_repro_measures_calibration(ci_repro: Path) -> None:
     metrics = json.loads((ci_repro / "reports/calibrate/metrics.json").read_text())
     # ground-truth pixels: less noise and more frames give a better camera (measured on this profile,
-    # 20 frames: 0.5 px 37 mm against 4 px 526 mm; 1 px: 1 frame 166 mm, 20 frames 74 mm)
+    # 20 frames: 0.5 px 27 mm against 4 px 372 mm; 1 px: 1 frame 304 mm, 20 frames 54 mm, and 118 mm with the
+    # thesis's 50 points 5 cm apart)
     assert metrics["gt_0.5px.frames_20.translation_mm"] < metrics["gt_4px.frames_20.translation_mm"]
     assert metrics["gt_1px.frames_20.translation_mm"] < metrics["gt_1px.frames_1.translation_mm"]
+    assert metrics["gt_1px.frames_20.translation_mm"] < metrics["gt_1px_n50_5cm.frames_20.translation_mm"]
     assert metrics["gt_0.5px.frames_20.reprojection_px"] < 1.5 and "network.frames_20.failed" in metrics
+    # through a barrel lens the coefficients recover the pinhole figure; ignoring them costs (measured on this
+    # profile, 20 frames, ground truth + 1 px: 54 mm pinhole, 55 mm through the lens, 282 mm taken as pinhole)
+    lens = metrics["lens_gt_1px.frames_20.translation_mm"]
+    assert lens < 1.3 * metrics["gt_1px.frames_20.translation_mm"]
+    assert metrics["lens_gt_1px_as_pinhole.frames_20.translation_mm"] > 2 * lens
+    # the ci sequence's flange faces away from its camera: the tag is looked for in every frame and never found
+    assert 0 <= metrics["tag.detected"] <= 1 and "lens_network.frames_20.failed" in metrics
+    assert (ci_repro / "reports/calibrate/views.png").stat().st_size > 0
     assert (ci_repro / "reports/calibrate/plots/translation_mm.png").is_file()
 
 

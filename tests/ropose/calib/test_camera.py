@@ -38,7 +38,7 @@ def test_clicked_pixels_give_the_true_camera(recording: Path) -> None:
     table = read_clicked(recording / "clicked.json", ARM_7)
     fk = ForwardKinematics("ur10")
     log = read_joint_log(recording / "joints.csv", fk.dof)
-    gathered = gather(open_source(recording / "images"), log, fk, lambda f: table.get(f.name), 0.02)
+    gathered = gather(open_source(recording / "images"), log, fk.points, lambda f: table.get(f.name), 0.02)
     assert len(gathered.points) == 6 and gathered.no_joints == 0
     k = open_split(recording / "sim/seq_0").metadata.cameras["cam0"]
     cal = calibrate(gathered, k, PnPConfig(bootstrap=10))
@@ -57,7 +57,7 @@ def test_a_joint_the_skeleton_lacks_names_the_field(tmp_path: Path) -> None:
 def test_nothing_to_calibrate_from_says_why(recording: Path) -> None:
     fk = ForwardKinematics("ur10")
     log = read_joint_log(recording / "joints.csv", fk.dof)
-    gathered = gather(open_source(recording / "images"), log, fk, lambda f: None, 0.02)
+    gathered = gather(open_source(recording / "images"), log, fk.points, lambda f: None, 0.02)
     assert gathered.no_keypoints == 6
     with pytest.raises(DataError, match="6 without keypoints"):
         calibrate(gathered, open_split(recording / "sim/seq_0").metadata.cameras["cam0"], PnPConfig())
@@ -89,7 +89,7 @@ def test_a_distorted_camera_is_calibrated_with_its_distortion_and_not_without(re
         label, _ = labeller.label(q)
         table[name] = np.array([[kp.u, kp.v, 1.0 if kp.visibility != Visibility.OUTSIDE else np.nan]
                                 for kp in label.keypoints])
-    gathered = gather(open_source(recording / "images"), log, fk, lambda f: table.get(f.name), 0.02)
+    gathered = gather(open_source(recording / "images"), log, fk.points, lambda f: table.get(f.name), 0.02)
     with_it = calibrate(gathered, k, PnPConfig(bootstrap=0))
     without = calibrate(gathered, k.model_copy(update={"distortion": []}), PnPConfig(bootstrap=0, ransac_px=50.0))
     mm, deg = pose_errors(with_it.camera_from_base, truth)

@@ -61,7 +61,7 @@ def test_exact_correspondences_give_the_true_pose(arm_points: list[np.ndarray], 
     truth = camera_from_base((3.0, -2.0, 1.8))
     cal = solve(correspondences(arm_points, truth, k), k, PnPConfig())
     mm, deg = pose_errors(cal.camera_from_base, truth)
-    assert mm < 0.1 and deg < 0.01 and cal.rmse_px < 1e-3 and cal.inliers == cal.used == 50
+    assert mm < 0.1 and deg < 0.01 and cal.rmse_px < 1e-3 and cal.inliers == cal.used == 30 * 7  # all kept
 
 
 def test_noise_is_bounded_and_reported_and_more_frames_help(arm_points: list[np.ndarray]) -> None:
