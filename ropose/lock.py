@@ -1,11 +1,16 @@
 """A lock on an output folder, so two runs never write into one: a lock file names its owner (PID, host); it is
-refused while the owner lives and taken over when the owner is gone (a run killed with SIGKILL)."""
+refused while the owner lives and taken over when the owner is gone (a run killed with SIGKILL).
+
+On the owner's host, liveness is its PID. A run on another host (a folder on a shared disk) cannot be asked,
+so the owner touches its lock file every HEARTBEAT_S: a foreign lock untouched for STALE_S is a dead run's."""
 
 from __future__ import annotations
 
 import json
 import os
 import socket
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -14,6 +19,8 @@ from typing import Any
 from ropose.errors import RoposeError
 
 LOCK_FILE = ".ropose.lock"
+HEARTBEAT_S = 30.0
+STALE_S = 300.0  # ten missed heartbeats: a paused or slow disk is not a dead run
 
 
 class FolderLocked(RoposeError):
@@ -28,10 +35,13 @@ def _owner(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-def _alive(owner: dict[str, Any]) -> bool:
-    """Whether the lock's owner still runs; an owner on another host cannot be checked, so it counts as alive."""
+def _alive(owner: dict[str, Any], path: Path) -> bool:
+    """Whether the lock's owner still runs: its PID on this host, its heartbeat (the file's mtime) on another."""
     if owner.get("host") != socket.gethostname():
-        return True
+        try:
+            return time.time() - path.stat().st_mtime < STALE_S
+        except OSError:
+            return False
     try:
         os.kill(int(owner.get("pid", -1)), 0)
     except ProcessLookupError:
@@ -52,7 +62,7 @@ def folder_lock(folder: Path, what: str) -> Iterator[None]:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
             owner = _owner(path)
-            if owner is not None and _alive(owner) and owner.get("pid") != os.getpid():
+            if owner is not None and _alive(owner, path) and owner.get("pid") != os.getpid():
                 raise FolderLocked(f"{folder}: in use by {owner.get('what', 'another run')} (pid {owner.get('pid')} "
                                    f"on {owner.get('host')}); wait for it to end, or remove {path} if it is "
                                    "gone") from None
@@ -63,8 +73,24 @@ def folder_lock(folder: Path, what: str) -> Iterator[None]:
         break
     else:
         raise FolderLocked(f"{folder}: could not take {path} (another run keeps taking it)")
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeat, args=(path, me, stop), daemon=True, name="ropose-lock-heartbeat")
+    beat.start()
     try:
         yield
     finally:
+        stop.set()
+        beat.join()
         if _owner(path) == me:
             path.unlink(missing_ok=True)
+
+
+def _heartbeat(path: Path, me: dict[str, Any], stop: threading.Event) -> None:
+    """Touch the lock while it is ours, so runs on other hosts see this one alive."""
+    while not stop.wait(HEARTBEAT_S):
+        if _owner(path) != me:
+            return
+        try:
+            os.utime(path)
+        except OSError:
+            return

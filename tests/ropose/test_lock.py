@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from ropose import lock
 from ropose.lock import LOCK_FILE, FolderLocked, folder_lock
 from ropose.sim.recorder import generate
 from tests.helpers import small_sim_config
@@ -40,10 +43,26 @@ def test_a_dead_runs_lock_is_taken_over_and_released(tmp_path: Path) -> None:
     assert (tmp_path / "out/train/manifest.json").is_file() and not (tmp_path / "out" / LOCK_FILE).exists()
 
 
-def test_a_lock_of_another_host_is_refused(tmp_path: Path) -> None:
+def test_a_lock_of_another_host_is_refused_while_its_heartbeat_is_fresh(tmp_path: Path) -> None:
     _lock(tmp_path, 1, host="elsewhere")
     with pytest.raises(FolderLocked, match="on elsewhere"), folder_lock(tmp_path, "composite"):
         pass
+    old = time.time() - lock.STALE_S - 1  # its owner stopped touching it: that run is gone
+    os.utime(tmp_path / LOCK_FILE, (old, old))
+    with folder_lock(tmp_path, "composite"):
+        assert json.loads((tmp_path / LOCK_FILE).read_text())["host"] == socket.gethostname()
+
+
+def test_the_owner_keeps_its_lock_fresh(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(lock, "HEARTBEAT_S", 0.05)
+    with folder_lock(tmp_path, "sim"):
+        old = time.time() - 1000
+        os.utime(tmp_path / LOCK_FILE, (old, old))
+        deadline = time.time() + 10
+        while (tmp_path / LOCK_FILE).stat().st_mtime < time.time() - 100 and time.time() < deadline:
+            time.sleep(0.05)
+        assert (tmp_path / LOCK_FILE).stat().st_mtime > time.time() - 100  # touched again by the heartbeat
+    assert not (tmp_path / LOCK_FILE).exists()
 
 
 def test_a_split_rewritten_by_another_run_is_not_marked_complete(tmp_path: Path) -> None:
