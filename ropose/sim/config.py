@@ -113,6 +113,10 @@ class Appearance(Strict):
     long_sleeves: float = Field(default=0.5, ge=0, le=1, description="chance a dressed human's forearms are covered")
     textures: int = Field(default=0, ge=0, description="procedural textures in the pool; 0 = none")
     texture_probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot is textured")
+    mesh_materials: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot wears its meshes' "
+                                  "own materials (the product's look: ropose/sim/materials.py), each jittered")
+    material_jitter: float = Field(default=0.15, ge=0, le=1, description="each material's brightness times "
+                                   "U(1 - j, 1 + j)")
     light_direction: tuple[float, float, float] = Field(default=(0.4, -0.3, 1.0), description="fixed light")
     light_ambient_default: float = Field(default=0.6, ge=0)
     light_diffuse_default: float = Field(default=0.35, ge=0)

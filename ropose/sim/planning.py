@@ -206,7 +206,14 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
     # drawn after everything else, so dressing the humans leaves the robots' colours and the light as they were
     dressed = tuple(_clothes(scene.human_parts, a, rng) if rng.random() < a.human_clothes else colours
                     for colours in look.human_rgba)
-    return replace(look, human_rgba=dressed)
+    look = replace(look, human_rgba=dressed)
+    # last of all, and only where asked for, so that without it every earlier draw stays as it was
+    if a.mesh_materials > 0 and rng.random() < a.mesh_materials:
+        j = a.material_jitter
+        materials = tuple(_rgba(np.clip(np.array(rgba[:3]) * rng.uniform(1 - j, 1 + j), 0, 1))
+                          for _, _, rgba in scene.robot_visuals)
+        look = replace(look, robot_texture=None, robot_materials=materials)
+    return look
 
 
 def _clothes(parts: list[str], a: Appearance, rng: np.random.Generator) -> tuple[RGBA, ...]:

@@ -18,6 +18,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from ropose.geometry import F64, invert_transform
 from ropose.sim.config import SimConfig
+from ropose.sim.materials import material_urdf
 from ropose.sim.robots import HUMAN, ROBOTS, human_urdf, resolved_urdf
 from ropose.sim.textures import write_textures
 from ropose.structures import CameraIntrinsics
@@ -56,6 +57,7 @@ class Look:
     human_rgba: tuple[tuple[RGBA, ...], ...]  # per human slot, per link (base first, as robot_rgba)
     light: Light  # always explicit: TinyRenderer keeps the last light it was given
     robot_texture: int | None = None  # index into the scene's texture pool
+    robot_materials: tuple[RGBA, ...] | None = None  # per visual shape (`Scene.robot_visuals`): the mesh materials
 
 
 @dataclass(frozen=True)
@@ -125,8 +127,10 @@ class Scene:
             self.renderer = self._choose_renderer(config.renderer)
         spec = ROBOTS[config.robot]
         flags = pb.URDF_USE_SELF_COLLISION if config.self_collision else 0
+        # the materials' URDF has the same links and silhouette, one visual per material (tests/ropose/sim)
+        urdf = material_urdf(spec) if config.appearance.mesh_materials > 0 else resolved_urdf(spec)
         with _quiet_stdout():
-            self.robot = self.client.loadURDF(str(resolved_urdf(spec)), useFixedBase=True, flags=flags)
+            self.robot = self.client.loadURDF(str(urdf), useFixedBase=True, flags=flags)
         links = self._links(self.robot)
         self.robot_keypoint_links = [links[name] for name in spec.keypoint_links]
         self.robot_joints = [
@@ -139,6 +143,7 @@ class Scene:
         # only links behind a revolute joint can reach the floor; the base stands on it
         self.moving_links = self._moving_links(self.robot)
         self.robot_links = list(range(-1, self.client.getNumJoints(self.robot)))
+        self.robot_visuals = self._visuals(self.robot)
         self.textures = [self.client.loadTexture(str(p)) for p in write_textures(config)]
         self.active_humans: list[int] = []
         n_humans = config.humans.count[1] + config.sequences.walkers[1] if max_humans is None else max_humans
@@ -173,6 +178,15 @@ class Scene:
         out = {self.client.getBodyInfo(body)[0].decode(): -1}
         for j in range(self.client.getNumJoints(body)):
             out[self.client.getJointInfo(body, j)[12].decode()] = j
+        return out
+
+    def _visuals(self, body: int) -> list[tuple[int, int, RGBA]]:
+        """(link, its shape index, the URDF's colour) of every visual shape of ``body``."""
+        out: list[tuple[int, int, RGBA]] = []
+        for shape in self.client.getVisualShapeData(body):
+            link = shape[1]
+            index = sum(1 for other, _, _ in out if other == link)
+            out.append((link, index, tuple(float(c) for c in shape[7])))  # type: ignore[arg-type]
         return out
 
     def _moving_links(self, body: int) -> list[int]:
@@ -214,8 +228,13 @@ class Scene:
 
     def apply_look(self, look: Look) -> None:
         texture = -1 if look.robot_texture is None else self.textures[look.robot_texture]
-        for link, rgba in zip(self.robot_links, look.robot_rgba, strict=True):
-            self.client.changeVisualShape(self.robot, link, rgbaColor=list(rgba), textureUniqueId=texture)
+        if look.robot_materials is not None:
+            for (link, index, _), rgba in zip(self.robot_visuals, look.robot_materials, strict=True):
+                self.client.changeVisualShape(self.robot, link, shapeIndex=index, rgbaColor=list(rgba),
+                                              textureUniqueId=-1)
+        else:
+            for link, rgba in zip(self.robot_links, look.robot_rgba, strict=True):
+                self.client.changeVisualShape(self.robot, link, rgbaColor=list(rgba), textureUniqueId=texture)
         for bodies, colours in zip(self.humans, look.human_rgba, strict=False):
             for body in bodies:
                 for link, rgba in zip(range(-1, self.client.getNumJoints(body)), colours, strict=True):
