@@ -351,6 +351,7 @@ stages:
       - ropose/sim/__init__.py
       - ropose/sim/config.py
       - ropose/sim/labels.py
+      - ropose/sim/materials.py
       - ropose/sim/motions.py
       - ropose/sim/robots.py
       - ropose/sim/scene.py
@@ -389,7 +390,13 @@ stages:
       - data/sim                 # the green-screen seq_* splits the second arm is cut from
       - data/composite           # the seq_* splits it is pasted into
       - ropose/__init__.py
-      - ropose/composite
+      - ropose/composite/__init__.py
+      - ropose/composite/backgrounds.py
+      - ropose/composite/chroma.py
+      - ropose/composite/clutter.py
+      - ropose/composite/crossing.py
+      - ropose/composite/photometric.py
+      - ropose/composite/runner.py
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
       - ropose/dataset/original.py
@@ -619,4 +626,160 @@ stages:
           y: domain_robot_recall_0_5
           title: held-out recall@0.5 of the new domain over finetune epochs (0 = the parent)
       - reports/finetune/curve.png:
+          cache: false
+
+  shift:
+    cmd: ropose shift
+    deps:
+      - data/composite/test        # its first frames, for the sheet beside the shifted ones
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/backgrounds.py
+      - ropose/composite/chroma.py
+      - ropose/composite/clutter.py
+      - ropose/composite/photometric.py
+      - ropose/composite/photos.py
+      - ropose/composite/runner.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/resume.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/draw.py
+      - ropose/errors.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/sim
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - stages/shift.py
+    params:
+      - run.seed
+      - sim
+      - composite
+      - shift
+    outs:
+      - data/shift:
+          persist: true
+      - reports/shift/metrics.json:
+          cache: false
+      - reports/shift/sheet.png:   # shifted frames over the normal test split's same frames
+          cache: false
+
+  evaluate_detector_shift:
+    cmd: ropose evaluate-detector --data data/shift/composite/test --out reports/shift/detector
+    deps:
+      - data/shift/composite/test
+      - models/detector/model.pt
+      - ropose/__init__.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
+      - ropose/detect/thresholds.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/groups.py
+      - ropose/evaluate/plots.py
+      - ropose/exported.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/instances.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/metrics/__init__.py
+      - ropose/metrics/boxes.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - ropose/training.py
+      - stages/evaluate_detector.py
+    params:
+      - detector
+    outs:
+      - reports/shift/detector:
+          cache: false
+
+  evaluate_shift:
+    cmd: ropose evaluate --data data/shift/composite/test --out reports/shift/pose_robot
+    deps:
+      - data/shift/composite/test
+      - data/composite/train        # the mean-pose baseline
+      - models/detector/model.pt
+      - models/pose_robot/model.pt
+      - ropose/__init__.py
+      - ropose/composite/__init__.py
+      - ropose/composite/photometric.py
+      - ropose/dataset/__init__.py
+      - ropose/dataset/cache.py
+      - ropose/dataset/frame.py
+      - ropose/dataset/original.py
+      - ropose/dataset/reader.py
+      - ropose/dataset/schema.py
+      - ropose/dataset/writer.py
+      - ropose/detect/__init__.py
+      - ropose/detect/data.py
+      - ropose/detect/model.py
+      - ropose/detect/predict.py
+      - ropose/errors.py
+      - ropose/evaluate/__init__.py
+      - ropose/evaluate/plots.py
+      - ropose/evaluate/pose.py
+      - ropose/evaluate/tables.py
+      - ropose/exported.py
+      - ropose/fingerprint.py
+      - ropose/geometry.py
+      - ropose/instances.py
+      - ropose/io.py
+      - ropose/lock.py
+      - ropose/metrics
+      - ropose/pose/__init__.py
+      - ropose/pose/crop.py
+      - ropose/pose/data.py
+      - ropose/pose/decode.py
+      - ropose/pose/loss.py
+      - ropose/pose/model.py
+      - ropose/pose/predict.py
+      - ropose/pose/targets.py
+      - ropose/runtime.py
+      - ropose/schedules.py
+      - ropose/skeleton.py
+      - ropose/structures.py
+      - ropose/training.py
+      - stages/evaluate.py
+    params:
+      - run
+      - pose
+    outs:
+      - reports/shift/pose_robot:
+          cache: false
+
+  shift_gap:
+    cmd: ropose shift-gap
+    deps:
+      - reports/shift/detector
+      - reports/shift/pose_robot
+      - reports/evaluate_detector/metrics.json
+      - reports/evaluate/robot/metrics.json
+      - ropose/__init__.py
+      - ropose/errors.py
+      - ropose/io.py
+      - stages/shift_gap.py
+    outs:
+      - reports/shift/gap.json:
+          cache: false
+    metrics:
+      - reports/shift/headline.json:
           cache: false

@@ -394,6 +394,17 @@ track_bench:
   tsne_samples: 1500
   negative_pairs: 3000
   recover_iou: 0.5
+shift:
+  sim:
+    appearance:
+      mesh_materials: 1.0
+      random_colors: 0.0
+      texture_probability: 0.0
+      light_ambient:
+      - 0.25
+      - 0.45
+  composite: {}
+  photos: true
 finetune:
   domain:
     sim:

@@ -264,6 +264,16 @@ track_bench:            # the tracking benchmark (reports/track; thesis 5.6)
   negative_pairs: 3000
   recover_iou: 0.5
 
+shift:                  # the look-shift benchmark: the test split again with looks training never uses (docs/stages/shift.md)
+  sim:
+    appearance:
+      mesh_materials: 1.0           # the robot's own mesh materials, never in training
+      random_colors: 0.0
+      texture_probability: 0.0
+      light_ambient: [0.25, 0.45]   # darker than any training frame (0.45-0.75)
+  composite: {}
+  photos: true                      # backgrounds: photos installed packages ship, never in training
+
 finetune:               # self-supervised detector finetune on a new domain (thesis 4.3, 5.7; ropose/finetune/)
   domain:                           # the new cell: these keys over sim and composite, sequences only
     sim:

@@ -236,6 +236,31 @@ def domain(
 
 
 @app.command()
+def shift(
+    params: ParamsOpt = Path(PARAMS_FILE),
+    out: Annotated[Path | None, typer.Option(help="output folder (default data/shift)")] = None,
+) -> None:
+    """Render the look-shift split: the test split again, with looks and backgrounds training never uses."""
+    from stages import shift as stage
+
+    metrics = _run(lambda: stage.run(params, repo_root(), out_dir=out))
+    typer.echo(f"shift: {int(metrics['frames'])} frames on {int(metrics['photos'])} photos in {metrics['seconds']} s")
+
+
+@app.command("shift-gap")
+def shift_gap() -> None:
+    """How much the look shift costs: the shift split's detector and pose figures against the test split's."""
+    from stages import shift_gap as stage
+
+    figures = _run(lambda: stage.run(repo_root()))
+    nan = float("nan")
+    typer.echo(f"shift-gap: robot AP50 {figures.get('detector.robot.ap_50.test', nan):.3f} -> "
+               f"{figures.get('detector.robot.ap_50.shift', nan):.3f}, PCK@0.5 "
+               f"{figures.get('pose_robot.pck_0.5.test', nan):.3f} -> "
+               f"{figures.get('pose_robot.pck_0.5.shift', nan):.3f}")
+
+
+@app.command()
 def finetune(params: ParamsOpt = Path(PARAMS_FILE)) -> None:
     """Mine the new domain with the detector, tracker and pose network, finetune the detector's heads on it,
     and measure before and after (reports/finetune)."""

@@ -82,6 +82,17 @@ class DomainParams(Strict):
     mining_sequences: int = Field(2, ge=1)
 
 
+class ShiftParams(Strict):
+    """The look-shift benchmark's test split: the pipeline's test split (the same seed, count and so the same
+    arms, people and cameras) with these keys over the sim and composite settings: looks and backgrounds the
+    training data never uses (docs/stages/shift.md)."""
+
+    sim: dict[str, Any] = Field(default_factory=dict)
+    composite: dict[str, Any] = Field(default_factory=dict)
+    photos: bool = Field(True, description="backgrounds from photos installed packages ship (not the user's "
+                         "folder, not procedural)")
+
+
 class FinetuneParams(FinetuneConfig):
     domain: DomainParams = DomainParams()
 
@@ -113,6 +124,7 @@ class Params(Strict):
     app: AppConfig = AppConfig()
     finetune: FinetuneParams = FinetuneParams()
     label_recording: LabelConfig = LabelConfig()
+    shift: ShiftParams = ShiftParams()
 
     def sim_config(self) -> SimConfig:
         """The simulator's settings, seeded by the run's seed."""
@@ -126,6 +138,21 @@ class Params(Strict):
         d = self.finetune.domain
         return (merged(self.sim_config(), d.sim, "finetune.domain.sim"),
                 merged(self.composite_config(), d.composite, "finetune.domain.composite"))
+
+    def shift_configs(self, photos: Path | None = None) -> tuple[SimConfig, CompositeConfig]:
+        """The shift split: only the test split (as many frames as the pipeline's), `shift`'s keys over sim and
+        composite; with ``photos``, its backgrounds are that folder's images only."""
+        test_only = self.sim_config().model_copy(update={"splits": {"test": self.sim.splits.get("test", 0)}})
+        sim = merged(test_only, {"sequences": {"count": 0}}, "shift")
+        base = self.composite_config()
+        test_clutter = {k: v for k, v in base.clutter.split_probability.items() if k == "test"}  # as the test split
+        composite = base.model_copy(update={"clutter": base.clutter.model_copy(update={
+            "split_probability": test_clutter})})
+        composite = merged(composite, self.shift.composite, "shift.composite")
+        if photos is not None and self.shift.photos:
+            composite = merged(composite, {"backgrounds": {"folder": str(photos), "procedural": False,
+                                                           "folder_weight": 1.0}}, "shift.photos")
+        return merged(sim, self.shift.sim, "shift.sim"), composite
 
     def pose_params(self, category: str = "robot") -> PoseParams:
         """The keypoint network of ``category``: `pose` for the robot, `pose_person` over it for a person."""

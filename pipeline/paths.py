@@ -15,6 +15,7 @@ PERSON_MODEL = "models/pose_person"  # the person network, where one is trained
 POSE_MODELS = {"robot": POSE_MODEL, "person": PERSON_MODEL}  # per category: dvc.yaml's train_pose@robot, @person
 DETECTOR_MODEL = "models/detector"
 DOMAIN_DATA = "data/domain"  # the finetune's new domain: sim/ and composite/ seq_* splits
+SHIFT_DATA = "data/shift"  # the look-shift benchmark: photos/, sim/test, composite/test
 MINED_DATA = "data/finetune/mined"  # the frames mining admitted, as a dataset split
 FINETUNED_MODEL = "models/detector_finetuned"
 REPORTS = "reports"

@@ -44,3 +44,12 @@ def write_curve(path: Path, epochs: list[EpochResult]) -> None:
 def write_headline(path: Path, metrics: Mapping[str, float], keys: tuple[str, ...]) -> None:
     """The few numbers a person looks at first, beside the full metrics file: what `dvc metrics show` prints."""
     atomic_write_json(path, {k: metrics[k] for k in keys if k in metrics})
+
+
+def run_tag(stage: str, data: Path | None, root: Path) -> str:
+    """The MLflow `dvc.stage` tag of an evaluation: the stage's name, and the dataset's where it is not the
+    pipeline's own (the look-shift split, a user's), so runs on other data do not pass for the stage's."""
+    if data is None:
+        return stage
+    where = data.resolve()
+    return f"{stage} on {where.relative_to(root.resolve()) if where.is_relative_to(root.resolve()) else where}"

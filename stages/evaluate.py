@@ -17,7 +17,7 @@ import torch
 
 from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, POSE_MODELS, report_dir
-from pipeline.stage import write_headline, write_metrics
+from pipeline.stage import run_tag, write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.predict import Detector
@@ -76,8 +76,8 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     methods = {"primary": decode, **METHODS}
     logged = {"data": str(test_dir), "pose.decode": decode.model_dump(mode="json"), "category": category,
               "test_instances": len(test_set), "skipped_instances": test_set.skipped}
-    with stage_run(f"{STAGE}@{category}", root, params.mlflow.experiment, params.run.profile, logged,
-                   params_file=params_file) as mlf:
+    with stage_run(run_tag(f"{STAGE}@{category}", data, root), root, params.mlflow.experiment, params.run.profile,
+                   logged, params_file=params_file) as mlf:
         trained = evaluate_model(estimator, test_set, methods, train_cfg.workers)
         torch.manual_seed(train_cfg.seed)
         untrained = PoseEstimator.of(build_pose_model(model_cfg.without_start_weights()), model_cfg, estimator.card,

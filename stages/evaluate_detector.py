@@ -14,7 +14,7 @@ from torch import nn
 
 from pipeline.params import load_params
 from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, report_dir
-from pipeline.stage import write_headline, write_metrics
+from pipeline.stage import run_tag, write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
@@ -55,7 +55,8 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     dataset = DetectionDataset([open_split(test_dir)], data_cfg, cfg.input_size, train=False, seed=0)
     logged = {"data": str(test_dir), "test_frames": len(dataset),
               **{f"score_threshold.{k}": v for k, v in thresholds.items()}}
-    with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf:
+    with stage_run(run_tag(STAGE, data, root), root, params.mlflow.experiment, params.run.profile, logged,
+                   params_file=params_file) as mlf:
         model = model.to(resolve_device(train_cfg.device))
         views = inference_views(cfg)
         frames = class_frames(model, dataset, train_cfg.device, train_cfg.bf16, train_cfg.batch_size, views)

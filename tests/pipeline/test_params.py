@@ -124,3 +124,13 @@ def test_a_person_network_that_does_not_fit_its_skeleton_is_refused(repo_root: P
                                                                     message: str) -> None:
     with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
         validate_params(compose(repo_root / "params", "ci", [override]))
+
+
+def test_the_shift_split_is_the_test_split_with_other_looks(repo_root: Path, tmp_path: Path) -> None:
+    params = validate_params(compose(repo_root / "params", "default"))
+    sim, composite = params.shift_configs(tmp_path / "photos")
+    assert sim.splits == {"test": params.sim.splits["test"]} and sim.sequences.count == 0
+    assert sim.seed == params.run.seed and sim.camera == params.sim.camera  # the same geometry...
+    assert sim.appearance.mesh_materials == 1.0 and params.sim.appearance.mesh_materials == 0.0  # ...other looks
+    assert composite.backgrounds.folder == str(tmp_path / "photos") and not composite.backgrounds.procedural
+    assert composite.clutter.split_probability == {}  # the test split's clutter: it is not in split_probability

@@ -229,6 +229,23 @@ def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     return [r for r in runs if r.data.tags.get("dvc.stage") == stage]
 
 
+def test_repro_measures_the_look_shift(ci_repro: Path) -> None:
+    import numpy as np
+
+    # the shift split is the test split again: the same arms, people and cameras, other looks and backgrounds
+    shifted, normal = open_split(ci_repro / "data/shift/sim/test"), open_split(ci_repro / "data/sim/test")
+    assert len(shifted) == len(normal) == 60
+    for a, b in zip(shifted, normal, strict=True):
+        assert all(np.allclose(x.uv(), y.uv()) for x, y in zip(a.label.instances, b.label.instances, strict=True))
+    gap = json.loads((ci_repro / "reports/shift/gap.json").read_text())
+    # measured on this profile: robot AP50 0.377 -> 0.066, PCK@0.5 0.248 -> 0.155
+    assert gap["detector.robot.ap_50.shift"] < gap["detector.robot.ap_50.test"]
+    assert gap["pose_robot.pck_0.5.gap"] == round(gap["pose_robot.pck_0.5.test"] - gap["pose_robot.pck_0.5.shift"], 5)
+    (evaluate,) = _runs(ci_repro, "evaluate@robot on data/shift/composite/test")
+    assert evaluate.data.params["data"].endswith("data/shift/composite/test")
+    assert (ci_repro / "reports/shift/sheet.png").stat().st_size > 0
+
+
 def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     (sim,) = _runs(ci_repro, "sim")
     assert sim.data.tags["profile"] == "ci" and len(sim.data.tags["git.commit"]) == 40
