@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
+from ropose.dataset.schema import next_instance_id
 from ropose.structures import (
     Box,
     Category,
@@ -103,7 +104,7 @@ def paste(
         alpha = alpha * (mask == 0)  # behind: only where the frame showed background
     a = alpha[:, :, None]
     image = (image.astype(np.float32) * (1 - a) + rgb.astype(np.float32) * a).round().astype(np.uint8)
-    new_id = int(mask.max()) + 1
+    new_id = next_instance_id(mask)
     cover = alpha > 0.5
     before = mask.copy()
     mask = np.where(cover, np.uint8(new_id), mask).astype(np.uint8)

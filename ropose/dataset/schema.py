@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import Field
 
 from ropose.structures import CameraIntrinsics, Strict
@@ -15,6 +16,13 @@ METADATA_FILE = "metadata.json"
 MANIFEST_FILE = "manifest.json"
 RGB_DIR = "rgb"
 MASK_DIR = "mask"
+OCCLUDER_ID = 255  # mask value of scene objects that hide instances but are none (the sim's distractors)
+
+
+def next_instance_id(mask: np.ndarray) -> int:
+    """The id a new instance takes in ``mask``: one above every instance's (occluders are none)."""
+    ids = mask[mask != OCCLUDER_ID]
+    return int(ids.max(initial=0)) + 1
 LABEL_DIR = "labels"
 
 

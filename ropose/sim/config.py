@@ -117,6 +117,8 @@ class Appearance(Strict):
                                   "own materials (the product's look: ropose/sim/materials.py), each jittered")
     material_jitter: float = Field(default=0.15, ge=0, le=1, description="each material's brightness times "
                                    "U(1 - j, 1 + j)")
+    shadows: float = Field(default=0.0, ge=0, le=1, description="chance a frame is rendered with shadows (the "
+                           "bodies on each other: the green background receives none)")
     light_direction: tuple[float, float, float] = Field(default=(0.4, -0.3, 1.0), description="fixed light")
     light_ambient_default: float = Field(default=0.6, ge=0)
     light_diffuse_default: float = Field(default=0.35, ge=0)
@@ -136,6 +138,17 @@ class Appearance(Strict):
         return v
 
 
+class DistractorSampling(Strict):
+    """Boxes and cylinders on the floor around the robot (crates, cabinets, barrels, posts): they hide parts of
+    the arm and the people, their pixels are the scene's and no instance's (off by default)."""
+
+    count: CountInterval = Field(default=(0, 0), description="objects per random frame")
+    distance: PositiveInterval = Field(default=(0.9, 3.5), description="from the robot base, m")
+    size: PositiveInterval = Field(default=(0.15, 1.2), description="each side, m (a cylinder: diameter, height)")
+    pool: int = Field(default=10, ge=1, description="objects built once per scene, posed per frame")
+    max_tries: int = Field(default=20, ge=1)
+
+
 class SimConfig(Strict):
     robot: str = "ur10"
     seed: int = 0
@@ -146,6 +159,7 @@ class SimConfig(Strict):
     splits: dict[str, int] = Field(default_factory=lambda: {"train": 100, "val": 20, "test": 20})
     camera: CameraSampling = CameraSampling()
     humans: HumanSampling = HumanSampling()
+    distractors: DistractorSampling = DistractorSampling()
     sequences: SequenceSampling = SequenceSampling()
     appearance: Appearance = Appearance()
     occlusion_tolerance_m: float = Field(default=0.12, ge=0, description="depth slack before a joint is hidden")

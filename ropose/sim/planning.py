@@ -30,7 +30,7 @@ from ropose.geometry import (
 from ropose.sim.config import Appearance
 from ropose.sim.motions import BodyPose, clip_pose, load_clip, sample_pose
 from ropose.sim.robots import HUMAN
-from ropose.sim.scene import RGBA, HumanState, Light, Look, Scene
+from ropose.sim.scene import RGBA, DistractorState, HumanState, Light, Look, Scene
 from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -60,6 +60,7 @@ class FramePlan:
     sequence: str | None = None
     timestamp: float | None = None
     redundant: bool = False
+    distractors: tuple[DistractorState, ...] = ()
 
 
 def stream(seed: int, name: str, index: int) -> np.random.Generator:
@@ -154,6 +155,32 @@ def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ..
     return tuple(placed)
 
 
+def place_distractors(scene: Scene, rng: np.random.Generator) -> tuple[DistractorState, ...]:
+    """Objects of the scene's pool standing on the floor, touching neither the robot nor a person; drawn from
+    their own stream (``rng``), so the frame's other draws are the same with and without them."""
+    cfg = scene.config.distractors
+    scene.set_distractors(())
+    if not scene.distractors:
+        return ()
+    wanted = int(rng.integers(cfg.count[0], cfg.count[1] + 1))
+    order = rng.permutation(len(scene.distractors))[:wanted]
+    placed: list[DistractorState] = []
+    for index in order.tolist():
+        body, height = scene.distractors[index]
+        for _ in range(cfg.max_tries):
+            dist, az = rng.uniform(*cfg.distance), rng.uniform(0, 2 * math.pi)
+            state = DistractorState(index, (dist * math.cos(az), dist * math.sin(az), height / 2),
+                                    float(rng.uniform(0, 2 * math.pi)),
+                                    _rgba(np.array(random_rgb(rng, scene.config.appearance.excluded_hue_deg))))
+            scene.set_distractors((*placed, state))
+            others = [scene.robot, *scene.active_humans, *(scene.distractors[p.index][0] for p in placed)]
+            if not any(scene.bodies_touch(body, b, 0.05) for b in others):
+                placed.append(state)
+                break
+        scene.set_distractors(tuple(placed))
+    return tuple(placed)
+
+
 def joints_in_view(world_from_camera: F64, points_world: F64, scene: Scene) -> int:
     k = scene.config.intrinsics
     cam = transform_points(invert_transform(world_from_camera), points_world)
@@ -213,6 +240,8 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
         materials = tuple(_rgba(np.clip(np.array(rgba[:3]) * rng.uniform(1 - j, 1 + j), 0, 1))
                           for _, _, rgba in scene.robot_visuals)
         look = replace(look, robot_texture=None, robot_materials=materials)
+    if a.shadows > 0 and rng.random() < a.shadows:
+        look = replace(look, shadows=True)
     return look
 
 
@@ -235,10 +264,11 @@ def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
     q = sample_joints(scene, rng)
     humans = place_humans(scene, rng)
     scene.set_robot(q)
+    distractors = place_distractors(scene, stream(scene.config.seed, f"{split}/distractors", index))
     points = scene.robot_keypoints()
     cameras = tuple(sample_camera(scene, rng, points) for _ in range(scene.config.cameras_per_scene))
     return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras,
-                     look=sample_look(scene, rng))
+                     look=sample_look(scene, rng), distractors=distractors)
 
 
 def plan_random_split(scene: Scene, split: str, frames: int) -> list[FramePlan]:

@@ -13,9 +13,11 @@ from collections.abc import Callable, Iterable
 from multiprocessing.pool import Pool
 from pathlib import Path
 
+import numpy as np
+
 from ropose import __version__
 from ropose.dataset.resume import SplitResult, check_writable, done_labels, prepare_split
-from ropose.dataset.schema import METADATA_FILE, DatasetMetadata
+from ropose.dataset.schema import METADATA_FILE, OCCLUDER_ID, DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.fingerprint import closure_hash, combine
 from ropose.lock import folder_lock
@@ -44,6 +46,7 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
     spec = ROBOTS[cfg.robot]
     scene.set_robot(plan.joints)  # type: ignore[arg-type]
     human_bodies = scene.set_humans(list(plan.humans))
+    scene.set_distractors(plan.distractors)
     scene.apply_look(plan.look)
     robot_points = scene.robot_keypoints()
     human_points = [scene.human_keypoints(b) for b in human_bodies]
@@ -71,8 +74,12 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
                            timestamp=plan.timestamp, redundant=plan.redundant,
                            camera_pose=Pose.from_matrix(pose), instances=instances)
         order = [scene.robot] + [seen[slot][0] if slot in seen else NO_BODY for slot in range(len(human_bodies))]
-        writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb),
-                           instance_mask(render, order) if cfg.write_masks else None)
+        mask = None
+        if cfg.write_masks:
+            mask = instance_mask(render, order)
+            if scene.active_distractors:  # composite pastes them with the instances: they stand in front
+                mask[np.isin(render.body, scene.active_distractors)] = OCCLUDER_ID
+        writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb), mask)
         labels.append(label)
     return labels
 

@@ -42,6 +42,16 @@ RGBA = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
+class DistractorState:
+    """One of the scene's distractor objects (its pool index) on the floor, turned by ``yaw``, in a colour."""
+
+    index: int
+    position: tuple[float, float, float]
+    yaw: float
+    rgba: RGBA
+
+
+@dataclass(frozen=True)
 class Light:
     direction: tuple[float, float, float]
     ambient: float
@@ -58,6 +68,7 @@ class Look:
     light: Light  # always explicit: TinyRenderer keeps the last light it was given
     robot_texture: int | None = None  # index into the scene's texture pool
     robot_materials: tuple[RGBA, ...] | None = None  # per visual shape (`Scene.robot_visuals`): the mesh materials
+    shadows: bool = False  # the light casts shadows (TinyRenderer's shadow map)
 
 
 @dataclass(frozen=True)
@@ -161,7 +172,10 @@ class Scene:
             worn = dict(HUMAN.clothing)
             self.human_parts = [worn.get(name, "skin") for name, _ in sorted(hl.items(), key=lambda kv: kv[1])]
 
+        self.distractors = self._build_distractors()  # (body, height) per pool object
+        self.active_distractors: list[int] = []
         self.light = self.default_look().light
+        self.shadows = False
         self.apply_look(self.default_look())
 
     # --- construction -------------------------------------------------------------------------
@@ -205,6 +219,27 @@ class Scene:
         girths = sorted({float(g) for g in np.linspace(*cfg.girth, 3)})
         return [(h / HUMAN.nominal_height, g) for g in girths for h in heights]
 
+    def _build_distractors(self) -> list[tuple[int, float]]:
+        """The pool: boxes and cylinders of sizes from `distractors.size`, drawn once from the seed, parked."""
+        cfg = self.config.distractors
+        if cfg.count[1] == 0:
+            return []
+        rng = np.random.default_rng([self.config.seed, 104729])  # the pool's own stream: no frame draws change
+        out = []
+        for i in range(cfg.pool):
+            w, d, h = rng.uniform(*cfg.size, 3)
+            if i % 3 == 2:  # every third a cylinder: barrels, posts
+                shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=w / 2, length=h)
+                collision = self.client.createCollisionShape(pb.GEOM_CYLINDER, radius=w / 2, height=h)
+            else:
+                shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=[w / 2, d / 2, h / 2])
+                collision = self.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2, d / 2, h / 2])
+            body = self.client.createMultiBody(baseMass=0, baseCollisionShapeIndex=collision,
+                                               baseVisualShapeIndex=shape, basePosition=PARKED)
+            self.park(body)
+            out.append((body, float(h)))
+        return out
+
     def _load_humans(self) -> list[int]:
         bodies = []
         for scale, girth in self.human_builds:
@@ -240,6 +275,7 @@ class Scene:
                 for link, rgba in zip(range(-1, self.client.getNumJoints(body)), colours, strict=True):
                     self.client.changeVisualShape(body, link, rgbaColor=list(rgba))
         self.light = look.light
+        self.shadows = look.shadows
 
     def human_body(self, slot: int, scale_index: int) -> int:
         return self.humans[slot][scale_index]
@@ -257,6 +293,20 @@ class Scene:
                 used.append(body)
         self.active_humans = used
         return used
+
+    def set_distractors(self, states: tuple[DistractorState, ...]) -> None:
+        """Pose the planned distractors, park the rest."""
+        used = {s.index: s for s in states}
+        self.active_distractors = []
+        for i, (body, _) in enumerate(self.distractors):
+            state = used.get(i)
+            if state is None:
+                self.park(body)
+                continue
+            quat = self.client.getQuaternionFromEuler([0.0, 0.0, state.yaw])
+            self.client.resetBasePositionAndOrientation(body, state.position, quat)
+            self.client.changeVisualShape(body, -1, rgbaColor=list(state.rgba))
+            self.active_distractors.append(body)
 
     def park(self, body: int) -> None:
         """Move an unused humanoid out of sight, apart from the others (measured: 36 bodies parked on one spot
@@ -315,6 +365,7 @@ class Scene:
             projectionMatrix=projection_matrix(k, near, far, self.renderer),
             renderer=renderer,
             **self._light_args(),
+            **({"shadow": 1} if self.shadows else {}),
         )
         rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4), cv2.COLOR_RGBA2RGB)
         body = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)

@@ -1,7 +1,9 @@
-"""The robot in its meshes' own materials: the same links, silhouette and keypoints as the one-colour robot,
-each material coloured on its own, and a frame drawn in them only when asked for."""
+"""Looks the training can draw: the robot in its meshes' own materials (the same links, silhouette and keypoints
+as the one-colour robot, each material coloured on its own) and shadows, each drawn only when asked for."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -59,3 +61,17 @@ def test_without_the_option_no_frame_is_drawn_in_materials() -> None:
     looks = [sample_look(scene, np.random.default_rng(i)) for i in range(20)]
     assert all(look.robot_materials is None for look in looks)
     assert material_urdf(ROBOTS["ur10"]) == material_urdf(ROBOTS["ur10"])  # cached by content
+
+
+def test_shadows_darken_pixels_and_leave_the_silhouette() -> None:
+    scene = Scene(small_sim_config(humans={"count": [0, 0]}), max_humans=0)
+    scene.set_robot(Q)
+    plain = scene.render(_camera(), K)
+    scene.apply_look(replace(scene.default_look(), shadows=True))
+    shaded = scene.render(_camera(), K)
+    arm = plain.body >= 0
+    assert np.array_equal(plain.body, shaded.body)
+    darker = plain.rgb[arm].astype(int).sum(axis=1) - shaded.rgb[arm].astype(int).sum(axis=1)
+    assert (darker > 30).mean() > 0.01  # some of the arm lies in its own shadow
+    off = small_sim_config(humans={"count": [0, 0]})
+    assert not any(sample_look(Scene(off, max_humans=0), np.random.default_rng(i)).shadows for i in range(10))
