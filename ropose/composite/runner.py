@@ -28,6 +28,7 @@ from ropose.composite.backgrounds import (
     MixedBackgrounds,
     make_backgrounds,
 )
+from ropose.composite.camera_effects import CameraEffectsConfig, apply_backlight, apply_overexposure, blur_moving
 from ropose.composite.chroma import (
     ChromaKeyConfig,
     check_key_keeps_foreground,
@@ -46,7 +47,7 @@ from ropose.errors import ConfigError, DataError, RoposeError
 from ropose.fingerprint import closure_hash, combine
 from ropose.io import read_rgb
 from ropose.lock import folder_lock
-from ropose.structures import Box, Category, FrameLabel, Strict
+from ropose.structures import Box, Category, FrameLabel, Strict, Visibility
 
 GENERATOR = "ropose.composite"
 Progress = Callable[[Iterable[FrameLabel], int, str], Iterable[FrameLabel]]
@@ -60,6 +61,8 @@ class CompositeConfig(Strict):
     backgrounds: BackgroundConfig = BackgroundConfig()
     clutter: ClutterConfig = ClutterConfig()
     photometric: PhotometricConfig = PhotometricConfig()
+    camera: CameraEffectsConfig = Field(default_factory=CameraEffectsConfig, description="over-exposure, "
+                                        "backlight, motion blur (each off by default)")
     sheet_frames: int = Field(default=16, ge=1, description="frames per split on the contact sheet")
 
     def fingerprint(self) -> str:
@@ -122,6 +125,9 @@ def composite_frame(reader: SplitReader, frame: Frame, backgrounds: BackgroundSo
     mask = mask_of(frame, rgb, cfg)
     h, w = mask.shape
     fg, alpha = foreground(rgb, mask, cfg)
+    effects_rng = _stream(cfg.seed, split, cam, index, 2)  # the camera effects' own: off, nothing else moves
+    fg, alpha, effects = blur_moving(fg, alpha, mask, _velocities(reader, frame) if sequence and
+                                     cfg.camera.motion_blur.p > 0 else {}, effects_rng, cfg.camera.motion_blur)
     image, bg_record = backgrounds.sample(scene_rng, w, h)
     label = frame.label.model_copy(update={
         "image": rgb_relpath(index), "mask": mask_relpath(index),
@@ -135,9 +141,34 @@ def composite_frame(reader: SplitReader, frame: Frame, backgrounds: BackgroundSo
     for cut, place in cuts:
         if place.front:
             image, mask, label = paste(image, mask, label, cut, place)
+    image, over = apply_overexposure(image, effects_rng, cfg.camera.overexposure)
+    image, back = apply_backlight(image, effects_rng, cfg.camera.backlight)
+    effects |= over | back
     image, photo = apply_photometric(image, frame_rng, cfg.photometric)
-    label = label.model_copy(update={"provenance": {**label.provenance, "photometric": photo}})
+    provenance = {**label.provenance, "photometric": photo} | ({"camera_effects": effects} if effects else {})
+    label = label.model_copy(update={"provenance": provenance})
     return image, mask, label
+
+
+def _velocities(reader: SplitReader, frame: Frame) -> dict[int, tuple[float, float]]:
+    """Per instance of a sequence frame, its image velocity (px per frame): the mean move of its keypoints seen in
+    the frames before and after it, halved (the central difference)."""
+    cam, index = frame.label.camera, frame.label.frame
+    indices = set(reader.indices(cam))
+    if index - 1 not in indices or index + 1 not in indices:
+        return {}
+    before = {i.instance_id: i for i in reader.frame(cam, index - 1).label.instances}
+    after = {i.instance_id: i for i in reader.frame(cam, index + 1).label.instances}
+    out = {}
+    for inst in frame.label.instances:
+        if inst.instance_id not in before or inst.instance_id not in after:
+            continue
+        a, b = before[inst.instance_id], after[inst.instance_id]
+        seen = (a.visibility() != Visibility.OUTSIDE) & (b.visibility() != Visibility.OUTSIDE)
+        if seen.any():
+            dx, dy = ((b.uv()[seen] - a.uv()[seen]) / 2).mean(axis=0)
+            out[inst.instance_id] = (float(dx), float(dy))
+    return out
 
 
 # --- workers ---------------------------------------------------------------------------------------
