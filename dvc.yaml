@@ -38,6 +38,7 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
+      - ropose/composite/camera_effects.py
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/photometric.py
@@ -392,6 +393,7 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
+      - ropose/composite/camera_effects.py
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/crossing.py
@@ -507,6 +509,7 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
+      - ropose/composite/camera_effects.py
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/photometric.py
@@ -635,6 +638,7 @@ stages:
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
+      - ropose/composite/camera_effects.py
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/photometric.py
