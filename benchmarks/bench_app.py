@@ -19,7 +19,7 @@ import torch
 from benchmarks.machine import describe
 from benchmarks.report import publish
 from pipeline.params import load_params
-from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL
 from ropose.app.config import AppConfig, Runtime, Views
 from ropose.app.outputs import frame_record
 from ropose.app.source import SourceFrame, open_source
@@ -27,6 +27,7 @@ from ropose.app.stream import STAGES, Models, StreamApp
 from ropose.dataset import open_split
 from ropose.evaluate.run_records import score_records
 from ropose.runtime import bf16_supported
+from ropose.structures import Category
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--size", default="640x480", help="WxH the frames are scaled to (none: as they are)")
     ap.add_argument("--detector", type=Path, default=Path(DETECTOR_MODEL) / MODEL_FILE)
-    ap.add_argument("--pose", type=Path, default=Path(POSE_MODEL) / MODEL_FILE)
+    ap.add_argument("--pose", type=Path, nargs="+", default=[Path(POSE_MODEL) / MODEL_FILE,
+                                                              Path(PERSON_MODEL) / MODEL_FILE],
+                    help="pose networks (robot, person); the ones that exist are used")
     ap.add_argument("--out", type=Path, default=Path("reports/bench/app.md"))
     args = ap.parse_args()
     params = load_params(args.params)
@@ -107,30 +110,35 @@ def main() -> None:
     if reader is not None and size is not None:
         cam = reader.metadata.cameras[frames[0].stream]
         scale = (cam.width / size[0], cam.height / size[1])
+    poses = [p for p in args.pose if p.is_file()]
     rows, base_fps = [], None
     for p in paths(params.app):
-        models = Models.load(args.detector, [args.pose], p.cfg, "cpu")
+        models = Models.load(args.detector, poses, p.cfg, "cpu")
         fps, stages, records = measure(models, p.cfg, params.track, frames)
         base_fps = fps if p.name == "eager fp32" else base_fps
-        score = score_records([rescaled(r, *scale) for r in records], reader) if reader is not None else {}
-        rows.append((p.name, fps, stages, score))
+        scaled = [rescaled(r, *scale) for r in records]
+        scores = {c: score_records(scaled, reader, c) for c in (Category.ROBOT, Category.PERSON)} if reader else {}
+        rows.append((p.name, fps, stages, scores))
     h, w = frames[0].image.shape[:2]  # type: ignore[union-attr]
-    models = Models.load(args.detector, [args.pose], params.app, "cpu")
+    models = Models.load(args.detector, poses, params.app, "cpu")
+    inputs = ", ".join(f"{c} {m.cfg.input_size}" for c, m in models.poses.items())
+    people = sum(len(f.label.instances_of(Category.PERSON)) for f in frames if f.label is not None)
     lines = [f"# ropose run: frames/s by path ({describe(torch.device('cpu'))})", "",
-             f"{len(frames)} frames of `{args.source}` at {w}x{h}; detector input {models.detector.cfg.input_size}, "
-             f"pose input {models.poses['robot'].cfg.input_size} (`{args.detector}`, `{args.pose}`); tracking on; "
-             "frames decoded beforehand (the decode is not in these figures). "
-             "Ratios against eager fp32 with one view, in this run.", "",
+             f"{len(frames)} frames of `{args.source}` at {w}x{h} ({people} people in them); detector input "
+             f"{models.detector.cfg.input_size}, pose inputs {inputs} (`{args.detector}`, "
+             f"{', '.join(f'`{p}`' for p in poses)}); tracking on; frames decoded beforehand (the decode is not in "
+             "these figures). Ratios against eager fp32 with one view, in this run.", "",
              "| path | frames/s | x eager fp32 | detect ms | pose ms | track ms | detector runs | robots found | "
-             "PCK@0.5 |", "|---|---|---|---|---|---|---|---|---|"]
+             "robot PCK@0.5 | people found | person PCK@0.5 |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, fps, st, sc in rows:
-        found = f"{sc['found_fraction']:.3f}" if sc else "-"
-        pck = f"{sc['pck_0.5']:.3f}" if sc else "-"
+        cells = [f"{sc[c][k]:.3f}" if sc and sc[c].get("instances", 1) else "-"
+                 for c in (Category.ROBOT, Category.PERSON) for k in ("found_fraction", "pck_0.5")]
         lines.append(f"| {name} | {fps:.1f} | {fps / base_fps:.2f} | {st['detect']:.1f} | {st['pose']:.1f} | "  # type: ignore[operator]
-                     f"{st['track']:.2f} | {int(st['detector runs'])} | {found} | {pck} |")
+                     f"{st['track']:.2f} | {int(st['detector runs'])} | {' | '.join(cells)} |")
     if reader is not None:
-        lines += ["", "Robots found (IoU >= 0.5) and PCK@0.5 (J0-J1 reference; a robot not found counts its joints "
-                  "wrong) of each path's records against the labels, in the labels' pixels."]
+        lines += ["", "Found (IoU >= 0.5) and PCK@0.5 (robot: J0-J1 reference; person: the evaluation's torso "
+                  "reference; one not found counts its joints wrong) of each path's records against the labels, "
+                  "in the labels' pixels."]
     publish(args.out, lines)
 
 
