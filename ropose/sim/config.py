@@ -149,6 +149,16 @@ class DistractorSampling(Strict):
     max_tries: int = Field(default=20, ge=1)
 
 
+class MountSampling(Strict):
+    """A pedestal under the robot (off by default): the arm's base on top of it, the floor that much lower, so
+    the people and objects stand lower; the pedestal hides the base from below and is no instance."""
+
+    probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame (a sequence) has one")
+    height: PositiveInterval = Field(default=(0.3, 0.9), description="m, the floor below the base")
+    width: PositiveInterval = Field(default=(0.3, 0.7), description="m, a side or the diameter")
+    builds: int = Field(default=6, ge=1, description="pedestals built once per scene (half boxes, half cylinders)")
+
+
 class SimConfig(Strict):
     robot: str = "ur10"
     seed: int = 0
@@ -160,6 +170,7 @@ class SimConfig(Strict):
     camera: CameraSampling = CameraSampling()
     humans: HumanSampling = HumanSampling()
     distractors: DistractorSampling = DistractorSampling()
+    mounts: MountSampling = MountSampling()
     sequences: SequenceSampling = SequenceSampling()
     appearance: Appearance = Appearance()
     occlusion_tolerance_m: float = Field(default=0.12, ge=0, description="depth slack before a joint is hidden")

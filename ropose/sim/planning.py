@@ -30,7 +30,7 @@ from ropose.geometry import (
 from ropose.sim.config import Appearance
 from ropose.sim.motions import BodyPose, clip_pose, load_clip, sample_pose
 from ropose.sim.robots import HUMAN
-from ropose.sim.scene import RGBA, DistractorState, HumanState, Light, Look, Scene
+from ropose.sim.scene import RGBA, DistractorState, HumanState, Light, Look, MountState, Scene
 from ropose.sim.textures import random_rgb
 
 # Max joint angle (rad) of each humanoid joint in a random pose, before humans.pose_scale.
@@ -61,6 +61,7 @@ class FramePlan:
     timestamp: float | None = None
     redundant: bool = False
     distractors: tuple[DistractorState, ...] = ()
+    mount: MountState | None = None
 
 
 def stream(seed: int, name: str, index: int) -> np.random.Generator:
@@ -126,7 +127,10 @@ def stand_on_floor(scene: Scene, body: int, state: HumanState) -> HumanState:
     """``state`` lifted (or lowered) so that the posed ``body``'s lowest point touches the floor."""
     scene.pose_human(body, state)
     x, y, z = state.position
-    state = replace(state, position=(x, y, z - scene.body_min_z(body)))
+    z -= scene.body_min_z(body)
+    if scene.floor_z:  # below the robot's pedestal
+        z += scene.floor_z
+    state = replace(state, position=(x, y, z))
     scene.pose_human(body, state)
     return state
 
@@ -145,7 +149,9 @@ def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ..
             body = scene.human_body(slot, build)
             state = stand_on_floor(scene, body, human_state(scene, pose, (dist * math.cos(az), dist * math.sin(az)),
                                                             yaw, build))
-            if scene.bodies_touch(scene.robot, body, 0.05) or any(scene.bodies_touch(b, body, 0.02) for b in bodies):
+            on_mount = scene.mount is not None and scene.bodies_touch(scene.mount, body, 0.02)
+            if on_mount or scene.bodies_touch(scene.robot, body, 0.05) or any(scene.bodies_touch(b, body, 0.02)
+                                                                              for b in bodies):
                 scene.park(body)
                 continue
             placed.append(state)
@@ -153,6 +159,17 @@ def place_humans(scene: Scene, rng: np.random.Generator) -> tuple[HumanState, ..
             break
     scene.set_humans(list(placed))
     return tuple(placed)
+
+
+def place_mount(scene: Scene, rng: np.random.Generator) -> MountState | None:
+    """The pedestal under the robot, if the frame (the sequence) has one; drawn from its own stream."""
+    cfg = scene.config.mounts
+    state = None
+    if scene.mounts and rng.random() < cfg.probability:
+        state = MountState(int(rng.integers(len(scene.mounts))), float(rng.uniform(0, 2 * math.pi)),
+                           _rgba(np.array(random_rgb(rng, scene.config.appearance.excluded_hue_deg)) * 0.8))
+    scene.set_mount(state)
+    return state
 
 
 def place_distractors(scene: Scene, rng: np.random.Generator) -> tuple[DistractorState, ...]:
@@ -173,7 +190,8 @@ def place_distractors(scene: Scene, rng: np.random.Generator) -> tuple[Distracto
                                     float(rng.uniform(0, 2 * math.pi)),
                                     _rgba(np.array(random_rgb(rng, scene.config.appearance.excluded_hue_deg))))
             scene.set_distractors((*placed, state))
-            others = [scene.robot, *scene.active_humans, *(scene.distractors[p.index][0] for p in placed)]
+            others = [scene.robot, *scene.active_humans, *(scene.distractors[p.index][0] for p in placed),
+                      *([] if scene.mount is None else [scene.mount])]
             if not any(scene.bodies_touch(body, b, 0.05) for b in others):
                 placed.append(state)
                 break
@@ -262,13 +280,14 @@ def _rgba(rgb: tuple[float, float, float] | np.ndarray) -> tuple[float, float, f
 def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
     rng = stream(scene.config.seed, split, index)
     q = sample_joints(scene, rng)
+    mount = place_mount(scene, stream(scene.config.seed, f"{split}/mount", index))
     humans = place_humans(scene, rng)
     scene.set_robot(q)
     distractors = place_distractors(scene, stream(scene.config.seed, f"{split}/distractors", index))
     points = scene.robot_keypoints()
     cameras = tuple(sample_camera(scene, rng, points) for _ in range(scene.config.cameras_per_scene))
     return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras,
-                     look=sample_look(scene, rng), distractors=distractors)
+                     look=sample_look(scene, rng), distractors=distractors, mount=mount)
 
 
 def plan_random_split(scene: Scene, split: str, frames: int) -> list[FramePlan]:
@@ -360,6 +379,7 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
     cfg = scene.config.sequences
     rng = stream(scene.config.seed, "seq", k)
     q0 = sample_joints(scene, rng)
+    mount = place_mount(scene, stream(scene.config.seed, "seq/mount", k))  # one pedestal for the whole sequence
     humans = place_humans(scene, rng)
     scene.set_robot(q0)
     cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
@@ -374,6 +394,7 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
         redundant = previous is not None and bool(np.array_equal(rounded, previous))
         previous = rounded
         people = humans + tuple(walk_state(scene, w, i / cfg.fps) for w in walks)
-        plans.append(FramePlan(i, tuple(q.tolist()), people, cameras, look, name, i / cfg.fps, redundant))
+        plans.append(FramePlan(i, tuple(q.tolist()), people, cameras, look, name, i / cfg.fps, redundant,
+                               mount=mount))
     scene.set_humans(list(humans))
     return plans

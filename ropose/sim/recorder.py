@@ -45,6 +45,7 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
     cfg = scene.config
     spec = ROBOTS[cfg.robot]
     scene.set_robot(plan.joints)  # type: ignore[arg-type]
+    scene.set_mount(plan.mount)  # first: the distractors stand on its floor
     human_bodies = scene.set_humans(list(plan.humans))
     scene.set_distractors(plan.distractors)
     scene.apply_look(plan.look)
@@ -77,8 +78,8 @@ def render_frame(scene: Scene, split_dir: Path, plan: FramePlan) -> list[FrameLa
         mask = None
         if cfg.write_masks:
             mask = instance_mask(render, order)
-            if scene.active_distractors:  # composite pastes them with the instances: they stand in front
-                mask[np.isin(render.body, scene.active_distractors)] = OCCLUDER_ID
+            if scene.occluders:  # composite pastes them with the instances: they stand in front
+                mask[np.isin(render.body, scene.occluders)] = OCCLUDER_ID
         writer.write_frame(label, greenscreen(render, cfg.appearance.background_rgb), mask)
         labels.append(label)
     return labels

@@ -42,6 +42,15 @@ RGBA = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
+class MountState:
+    """The pedestal under the robot: a build of the scene's pool, turned by ``yaw``, in a colour."""
+
+    index: int
+    yaw: float
+    rgba: RGBA
+
+
+@dataclass(frozen=True)
 class DistractorState:
     """One of the scene's distractor objects (its pool index) on the floor, turned by ``yaw``, in a colour."""
 
@@ -174,6 +183,9 @@ class Scene:
 
         self.distractors = self._build_distractors()  # (body, height) per pool object
         self.active_distractors: list[int] = []
+        self.mounts = self._build_mounts()  # (body, height) per build
+        self.mount: int | None = None  # the body under the robot now
+        self.floor_z = 0.0  # where people and objects stand: the base's floor, or below its pedestal
         self.light = self.default_look().light
         self.shadows = False
         self.apply_look(self.default_look())
@@ -240,6 +252,27 @@ class Scene:
             out.append((body, float(h)))
         return out
 
+    def _build_mounts(self) -> list[tuple[int, float]]:
+        """Pedestals from `mounts`' ranges, drawn once from the seed (their own stream), parked."""
+        cfg = self.config.mounts
+        if cfg.probability == 0:
+            return []
+        rng = np.random.default_rng([self.config.seed, 130363])
+        out = []
+        for i in range(cfg.builds):
+            h, w = float(rng.uniform(*cfg.height)), float(rng.uniform(*cfg.width))
+            if i % 2:
+                shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=w / 2, length=h)
+                collision = self.client.createCollisionShape(pb.GEOM_CYLINDER, radius=w / 2, height=h)
+            else:
+                shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=[w / 2, w / 2, h / 2])
+                collision = self.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2, w / 2, h / 2])
+            body = self.client.createMultiBody(baseMass=0, baseCollisionShapeIndex=collision,
+                                               baseVisualShapeIndex=shape, basePosition=PARKED)
+            self.park(body)
+            out.append((body, h))
+        return out
+
     def _load_humans(self) -> list[int]:
         bodies = []
         for scale, girth in self.human_builds:
@@ -294,6 +327,24 @@ class Scene:
         self.active_humans = used
         return used
 
+    def set_mount(self, state: MountState | None) -> None:
+        """The pedestal under the robot (its top 1 mm under the base), or none; the floor follows."""
+        for body, _ in self.mounts:
+            self.park(body)
+        self.mount, self.floor_z = None, 0.0
+        if state is None:
+            return
+        body, height = self.mounts[state.index]
+        quat = self.client.getQuaternionFromEuler([0.0, 0.0, state.yaw])
+        self.client.resetBasePositionAndOrientation(body, (0.0, 0.0, -height / 2 - 0.001), quat)
+        self.client.changeVisualShape(body, -1, rgbaColor=list(state.rgba))
+        self.mount, self.floor_z = body, -height - 0.001
+
+    @property
+    def occluders(self) -> list[int]:
+        """Bodies in the frame that hide instances and are none: the distractors and the pedestal."""
+        return self.active_distractors + ([] if self.mount is None else [self.mount])
+
     def set_distractors(self, states: tuple[DistractorState, ...]) -> None:
         """Pose the planned distractors, park the rest."""
         used = {s.index: s for s in states}
@@ -304,7 +355,8 @@ class Scene:
                 self.park(body)
                 continue
             quat = self.client.getQuaternionFromEuler([0.0, 0.0, state.yaw])
-            self.client.resetBasePositionAndOrientation(body, state.position, quat)
+            x, y, z = state.position
+            self.client.resetBasePositionAndOrientation(body, (x, y, z + self.floor_z), quat)
             self.client.changeVisualShape(body, -1, rgbaColor=list(state.rgba))
             self.active_distractors.append(body)
 
