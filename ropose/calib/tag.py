@@ -30,6 +30,7 @@ from ropose.structures import CameraIntrinsics
 
 FAMILIES = {"16h5": cv2.aruco.DICT_APRILTAG_16h5, "25h9": cv2.aruco.DICT_APRILTAG_25h9,
             "36h10": cv2.aruco.DICT_APRILTAG_36h10, "36h11": cv2.aruco.DICT_APRILTAG_36h11}
+PLATE_FORMAT = 2  # part of the plate cache's key: a change to the files below writes new ones
 TEXTURE_PX = 512  # the plate's texture: a tag cell spans ~50 texels, far finer than any camera sees it
 
 
@@ -57,6 +58,12 @@ def corners_local(cfg: TagConfig) -> F64:
     return np.array([[-h, h, z], [h, h, z], [h, -h, z], [-h, -h, z]])
 
 
+def plate_corners_local(cfg: TagConfig) -> F64:
+    """(4, 3) corners of the whole plate (the tag and its margin) in the link frame, in the same order."""
+    h, z = cfg.size_m / 2 + cfg.margin_m, cfg.offset_m
+    return np.array([[-h, h, z], [h, h, z], [h, -h, z], [-h, -h, z]])
+
+
 def tag_points(fk: ForwardKinematics, q: np.ndarray, cfg: TagConfig) -> F64:
     """(4, 3) base-frame corners of the tag at joint angles ``q``: what the controller's angles say."""
     return transform_points(fk.link_pose(q, cfg.link), corners_local(cfg))
@@ -64,13 +71,13 @@ def tag_points(fk: ForwardKinematics, q: np.ndarray, cfg: TagConfig) -> F64:
 
 def _plate_files(cfg: TagConfig) -> tuple[Path, Path]:
     """The plate's OBJ (a front quad mapped to the texture, a back quad on its white margin) and PNG, cached."""
-    key = hashlib.sha256(cfg.model_dump_json().encode()).hexdigest()[:12]
+    key = hashlib.sha256(f"{PLATE_FORMAT}:{cfg.model_dump_json()}".encode()).hexdigest()[:12]
     folder = Path(tempfile.gettempdir()) / "ropose-tag" / key
     obj, png = folder / "plate.obj", folder / "plate.png"
     if not (obj.is_file() and png.is_file()):
-        h, z = cfg.size_m / 2 + cfg.margin_m, cfg.offset_m
+        corners = "".join(f"v {x} {y} {z}\n" for x, y, z in plate_corners_local(cfg))
         # v counts from the image's bottom row (OBJ); the back face's texels are the plate's white corner
-        text = (f"v {-h} {h} {z}\nv {h} {h} {z}\nv {h} {-h} {z}\nv {-h} {-h} {z}\n"
+        text = (corners +
                 "vt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\nvt 0.01 0.01\nvn 0 0 1\nvn 0 0 -1\n"
                 "f 4/4/1 3/3/1 2/2/1\nf 4/4/1 2/2/1 1/1/1\nf 1/5/2 2/5/2 3/5/2\nf 1/5/2 3/5/2 4/5/2\n")
         atomic_write_bytes(png, encode_png(np.repeat(plate_image(cfg)[..., None], 3, axis=2)))
@@ -122,8 +129,7 @@ class TagPainter:
         self.scene = Scene(sim, max_humans=0)
         self.plate = TagPlate(self.scene.client, cfg)
         self.link = self.scene._links(self.scene.robot)[cfg.link]
-        self.corners = np.array([[sx, sy, cfg.offset_m] for sx in (-1, 1) for sy in (-1, 1)]) * \
-            np.array([cfg.size_m / 2 + cfg.margin_m] * 2 + [1.0])
+        self.corners = plate_corners_local(cfg)
 
     def paint(self, rgb: np.ndarray, q: np.ndarray, camera_from_base: F64, k: CameraIntrinsics) -> np.ndarray:
         """``rgb`` (a pinhole image of ``k``) with the plate at joint angles ``q``; a copy."""
