@@ -240,16 +240,7 @@ class Scene:
         out = []
         for i in range(cfg.pool):
             w, d, h = rng.uniform(*cfg.size, 3)
-            if i % 3 == 2:  # every third a cylinder: barrels, posts
-                shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=w / 2, length=h)
-                collision = self.client.createCollisionShape(pb.GEOM_CYLINDER, radius=w / 2, height=h)
-            else:
-                shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=[w / 2, d / 2, h / 2])
-                collision = self.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2, d / 2, h / 2])
-            body = self.client.createMultiBody(baseMass=0, baseCollisionShapeIndex=collision,
-                                               baseVisualShapeIndex=shape, basePosition=PARKED)
-            self.park(body)
-            out.append((body, float(h)))
+            out.append((self._solid(i % 3 == 2, float(w), float(d), float(h)), float(h)))  # every third a cylinder
         return out
 
     def _build_mounts(self) -> list[tuple[int, float]]:
@@ -261,17 +252,22 @@ class Scene:
         out = []
         for i in range(cfg.builds):
             h, w = float(rng.uniform(*cfg.height)), float(rng.uniform(*cfg.width))
-            if i % 2:
-                shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=w / 2, length=h)
-                collision = self.client.createCollisionShape(pb.GEOM_CYLINDER, radius=w / 2, height=h)
-            else:
-                shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=[w / 2, w / 2, h / 2])
-                collision = self.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[w / 2, w / 2, h / 2])
-            body = self.client.createMultiBody(baseMass=0, baseCollisionShapeIndex=collision,
-                                               baseVisualShapeIndex=shape, basePosition=PARKED)
-            self.park(body)
-            out.append((body, h))
+            out.append((self._solid(i % 2 == 1, w, w, h), h))
         return out
+
+    def _solid(self, cylinder: bool, width: float, depth: float, height: float) -> int:
+        """A massless box (width x depth x height, m) or cylinder (diameter width), parked."""
+        if cylinder:
+            shape = self.client.createVisualShape(pb.GEOM_CYLINDER, radius=width / 2, length=height)
+            collision = self.client.createCollisionShape(pb.GEOM_CYLINDER, radius=width / 2, height=height)
+        else:
+            half = [width / 2, depth / 2, height / 2]
+            shape = self.client.createVisualShape(pb.GEOM_BOX, halfExtents=half)
+            collision = self.client.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
+        body = self.client.createMultiBody(baseMass=0, baseCollisionShapeIndex=collision,
+                                           baseVisualShapeIndex=shape, basePosition=PARKED)
+        self.park(body)
+        return body
 
     def _load_humans(self) -> list[int]:
         bodies = []
