@@ -1,7 +1,8 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
-eager fp32 against bf16 + channels_last and ONNX Runtime, detect-every-frame against tracking-first,
-with the per-stage breakdown and, where the frames have labels, the robot PCK and found fraction of
-what each path wrote (scored from its records, as `ropose run`'s output is). Writes reports/bench/app.md.
+eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO, detect-every-frame against tracking-first
+(on the fastest one-view path), with the per-stage breakdown and, where the frames have labels, the robots' and
+people's found fraction and PCK of what each path wrote (scored from its records, as `ropose run`'s output
+is). Writes reports/bench/app.md.
 
     python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
 """
@@ -45,8 +46,9 @@ def paths(base: AppConfig) -> list[RunPath]:
     if bf16_supported(torch.device("cpu")):
         out.append(RunPath("bf16 + channels_last", single.model_copy(update={"bf16": True, "runtime": Runtime.TORCH})))
     out.append(RunPath("ONNX Runtime fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.ONNX})))
-    fastest = out[-2] if bf16_supported(torch.device("cpu")) else out[-1]
-    out.append(RunPath(f"{fastest.name}, tracking-first", fastest.cfg.model_copy(update={"tracking_first": True})))
+    out.append(RunPath("OpenVINO fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.OPENVINO})))
+    if bf16_supported(torch.device("cpu")):
+        out.append(RunPath("OpenVINO bf16", single.model_copy(update={"bf16": True, "runtime": Runtime.OPENVINO})))
     return out
 
 
@@ -111,14 +113,23 @@ def main() -> None:
         cam = reader.metadata.cameras[frames[0].stream]
         scale = (cam.width / size[0], cam.height / size[1])
     poses = [p for p in args.pose if p.is_file()]
-    rows, base_fps = [], None
-    for p in paths(params.app):
+    rows, base_fps, fastest = [], None, None
+
+    def run(p: RunPath) -> float:
         models = Models.load(args.detector, poses, p.cfg, "cpu")
         fps, stages, records = measure(models, p.cfg, params.track, frames)
-        base_fps = fps if p.name == "eager fp32" else base_fps
         scaled = [rescaled(r, *scale) for r in records]
         scores = {c: score_records(scaled, reader, c) for c in (Category.ROBOT, Category.PERSON)} if reader else {}
         rows.append((p.name, fps, stages, scores))
+        return fps
+
+    for p in paths(params.app):
+        fps = run(p)
+        base_fps = fps if p.name == "eager fp32" else base_fps
+        if p.cfg.detector_views == Views.SINGLE and (fastest is None or fps > fastest[1]):
+            fastest = (p, fps)
+    assert fastest is not None
+    run(RunPath(f"{fastest[0].name}, tracking-first", fastest[0].cfg.model_copy(update={"tracking_first": True})))
     h, w = frames[0].image.shape[:2]  # type: ignore[union-attr]
     models = Models.load(args.detector, poses, params.app, "cpu")
     inputs = ", ".join(f"{c} {m.cfg.input_size}" for c, m in models.poses.items())

@@ -1,4 +1,5 @@
-"""The networks exported to ONNX and run on ONNX Runtime: the fp32 path for CPUs without bf16.
+"""The networks exported to ONNX and run on ONNX Runtime (fp32: the path for CPUs without bf16) or on OpenVINO's
+CPU plugin (fp32, or bf16 on its AMX kernels where the CPU has them).
 
 `torch.onnx.export` (the TorchScript exporter: the dynamo one needs onnxscript, and these are plain
 convolutional networks) writes each network's dense part beside its ``model.pt`` as ``model.onnx``,
@@ -28,8 +29,11 @@ OPSET = 17
 SOURCE_KEY = "ropose.source_sha256"
 
 
-def session(path: Path) -> Any:
-    """An ONNX Runtime CPU session using as many threads as torch does (they never run at once)."""
+def session(path: Path, runtime: str = "onnx", bf16: bool = False) -> Any:
+    """A CPU session on the exported file with ``run(None, {"x": array})``, using as many threads as torch does
+    (they never run at once): ONNX Runtime's, or with ``runtime`` "openvino" OpenVINO's."""
+    if runtime == "openvino":
+        return OpenVinoSession(path, bf16)
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -38,6 +42,23 @@ def session(path: Path) -> Any:
     # no busy-waiting after each run: its spinning threads would take the cores from torch's next op
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+class OpenVinoSession:
+    """OpenVINO's CPU plugin compiled from the ONNX file, called like an ONNX Runtime session; ``bf16``: its
+    inference precision hint (bf16 needs a CPU with AVX512-BF16 or AMX, else OpenVINO keeps fp32)."""
+
+    def __init__(self, path: Path, bf16: bool) -> None:
+        import openvino as ov
+
+        config = {"INFERENCE_NUM_THREADS": torch.get_num_threads(), "PERFORMANCE_HINT": "LATENCY",
+                  "INFERENCE_PRECISION_HINT": "bf16" if bf16 else "f32"}
+        self.compiled = ov.Core().compile_model(str(path), "CPU", config)
+        self.request = self.compiled.create_infer_request()
+
+    def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
+        result = self.request.infer(feeds)  # copies out of the request's buffers
+        return [result[output] for output in self.compiled.outputs]
 
 
 def _source_of(path: Path) -> str | None:
@@ -89,20 +110,21 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
 
 
 class OnnxNet(nn.Module):
-    """A single-input, single-output network on ONNX Runtime, called like the torch module it replaces."""
+    """A single-input, single-output exported network, called like the torch module it replaces."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, runtime: str = "onnx", bf16: bool = False) -> None:
         super().__init__()
         self.path = path
-        self.session = session(path)
+        self.session = session(path, runtime, bf16)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.session.run(None, {"x": x.float().contiguous().numpy()})[0]
         return torch.from_numpy(out)
 
 
-def onnx_pose_model(model: nn.Module, input_size: tuple[int, int], source: Path) -> OnnxNet:
-    return OnnxNet(ensure_exported(model, torch.zeros(1, 3, *input_size), source, ["maps"]))
+def onnx_pose_model(model: nn.Module, input_size: tuple[int, int], source: Path, runtime: str = "onnx",
+                    bf16: bool = False) -> OnnxNet:
+    return OnnxNet(ensure_exported(model, torch.zeros(1, 3, *input_size), source, ["maps"]), runtime, bf16)
 
 
 class _Dense(nn.Module):
@@ -123,9 +145,9 @@ class _OnnxBackbone(nn.Module):
     """Runs the dense network and hands FCOS stand-ins of its feature maps (only their sizes are read:
     the anchors), keeping the head outputs for `_StashedHead`."""
 
-    def __init__(self, path: Path, out_channels: int) -> None:
+    def __init__(self, path: Path, out_channels: int, runtime: str = "onnx", bf16: bool = False) -> None:
         super().__init__()
-        self.session, self.out_channels, self.stash = session(path), out_channels, {}
+        self.session, self.out_channels, self.stash = session(path, runtime, bf16), out_channels, {}
 
     def forward(self, x: torch.Tensor) -> OrderedDict[str, torch.Tensor]:
         cls, reg, ctr, *sizes = self.session.run(None, {"x": x.float().contiguous().numpy()})
@@ -144,8 +166,9 @@ class _StashedHead(nn.Module):
         return self.backbone[0].stash
 
 
-def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path) -> nn.Module:
-    """``model`` (a torchvision FCOS) with its backbone and head running on ONNX Runtime."""
+def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path, runtime: str = "onnx",
+                  bf16: bool = False) -> nn.Module:
+    """``model`` (a torchvision FCOS) with its backbone and head running on ONNX Runtime (or OpenVINO)."""
     from torchvision.models.detection import FCOS
 
     if not isinstance(model, FCOS):
@@ -153,6 +176,6 @@ def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path) -
     names = [f"level{i}" for i in range(len(model.anchor_generator.sizes))]
     path = ensure_exported(_Dense(model), torch.zeros(1, 3, *input_size), source,
                            ["cls_logits", "bbox_regression", "bbox_ctrness", *names], any_size=True)
-    backbone = _OnnxBackbone(path, model.backbone.out_channels)
+    backbone = _OnnxBackbone(path, model.backbone.out_channels, runtime, bf16)
     model.backbone, model.head = backbone, _StashedHead(backbone)
     return model

@@ -29,6 +29,9 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+EXPORTED_RUNTIMES = ("onnx", "openvino")  # the networks exported beside their checkpoint (ropose/exported.py)
+
+
 def bf16_supported(device: torch.device) -> bool:
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()

@@ -24,7 +24,7 @@ from ropose.pose.data import normalise
 from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
-from ropose.runtime import autocast, bf16_supported, resolve_device
+from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device
 from ropose.structures import Box
 
 View = tuple[int, ...]  # the input dims a test-time view flips (`DecodeConfig.views`)
@@ -134,18 +134,20 @@ class PoseEstimator:
              decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None,
              runtime: str = "torch") -> PoseEstimator:
         """``decode`` overrides the model card's decoding (e.g. one view for a live stream); a checkpoint of
-        another architecture than ``expected`` is refused by name; ``runtime`` "onnx": the network on ONNX
-        Runtime (CPU, fp32; exported beside the checkpoint on first use)."""
+        another architecture than ``expected`` is refused by name; ``runtime`` "onnx" / "openvino": the network
+        exported beside the checkpoint on first use, on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
+        ``bf16`` and the CPU has it)."""
         state = load_pose_checkpoint(Path(path), expected)
         model, cfg = pose_model_from_state(state)
         card = PoseCard.model_validate(state.get("card") or {})
         if decode is not None:
             card = card.model_copy(update={"decode": decode})
-        if runtime == "onnx":
+        if runtime in EXPORTED_RUNTIMES:
             from ropose.exported import onnx_pose_model
 
-            return cls(onnx_pose_model(model.eval(), cfg.input_size, Path(path)), cfg, card, torch.device("cpu"),
-                       False, batch_size)
+            low = bf16 and bf16_supported(torch.device("cpu"))
+            return cls(onnx_pose_model(model.eval(), cfg.input_size, Path(path), runtime, low), cfg, card,
+                       torch.device("cpu"), False, batch_size)
         return cls.of(model, cfg, card, device, bf16, batch_size)
 
     @classmethod

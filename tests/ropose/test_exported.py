@@ -1,4 +1,5 @@
-"""The ONNX Runtime path gives what eager torch gives, within float32 rounding, and is never stale."""
+"""The exported paths (ONNX Runtime, OpenVINO) give what eager torch gives, within their arithmetic's rounding,
+and are never stale."""
 
 from __future__ import annotations
 
@@ -45,6 +46,26 @@ def test_detector_boxes_match_eager_at_every_view_and_size(files: tuple[Path, Pa
         for a, b in zip(eager, onnx, strict=True):
             assert len(a) == len(b) > 0 and (a.categories == b.categories).all()
             assert np.abs(a.boxes - b.boxes).max() < 0.05 and np.abs(a.scores - b.scores).max() < 1e-4
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_openvino_gives_what_eager_gives(files: tuple[Path, Path], bf16: bool) -> None:
+    detector, pose = files
+    boxes = [np.array([[10, 10, 80, 90.0], [40, 20, 150, 110]]), np.array([[5, 30, 85, 190.0]])]
+    eager = PoseEstimator.load(pose, "cpu", bf16=False).keypoints(_images(), boxes)
+    ov = PoseEstimator.load(pose, "cpu", bf16=bf16, runtime="openvino").keypoints(_images(), boxes)
+    errors = np.concatenate([np.linalg.norm(a[..., :2] - b[..., :2], axis=-1).ravel()
+                             for a, b in zip(eager, ov, strict=True)])
+    scores = max(np.abs(a[..., 2] - b[..., 2]).max() for a, b in zip(eager, ov, strict=True))
+    if bf16:  # 8 bits of mantissa: an untrained network's flat heatmaps let a few peaks move a cell
+        assert np.quantile(errors, 0.9) < 0.5 and scores < 0.05, (np.quantile(errors, [0.5, 0.9, 1]), scores)
+    else:
+        assert errors.max() < 0.01 and scores < 1e-4
+    found = Detector.load(detector, "cpu", bf16=False, single_view=True).predict(_images())
+    ov_found = Detector.load(detector, "cpu", bf16=bf16, single_view=True, runtime="openvino").predict(_images())
+    for a, b in zip(found, ov_found, strict=True):
+        assert len(a) == len(b) > 0 and (a.categories == b.categories).all()
+        assert np.abs(a.boxes - b.boxes).max() < (0.05 if not bf16 else 2.0)
 
 
 def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_path: Path) -> None:
