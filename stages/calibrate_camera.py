@@ -20,7 +20,7 @@ from ropose.calib.camera import Gathered, Keypoints, calibrate, calibration_file
 from ropose.calib.config import CalibrateConfig, CameraCalibration, LabelConfig
 from ropose.calib.kinematics import ForwardKinematics
 from ropose.calib.recording import read_joint_log
-from ropose.calib.tag import TagDetector, tag_points
+from ropose.calib.tag import TagDetector, tag_keypoints, tag_points
 from ropose.detect.predict import Detector
 from ropose.errors import DataError, RoposeError
 from ropose.io import atomic_write_model, read_model
@@ -71,8 +71,7 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
         detect = TagDetector(cal_cfg.tag)
 
         def find(frame: SourceFrame) -> Keypoints | None:
-            corners = None if frame.image is None else detect(frame.image)
-            return None if corners is None else np.concatenate([corners, np.ones((4, 1))], axis=1)
+            return None if frame.image is None else tag_keypoints(detect(frame.image))
 
         points = partial(tag_points, fk, cfg=cal_cfg.tag)
         picked: Iterator[SourceFrame] = spread(iter(stream), stream.count, frames)

@@ -18,8 +18,9 @@ from tqdm import tqdm
 from ropose.calib.config import CalibrateConfig, TagConfig
 from ropose.calib.kinematics import ForwardKinematics
 from ropose.calib.lens import Lens
+from ropose.calib.plots import draw_corners
 from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, solve
-from ropose.calib.tag import TagDetector, TagPainter, tag_points
+from ropose.calib.tag import TagDetector, TagPainter, tag_keypoints, tag_points
 from ropose.dataset.frame import SplitReader
 from ropose.geometry import transform_points
 from ropose.structures import CameraIntrinsics, Category, Visibility
@@ -112,31 +113,17 @@ def view_keypoints(reader: SplitReader, seq: CalibrationSequence, painter: TagPa
     examples = []
     for i, frame in enumerate(tqdm(seq.frames, desc=f"{seq.name}: tag and lens views", unit="frame", leave=False)):
         painted = painter.paint(reader.frame(camera, frame).rgb(), seq.joints[i], seq.truth, seq.intrinsics)
-        out["tag"].append(_corners(tag(painted)))
+        out["tag"].append(tag_keypoints(tag(painted)))
         seen = [painted]
         if lens is not None:
             seen.append(lens.image(painted))
-            out["lens_tag"].append(_corners(tag(seen[1])))
+            out["lens_tag"].append(tag_keypoints(tag(seen[1])))
             if network is not None:
                 kp = network(seen[1])
                 out["lens_network"].append(np.full((k, 3), np.nan) if kp is None else kp)
         if i in keep:
             examples += [draw_corners(im, out[name][-1]) for im, name in zip(seen, ("tag", "lens_tag"), strict=False)]
     return Views(out, examples)
-
-
-def draw_corners(rgb: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """A copy with the tag's outline (green) and first corner (red) where it was found."""
-    out = rgb.copy()
-    if np.isfinite(corners).all():
-        cv2.polylines(out, [np.round(corners[:, :2]).astype(np.int32)], True, (0, 255, 0), 1, cv2.LINE_AA)
-        cv2.circle(out, tuple(np.round(corners[0, :2]).astype(int).tolist()), 3, (255, 0, 0), -1)
-    return out
-
-
-def _corners(found: np.ndarray | None) -> np.ndarray:
-    """(4, 3) tag corners with confidence 1, or NaN where the tag was not seen."""
-    return np.full((4, 3), np.nan) if found is None else np.concatenate([found, np.ones((4, 1))], axis=1)
 
 
 def detection_rate(keypoints: list[np.ndarray]) -> float:

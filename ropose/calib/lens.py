@@ -27,6 +27,9 @@ class Lens:
         self.pinhole = pinhole.model_copy(update={"distortion": []})
         self.camera = pinhole.model_copy(update={"distortion": list(coefficients)})
         self.map_x, self.map_y = distortion_maps(self.camera, self.pinhole)
+        # which distorted pixels see the pinhole image: once, `inside` is asked per frame
+        self.seen = cv2.remap(np.ones((pinhole.height, pinhole.width), np.float32), self.map_x, self.map_y,
+                              cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
 
     def image(self, rgb: np.ndarray) -> np.ndarray:
         return cv2.remap(rgb, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
@@ -44,10 +47,8 @@ class Lens:
 
     def inside(self, uv: F64) -> np.ndarray:
         """Which distorted pixels see the pinhole image (the rest of the distorted image is black)."""
-        x = cv2.remap(np.ones((self.pinhole.height, self.pinhole.width), np.float32), self.map_x, self.map_y,
-                      cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         u, v = np.round(np.nan_to_num(uv, nan=-1)).astype(int).T
         ok = (u >= 0) & (v >= 0) & (u < self.camera.width) & (v < self.camera.height)
         out = np.zeros(len(uv), bool)
-        out[ok] = x[v[ok], u[ok]] > 0
+        out[ok] = self.seen[v[ok], u[ok]]
         return out

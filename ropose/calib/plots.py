@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ropose.evaluate.plots import _save, plt
@@ -18,3 +19,12 @@ def error_over_frames(frames: np.ndarray, series: dict[str, np.ndarray], path: P
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     _save(fig, path)
+
+
+def draw_corners(rgb: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """A copy with the tag's outline (green) and first corner (red) where it was found."""
+    out = rgb.copy()
+    if np.isfinite(corners).all():
+        cv2.polylines(out, [np.round(corners[:, :2]).astype(np.int32)], True, (0, 255, 0), 1, cv2.LINE_AA)
+        cv2.circle(out, tuple(np.round(corners[0, :2]).astype(int).tolist()), 3, (255, 0, 0), -1)
+    return out

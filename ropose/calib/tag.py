@@ -100,6 +100,11 @@ class TagPlate:
         self.client.resetBasePositionAndOrientation(self.body, world_from_link[:3, 3].tolist(), quat)
 
 
+def tag_keypoints(found: F64 | None) -> F64:
+    """A detection as (4, 3) keypoints (x, y, confidence 1), NaN where the tag was not seen."""
+    return np.full((4, 3), np.nan) if found is None else np.concatenate([found, np.ones((4, 1))], axis=1)
+
+
 class TagDetector:
     """The corners of one tag (family and id of `TagConfig`) in RGB images, sub-pixel refined."""
 
