@@ -4,6 +4,7 @@ run:
   seed: 0
   device: auto
   cache_gb: 8.0
+  threads: auto
 mlflow:
   experiment: ropose
 sim:

@@ -9,6 +9,7 @@ run:
   seed: 0
   device: auto          # auto | cpu | cuda
   cache_gb: 8.0         # decoded training frames kept in memory up to this size (0: decode every time)
+  threads: auto         # torch's CPU threads: auto = the cores this process may use (taskset narrows it)
 
 mlflow:
   experiment: ropose

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from ropose.app.config import AppConfig
 from ropose.calib.config import CalibrateConfig, LabelConfig
@@ -35,6 +35,15 @@ class RunParams(Strict):
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     cache_gb: float = Field(default=8.0, ge=0, description="decoded training frames kept in memory up to this size")
+    threads: int | Literal["auto"] = Field(default="auto", description="torch's CPU threads; auto: the cores this "
+                                           "process may use (its affinity: `taskset` narrows it)")
+
+    @field_validator("threads")
+    @classmethod
+    def _positive(cls, v: int | str) -> int | str:
+        if isinstance(v, int) and v < 1:
+            raise ValueError(f"threads must be >= 1 or 'auto', got {v}")
+        return v
 
 
 class MlflowParams(Strict):

@@ -27,6 +27,7 @@ EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 CUSTOM_MODEL_DEVELOPMENT = "custom_model_development"
 UI_WORKFLOW = "workflowType=machine_learning"
 PARAMS_SHA_TAG = "params.sha256"
+THREADS_TAG = "torch.threads"  # run.threads as set for this stage
 
 
 def tracking_uri(root: Path) -> str:
@@ -138,14 +139,28 @@ def close_stale_runs(client: Any, experiment_id: str, stage: str) -> list[str]:
     return stale
 
 
+def _set_threads(params_file: Path) -> int:
+    """``params_file``'s run.threads set for this process (the stage validated the whole file already)."""
+    import yaml
+
+    from ropose.runtime import configure_threads
+
+    run = (yaml.safe_load(params_file.read_text(encoding="utf-8")) or {}).get("run") or {}
+    threads = run.get("threads", "auto")
+    if threads != "auto" and not (isinstance(threads, int) and threads >= 1):
+        raise RoposeError(f"{params_file}: run.threads must be 'auto' or a count >= 1, got {threads!r}")
+    return configure_threads(threads)
+
+
 @contextmanager
 def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Mapping[str, Any], *,
               params_file: Path | None = None) -> Iterator[Any]:
     """Open an MLflow run for one stage execution; yields the mlflow module for logging.
 
-    Tags: `dvc.stage`, `git.commit`, `git.dirty`, `profile`, and `params.sha256` (first 16 hex digits)
-    of ``params_file`` when given. The experiment is a custom-model-training one (tag
-    `mlflow.experimentKind`, set at creation and added to an existing experiment without one).
+    Tags: `dvc.stage`, `git.commit`, `git.dirty`, `profile`, and with ``params_file`` its `params.sha256` (first
+    16 hex digits) and `torch.threads`, the threads its `run.threads` sets for the stage. The experiment is a
+    custom-model-training one (tag `mlflow.experimentKind`, set at creation and added to an existing experiment
+    without one).
 
     Artifact location: the relative path `mlartifacts`, i.e. relative to the working folder, which is
     the repository root both for a stage (DVC and the `ropose` CLI run there; checked here) and for
@@ -166,6 +181,7 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
             PID_TAG: str(os.getpid()), HOST_TAG: socket.gethostname()}
     if params_file is not None:
         tags[PARAMS_SHA_TAG] = file_sha256(params_file)
+        tags[THREADS_TAG] = str(_set_threads(params_file))
     with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=tags):
         items = list(flatten(params).items())
         for i in range(0, len(items), 100):  # MLflow takes at most 100 params per call

@@ -6,7 +6,7 @@ from __future__ import annotations
 import io
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 import torch.distributed as dist
@@ -32,9 +32,17 @@ def resolve_device(name: str) -> torch.device:
 EXPORTED_RUNTIMES = ("onnx", "openvino")  # the networks exported beside their checkpoint (ropose/exported.py)
 
 
+# oneDNN's instruction-set caps (ONEDNN_MAX_CPU_ISA) below AVX512_CORE_BF16: under them its bf16 is emulated
+_ISA_WITHOUT_BF16 = frozenset({"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI"})
+
+
 def bf16_supported(device: torch.device) -> bool:
+    """Native bf16 arithmetic: on a CPU, AVX512-BF16 or AMX, unless ONEDNN_MAX_CPU_ISA caps oneDNN below them
+    (how a faster CPU stands in for an AVX2-only one)."""
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
+    if os.environ.get("ONEDNN_MAX_CPU_ISA", "ALL").upper() in _ISA_WITHOUT_BF16:
+        return False
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
@@ -89,3 +97,18 @@ def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, An
     if not isinstance(state, dict) or any(k not in state for k in required):
         raise RoposeError(f"{path}: not a ropose {what} checkpoint (needs {', '.join(required)})")
     return state
+
+
+def auto_threads() -> int:
+    """The cores this process may run on (its CPU affinity, which containers and taskset narrow)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def configure_threads(threads: int | Literal["auto"] | None) -> int:
+    """Set torch's intra-op threads ("auto": `auto_threads`; None: leave torch's own) and return them. A fixed
+    count, not one read off the load: the count changes float sums, so it must not change between runs.
+    Two jobs on shared cores each get theirs with `taskset` (reports/bench/threads.md: two 2-thread
+    trainings on 2 cores run at 0.29 of one alone, two 1-thread ones at 0.62 each)."""
+    if threads is not None:
+        torch.set_num_threads(auto_threads() if threads == "auto" else threads)
+    return torch.get_num_threads()

@@ -94,6 +94,25 @@ def test_a_run_is_tagged_with_the_params_file_hash(root: Path) -> None:
     assert (first["dvc.stage"], first["profile"], first["git.commit"]) == ("sim", "ci", "unknown")
 
 
+def test_a_run_sets_and_tags_the_threads_its_params_ask_for(root: Path) -> None:
+    import torch
+
+    before = torch.get_num_threads()
+    params = root / "params.yaml"
+    params.write_text("run:\n  threads: 1\n")
+    try:
+        with stage_run("sim", root, "ropose", "ci", {}, params_file=params) as mlf:
+            assert torch.get_num_threads() == 1
+            run = mlf.active_run().info.run_id
+        assert _client(root).get_run(run).data.tags["torch.threads"] == "1"
+        params.write_text("run:\n  threads: 0\n")
+        with pytest.raises(RoposeError, match="run.threads"), stage_run("sim", root, "ropose", "ci", {},
+                                                                         params_file=params):
+            pass
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_a_run_is_tagged_with_whether_the_checkout_is_dirty(root: Path) -> None:
     def dirty() -> str:
         with stage_run("sim", root, "ropose", "ci", {}) as mlf:

@@ -1,13 +1,15 @@
 """Checkpoint files: atomic, and the same state gives the same bytes wherever it is written (DVC hashes
-bytes; train_pose depends on the detector's backbone.pt)."""
+bytes; train_pose depends on the detector's backbone.pt). The CPU settings: bf16 and threads."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+import pytest
 import torch
 
-from ropose.runtime import save_state
+from ropose.runtime import auto_threads, bf16_supported, save_state
 
 
 def test_same_state_gives_same_bytes_under_any_name(tmp_path: Path) -> None:
@@ -25,3 +27,15 @@ def test_save_replaces_the_old_file_and_leaves_no_temporary(tmp_path: Path) -> N
     save_state(path, {"w": torch.ones(2)})
     assert torch.equal(torch.load(path, weights_only=True)["w"], torch.ones(2))
     assert [p.name for p in tmp_path.iterdir()] == ["model.pt"]
+
+
+def test_an_isa_cap_below_bf16_turns_bf16_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpu = torch.device("cpu")
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")
+    assert not bf16_supported(cpu)
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "ALL")
+    assert bf16_supported(cpu) == bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
+def test_auto_threads_counts_the_cores_this_process_may_use() -> None:
+    assert 1 <= auto_threads() <= (os.cpu_count() or 1)
