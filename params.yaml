@@ -374,7 +374,7 @@ app:
   min_joints: 3
   cover_iou: 0.5
   bf16: true
-  runtime: torch
+  runtime: auto
 track_bench:
   noise_sigma: 0.5
   noise_clip_px: 40.0

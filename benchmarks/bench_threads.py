@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
-
 @dataclass(frozen=True)
 class Row:
     threads: int
@@ -136,8 +135,8 @@ def main() -> None:
         print(row, f"{rate:.1f} img/s", flush=True)
     auto = auto_threads()
     best = max(r for _, r in results)
-    lines = [f"# Training throughput against threads, loader workers and busy cores "
-             f"(`python -m benchmarks.bench_threads`)\n",
+    lines = ["# Training throughput against threads, loader workers and busy cores "
+             "(`python -m benchmarks.bench_threads`)\n",
              f"cpu: {cpu_name()}, {os.cpu_count()} cores; resnet18 pose network 224x160, fp32, batch {args.batch}, "
              f"2 loader workers decoding a 640x480 JPEG per item; {args.seconds:.0f} s per row. Beside it: nothing, "
              f"a Python loop spinning on one core, or a second copy of the same training (torch N: with N threads). "

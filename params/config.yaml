@@ -252,7 +252,7 @@ app:                    # `ropose run`, the streaming application (each has a CL
   min_joints: 3                     # a tracker-predicted box is kept where its pose has this many joints
   cover_iou: 0.5
   bf16: true                        # the device: run.device
-  runtime: torch                    # torch | onnx (ONNX Runtime, CPU fp32; exported beside each model.pt)
+  runtime: auto                     # auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx | openvino
 
 track_bench:            # the tracking benchmark (reports/track; thesis 5.6)
   noise_sigma: 0.5                  # joints shifted by clip(N(0, 0.5), -1, 1) x 40 px (thesis 5.6.1)

@@ -313,8 +313,8 @@ def run_app(
     detector_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
     pose_views: Annotated[str | None, typer.Option(help="single | card (the test-time views)")] = None,
     device: Annotated[str | None, typer.Option(help="auto | cpu | cuda (overrides run.device)")] = None,
-    runtime: Annotated[str | None, typer.Option(help="torch | onnx (ONNX Runtime on the CPU) | openvino (bf16 on "
-                                                    "AMX)")] = None,
+    runtime: Annotated[str | None, typer.Option(help="auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx "
+                                                    "(ONNX Runtime) | openvino (bf16 where the CPU has it)")] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     finetune_every: Annotated[int, typer.Option(min=0, help="finetune the detector's heads in the background on "

@@ -2,8 +2,9 @@
 CPU plugin (fp32, or bf16 on its AMX kernels where the CPU has them).
 
 `torch.onnx.export` (the TorchScript exporter: the dynamo one needs onnxscript, and these are plain
-convolutional networks) writes each network's dense part beside its ``model.pt`` as ``model.onnx``,
-stamped with the checkpoint's hash so a retrained model is exported again, never run stale.
+convolutional networks) writes each network's dense part to the user's cache (`export_path`), named and
+stamped with the checkpoint's hash so a retrained model is exported again, never run stale; never beside
+the checkpoint, whose folder is a DVC out (a new file there would make `dvc repro` retrain it) or read-only.
 Everything around the dense part stays the same torch code: the pose network's crops, flips and
 decoding, the detector's resizing, anchors, box decoding and NMS (torchvision's FCOS takes an
 ONNX-backed backbone and head in place of its own), so the two runtimes can differ only in the
@@ -13,8 +14,11 @@ networks' arithmetic, which the tests bound.
 from __future__ import annotations
 
 import io
+import os
 import warnings
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,20 @@ from ropose.io import atomic_write_bytes
 
 OPSET = 17
 SOURCE_KEY = "ropose.source_sha256"
+CACHE_ENV = "ROPOSE_CACHE_DIR"
+ISA_CAP_ENV = "ONEDNN_MAX_CPU_ISA"
+
+
+def cache_root() -> Path:
+    """$ROPOSE_CACHE_DIR, else $XDG_CACHE_HOME/ropose, else ~/.cache/ropose."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ropose"
+
+
+def export_path(source: Path) -> Path:
+    """Where ``source``'s export lives: one file per checkpoint content (e.g. model-3f2a....onnx)."""
+    return cache_root() / "exported" / f"{source.stem}-{file_hash(source)}.onnx"
 
 
 def session(path: Path, runtime: str = "onnx", bf16: bool = False) -> Any:
@@ -53,12 +71,26 @@ class OpenVinoSession:
 
         config = {"INFERENCE_NUM_THREADS": torch.get_num_threads(), "PERFORMANCE_HINT": "LATENCY",
                   "INFERENCE_PRECISION_HINT": "bf16" if bf16 else "f32"}
-        self.compiled = ov.Core().compile_model(str(path), "CPU", config)
-        self.request = self.compiled.create_infer_request()
+        with _without_isa_cap():
+            self.compiled = ov.Core().compile_model(str(path), "CPU", config)
+            self.request = self.compiled.create_infer_request()
 
     def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
         result = self.request.infer(feeds)  # copies out of the request's buffers
         return [result[output] for output in self.compiled.outputs]
+
+
+@contextmanager
+def _without_isa_cap() -> Iterator[None]:
+    """OpenVINO's plugin without ONEDNN_MAX_CPU_ISA, which its bundled oneDNN reads too: under a cap below the
+    CPU's own (how the benchmarks stand in for an AVX2-only CPU) its detector network segfaults, as
+    openvinotoolkit/openvino#35445 reports for SSE4.1; torch's oneDNN keeps the cap."""
+    cap = os.environ.pop(ISA_CAP_ENV, None)
+    try:
+        yield
+    finally:
+        if cap is not None:
+            os.environ[ISA_CAP_ENV] = cap
 
 
 def _source_of(path: Path) -> str | None:
@@ -99,13 +131,16 @@ def _axes(outputs: list[str], any_size: bool) -> dict[str, dict[int, str]]:
 
 def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outputs: list[str],
                     any_size: bool = False) -> Path:
-    """``source``'s ONNX file beside it, exported now unless one of this very checkpoint exists."""
-    target = source.with_suffix(".onnx")
+    """``source``'s ONNX file in the cache, exported now unless one of this very checkpoint is there (a broken
+    one is replaced)."""
+    target = export_path(source)
     if not (target.is_file() and _source_of(target) == file_hash(source)):
         try:
+            target.parent.mkdir(parents=True, exist_ok=True)
             export(module, example, target, source, outputs, any_size)
         except OSError as exc:
-            raise RoposeError(f"{target}: cannot write the ONNX export here ({exc})") from exc
+            raise RoposeError(f"{target}: cannot write the ONNX export here ({exc}; set {CACHE_ENV} to a "
+                              f"writable folder)") from exc
     return target
 
 

@@ -29,7 +29,20 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-EXPORTED_RUNTIMES = ("onnx", "openvino")  # the networks exported beside their checkpoint (ropose/exported.py)
+EXPORTED_RUNTIMES = ("onnx", "openvino")  # the networks exported to ONNX (ropose/exported.py)
+
+
+def resolve_runtime(runtime: str, device: str) -> str:
+    """"auto": torch where the device is CUDA, else OpenVINO (the fastest CPU path measured, reports/bench/app.md),
+    else ONNX Runtime, else torch, by what is installed; any other name is itself."""
+    if runtime != "auto":
+        return runtime
+    if resolve_device(device).type == "cuda":
+        return "torch"
+    import importlib.util
+
+    return next((name for name, module in (("openvino", "openvino"), ("onnx", "onnxruntime"))
+                 if importlib.util.find_spec(module) is not None), "torch")
 
 
 # oneDNN's instruction-set caps (ONEDNN_MAX_CPU_ISA) below AVX512_CORE_BF16: under them its bf16 is emulated

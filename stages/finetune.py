@@ -132,7 +132,7 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile, logged, params_file=params_file) as mlf, \
             folder_lock(out, STAGE):
         start = time.perf_counter()
-        # torch, whatever app.runtime says: an ONNX export would be written into the detector's own DVC out
+        # torch, whatever app.runtime says: its figures must not depend on the runtime a CPU picks
         models = Models.load(parent, [pose], params.app.model_copy(update={"runtime": "torch"}), params.run.device)
         mined, counts, checked = mine(params, models, mining_splits)
         config_hash = combine(lineage["parent_model"], lineage["pose_model"], ft.mining.model_dump_json(),

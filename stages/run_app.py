@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from pipeline.params import format_validation_error, load_params
 from pipeline.paths import MODEL_FILE, POSE_MODEL, trained_pose_models
-from ropose.app.config import AppConfig
+from ropose.app.config import AppConfig, Runtime
 from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
 from ropose.app.overlay import BaseFrame
 from ropose.app.runner import RunSummary, run_stream
@@ -115,6 +115,8 @@ def run(source: str, params_file: Path, root: Path, detector: Path, poses: list[
         progress: bool = True, finetune_every: int = 0, calibration: Path | None = None,
         intrinsics: Path | None = None) -> RunSummary:
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
+    if finetune_every and app_cfg.runtime == Runtime.AUTO:  # finetuning trains the torch detector in place
+        app_cfg = app_cfg.model_copy(update={"runtime": Runtime.TORCH})
     detector, poses = model_files(root, detector, poses)
     stream = open_source(source)
     models = Models.load(detector, poses, app_cfg, device_name)

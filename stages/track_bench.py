@@ -211,7 +211,7 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
                  per_category: dict[str, list[T.GroundTruth]]) -> tuple[dict[str, float], list[list[str]]]:
     """The trained networks through the application on every sequence: table 5.8, and every tracker on
     the detector's own output against the application's tracks (which add the predicted boxes)."""
-    # torch, whatever app.runtime says: an ONNX export would be written into the models' own DVC outs
+    # torch, whatever app.runtime says: the benchmark's figures must not depend on the runtime a CPU picks
     app_cfg = params.app.model_copy(update={"tracking": True, "tracking_first": False, "runtime": "torch"})
     models = Models.load(detector, poses, app_cfg, params.run.device)
     results: list[FrameResult] = []

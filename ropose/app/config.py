@@ -16,6 +16,7 @@ class Views(StrEnum):
 
 
 class Runtime(StrEnum):
+    AUTO = "auto"  # torch on CUDA, else OpenVINO (else ONNX Runtime, else torch: whichever is installed)
     TORCH = "torch"  # eager torch: bf16 + channels_last where the CPU has bf16, CUDA where there is one
     ONNX = "onnx"  # ONNX Runtime on the CPU, fp32: the faster path on CPUs without bf16 (reports/bench/app.md)
     OPENVINO = "openvino"  # OpenVINO's CPU plugin: bf16 on AMX where the CPU has it, else fp32

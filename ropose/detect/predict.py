@@ -20,7 +20,7 @@ from ropose.dataset.frame import SplitReader
 from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
 from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
 from ropose.instances import Instances
-from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device
+from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
 from ropose.structures import Box, Category, Detection, FrameKey
 
 MinScores = Mapping[Category, float]
@@ -172,10 +172,11 @@ class Detector:
     def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 8,
              single_view: bool = False, runtime: str = "torch") -> Detector:
         """``single_view``: without the test-time views (one pass, at its own tuned cuts); ``runtime``
-        "onnx" / "openvino": the network exported beside the checkpoint on first use and run on ONNX Runtime
-        (CPU, fp32) or OpenVINO (CPU; bf16 where ``bf16`` and the CPU has it)."""
+        "onnx" / "openvino": the network exported (to the user's cache) on first use and run on ONNX Runtime
+        (CPU, fp32) or OpenVINO (CPU; bf16 where ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
         model, cfg = load_detector(Path(path))
         cfg = cfg.single_view() if single_view else cfg
+        runtime = resolve_runtime(runtime, device)
         if runtime in EXPORTED_RUNTIMES:
             from ropose.exported import onnx_detector
 

@@ -24,7 +24,7 @@ from ropose.pose.data import normalise
 from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
-from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device
+from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
 from ropose.structures import Box
 
 View = tuple[int, ...]  # the input dims a test-time view flips (`DecodeConfig.views`)
@@ -135,13 +135,14 @@ class PoseEstimator:
              runtime: str = "torch") -> PoseEstimator:
         """``decode`` overrides the model card's decoding (e.g. one view for a live stream); a checkpoint of
         another architecture than ``expected`` is refused by name; ``runtime`` "onnx" / "openvino": the network
-        exported beside the checkpoint on first use, on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
-        ``bf16`` and the CPU has it)."""
+        exported (to the user's cache) on first use, on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
+        ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
         state = load_pose_checkpoint(Path(path), expected)
         model, cfg = pose_model_from_state(state)
         card = PoseCard.model_validate(state.get("card") or {})
         if decode is not None:
             card = card.model_copy(update={"decode": decode})
+        runtime = resolve_runtime(runtime, device)
         if runtime in EXPORTED_RUNTIMES:
             from ropose.exported import onnx_pose_model
 

@@ -106,7 +106,7 @@ def test_a_run_sets_and_tags_the_threads_its_params_ask_for(root: Path) -> None:
             run = mlf.active_run().info.run_id
         assert _client(root).get_run(run).data.tags["torch.threads"] == "1"
         params.write_text("run:\n  threads: 0\n")
-        with pytest.raises(RoposeError, match="run.threads"), stage_run("sim", root, "ropose", "ci", {},
+        with pytest.raises(RoposeError, match=r"run\.threads"), stage_run("sim", root, "ropose", "ci", {},
                                                                          params_file=params):
             pass
     finally:

@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from ropose.detect.predict import Detector
-from ropose.exported import _source_of
+from ropose.exported import _source_of, export_path
 from ropose.fingerprint import file_hash
 from ropose.pose.predict import PoseEstimator
+from ropose.runtime import resolve_runtime
 from tests.helpers import tiny_model_files
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -64,21 +65,49 @@ def test_openvino_gives_what_eager_gives(files: tuple[Path, Path], bf16: bool) -
     found = Detector.load(detector, "cpu", bf16=False, single_view=True).predict(_images())
     ov_found = Detector.load(detector, "cpu", bf16=bf16, single_view=True, runtime="openvino").predict(_images())
     for a, b in zip(found, ov_found, strict=True):
-        assert len(a) == len(b) > 0 and (a.categories == b.categories).all()
-        assert np.abs(a.boxes - b.boxes).max() < (0.05 if not bf16 else 2.0)
+        assert len(a) == len(b) > 0
+        if not bf16:
+            assert (a.categories == b.categories).all() and np.abs(a.boxes - b.boxes).max() < 0.05
+            continue
+        # bf16 rounds an untrained detector's near-tied scores (0.530 vs 0.531) into another order: match as sets
+        apart = np.abs(a.boxes[:, None] - b.boxes[None]).max(-1) + 1e9 * (a.categories[:, None] != b.categories[None])
+        assert apart.min(axis=1).max() < 2.0, apart.min(axis=1)
 
 
 def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_path: Path) -> None:
     pose = tmp_path / "pose.pt"
     shutil.copy(files[1], pose)
     PoseEstimator.load(pose, runtime="onnx")
-    onnx = pose.with_suffix(".onnx")
-    assert _source_of(onnx) == file_hash(pose)
+    first = export_path(pose)
+    assert _source_of(first) == file_hash(pose)
     state = torch.load(pose, weights_only=False)
     next(iter(state["model"].values())).add_(1.0)  # retrained
     torch.save(state, pose)
     PoseEstimator.load(pose, runtime="onnx")
-    assert _source_of(onnx) == file_hash(pose)
+    onnx = export_path(pose)
+    assert onnx != first and _source_of(onnx) == file_hash(pose)
     onnx.write_bytes(b"not onnx")  # a broken file is replaced, not run
     PoseEstimator.load(pose, runtime="onnx")
     assert _source_of(onnx) == file_hash(pose)
+
+
+def test_the_models_folder_is_never_written(files: tuple[Path, Path], tmp_path: Path) -> None:
+    # a DVC out (a new file there makes `dvc repro` retrain it), or shipped read-only
+    folder = tmp_path / "models"
+    folder.mkdir()
+    for f in files:
+        shutil.copy(f, folder / f.name)
+    folder.chmod(0o555)
+    try:
+        Detector.load(folder / files[0].name, runtime="openvino")
+        PoseEstimator.load(folder / files[1].name, runtime="auto", device="cpu")
+        assert sorted(p.name for p in folder.iterdir()) == sorted(f.name for f in files)
+    finally:
+        folder.chmod(0o755)
+
+
+def test_auto_is_an_exported_runtime_on_the_cpu_and_torch_on_cuda(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert resolve_runtime("auto", "cpu") == "openvino"  # installed with ropose
+    assert resolve_runtime("onnx", "cpu") == "onnx"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_runtime("auto", "auto") == "torch"

@@ -1,0 +1,136 @@
+"""Training img/s per arithmetic path on this CPU, model alone (synthetic tensors, the default profile's
+sizes and batches): fp32 in NCHW and channels_last, torch.compile (inductor's CPU backend), bf16 where the CPU
+has it, and the lighter variants (the pose network at a smaller input, the SSDlite MobileNetV3 detector).
+For choosing the path per CPU class (bf16 / AVX-512 without bf16 / AVX2); run it under
+`ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2` to stand in for an AVX2-only CPU. Measured in this one run;
+not a test. Writes reports/bench/paths.md (or --out).
+
+    python -m benchmarks.bench_paths [--params params.yaml] [--steps 5] [--rounds 2] [--out F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from benchmarks.bench_sizes import best_of, steps_per_second
+from benchmarks.machine import cpu_name
+from benchmarks.report import publish
+from pipeline.params import load_params
+from ropose.detect.model import DetectorConfig, build_detector
+from ropose.pose.model import PoseModelConfig, build_pose_model
+from ropose.runtime import autocast, bf16_supported, resolve_device
+
+
+@dataclass(frozen=True)
+class TrainPath:
+    name: str
+    channels_last: bool = False
+    bf16: bool = False
+    compile: bool = False
+
+
+FP32, FP32_CL = TrainPath("fp32"), TrainPath("fp32, channels_last", channels_last=True)
+COMPILED = TrainPath("fp32, torch.compile", compile=True)
+BF16 = TrainPath("bf16 autocast, channels_last", channels_last=True, bf16=True)
+
+
+def _prepare(model: torch.nn.Module, path: TrainPath) -> torch.nn.Module:
+    model = model.to(memory_format=torch.channels_last) if path.channels_last else model
+    return torch.compile(model) if path.compile else model  # type: ignore[return-value]
+
+
+def pose_rate(cfg: PoseModelConfig, path: TrainPath, batch: int, steps: int, device: torch.device) -> float:
+    torch.manual_seed(0)
+    model = build_pose_model(cfg).to(device).train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    net = _prepare(model, path)
+    x = torch.randn(batch, 3, *cfg.input_size, device=device)
+    x = x.contiguous(memory_format=torch.channels_last) if path.channels_last else x
+
+    def step() -> None:
+        with autocast(device, path.bf16):
+            loss = net(x).float().square().mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    if path.compile:
+        step()  # compiling is the first call's cost, not the rate's
+    return batch * steps_per_second(step, steps)
+
+
+def detector_rate(cfg: DetectorConfig, path: TrainPath, batch: int, steps: int, device: torch.device) -> float:
+    torch.manual_seed(0)
+    model = _prepare(build_detector(cfg).to(device).train(), path)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    h, w = cfg.input_size
+    images = [torch.rand(3, h, w, device=device) for _ in range(batch)]
+    box = torch.tensor([[0.1 * w, 0.1 * h, 0.4 * w, 0.7 * h], [0.5 * w, 0.2 * h, 0.7 * w, 0.9 * h]], device=device)
+    targets = [{"boxes": box, "labels": torch.tensor([1, 2], device=device)} for _ in range(batch)]
+
+    def step() -> None:
+        with autocast(device, path.bf16):
+            loss = sum(v.float() for v in model(images, targets).values())
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return batch * steps_per_second(step, steps)
+
+
+def _timed(measure: Callable[[], float]) -> Callable[[], float]:
+    def run() -> float:
+        start = time.perf_counter()
+        rate = measure()
+        print(f"  {rate:.1f} img/s ({time.perf_counter() - start:.0f} s)", flush=True)
+        return rate
+    return run
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved repeats; the best rate counts")
+    ap.add_argument("--out", type=Path, default=Path("reports/bench/paths.md"))
+    args = ap.parse_args()
+    params = load_params(args.params)
+    device = resolve_device(params.run.device)
+    pose_cfg, _, pose_train = params.pose_configs()
+    pose_cfg = pose_cfg.without_start_weights()
+    det_cfg, _, det_train = params.detector_configs()
+    paths = [FP32, FP32_CL, COMPILED] + ([BF16] if bf16_supported(device) else [])
+    h, w = pose_cfg.input_size
+    small = pose_cfg.model_copy(update={"input_size": (h * 3 // 4 // 32 * 32, w * 3 // 4 // 32 * 32)})
+    pose_rows = [(f"{p.name}, {h}x{w}", pose_cfg, p) for p in paths]
+    pose_rows += [(f"{FP32_CL.name}, {small.input_size[0]}x{small.input_size[1]} (lighter)", small, FP32_CL)]
+    det_rows = [(f"{det_cfg.family}, {p.name}", det_cfg, p) for p in paths if not p.compile]
+    lite = det_cfg.model_copy(update={"family": "ssdlite_mobilenet_v3"})
+    det_rows += [(f"ssdlite_mobilenet_v3, {p.name} (lighter)", lite, p) for p in (FP32, FP32_CL)]
+    pose = best_of(args.rounds, [_timed(lambda c=c, p=p: pose_rate(c, p, pose_train.batch_size, args.steps, device))
+                                 for _, c, p in pose_rows])
+    det = best_of(args.rounds, [_timed(lambda c=c, p=p: detector_rate(c, p, det_train.batch_size, args.steps, device))
+                                for _, c, p in det_rows])
+    isa = os.environ.get("ONEDNN_MAX_CPU_ISA", "all")
+    lines = ["# Training img/s per path, model alone (`python -m benchmarks.bench_paths`)\n",
+             f"cpu: {cpu_name()}, {torch.get_num_threads()} torch threads, oneDNN ISA cap {isa}, ATen capability "
+             f"{torch.backends.cpu.get_cpu_capability()}, bf16 {'native' if bf16_supported(device) else 'not used'}; "
+             f"best of {args.rounds} rounds of {args.steps} steps.\n",
+             f"Pose network {pose_cfg.backbone}, {pose_cfg.deconv_channels} deconvolution channels, batch "
+             f"{pose_train.batch_size}:\n", "| path | img/s | vs fp32 |", "|---|---|---|"]
+    lines += [f"| {n} | {r:.1f} | {r / pose[0]:.2f} |" for (n, _, _), r in zip(pose_rows, pose, strict=True)]
+    lines += ["", f"Detector at {det_cfg.input_size[0]}x{det_cfg.input_size[1]}, batch {det_train.batch_size}, two "
+              "boxes per image:\n", "| path | img/s | vs fp32 |", "|---|---|---|"]
+    lines += [f"| {n} | {r:.1f} | {r / det[0]:.2f} |" for (n, _, _), r in zip(det_rows, det, strict=True)]
+    publish(args.out, lines)
+
+
+if __name__ == "__main__":
+    main()
