@@ -11,11 +11,13 @@ not a test. Writes reports/bench/paths.md (or --out).
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import time
-from collections.abc import Callable
-from dataclasses import dataclass
+import subprocess
+import sys
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -85,13 +87,31 @@ def detector_rate(cfg: DetectorConfig, path: TrainPath, batch: int, steps: int, 
     return batch * steps_per_second(step, steps)
 
 
-def _timed(measure: Callable[[], float]) -> Callable[[], float]:
-    def run() -> float:
-        start = time.perf_counter()
-        rate = measure()
-        print(f"  {rate:.1f} img/s ({time.perf_counter() - start:.0f} s)", flush=True)
-        return rate
-    return run
+def _one(spec: dict[str, Any]) -> float:
+    """One row's rate, in this process: ``spec`` from `_spec`."""
+    device = resolve_device(spec["device"])
+    path = TrainPath(**spec["path"])
+    if spec["kind"] == "pose":
+        return pose_rate(PoseModelConfig.model_validate(spec["cfg"]), path, spec["batch"], spec["steps"], device)
+    return detector_rate(DetectorConfig.model_validate(spec["cfg"]), path, spec["batch"], spec["steps"], device)
+
+
+def _spec(kind: str, cfg: PoseModelConfig | DetectorConfig, path: TrainPath, batch: int, steps: int,
+          device: str) -> dict[str, Any]:
+    return {"kind": kind, "cfg": cfg.model_dump(mode="json"), "path": asdict(path), "batch": batch, "steps": steps,
+            "device": device}
+
+
+def _measure(spec: dict[str, Any]) -> float:
+    """A fresh process per row: rows do not share caches, and a crash (inductor's CPU backend has aborted
+    with a double free on an AVX-512 CPU after other rows ran) costs its row only (reported as 0)."""
+    out = subprocess.run([sys.executable, "-m", "benchmarks.bench_paths", "--one", json.dumps(spec)],
+                         capture_output=True, text=True, env=os.environ.copy())
+    lines = out.stdout.strip().splitlines()
+    rate = float(lines[-1]) if out.returncode == 0 and lines else 0.0
+    print(f"  {spec['kind']} {spec['path']['name']}: {rate:.1f} img/s" + ("" if rate else f" (failed: exit "
+          f"{out.returncode}, {out.stderr.strip().splitlines()[-1:]})"), flush=True)
+    return rate
 
 
 def main() -> None:
@@ -99,8 +119,12 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2, help="interleaved repeats; the best rate counts")
+    ap.add_argument("--one", help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=Path("reports/bench/paths.md"))
     args = ap.parse_args()
+    if args.one:
+        print(_one(json.loads(args.one)))
+        return
     params = load_params(args.params)
     device = resolve_device(params.run.device)
     pose_cfg, _, pose_train = params.pose_configs()
@@ -108,21 +132,22 @@ def main() -> None:
     det_cfg, _, det_train = params.detector_configs()
     paths = [FP32, FP32_CL, COMPILED] + ([BF16] if bf16_supported(device) else [])
     h, w = pose_cfg.input_size
-    small = pose_cfg.model_copy(update={"input_size": (h * 3 // 4 // 32 * 32, w * 3 // 4 // 32 * 32)})
+    small = pose_cfg.model_copy(update={"input_size": (round(h * 0.75 / 32) * 32, round(w * 0.75 / 32) * 32)})
     pose_rows = [(f"{p.name}, {h}x{w}", pose_cfg, p) for p in paths]
     pose_rows += [(f"{FP32_CL.name}, {small.input_size[0]}x{small.input_size[1]} (lighter)", small, FP32_CL)]
     det_rows = [(f"{det_cfg.family}, {p.name}", det_cfg, p) for p in paths if not p.compile]
     lite = det_cfg.model_copy(update={"family": "ssdlite_mobilenet_v3"})
     det_rows += [(f"ssdlite_mobilenet_v3, {p.name} (lighter)", lite, p) for p in (FP32, FP32_CL)]
-    pose = best_of(args.rounds, [_timed(lambda c=c, p=p: pose_rate(c, p, pose_train.batch_size, args.steps, device))
-                                 for _, c, p in pose_rows])
-    det = best_of(args.rounds, [_timed(lambda c=c, p=p: detector_rate(c, p, det_train.batch_size, args.steps, device))
-                                for _, c, p in det_rows])
+    dev = params.run.device
+    pose = best_of(args.rounds, [lambda c=c, p=p: _measure(_spec("pose", c, p, pose_train.batch_size, args.steps,
+                                                                 dev)) for _, c, p in pose_rows])
+    det = best_of(args.rounds, [lambda c=c, p=p: _measure(_spec("detector", c, p, det_train.batch_size, args.steps,
+                                                                dev)) for _, c, p in det_rows])
     isa = os.environ.get("ONEDNN_MAX_CPU_ISA", "all")
     lines = ["# Training img/s per path, model alone (`python -m benchmarks.bench_paths`)\n",
              f"cpu: {cpu_name()}, {torch.get_num_threads()} torch threads, oneDNN ISA cap {isa}, ATen capability "
              f"{torch.backends.cpu.get_cpu_capability()}, bf16 {'native' if bf16_supported(device) else 'not used'}; "
-             f"best of {args.rounds} rounds of {args.steps} steps.\n",
+             f"best of {args.rounds} rounds of {args.steps} steps, each in a fresh process (0: it failed).\n",
              f"Pose network {pose_cfg.backbone}, {pose_cfg.deconv_channels} deconvolution channels, batch "
              f"{pose_train.batch_size}:\n", "| path | img/s | vs fp32 |", "|---|---|---|"]
     lines += [f"| {n} | {r:.1f} | {r / pose[0]:.2f} |" for (n, _, _), r in zip(pose_rows, pose, strict=True)]

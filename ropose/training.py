@@ -226,13 +226,14 @@ def _batch_images(batch: Any) -> int:
     return len(batch[0]) if isinstance(batch, tuple | list) else len(batch)
 
 
-def _resume(task: TrainingTask, last: Path, fingerprint: str, model: nn.Module, optimizer: torch.optim.Optimizer,
-            result: TrainResult) -> tuple[int, float, int]:
-    """Continue last.pt when it is this run's (same fingerprint): (next epoch, best score, step). Another
-    run's checkpoint (other settings, maybe another architecture) is ignored: the fingerprint is compared
-    before the architecture check, which would refuse it."""
+def _resume(task: TrainingTask, last: Path, fingerprint: str, epochs: int, model: nn.Module,
+            optimizer: torch.optim.Optimizer, result: TrainResult) -> tuple[int, float, int]:
+    """Continue last.pt when it is this run's (same fingerprint) and not past its ``epochs``: (next epoch, best
+    score, step). Another run's checkpoint (other settings, maybe another architecture) is ignored: the
+    fingerprint is compared before the architecture check, which would refuse it. So is a longer run's (the
+    exponential schedule's fingerprint leaves the epoch count out): its best epoch may lie past this run's end."""
     state = load_checkpoint(last, task.kind)
-    if state.get("fingerprint") != fingerprint:
+    if state.get("fingerprint") != fingerprint or int(state.get("epoch", -1)) >= epochs:
         return 0, -math.inf, 0
     task.check_compatible(last, state)
     model.load_state_dict(state["model"])
@@ -269,7 +270,7 @@ def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, t
     optimizer = build_optimizer(params, cfg)
     result = TrainResult()
     last = out_dir / CHECKPOINT_LAST
-    start_epoch, best, step = (_resume(task, last, fingerprint, model, optimizer, result)
+    start_epoch, best, step = (_resume(task, last, fingerprint, cfg.epochs, model, optimizer, result)
                                if resume and last.is_file() else (0, -math.inf, 0))
     if world > 1:
         ids = [device.index] if device.type == "cuda" else None

@@ -79,6 +79,16 @@ def test_resume_continues_from_the_last_epoch(split: Path, tmp_path: Path) -> No
     assert [e.epoch for e in finished.epochs] == [0, 1] and finished.epochs[1] == again.epochs[1]
 
 
+def test_a_longer_runs_checkpoint_is_not_taken_for_a_shorter_run(split: Path, tmp_path: Path) -> None:
+    # the exponential schedule leaves the epoch count out of the fingerprint; 2 epochs done are not a 1-epoch run
+    ds = _data(split)
+    train_detector(MODEL, _cfg(epochs=2, lr_schedule="exponential"), ds, tmp_path, ds, fingerprint="a")
+    shorter = train_detector(MODEL, _cfg(epochs=1, lr_schedule="exponential"), ds, tmp_path, ds, resume=True,
+                             fingerprint="a")
+    assert [e.epoch for e in shorter.epochs] == [0]
+    assert load_detector_state(tmp_path / CHECKPOINT_LAST)["epoch"] == 0
+
+
 class _Poison(DetectionDataset):
     """From the second epoch on, every image is NaN: the loss goes NaN."""
 
