@@ -15,76 +15,19 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from benchmarks.bench_sizes import best_of, steps_per_second
 from benchmarks.machine import cpu_name
+from benchmarks.rates import BF16, COMPILED, FP32, FP32_CL, TrainPath, best_of, detector_rate, pose_rate
 from benchmarks.report import publish
 from pipeline.params import load_params
-from ropose.detect.model import DetectorConfig, build_detector
-from ropose.pose.model import PoseModelConfig, build_pose_model
-from ropose.runtime import autocast, bf16_supported, resolve_device
-
-
-@dataclass(frozen=True)
-class TrainPath:
-    name: str
-    channels_last: bool = False
-    bf16: bool = False
-    compile: bool = False
-
-
-FP32, FP32_CL = TrainPath("fp32"), TrainPath("fp32, channels_last", channels_last=True)
-COMPILED = TrainPath("fp32, torch.compile", compile=True)
-BF16 = TrainPath("bf16 autocast, channels_last", channels_last=True, bf16=True)
-
-
-def _prepare(model: torch.nn.Module, path: TrainPath) -> torch.nn.Module:
-    model = model.to(memory_format=torch.channels_last) if path.channels_last else model
-    return torch.compile(model) if path.compile else model  # type: ignore[return-value]
-
-
-def pose_rate(cfg: PoseModelConfig, path: TrainPath, batch: int, steps: int, device: torch.device) -> float:
-    torch.manual_seed(0)
-    model = build_pose_model(cfg).to(device).train()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-    net = _prepare(model, path)
-    x = torch.randn(batch, 3, *cfg.input_size, device=device)
-    x = x.contiguous(memory_format=torch.channels_last) if path.channels_last else x
-
-    def step() -> None:
-        with autocast(device, path.bf16):
-            loss = net(x).float().square().mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
-    if path.compile:
-        step()  # compiling is the first call's cost, not the rate's
-    return batch * steps_per_second(step, steps)
-
-
-def detector_rate(cfg: DetectorConfig, path: TrainPath, batch: int, steps: int, device: torch.device) -> float:
-    torch.manual_seed(0)
-    model = _prepare(build_detector(cfg).to(device).train(), path)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
-    h, w = cfg.input_size
-    images = [torch.rand(3, h, w, device=device) for _ in range(batch)]
-    box = torch.tensor([[0.1 * w, 0.1 * h, 0.4 * w, 0.7 * h], [0.5 * w, 0.2 * h, 0.7 * w, 0.9 * h]], device=device)
-    targets = [{"boxes": box, "labels": torch.tensor([1, 2], device=device)} for _ in range(batch)]
-
-    def step() -> None:
-        with autocast(device, path.bf16):
-            loss = sum(v.float() for v in model(images, targets).values())
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
-    return batch * steps_per_second(step, steps)
+from ropose.detect.model import DetectorConfig
+from ropose.pose.model import PoseModelConfig
+from ropose.runtime import bf16_supported, resolve_device
 
 
 def _one(spec: dict[str, Any]) -> float:

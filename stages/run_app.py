@@ -26,6 +26,7 @@ from ropose.errors import ConfigError, DataError
 from ropose.finetune.config import FinetuneConfig
 from ropose.finetune.online import OnlineFinetuner
 from ropose.io import read_model
+from ropose.runtime import configure_threads
 from ropose.skeleton import ARM_7, HUMANOID_15
 from ropose.structures import CameraIntrinsics, Category
 from ropose.track.config import TrackerConfig
@@ -47,12 +48,14 @@ class Outputs:
 def settings(params_file: Path, overrides: dict[str, Any], device: str | None
              ) -> tuple[AppConfig, TrackerConfig, str]:
     """The app's and tracker's settings and the device: params.yaml's where it exists, with the CLI's
-    overrides validated the same way."""
+    overrides validated the same way; its run.threads set for this process."""
     if params_file.is_file():
         params = load_params(params_file)
         app_cfg, track_cfg, run_device = params.app, params.track, params.run.device
+        configure_threads(params.run.threads)
     else:
         app_cfg, track_cfg, run_device = AppConfig(), TrackerConfig(), "auto"
+        configure_threads("auto")
     try:
         app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
     except ValidationError as exc:
