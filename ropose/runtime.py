@@ -112,9 +112,14 @@ def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, An
     return state
 
 
+_TORCH_DEFAULT_THREADS = torch.get_num_threads()  # torch's own choice: one per physical core, before any change
+
+
 def auto_threads() -> int:
-    """The cores this process may run on (its CPU affinity, which containers and taskset narrow)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """torch's own count, but no more than the CPUs this process may run on (its affinity, which containers
+    and taskset narrow)."""
+    allowed = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(allowed, _TORCH_DEFAULT_THREADS))
 
 
 def configure_threads(threads: int | Literal["auto"] | None) -> int:
