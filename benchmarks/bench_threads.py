@@ -1,9 +1,9 @@
 """Training throughput against torch threads, DataLoader workers and other processes on the same cores.
 
 Each row is a fresh process that trains the default pose network (fp32) for a fixed time on batches from
-a loader that decodes a JPEG and warps it per item, as the real one does; ``busy`` other processes spin on
-the cores meanwhile (a test run, a second training, a browser). Prints img/s per row and the ratio to the
-best row measured in this run; not a test.
+a loader that decodes a JPEG and warps it per item, as the real one does, beside nothing, a Python loop
+spinning on one core, or a second copy of the same training (as a test run or a second training would).
+Prints img/s per row and the ratio to the best row measured in this run; not a test.
 
     python -m benchmarks.bench_threads [--seconds 25] [--out reports/bench/threads.md]
 """
@@ -135,7 +135,7 @@ def main() -> None:
         print(row, f"{rate:.1f} img/s", flush=True)
     auto = auto_threads()
     best = max(r for _, r in results)
-    lines = ["# Training throughput against threads, loader workers and busy cores "
+    lines = ["# Training throughput against threads and other jobs on the same cores "
              "(`python -m benchmarks.bench_threads`)\n",
              f"cpu: {cpu_name()}, {os.cpu_count()} cores; resnet18 pose network 224x160, fp32, batch {args.batch}, "
              f"2 loader workers decoding a 640x480 JPEG per item; {args.seconds:.0f} s per row. Beside it: nothing, "

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ropose.app.config import AppConfig
 from ropose.calib.config import CalibrateConfig, LabelConfig
@@ -21,6 +21,7 @@ from ropose.pose.data import PoseDataConfig
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.model import PoseModelConfig
 from ropose.pose.train import PoseTrainConfig
+from ropose.runtime import ThreadCount
 from ropose.sim.config import SimConfig
 from ropose.sim.robots import HUMAN, ROBOTS
 from ropose.skeleton import get_skeleton
@@ -35,15 +36,8 @@ class RunParams(Strict):
     seed: int = 0
     device: Literal["auto", "cpu", "cuda"] = "auto"
     cache_gb: float = Field(default=8.0, ge=0, description="decoded training frames kept in memory up to this size")
-    threads: int | Literal["auto"] = Field(default="auto", description="torch's CPU threads; auto: the cores this "
-                                           "process may use (its affinity: `taskset` narrows it)")
-
-    @field_validator("threads")
-    @classmethod
-    def _positive(cls, v: int | str) -> int | str:
-        if isinstance(v, int) and v < 1:
-            raise ValueError(f"threads must be >= 1 or 'auto', got {v}")
-        return v
+    threads: ThreadCount = Field(default="auto", description="torch's CPU threads; auto: torch's own count, no more "
+                                 "than the process's CPU affinity allows (`taskset` narrows it)")
 
 
 class MlflowParams(Strict):

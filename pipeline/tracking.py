@@ -142,13 +142,16 @@ def close_stale_runs(client: Any, experiment_id: str, stage: str) -> list[str]:
 def _set_threads(params_file: Path) -> int:
     """``params_file``'s run.threads set for this process (the stage validated the whole file already)."""
     import yaml
+    from pydantic import TypeAdapter, ValidationError
 
-    from ropose.runtime import configure_threads
+    from ropose.runtime import ThreadCount, configure_threads
 
     run = (yaml.safe_load(params_file.read_text(encoding="utf-8")) or {}).get("run") or {}
-    threads = run.get("threads", "auto")
-    if threads != "auto" and not (isinstance(threads, int) and threads >= 1):
-        raise RoposeError(f"{params_file}: run.threads must be 'auto' or a count >= 1, got {threads!r}")
+    try:
+        threads = TypeAdapter(ThreadCount).validate_python(run.get("threads", "auto"))
+    except ValidationError:
+        raise RoposeError(f"{params_file}: run.threads must be 'auto' or a count >= 1, "
+                          f"got {run['threads']!r}") from None
     return configure_threads(threads)
 
 

@@ -28,11 +28,11 @@ from torch import nn
 from ropose.errors import RoposeError
 from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_bytes
+from ropose.runtime import ISA_CAP_ENV
 
 OPSET = 17
 SOURCE_KEY = "ropose.source_sha256"
 CACHE_ENV = "ROPOSE_CACHE_DIR"
-ISA_CAP_ENV = "ONEDNN_MAX_CPU_ISA"
 
 
 def cache_root() -> Path:

@@ -6,11 +6,11 @@ from __future__ import annotations
 import io
 import os
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import torch
 import torch.distributed as dist
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 from torch import nn
 
 from ropose.errors import RoposeError
@@ -45,7 +45,8 @@ def resolve_runtime(runtime: str, device: str) -> str:
                  if importlib.util.find_spec(module) is not None), "torch")
 
 
-# oneDNN's instruction-set caps (ONEDNN_MAX_CPU_ISA) below AVX512_CORE_BF16: under them its bf16 is emulated
+ISA_CAP_ENV = "ONEDNN_MAX_CPU_ISA"  # oneDNN's instruction-set cap (torch's and OpenVINO's copies both read it)
+# the caps below AVX512_CORE_BF16: under them its bf16 is emulated
 _ISA_WITHOUT_BF16 = frozenset({"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI"})
 
 
@@ -54,7 +55,7 @@ def bf16_supported(device: torch.device) -> bool:
     (how a faster CPU stands in for an AVX2-only one)."""
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    if os.environ.get("ONEDNN_MAX_CPU_ISA", "ALL").upper() in _ISA_WITHOUT_BF16:
+    if os.environ.get(ISA_CAP_ENV, "ALL").upper() in _ISA_WITHOUT_BF16:
         return False
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
@@ -112,6 +113,7 @@ def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, An
     return state
 
 
+ThreadCount = Annotated[int, Field(ge=1)] | Literal["auto"]  # `run.threads`
 _TORCH_DEFAULT_THREADS = torch.get_num_threads()  # torch's own choice: one per physical core, before any change
 
 
@@ -122,7 +124,7 @@ def auto_threads() -> int:
     return max(1, min(allowed, _TORCH_DEFAULT_THREADS))
 
 
-def configure_threads(threads: int | Literal["auto"] | None) -> int:
+def configure_threads(threads: ThreadCount | None) -> int:
     """Set torch's intra-op threads ("auto": `auto_threads`; None: leave torch's own) and return them. A fixed
     count, not one read off the load: the count changes float sums, so it must not change between runs.
     Two jobs on shared cores each get theirs with `taskset` (reports/bench/threads.md: two 2-thread

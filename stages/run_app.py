@@ -51,11 +51,10 @@ def settings(params_file: Path, overrides: dict[str, Any], device: str | None
     overrides validated the same way; its run.threads set for this process."""
     if params_file.is_file():
         params = load_params(params_file)
-        app_cfg, track_cfg, run_device = params.app, params.track, params.run.device
-        configure_threads(params.run.threads)
+        app_cfg, track_cfg, run_device, threads = params.app, params.track, params.run.device, params.run.threads
     else:
-        app_cfg, track_cfg, run_device = AppConfig(), TrackerConfig(), "auto"
-        configure_threads("auto")
+        app_cfg, track_cfg, run_device, threads = AppConfig(), TrackerConfig(), "auto", "auto"
+    configure_threads(threads)
     try:
         app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
     except ValidationError as exc:

@@ -37,5 +37,7 @@ def test_an_isa_cap_below_bf16_turns_bf16_off(monkeypatch: pytest.MonkeyPatch) -
     assert bf16_supported(cpu) == bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
-def test_auto_threads_counts_the_cores_this_process_may_use() -> None:
+def test_auto_threads_counts_the_cores_this_process_may_use(monkeypatch: pytest.MonkeyPatch) -> None:
     assert 1 <= auto_threads() <= (os.cpu_count() or 1)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)  # as `taskset -c 0` leaves it
+    assert auto_threads() == 1
