@@ -105,6 +105,7 @@ stages:
         - ropose/pose
         - ropose/runtime.py
         - ropose/schedules.py
+        - ropose/ship.py
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
@@ -151,6 +152,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -203,6 +205,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -279,6 +282,7 @@ stages:
         - ropose/pose/targets.py
         - ropose/runtime.py
         - ropose/schedules.py
+        - ropose/ship.py
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
@@ -349,6 +353,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/sim/__init__.py
       - ropose/sim/config.py
       - ropose/sim/labels.py
@@ -472,6 +477,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/track
@@ -599,6 +605,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/track
@@ -706,6 +713,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -759,6 +767,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
+      - ropose/ship.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py

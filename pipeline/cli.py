@@ -9,7 +9,7 @@ from typing import Annotated, NoReturn
 
 import typer
 
-from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PARAMS_DIR, PARAMS_FILE, repo_root
+from pipeline.paths import PARAMS_DIR, PARAMS_FILE, repo_root
 from ropose.errors import RoposeError
 from ropose.structures import Category
 
@@ -297,9 +297,11 @@ def run_app(
     source: Annotated[str, typer.Argument(help="video file, image, folder of images, glob, camera index, or a "
                                                "dataset split (ours or the original RoPose format)")],
     params: ParamsOpt = Path(PARAMS_FILE),
-    detector: Annotated[Path, typer.Option(help="trained detector")] = Path(DETECTOR_MODEL) / MODEL_FILE,
+    detector: Annotated[Path | None, typer.Option(help="trained detector (default models/detector, else the one "
+                                                       "that ships with ropose)")] = None,
     pose: Annotated[list[Path] | None, typer.Option(help="pose network (repeatable; default models/pose_robot "
-                                                         "and models/pose_person where they exist)")] = None,
+                                                         "and models/pose_person where they exist, else the "
+                                                         "shipped ones)")] = None,
     out: Annotated[Path, typer.Option(help="folder for the outputs")] = Path("runs/latest"),
     jsonl: Annotated[bool, typer.Option(help="write frames.jsonl: one record per frame")] = True,
     rrd: Annotated[bool, typer.Option(help="write recording.rrd (open with `rerun recording.rrd`)")] = True,
@@ -333,7 +335,8 @@ def run_app(
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,
-                            limit, progress, finetune_every, calibration, intrinsics)
+                            limit, progress, finetune_every, calibration, intrinsics,
+                            say=lambda line: typer.echo(line, err=True))
     except (RoposeError, ValueError, OSError) as exc:
         _fail(exc)
     typer.echo(stage.summary_text(summary, out))

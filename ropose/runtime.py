@@ -110,7 +110,41 @@ def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, An
         raise RoposeError(f"{path}: not a loadable checkpoint ({exc})") from None
     if not isinstance(state, dict) or any(k not in state for k in required):
         raise RoposeError(f"{path}: not a ropose {what} checkpoint (needs {', '.join(required)})")
+    if SCALES in state:  # a compact (shipped) checkpoint: its weights back to float32
+        state = {**state, "model": dequantize(state["model"], state.pop(SCALES))}
     return state
+
+
+SCALES = "int8_scales"  # a compact checkpoint's per-output-channel scales of its int8 weights
+
+
+def quantize(weights: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """A state dict made compact: convolution and linear weights (2+ dims) to int8 with one symmetric float16
+    scale per output channel, every other floating-point tensor to float16; (weights, scales)."""
+    out, scales = {}, {}
+    for name, w in weights.items():
+        if not w.is_floating_point():
+            out[name] = w
+        elif w.dim() >= 2:
+            top = w.detach().abs().flatten(1).amax(dim=1).float()
+            scale = torch.where(top > 0, top / 127.0, torch.ones_like(top)).half()
+            shape = (-1,) + (1,) * (w.dim() - 1)
+            out[name] = torch.round(w.float() / scale.float().view(shape)).clamp_(-127, 127).to(torch.int8)
+            scales[name] = scale
+        else:
+            out[name] = w.half()
+    return out, scales
+
+
+def dequantize(weights: dict[str, torch.Tensor], scales: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """`quantize`'s state dict back to float32 (a loader's `load_state_dict` takes it as any other)."""
+    out = {}
+    for name, w in weights.items():
+        if name in scales:
+            out[name] = w.float() * scales[name].float().view((-1,) + (1,) * (w.dim() - 1))
+        else:
+            out[name] = w.float() if w.is_floating_point() else w
+    return out
 
 
 ThreadCount = Annotated[int, Field(ge=1)] | Literal["auto"]  # `run.threads`

@@ -7,6 +7,7 @@ writes what was asked into the out folder: frames.jsonl, recording.rrd, annotate
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from pipeline.params import format_validation_error, load_params
-from pipeline.paths import MODEL_FILE, POSE_MODEL, trained_pose_models
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, trained_pose_models
 from ropose.app.config import AppConfig, Runtime
 from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
 from ropose.app.overlay import BaseFrame
@@ -27,6 +28,7 @@ from ropose.finetune.config import FinetuneConfig
 from ropose.finetune.online import OnlineFinetuner
 from ropose.io import read_model
 from ropose.runtime import configure_threads
+from ropose.ship import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, shipped_card, shipped_model
 from ropose.skeleton import ARM_7, HUMANOID_15
 from ropose.structures import CameraIntrinsics, Category
 from ropose.track.config import TrackerConfig
@@ -62,17 +64,33 @@ def settings(params_file: Path, overrides: dict[str, Any], device: str | None
     return app_cfg, track_cfg, device or run_device
 
 
-def model_files(root: Path, detector: Path, poses: list[Path]) -> tuple[Path, list[Path]]:
-    """The detector and the pose networks: those named, else the pipeline's (the person network where
-    it was trained); a named file that is missing is an error."""
+def model_files(root: Path, detector: Path | None, poses: list[Path]) -> tuple[Path, list[Path], list[str]]:
+    """The detector and the pose networks: those named, else the pipeline's (the person network where it was
+    trained), else those that ship with the package (`ropose.ship`), with a line saying so; a named file that
+    is missing is an error."""
+    notes = []
+    if detector is None:
+        detector = root / DETECTOR_MODEL / MODEL_FILE
+        if not detector.is_file() and shipped_card(DETECTOR) is not None:
+            detector = shipped_model(DETECTOR)
+            notes.append(shipped_note(DETECTOR, root / DETECTOR_MODEL))
     if not poses:
         poses = trained_pose_models(root)
+        if not poses and shipped_card(POSE_ROBOT) is not None:
+            poses = [shipped_model(n) for n in (POSE_ROBOT, POSE_PERSON) if shipped_card(n) is not None]
+            notes.append(shipped_note(POSE_ROBOT, root / POSE_MODEL))
         if not poses:
             raise DataError(root / POSE_MODEL / MODEL_FILE, "no pose network: train one (`dvc repro`) or pass --pose")
     for path in (detector, *poses):
         if not path.is_file():
             raise DataError(path, "model file is missing")
-    return detector, poses
+    return detector, poses, notes
+
+
+def shipped_note(name: str, trained: Path) -> str:
+    card = shipped_card(name)
+    origin = f"profile {card.profile}, commit {card.commit[:10]}" if card is not None else "no card"
+    return f"using the shipped {name} of {SHIPPED_DIR} ({origin}): {trained} has no trained model (`dvc repro`)"
 
 
 def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoint_score: float,
@@ -112,14 +130,17 @@ def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -
         FinetuneConfig.model_fields))), every, out / FINETUNE_DIR, skeletons)
 
 
-def run(source: str, params_file: Path, root: Path, detector: Path, poses: list[Path], out: Path,
+def run(source: str, params_file: Path, root: Path, detector: Path | None, poses: list[Path], out: Path,
         outputs: Outputs, overrides: dict[str, Any], device: str | None = None, limit: int | None = None,
         progress: bool = True, finetune_every: int = 0, calibration: Path | None = None,
-        intrinsics: Path | None = None) -> RunSummary:
+        intrinsics: Path | None = None, say: Callable[[str], None] = print) -> RunSummary:
+    """``detector`` None: the pipeline's, else the shipped one; ``say`` gets a line where a shipped model runs."""
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
     if finetune_every and app_cfg.runtime == Runtime.AUTO:  # finetuning trains the torch detector in place
         app_cfg = app_cfg.model_copy(update={"runtime": Runtime.TORCH})
-    detector, poses = model_files(root, detector, poses)
+    detector, poses, notes = model_files(root, detector, poses)
+    for note in notes:
+        say(note)
     stream = open_source(source)
     models = Models.load(detector, poses, app_cfg, device_name)
     app = StreamApp(models, app_cfg, track_cfg)

@@ -3,7 +3,9 @@
 Per frame: the detector's boxes (one pass, at its single-view cuts, unless asked for its test-time
 views); where tracking is on, the boxes the tracker predicts that no detection covers (thesis 4.2:
 the detector's misses); every category's crops batched through its pose network; a predicted box is
-kept only where the network then finds at least ``min_joints`` joints; then the tracker gives ids.
+kept only where the network then finds at least ``min_joints`` joints, and takes the box of the joints it
+found (so a track that lives on its own boxes follows the arm instead of its motion model); then the
+tracker gives ids.
 
 Tracking-first (thesis chapter 6's way to more frames per second) skips the detector while every
 track is confident: the tracker's predicted boxes go straight to the pose networks, and the detector
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from ropose.app.source import SourceFrame
 from ropose.detect.model import CLASSES
 from ropose.detect.predict import Detector
 from ropose.instances import Instances
+from ropose.pose.crop import joints_boxes
 from ropose.pose.decode import DecodeConfig
 from ropose.pose.predict import PoseEstimator
 from ropose.track.config import TrackerConfig
@@ -157,11 +160,22 @@ class StreamApp:
                 done = tried[category]
                 both = Instances.cat([both, done[np.isin(done.track_ids, roi.track_ids)]])  # type: ignore[arg-type]
             from_tracker = np.arange(len(both)) >= len(det)
-            seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score).sum(axis=1)  # type: ignore[arg-type]
-            keep = ~from_tracker | (seen >= self.cfg.min_joints)
+            seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score)  # type: ignore[arg-type]
+            keep = ~from_tracker | (seen.sum(axis=1) >= self.cfg.min_joints)
+            both = self._refit(both, from_tracker & keep, seen, image)
             posed[category], extra[category] = both[keep], from_tracker[keep]
         seconds["pose"] += time.perf_counter() - t0
         return posed, extra
+
+    def _refit(self, posed: Instances, rows: np.ndarray, seen: np.ndarray, image: np.ndarray) -> Instances:
+        """The ``rows`` (poses found in the tracker's boxes) with the box of their found joints: without it the
+        track's next box is its own prediction again, which drifts off a robot that stops or turns."""
+        if not rows.any():
+            return posed
+        boxes = posed.boxes.copy()
+        boxes[rows] = joints_boxes(posed.keypoints[rows], seen[rows], self.cfg.refit_enlarge,  # type: ignore[index]
+                                   image.shape[1], image.shape[0])
+        return replace(posed, boxes=boxes)
 
     def _confident(self, posed: dict[str, Instances], extra: dict[str, np.ndarray], wanted: int) -> bool:
         """Tracking-first may skip the detector: each of the ``wanted`` predicted tracks kept its pose, and

@@ -21,6 +21,7 @@ from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
 from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
 from ropose.instances import Instances
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
+from ropose.ship import DETECTOR, shipped_model
 from ropose.structures import Box, Category, Detection, FrameKey
 
 MinScores = Mapping[Category, float]
@@ -169,19 +170,21 @@ class Detector:
     batch_size: int = 8
 
     @classmethod
-    def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 8,
+    def load(cls, path: Path | str | None = None, device: str = "auto", bf16: bool = True, batch_size: int = 8,
              single_view: bool = False, runtime: str = "torch") -> Detector:
-        """``single_view``: without the test-time views (one pass, at its own tuned cuts); ``runtime``
-        "onnx" / "openvino": the network exported (to the user's cache) on first use and run on ONNX Runtime
-        (CPU, fp32) or OpenVINO (CPU; bf16 where ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
-        model, cfg = load_detector(Path(path))
+        """``path`` None: the detector that ships with the package (`ropose.ship`). ``single_view``: without the
+        test-time views (one pass, at its own tuned cuts). ``runtime`` "onnx" / "openvino": the network exported
+        (to the user's cache) on first use and run on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
+        ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
+        path = shipped_model(DETECTOR) if path is None else Path(path)
+        model, cfg = load_detector(path)
         cfg = cfg.single_view() if single_view else cfg
         runtime = resolve_runtime(runtime, device)
         if runtime in EXPORTED_RUNTIMES:
             from ropose.exported import onnx_detector
 
             low = bf16 and bf16_supported(torch.device("cpu"))
-            return cls(onnx_detector(model.eval(), cfg.input_size, Path(path), runtime, low), cfg,
+            return cls(onnx_detector(model.eval(), cfg.input_size, path, runtime, low), cfg,
                        torch.device("cpu"), False, batch_size)
         dev = resolve_device(device)
         return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)

@@ -25,7 +25,7 @@ from ropose.app.stream import FrameResult, StreamApp
 from ropose.finetune.config import MiningConfig
 from ropose.instances import Instances
 from ropose.metrics.boxes import iou_matrix
-from ropose.pose.crop import enlarge_box
+from ropose.pose.crop import joints_boxes
 from ropose.structures import Box
 from ropose.track.descriptor import visible_joints
 
@@ -77,8 +77,8 @@ class MiningCounts:
 def joints_box(keypoints: np.ndarray, seen: np.ndarray, enlarge: float, size: tuple[int, int]) -> Box:
     """The found joints' box (each joint's pixel included, as `keypoint_box`), grown by ``enlarge`` x its
     diagonal per side and clipped to the ``size`` (w, h) image."""
-    tight = Box.from_points(keypoints[seen, :2] + 0.5).clip(*size)
-    return enlarge_box(tight, enlarge, *size)
+    x0, y0, x1, y1 = joints_boxes(keypoints[None], seen[None], enlarge, *size)[0].tolist()
+    return Box(x0=x0, y0=y0, x1=x1, y1=y1)
 
 
 def inside(box: Box, others: np.ndarray) -> float:

@@ -113,6 +113,20 @@ def enlarge_box(box: Box, factor: float, width: int, height: int) -> Box:
     return grown.clip(width, height)
 
 
+def joints_boxes(keypoints: np.ndarray, seen: np.ndarray, enlarge: float, width: int, height: int) -> np.ndarray:
+    """(N, 4) xyxy: each instance's box around its ``seen`` joints of (N, K, 2+) ``keypoints`` (the pixel holding
+    each joint included, as `keypoint_box`), clipped to the image and grown as `enlarge_box` grows a box; all
+    zero where no joint is seen. What a found pose says its box is (the mined box, the tracker's refit box)."""
+    xy = keypoints[..., :2] + 0.5
+    lo = np.where(seen[..., None], xy, np.inf).min(axis=1, initial=np.inf)
+    hi = np.where(seen[..., None], xy, -np.inf).max(axis=1, initial=-np.inf)
+    limit = np.array([width, height], np.float64)
+    lo, hi = np.clip(lo, 0.0, limit), np.clip(hi, 0.0, limit)
+    margin = enlarge * np.hypot(*(hi - lo).T)[:, None]
+    boxes = np.concatenate([np.clip(lo - margin, 0.0, limit), np.clip(hi + margin, 0.0, limit)], axis=1)
+    return np.where(seen.any(axis=1)[:, None], boxes, 0.0)
+
+
 def keypoint_box(instance: InstanceLabel, width: int, height: int) -> Box | None:
     """Tight box around the joints inside the image; the label's box if fewer than two are; else None."""
     uv = instance.uv()

@@ -25,6 +25,7 @@ from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
+from ropose.ship import POSE_ROBOT, shipped_model
 from ropose.structures import Box
 
 View = tuple[int, ...]  # the input dims a test-time view flips (`DecodeConfig.views`)
@@ -130,14 +131,16 @@ class PoseEstimator:
         self.flip_permutation = self.card.skeleton_def().flip_permutation()
 
     @classmethod
-    def load(cls, path: Path | str, device: str = "auto", bf16: bool = True, batch_size: int = 32,
+    def load(cls, path: Path | str | None = None, device: str = "auto", bf16: bool = True, batch_size: int = 32,
              decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None,
              runtime: str = "torch") -> PoseEstimator:
-        """``decode`` overrides the model card's decoding (e.g. one view for a live stream); a checkpoint of
-        another architecture than ``expected`` is refused by name; ``runtime`` "onnx" / "openvino": the network
-        exported (to the user's cache) on first use, on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
-        ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
-        state = load_pose_checkpoint(Path(path), expected)
+        """``path`` None: the robot network that ships with the package (the person's:
+        ``ropose.ship.shipped_model("pose_person")``). ``decode`` overrides the model card's decoding (e.g. one
+        view for a live stream); a checkpoint of another architecture than ``expected`` is refused by name.
+        ``runtime`` "onnx" / "openvino": the network exported (to the user's cache) on first use, on ONNX Runtime
+        (CPU, fp32) or OpenVINO (CPU; bf16 where ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""
+        path = shipped_model(POSE_ROBOT) if path is None else Path(path)
+        state = load_pose_checkpoint(path, expected)
         model, cfg = pose_model_from_state(state)
         card = PoseCard.model_validate(state.get("card") or {})
         if decode is not None:
@@ -147,7 +150,7 @@ class PoseEstimator:
             from ropose.exported import onnx_pose_model
 
             low = bf16 and bf16_supported(torch.device("cpu"))
-            return cls(onnx_pose_model(model.eval(), cfg.input_size, Path(path), runtime, low), cfg, card,
+            return cls(onnx_pose_model(model.eval(), cfg.input_size, path, runtime, low), cfg, card,
                        torch.device("cpu"), False, batch_size)
         return cls.of(model, cfg, card, device, bf16, batch_size)
 

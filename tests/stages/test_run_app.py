@@ -87,3 +87,22 @@ def test_a_calibration_draws_the_base_frame_into_the_outputs(files: tuple[Path, 
     image = cv2.cvtColor(cv2.imread(str(next((out / "annotated").glob("*.jpg")))), cv2.COLOR_BGR2RGB)
     pixel = image[x_mid[1], x_mid[0]].astype(int)
     assert pixel[0] > 150 and pixel[1] < 110 and pixel[2] < 110, pixel  # the x axis's red (230, 40, 40), as JPEG
+
+
+def test_without_trained_models_the_shipped_ones_run_and_it_says_so(files: tuple[Path, Path, Path], tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    import ropose.ship
+
+    detector, pose, shots = files
+    shipped = tmp_path / "shipped"
+    origin = {"profile": "default", "commit": "0123456789abcdef", "params_sha256": "0" * 64}
+    ropose.ship.ship(ropose.ship.DETECTOR, detector, shipped, origin, {})
+    ropose.ship.ship(ropose.ship.POSE_ROBOT, pose, shipped, origin, {})
+    monkeypatch.setattr(ropose.ship, "SHIPPED_DIR", shipped)
+    monkeypatch.chdir(tmp_path)  # a checkout with no models/
+    result = runner.invoke(app, ["run", str(shots), "--params", str(tmp_path / "none.yaml"), "--out",
+                                 str(tmp_path / "out"), "--device", "cpu", "--no-progress"])
+    assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
+    assert "using the shipped detector" in result.output and "commit 0123456789" in result.output  # type: ignore[attr-defined]
+    assert "using the shipped pose_robot" in result.output  # type: ignore[attr-defined]
+    assert len(list(read_records(tmp_path / "out" / "frames.jsonl"))) == 3

@@ -9,6 +9,7 @@ import pytest
 from ropose.app.config import AppConfig
 from ropose.app.source import SourceFrame
 from ropose.app.stream import Models, StreamApp
+from ropose.pose.crop import joints_boxes
 from ropose.track.config import TrackerConfig
 from tests.helpers import tiny_model_files
 
@@ -67,3 +68,16 @@ def test_a_new_image_size_or_stream_restarts_the_tracks_and_a_bad_frame_keeps_th
     assert app.resets == 1
     app.process(SourceFrame(4, "g0", frames(1, size=(200, 100))[0].image, stream="cam1"))
     assert app.resets == 2
+
+
+def test_a_pose_found_in_a_tracker_box_takes_its_joints_box(models: Models) -> None:
+    # tracking-first with every track confident: the skipped frames' boxes are their poses' joints' boxes,
+    # not the motion model's (which drifted off a stopping arm)
+    cfg = AppConfig(bf16=False, tracking_first=True, redetect_every=5, track_confidence=0.0, min_joints=1)
+    app = StreamApp(models, cfg, TrackerConfig(keypoint_score=0.0))
+    skipped = [r for r in (app.process(f) for f in frames(5)) if not r.detected]
+    assert skipped
+    for r in skipped:
+        robots = r.instances["robot"]
+        seen = np.ones(robots.keypoints.shape[:2], bool)  # type: ignore[union-attr]
+        assert np.allclose(robots.boxes, joints_boxes(robots.keypoints, seen, cfg.refit_enlarge, 160, 120))  # type: ignore[arg-type]

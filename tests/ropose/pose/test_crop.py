@@ -14,6 +14,7 @@ from ropose.pose.crop import (
     flip_keypoints,
     heatmap_to_input,
     input_to_heatmap,
+    joints_boxes,
     keypoint_box,
 )
 from ropose.skeleton import ARM_7, HUMANOID_15
@@ -115,6 +116,17 @@ def test_enlarge_box_moves_sides_by_diagonal_and_clips() -> None:
     box = Box(x0=40, y0=40, x1=70, y1=80)  # diagonal 50
     assert enlarge_box(box, 0.2, 1000, 1000).as_xyxy() == pytest.approx((30, 30, 80, 90))
     assert enlarge_box(box, 1.0, 100, 120).as_xyxy() == pytest.approx((0, 0, 100, 120))
+
+
+def test_joints_boxes_take_the_seen_joints_grown_by_their_diagonal_and_clipped() -> None:
+    kp = np.array([[[39.5, 39.5, 1], [69.5, 79.5, 1], [300, 300, 0]],  # seen: 40..70 x 40..80, diagonal 50
+                   [[-10.5, 5, 1], [20, 10, 1], [0, 0, 0]],  # cut by the left border before growing
+                   [[5, 5, 0], [6, 6, 0], [7, 7, 0]]])  # none seen
+    seen = kp[..., 2] > 0
+    boxes = joints_boxes(kp, seen, 0.2, 100, 120)
+    assert boxes[0] == pytest.approx([30, 30, 80, 90])
+    assert boxes[1] == pytest.approx(enlarge_box(Box(x0=0, y0=5.5, x1=20.5, y1=10.5), 0.2, 100, 120).as_xyxy())
+    assert (boxes[2] == 0).all()
 
 
 def test_keypoint_box_uses_inside_joints_and_falls_back() -> None:

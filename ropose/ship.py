@@ -1,0 +1,166 @@
+"""Trained models that ship with the package, so a user can run them minutes after cloning.
+
+A shipped model is a training run's checkpoint made compact (int8 convolution weights with a scale per
+output channel, the rest in half precision, no optimiser state; the same checkpoint format otherwise, and
+every loader takes it) beside a card saying where it came
+from (profile, commit, params, the checkpoint it was made from) and what that run measured. The set also
+ships a few labelled frames and what the shipped models scored on them through the streaming application,
+so a test can prove that the files are the ones the cards describe and still score the same.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+
+import cv2
+import torch
+from pydantic import Field
+
+from ropose.dataset.reader import open_split
+from ropose.dataset.schema import METADATA_FILE, label_path
+from ropose.dataset.writer import SplitWriter
+from ropose.errors import DataError
+from ropose.io import atomic_write_bytes, atomic_write_model, read_model, read_rgb
+from ropose.runtime import SCALES, load_state, quantize, save_state
+from ropose.structures import FrameLabel, Strict
+
+SHIPPED_DIR = Path(__file__).parent / "shipped"
+DETECTOR, POSE_ROBOT, POSE_PERSON = "detector", "pose_robot", "pose_person"
+NAMES = (DETECTOR, POSE_ROBOT, POSE_PERSON)
+SAMPLE_DIR, SAMPLE_CARD = "sample", "sample.json"
+SAMPLE_TOLERANCE = 0.05  # fraction found and PCK: one instance of the ~30 in the sample flipping across a cut
+_JPEG_QUALITY = 92  # the sample's frames: a tenth of the PNG bytes (its scores are measured on these pixels)
+
+
+class ShippedCard(Strict):
+    """What one shipped file is, where it came from, and what the run that made it measured."""
+
+    name: str
+    kind: str  # the checkpoint's kind: detector | pose
+    file: str
+    sha256: str
+    bytes: int = Field(ge=1)
+    profile: str
+    commit: str
+    params_sha256: str
+    source_sha256: str  # the full-precision checkpoint it was made from (the DVC out)
+    metrics: dict[str, float]  # the pipeline's figures of this model (reports/*/metrics.json)
+
+
+class SampleCard(Strict):
+    """The shipped frames and what the shipped models scored on them (`ropose.evaluate.app_scores`: `ropose run`'s
+    path, one view each, fp32 torch on the CPU, the same on every machine up to ``tolerance``)."""
+
+    frames: int = Field(ge=1)
+    models: dict[str, str]  # name -> sha256 of the shipped file the scores were measured with
+    scores: dict[str, float]
+    full_scores: dict[str, float]  # the same of the full-precision checkpoints they were made from
+    tolerance: float = SAMPLE_TOLERANCE
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def compact(source: Path, target: Path) -> None:
+    """``source`` checkpoint -> ``target``: convolution weights to int8 with a scale per output channel, other
+    floating-point tensors to float16 (`quantize`: a quarter of the bytes), the optimiser state dropped,
+    everything else (kind, model config, card) kept; every loader takes it back to float32 (`load_state`)."""
+    state = load_state(source, ("model", "kind"), "ropose")
+    weights, scales = quantize(state["model"])
+    save_state(target, {**state, "model": weights, SCALES: scales, "optimizer": None})
+
+
+def card_path(name: str, folder: Path | None = None) -> Path:
+    return (folder or SHIPPED_DIR) / f"{name}.json"
+
+
+def shipped_card(name: str, folder: Path | None = None) -> ShippedCard | None:
+    """The card of ``name`` (detector, pose_robot, pose_person) where one ships, else None."""
+    card = card_path(name, folder)
+    return read_model(card, ShippedCard) if card.is_file() else None
+
+
+def shipped_model(name: str, folder: Path | None = None) -> Path:
+    """The shipped file of ``name``; an error saying how to get a model where none ships."""
+    card = shipped_card(name, folder)
+    if card is None:
+        raise DataError(card_path(name, folder), f"no {name} ships with this checkout: train one (`dvc repro`) "
+                        "and pass its model.pt")
+    return card_path(name, folder).parent / card.file
+
+
+def ship(name: str, source: Path, folder: Path, provenance: Mapping[str, str], metrics: Mapping[str, float]
+         ) -> ShippedCard:
+    """Write ``name``'s compact file and card into ``folder`` (atomically, the file before its card)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f"{name}.pt"
+    compact(source, target)
+    card = ShippedCard(name=name, kind=str(torch.load(target, map_location="cpu", weights_only=True)["kind"]),
+                       file=target.name, sha256=sha256(target), bytes=target.stat().st_size,
+                       source_sha256=sha256(source), metrics=dict(metrics), **provenance)
+    atomic_write_model(card_path(name, folder), card)
+    return card
+
+
+def verify(folder: Path | None = None) -> list[ShippedCard]:
+    """Every card in ``folder`` (the package's) whose file is there with the card's sha256; a missing file or
+    a mismatch is an error naming the file."""
+    folder = folder or SHIPPED_DIR
+    cards = []
+    for name in NAMES:
+        path = card_path(name, folder)
+        if not path.is_file():
+            continue
+        card = read_model(path, ShippedCard)
+        file = folder / card.file
+        if not file.is_file():
+            raise DataError(file, f"missing: its card {path.name} ships it")
+        if (found := sha256(file)) != card.sha256:
+            raise DataError(file, f"sha256 {found}, its card says {card.sha256}", field="sha256")
+        cards.append(card)
+    return cards
+
+
+def write_sample(split: Path, folder: Path, frames: int) -> Path:
+    """The first ``frames`` frames of a labelled split (a sequence: the tracker runs over them) copied into
+    ``folder``/sample as a split of its own, images as JPEG and no masks (they are not scored)."""
+    reader = open_split(split)
+    out = folder / SAMPLE_DIR
+    if out.exists():
+        shutil.rmtree(out)
+    camera = reader.cameras[0]
+    for index in reader.indices(camera)[:frames]:
+        frame = reader.frame(camera, index)
+        image = Path(frame.label.image).with_suffix(".jpg").as_posix()
+        bgr = cv2.cvtColor(read_rgb(frame.image_path), cv2.COLOR_RGB2BGR)
+        atomic_write_bytes(out / camera / image, cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, _JPEG_QUALITY])[1]
+                           .tobytes())
+        atomic_write_model(label_path(out, camera, index), frame.label.model_copy(update={"image": image,
+                                                                                          "mask": None}))
+    metadata = reader.metadata.model_copy(update={"cameras": {camera: reader.metadata.cameras[camera]}})
+    atomic_write_model(out / METADATA_FILE, metadata)
+    SplitWriter(out).write_manifest([read_model(label_path(out, camera, i), FrameLabel)
+                                     for i in reader.indices(camera)[:frames]])
+    return out
+
+
+def write_sample_card(folder: Path, scores: Mapping[str, float], full_scores: Mapping[str, float], frames: int
+                      ) -> SampleCard:
+    """The sample's card; refused where the compact models score further from the full ones than the tolerance
+    (what int8 weights cost is measured, not assumed)."""
+    off = {k: (v, full_scores.get(k)) for k, v in scores.items() if abs(v - full_scores.get(k, v)) > SAMPLE_TOLERANCE}
+    if off or set(scores) != set(full_scores):
+        raise DataError(folder / SAMPLE_CARD, f"the compact models score {off or scores} against the full ones' "
+                        f"{full_scores}: not shipped", field="scores")
+    card = SampleCard(frames=frames, models={c.name: c.sha256 for c in verify(folder)}, scores=dict(scores),
+                      full_scores=dict(full_scores))
+    atomic_write_model(folder / SAMPLE_CARD, card)
+    return card

@@ -1,0 +1,78 @@
+"""Ship the pipeline's trained models with the package (ropose/shipped/): each made compact (half-precision
+weights, no optimiser state) with a card (profile, commit, params, source checkpoint, the run's metrics),
+a labelled sample of the test sequence, and what the shipped models score on it. Run it right after the
+README's results table is regenerated from the same `dvc repro` (`python -m scripts.results_table`), and
+commit both together; a profile other than `default` is refused unless asked for.
+
+    python -m scripts.ship_models [--frames 20] [--allow-profile ci] [--out ropose/shipped]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+import yaml
+
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL, report_dir
+from ropose.evaluate.app_scores import app_scores
+from ropose.ship import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, ship, write_sample, write_sample_card
+
+MAX_BYTES = 60 * 2**20  # issue 28: the shipped models at most ~60 MB in all
+SOURCES = {DETECTOR: (DETECTOR_MODEL, ("evaluate_detector", None)),
+           POSE_ROBOT: (POSE_MODEL, ("evaluate", "robot")),
+           POSE_PERSON: (PERSON_MODEL, ("evaluate", "person"))}
+SAMPLE_SPLIT = "data/composite/seq_0"  # a held-out sequence: the tracker runs over the sample too
+
+
+def numbers(path: Path) -> dict[str, float]:
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    return {k: float(v) for k, v in data.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+
+
+def provenance(root: Path) -> dict[str, str]:
+    params = root / "params.yaml"
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+                           text=True, check=True).stdout.strip()
+    return {"profile": str(yaml.safe_load(params.read_text())["run"]["profile"]),
+            "commit": commit.stdout.strip() + ("-dirty" if dirty else ""),
+            "params_sha256": hashlib.sha256(params.read_bytes()).hexdigest()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--root", type=Path, default=Path("."))
+    ap.add_argument("--out", type=Path, default=SHIPPED_DIR)
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--allow-profile", default="default", help="the profile whose models may ship")
+    args = ap.parse_args()
+    root = args.root.resolve()
+    origin = provenance(root)
+    if origin["profile"] != args.allow_profile:
+        raise SystemExit(f"params.yaml is profile {origin['profile']}: only {args.allow_profile}'s models ship")
+    shipped = {}
+    for name, (model_dir, (stage, item)) in SOURCES.items():
+        source = root / model_dir / MODEL_FILE
+        if not source.is_file():
+            print(f"{name}: {source} not trained, not shipped")
+            continue
+        shipped[name] = ship(name, source, args.out, origin, numbers(report_dir(stage, root, item) / "metrics.json"))
+    if DETECTOR not in shipped or POSE_ROBOT not in shipped:
+        raise SystemExit("the detector and the robot pose network must both be trained to ship")
+    total = sum(c.bytes for c in shipped.values())
+    if total > MAX_BYTES:
+        raise SystemExit(f"the shipped models take {total / 2**20:.1f} MiB, more than {MAX_BYTES / 2**20:.0f}")
+    sample = write_sample(root / SAMPLE_SPLIT, args.out, args.frames)
+    names = [n for n in (POSE_ROBOT, POSE_PERSON) if n in shipped]
+    compact = app_scores(args.out / shipped[DETECTOR].file, [args.out / shipped[n].file for n in names], sample)
+    full = app_scores(root / DETECTOR_MODEL / MODEL_FILE, [root / SOURCES[n][0] / MODEL_FILE for n in names], sample)
+    card = write_sample_card(args.out, compact, full, args.frames)
+    print(f"shipped {', '.join(shipped)} ({total / 2**20:.1f} MiB) into {args.out}; sample scores {card.scores}")
+
+
+if __name__ == "__main__":
+    main()
