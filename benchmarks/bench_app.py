@@ -1,6 +1,7 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
 eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO, detect-every-frame against tracking-first
-(on the fastest one-view path), with the per-stage breakdown and, where the frames have labels, the robots' and
+(on the fastest one-view path; and tracking-first with the tracker's own boxes kept, not refitted to the joints
+found in them), with the per-stage breakdown and, where the frames have labels, the robots' and
 people's found fraction and PCK of what each path wrote (scored from its records, as `ropose run`'s output
 is). Writes reports/bench/app.md.
 
@@ -129,7 +130,11 @@ def main() -> None:
         if p.cfg.detector_views == Views.SINGLE and (fastest is None or fps > fastest[1]):
             fastest = (p, fps)
     assert fastest is not None
-    run(RunPath(f"{fastest[0].name}, tracking-first", fastest[0].cfg.model_copy(update={"tracking_first": True})))
+    first = fastest[0].cfg.model_copy(update={"tracking_first": True})
+    run(RunPath(f"{fastest[0].name}, tracking-first", first))
+    if first.refit_enlarge is not None:  # the ablation: tracks that live on their own boxes move by motion alone
+        run(RunPath(f"{fastest[0].name}, tracking-first, tracker's boxes kept", first.model_copy(
+            update={"refit_enlarge": None})))
     h, w = frames[0].image.shape[:2]  # type: ignore[union-attr]
     models = Models.load(args.detector, poses, params.app, "cpu")
     inputs = ", ".join(f"{c} {m.cfg.input_size}" for c, m in models.poses.items())

@@ -170,7 +170,7 @@ class StreamApp:
     def _refit(self, posed: Instances, rows: np.ndarray, seen: np.ndarray, image: np.ndarray) -> Instances:
         """The ``rows`` (poses found in the tracker's boxes) with the box of their found joints: without it the
         track's next box is its own prediction again, which drifts off a robot that stops or turns."""
-        if not rows.any():
+        if not rows.any() or self.cfg.refit_enlarge is None:
             return posed
         boxes = posed.boxes.copy()
         boxes[rows] = joints_boxes(posed.keypoints[rows], seen[rows], self.cfg.refit_enlarge,  # type: ignore[index]
