@@ -19,7 +19,7 @@ import yaml
 
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL, report_dir
 from ropose.evaluate.app_scores import app_scores
-from ropose.ship import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, ship, write_sample, write_sample_card
+from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, ship, write_sample, write_sample_card
 
 MAX_BYTES = 60 * 2**20  # issue 28: the shipped models at most ~60 MB in all
 SOURCES = {DETECTOR: (DETECTOR_MODEL, ("evaluate_detector", None)),

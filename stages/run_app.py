@@ -28,7 +28,7 @@ from ropose.finetune.config import FinetuneConfig
 from ropose.finetune.online import OnlineFinetuner
 from ropose.io import read_model
 from ropose.runtime import configure_threads
-from ropose.ship import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, shipped_card, shipped_model
+from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, shipped_card, shipped_model
 from ropose.skeleton import ARM_7, HUMANOID_15
 from ropose.structures import CameraIntrinsics, Category
 from ropose.track.config import TrackerConfig
@@ -66,7 +66,7 @@ def settings(params_file: Path, overrides: dict[str, Any], device: str | None
 
 def model_files(root: Path, detector: Path | None, poses: list[Path]) -> tuple[Path, list[Path], list[str]]:
     """The detector and the pose networks: those named, else the pipeline's (the person network where it was
-    trained), else those that ship with the package (`ropose.ship`), with a line saying so; a named file that
+    trained), else those that ship with the package (`ropose.shipped`), with a line saying so; a named file that
     is missing is an error."""
     notes = []
     if detector is None:

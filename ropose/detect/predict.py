@@ -21,7 +21,7 @@ from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
 from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
 from ropose.instances import Instances
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
-from ropose.ship import DETECTOR, shipped_model
+from ropose.shipped import DETECTOR, shipped_model
 from ropose.structures import Box, Category, Detection, FrameKey
 
 MinScores = Mapping[Category, float]
@@ -172,7 +172,7 @@ class Detector:
     @classmethod
     def load(cls, path: Path | str | None = None, device: str = "auto", bf16: bool = True, batch_size: int = 8,
              single_view: bool = False, runtime: str = "torch") -> Detector:
-        """``path`` None: the detector that ships with the package (`ropose.ship`). ``single_view``: without the
+        """``path`` None: the detector that ships with the package (`ropose.shipped`). ``single_view``: without the
         test-time views (one pass, at its own tuned cuts). ``runtime`` "onnx" / "openvino": the network exported
         (to the user's cache) on first use and run on ONNX Runtime (CPU, fp32) or OpenVINO (CPU; bf16 where
         ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""

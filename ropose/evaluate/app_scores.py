@@ -1,5 +1,5 @@
 """What the streaming application scores on a labelled split, on any machine alike: the check that shipped
-models still score what their sample card says (`ropose.ship`)."""
+models still score what their sample card says (`ropose.shipped`)."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from ropose.pose.decode import DecodeConfig, decode_heatmaps
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
-from ropose.ship import POSE_ROBOT, shipped_model
+from ropose.shipped import POSE_ROBOT, shipped_model
 from ropose.structures import Box
 
 View = tuple[int, ...]  # the input dims a test-time view flips (`DecodeConfig.views`)
@@ -135,7 +135,7 @@ class PoseEstimator:
              decode: DecodeConfig | None = None, expected: PoseModelConfig | None = None,
              runtime: str = "torch") -> PoseEstimator:
         """``path`` None: the robot network that ships with the package (the person's:
-        ``ropose.ship.shipped_model("pose_person")``). ``decode`` overrides the model card's decoding (e.g. one
+        ``ropose.shipped.shipped_model("pose_person")``). ``decode`` overrides the model card's decoding (e.g. one
         view for a live stream); a checkpoint of another architecture than ``expected`` is refused by name.
         ``runtime`` "onnx" / "openvino": the network exported (to the user's cache) on first use, on ONNX Runtime
         (CPU, fp32) or OpenVINO (CPU; bf16 where ``bf16`` and the CPU has it); "auto": `resolve_runtime`."""

@@ -91,14 +91,14 @@ def test_a_calibration_draws_the_base_frame_into_the_outputs(files: tuple[Path, 
 
 def test_without_trained_models_the_shipped_ones_run_and_it_says_so(files: tuple[Path, Path, Path], tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    import ropose.ship
+    import ropose.shipped
 
     detector, pose, shots = files
     shipped = tmp_path / "shipped"
     origin = {"profile": "default", "commit": "0123456789abcdef", "params_sha256": "0" * 64}
-    ropose.ship.ship(ropose.ship.DETECTOR, detector, shipped, origin, {})
-    ropose.ship.ship(ropose.ship.POSE_ROBOT, pose, shipped, origin, {})
-    monkeypatch.setattr(ropose.ship, "SHIPPED_DIR", shipped)
+    ropose.shipped.ship(ropose.shipped.DETECTOR, detector, shipped, origin, {})
+    ropose.shipped.ship(ropose.shipped.POSE_ROBOT, pose, shipped, origin, {})
+    monkeypatch.setattr(ropose.shipped, "SHIPPED_DIR", shipped)
     monkeypatch.chdir(tmp_path)  # a checkout with no models/
     result = runner.invoke(app, ["run", str(shots), "--params", str(tmp_path / "none.yaml"), "--out",
                                  str(tmp_path / "out"), "--device", "cpu", "--no-progress"])

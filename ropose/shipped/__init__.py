@@ -27,7 +27,7 @@ from ropose.io import atomic_write_bytes, atomic_write_model, read_model, read_r
 from ropose.runtime import SCALES, load_state, quantize, save_state
 from ropose.structures import FrameLabel, Strict
 
-SHIPPED_DIR = Path(__file__).parent / "shipped"
+SHIPPED_DIR = Path(__file__).parent  # the shipped files beside this module
 DETECTOR, POSE_ROBOT, POSE_PERSON = "detector", "pose_robot", "pose_person"
 NAMES = (DETECTOR, POSE_ROBOT, POSE_PERSON)
 SAMPLE_DIR, SAMPLE_CARD = "sample", "sample.json"

@@ -18,7 +18,7 @@ from ropose.io import read_model
 from ropose.pose.model import load_pose_model
 from ropose.pose.predict import PoseEstimator
 from ropose.runtime import load_state, save_state
-from ropose.ship import (
+from ropose.shipped import (
     DETECTOR,
     POSE_ROBOT,
     SAMPLE_CARD,
