@@ -373,7 +373,7 @@ app:
   track_confidence: 0.5
   min_joints: 3
   cover_iou: 0.5
-  refit_enlarge: 0.075
+  refit_enlarge: null
   bf16: true
   runtime: auto
 track_bench:

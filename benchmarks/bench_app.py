@@ -1,9 +1,9 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
 eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO, detect-every-frame against tracking-first
-(on the fastest one-view path; and tracking-first with the tracker's own boxes kept, not refitted to the joints
-found in them), with the per-stage breakdown and, where the frames have labels, the robots' and
-people's found fraction and PCK of what each path wrote (scored from its records, as `ropose run`'s output
-is). Writes reports/bench/app.md.
+(on the fastest one-view path, and again with the other setting of `app.refit_enlarge`: a pose found in a
+tracker box keeps that box, or takes the box of its joints), with the per-stage breakdown and, where the
+frames have labels, the robots' and people's found fraction and PCK of what each path wrote (scored from its
+records, as `ropose run`'s output is). Writes reports/bench/app.md.
 
     python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
 """
@@ -30,6 +30,8 @@ from ropose.dataset import open_split
 from ropose.evaluate.run_records import score_records
 from ropose.runtime import bf16_supported
 from ropose.structures import Category
+
+REFIT_ENLARGE = 0.075  # the joints' box growth that best matches the labels' (reports/bench/mined_box*.md)
 
 
 @dataclass(frozen=True)
@@ -132,9 +134,11 @@ def main() -> None:
     assert fastest is not None
     first = fastest[0].cfg.model_copy(update={"tracking_first": True})
     run(RunPath(f"{fastest[0].name}, tracking-first", first))
-    if first.refit_enlarge is not None:  # the ablation: tracks that live on their own boxes move by motion alone
-        run(RunPath(f"{fastest[0].name}, tracking-first, tracker's boxes kept", first.model_copy(
-            update={"refit_enlarge": None})))
+    # the other setting of app.refit_enlarge: a tracker box's pose keeps that box, or takes its joints' box
+    refit = RunPath(f"{fastest[0].name}, tracking-first, boxes refitted to the joints", first.model_copy(
+        update={"refit_enlarge": REFIT_ENLARGE})) if first.refit_enlarge is None else RunPath(
+        f"{fastest[0].name}, tracking-first, tracker's boxes kept", first.model_copy(update={"refit_enlarge": None}))
+    run(refit)
     h, w = frames[0].image.shape[:2]  # type: ignore[union-attr]
     models = Models.load(args.detector, poses, params.app, "cpu")
     inputs = ", ".join(f"{c} {m.cfg.input_size}" for c, m in models.poses.items())

@@ -251,7 +251,7 @@ app:                    # `ropose run`, the streaming application (each has a CL
   track_confidence: 0.5
   min_joints: 3                     # a tracker-predicted box is kept where its pose has this many joints
   cover_iou: 0.5
-  refit_enlarge: 0.075              # a pose found in a tracker box takes its joints' box, grown so (null: the tracker's box)
+  refit_enlarge: null               # 0.075: a pose found in a tracker box takes its joints' box, so grown (docs/app.md)
   bf16: true                        # the device: run.device
   runtime: auto                     # auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx | openvino
 

@@ -35,8 +35,8 @@ class AppConfig(Strict):
     min_joints: int = Field(3, ge=1, description="joints a tracker-predicted box's pose needs to be kept")
     cover_iou: float = Field(0.5, ge=0, le=1, description="a detection overlapping a predicted box this much "
                              "covers it")
-    refit_enlarge: float | None = Field(0.075, ge=0, le=1, description="a pose found in a tracker-predicted box "
-                                        "takes its joints' box grown by this x its diagonal per side "
-                                        "(reports/bench/mined_box*.md); null: it keeps the tracker's box")
+    refit_enlarge: float | None = Field(None, ge=0, le=1, description="a pose found in a tracker-predicted box "
+                                        "takes its joints' box grown by this x its diagonal per side (0.075: "
+                                        "reports/bench/mined_box*.md); null: it keeps the tracker's box")
     bf16: bool = True
     runtime: Runtime = Runtime.TORCH

@@ -70,10 +70,11 @@ def test_a_new_image_size_or_stream_restarts_the_tracks_and_a_bad_frame_keeps_th
     assert app.resets == 2
 
 
-def test_a_pose_found_in_a_tracker_box_takes_its_joints_box(models: Models) -> None:
+def test_a_pose_found_in_a_tracker_box_takes_its_joints_box_where_asked(models: Models) -> None:
     # tracking-first with every track confident: the skipped frames' boxes are their poses' joints' boxes,
-    # not the motion model's (which drifted off a stopping arm)
-    cfg = AppConfig(bf16=False, tracking_first=True, redetect_every=5, track_confidence=0.0, min_joints=1)
+    # not the motion model's
+    cfg = AppConfig(bf16=False, tracking_first=True, redetect_every=5, track_confidence=0.0, min_joints=1,
+                    refit_enlarge=0.075)
     app = StreamApp(models, cfg, TrackerConfig(keypoint_score=0.0))
     skipped = [r for r in (app.process(f) for f in frames(5)) if not r.detected]
     assert skipped
