@@ -26,6 +26,7 @@ SOURCES = {DETECTOR: (DETECTOR_MODEL, ("evaluate_detector", None)),
            POSE_ROBOT: (POSE_MODEL, ("evaluate", "robot")),
            POSE_PERSON: (PERSON_MODEL, ("evaluate", "person"))}
 SAMPLE_SPLIT = "data/composite/seq_0"  # a held-out sequence: the tracker runs over the sample too
+CODE = ("ropose", "pipeline", "stages", "params", "dvc.yaml", "params.yaml")  # what made the models
 
 
 def numbers(path: Path) -> dict[str, float]:
@@ -36,8 +37,10 @@ def numbers(path: Path) -> dict[str, float]:
 def provenance(root: Path) -> dict[str, str]:
     params = root / "params.yaml"
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
-                           text=True, check=True).stdout.strip()
+    # the run's own outputs (dvc.lock, reports, README, the shipped files) are uncommitted at this point; the code
+    # and params that made the models must not be
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE, ":!ropose/shipped"],
+                           cwd=root, capture_output=True, text=True, check=True).stdout.strip()
     return {"profile": str(yaml.safe_load(params.read_text())["run"]["profile"]),
             "commit": commit.stdout.strip() + ("-dirty" if dirty else ""),
             "params_sha256": hashlib.sha256(params.read_bytes()).hexdigest()}
