@@ -105,7 +105,7 @@ stages:
         - ropose/pose
         - ropose/runtime.py
         - ropose/schedules.py
-        - ropose/shipped
+        - ropose/shipped/__init__.py
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
@@ -152,7 +152,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -205,7 +205,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -282,7 +282,7 @@ stages:
         - ropose/pose/targets.py
         - ropose/runtime.py
         - ropose/schedules.py
-        - ropose/shipped
+        - ropose/shipped/__init__.py
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
@@ -353,7 +353,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/sim/__init__.py
       - ropose/sim/config.py
       - ropose/sim/labels.py
@@ -477,7 +477,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/track
@@ -605,7 +605,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/track
@@ -713,7 +713,7 @@ stages:
       - ropose/metrics/boxes.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
@@ -767,7 +767,7 @@ stages:
       - ropose/pose/targets.py
       - ropose/runtime.py
       - ropose/schedules.py
-      - ropose/shipped
+      - ropose/shipped/__init__.py
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py

@@ -1,10 +1,12 @@
 """Rewrite each dvc.yaml stage's `ropose/` deps to the modules its stage file imports, directly or not
 (the closure `tests/pipeline/test_dvc_deps.py` checks); a package whose every module is needed is listed
-as its folder. Run after changing imports: `python -m scripts.dvc_deps`."""
+as its folder, unless pyproject.toml ships data files in it (ropose/shipped's models, written after a run,
+must not make the runs that made them stale). Run after changing imports: `python -m scripts.dvc_deps`."""
 
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 
 import yaml
@@ -14,12 +16,19 @@ from ropose.fingerprint import import_closure
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def data_packages() -> set[str]:
+    """Folders of the packages pyproject.toml ships data files in (`tool.setuptools.package-data`)."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    names = config.get("tool", {}).get("setuptools", {}).get("package-data", {})
+    return {name.replace(".", "/") for name in names}
+
+
 def compressed(files: set[str]) -> list[str]:
     out: set[str] = set(files)
     folders = {p for f in files for p in Path(f).parents if p.as_posix().startswith("ropose/")}
     for pkg in sorted(folders, key=lambda p: len(p.parts)):
         members = {f.relative_to(ROOT).as_posix() for f in (ROOT / pkg).rglob("*.py")}
-        if members <= files and pkg.as_posix() != "ropose":
+        if members <= files and pkg.as_posix() != "ropose" and pkg.as_posix() not in data_packages():
             out = (out - members) | {pkg.as_posix()}
     # a folder inside a listed folder is covered by it
     return sorted(d for d in out if not any(d != o and d.startswith(o + "/") for o in out))
