@@ -1,0 +1,73 @@
+"""What each hour of training buys on this CPU: a training stage's validation metric per epoch against the
+wall-clock hours it took to get there, read from that stage's MLflow runs (a training interrupted and resumed
+over several runs is joined up, epoch by epoch; each epoch's hours run from the previous epoch's log, or the
+run's start, to its own). Not a test; writes reports/bench/accuracy_per_hour_<stage>.md.
+
+    python -m benchmarks.accuracy_per_hour [--tracking sqlite:///mlflow.db] [--stage train_detector]
+        [--metric val_robot.ap_50]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from mlflow.tracking import MlflowClient
+
+from benchmarks.report import publish
+
+DEFAULT_METRIC = {"train_detector": "val_robot.ap_50", "train_pose@robot": "val_pck_0.5",
+                  "train_pose@person": "val_pck_0.5"}
+
+
+def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str
+                ) -> tuple[list[tuple[int, float, float, float]], dict[str, str]]:
+    """(epoch, hours of that epoch, metric, train img/s) in epoch order over the stage's runs, the last run's
+    tags; an epoch logged by two runs (resumed) keeps the later run's."""
+    exp = client.get_experiment_by_name(experiment)
+    if exp is None:
+        raise SystemExit(f"no MLflow experiment {experiment!r}")
+    runs = [r for r in client.search_runs([exp.experiment_id], order_by=["attributes.start_time ASC"])
+            if r.info.run_name == stage]
+    if not runs:
+        raise SystemExit(f"no MLflow run of stage {stage!r}")
+    rows: dict[int, tuple[float, float, float]] = {}
+    for run in runs:
+        rates = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "images_per_second")}
+        last, step = run.info.start_time, -1
+        for m in sorted(client.get_metric_history(run.info.run_id, metric), key=lambda m: m.timestamp):
+            if m.step <= step:  # the stage's summary, logged at step 0 after the last epoch
+                continue
+            rows[m.step] = ((m.timestamp - last) / 3.6e6, m.value, rates.get(m.step, float("nan")))
+            last, step = m.timestamp, m.step
+    tags = {k: v for k, v in runs[-1].data.tags.items() if not k.startswith("mlflow.")}
+    return [(e, *rows[e]) for e in sorted(rows)], tags
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tracking", default="sqlite:///mlflow.db")
+    ap.add_argument("--experiment", default="ropose")
+    ap.add_argument("--stage", default="train_detector")
+    ap.add_argument("--metric", default=None, help="default: the stage's own ranking metric")
+    ap.add_argument("--cpu", required=True, help="the CPU the runs trained on, as the report names it "
+                                                 "(MLflow does not record it)")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    metric = args.metric or DEFAULT_METRIC.get(args.stage, "val_loss")
+    rows, tags = epoch_hours(MlflowClient(args.tracking), args.experiment, args.stage, metric)
+    total = 0.0
+    lines = [f"# Accuracy per hour of training: {args.stage} ({args.cpu})", "",
+             f"Profile `{tags.get('profile', '?')}`, commit {tags.get('git.commit', '?')[:10]}, "
+             f"{tags.get('torch.threads', '?')} torch threads; from its MLflow runs ({args.tracking}). Hours are wall "
+             "clock, validation included; the training's own schedule (a shorter run's schedule ends sooner, "
+             "so it scores more at its end than this run does at the same epoch).", "",
+             f"| epoch | hours | hours in all | {metric} | train img/s |", "|---|---|---|---|---|"]
+    for epoch, hours, value, rate in rows:
+        total += hours
+        lines.append(f"| {epoch} | {hours:.3f} | {total:.2f} | {value:.4f} | {rate:.2f} |")
+    publish(args.out or Path(f"reports/bench/accuracy_per_hour_{args.stage.replace('@', '_')}.md"), lines)
+
+
+if __name__ == "__main__":
+    main()
