@@ -72,9 +72,14 @@ def combine(*parts: str) -> str:
 
 
 def file_hash(path: Path) -> str:
-    """Hash of one file's bytes (e.g. weights a training starts from)."""
+    """Short hash of one file's bytes (e.g. weights a training starts from)."""
+    return file_sha256(path)[:16]
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 of one file's bytes, in full (what a model card publishes)."""
     digest = hashlib.sha256()
     with path.open("rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
-    return digest.hexdigest()[:16]
+    return digest.hexdigest()

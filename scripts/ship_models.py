@@ -10,8 +10,8 @@ commit both together; a profile other than `default` is refused unless asked for
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
+import math
 import subprocess
 from pathlib import Path
 
@@ -19,6 +19,7 @@ import yaml
 
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL, report_dir
 from ropose.evaluate.app_scores import app_scores
+from ropose.fingerprint import file_sha256
 from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, ship, write_sample, write_sample_card
 
 MAX_BYTES = 60 * 2**20  # issue 28: the shipped models at most ~60 MB in all
@@ -31,7 +32,8 @@ CODE = ("ropose", "pipeline", "stages", "params", "dvc.yaml", "params.yaml")  # 
 
 def numbers(path: Path) -> dict[str, float]:
     data = json.loads(path.read_text()) if path.is_file() else {}
-    return {k: float(v) for k, v in data.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+    return {k: float(v) for k, v in data.items()
+            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)}
 
 
 def provenance(root: Path) -> dict[str, str]:
@@ -43,7 +45,7 @@ def provenance(root: Path) -> dict[str, str]:
                            cwd=root, capture_output=True, text=True, check=True).stdout.strip()
     return {"profile": str(yaml.safe_load(params.read_text())["run"]["profile"]),
             "commit": commit.stdout.strip() + ("-dirty" if dirty else ""),
-            "params_sha256": hashlib.sha256(params.read_bytes()).hexdigest()}
+            "params_sha256": file_sha256(params)}
 
 
 def main() -> None:

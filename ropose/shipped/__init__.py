@@ -2,27 +2,26 @@
 
 A shipped model is a training run's checkpoint made compact (int8 convolution weights with a scale per
 output channel, the rest in half precision, no optimiser state; the same checkpoint format otherwise, and
-every loader takes it) beside a card saying where it came
-from (profile, commit, params, the checkpoint it was made from) and what that run measured. The set also
-ships a few labelled frames and what the shipped models scored on them through the streaming application,
-so a test can prove that the files are the ones the cards describe and still score the same.
+every loader takes it) beside a card saying where it came from (profile, commit, params, the checkpoint it
+was made from) and what that run measured. The set also ships a few labelled frames and what the shipped
+models scored on them through the streaming application, so a test can prove that the files are the ones
+the cards describe and still score the same.
 """
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
 import cv2
-import torch
 from pydantic import Field
 
 from ropose.dataset.reader import open_split
 from ropose.dataset.schema import METADATA_FILE, label_path
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import DataError
+from ropose.fingerprint import file_sha256
 from ropose.io import atomic_write_bytes, atomic_write_model, read_model, read_rgb
 from ropose.runtime import SCALES, load_state, quantize, save_state
 from ropose.structures import FrameLabel, Strict
@@ -61,21 +60,15 @@ class SampleCard(Strict):
     tolerance: float = SAMPLE_TOLERANCE
 
 
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
-def compact(source: Path, target: Path) -> None:
+def compact(source: Path, target: Path) -> str:
     """``source`` checkpoint -> ``target``: convolution weights to int8 with a scale per output channel, other
     floating-point tensors to float16 (`quantize`: a quarter of the bytes), the optimiser state dropped,
-    everything else (kind, model config, card) kept; every loader takes it back to float32 (`load_state`)."""
+    everything else (kind, model config, card) kept; every loader takes it back to float32 (`load_state`).
+    Returns the checkpoint's kind."""
     state = load_state(source, ("model", "kind"), "ropose")
     weights, scales = quantize(state["model"])
     save_state(target, {**state, "model": weights, SCALES: scales, "optimizer": None})
+    return str(state["kind"])
 
 
 def card_path(name: str, folder: Path | None = None) -> Path:
@@ -102,10 +95,9 @@ def ship(name: str, source: Path, folder: Path, provenance: Mapping[str, str], m
     """Write ``name``'s compact file and card into ``folder`` (atomically, the file before its card)."""
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{name}.pt"
-    compact(source, target)
-    card = ShippedCard(name=name, kind=str(torch.load(target, map_location="cpu", weights_only=True)["kind"]),
-                       file=target.name, sha256=sha256(target), bytes=target.stat().st_size,
-                       source_sha256=sha256(source), metrics=dict(metrics), **provenance)
+    kind = compact(source, target)
+    card = ShippedCard(name=name, kind=kind, file=target.name, sha256=file_sha256(target), bytes=target.stat().st_size,
+                       source_sha256=file_sha256(source), metrics=dict(metrics), **provenance)
     atomic_write_model(card_path(name, folder), card)
     return card
 
@@ -123,7 +115,7 @@ def verify(folder: Path | None = None) -> list[ShippedCard]:
         file = folder / card.file
         if not file.is_file():
             raise DataError(file, f"missing: its card {path.name} ships it")
-        if (found := sha256(file)) != card.sha256:
+        if (found := file_sha256(file)) != card.sha256:
             raise DataError(file, f"sha256 {found}, its card says {card.sha256}", field="sha256")
         cards.append(card)
     return cards
