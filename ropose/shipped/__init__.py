@@ -24,7 +24,7 @@ from ropose.errors import DataError
 from ropose.fingerprint import file_sha256
 from ropose.io import atomic_write_bytes, atomic_write_model, read_model, read_rgb
 from ropose.runtime import SCALES, load_state, quantize, save_state
-from ropose.structures import FrameLabel, Strict
+from ropose.structures import Strict
 
 SHIPPED_DIR = Path(__file__).parent  # the shipped files beside this module
 DETECTOR, POSE_ROBOT, POSE_PERSON = "detector", "pose_robot", "pose_person"
@@ -123,24 +123,26 @@ def verify(folder: Path | None = None) -> list[ShippedCard]:
 
 def write_sample(split: Path, folder: Path, frames: int) -> Path:
     """The first ``frames`` frames of a labelled split (a sequence: the tracker runs over them) copied into
-    ``folder``/sample as a split of its own, images as JPEG and no masks (they are not scored)."""
+    ``folder``/sample as a split of its own, images as JPEG and no masks (they are not scored); written
+    beside it and swapped in whole, so an interrupted copy never leaves a partial sample."""
     reader = open_split(split)
-    out = folder / SAMPLE_DIR
-    if out.exists():
-        shutil.rmtree(out)
+    out, tmp = folder / SAMPLE_DIR, folder / f".{SAMPLE_DIR}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
     camera = reader.cameras[0]
+    labels = []
     for index in reader.indices(camera)[:frames]:
         frame = reader.frame(camera, index)
         image = Path(frame.label.image).with_suffix(".jpg").as_posix()
         bgr = cv2.cvtColor(read_rgb(frame.image_path), cv2.COLOR_RGB2BGR)
-        atomic_write_bytes(out / camera / image, cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, _JPEG_QUALITY])[1]
-                           .tobytes())
-        atomic_write_model(label_path(out, camera, index), frame.label.model_copy(update={"image": image,
-                                                                                          "mask": None}))
-    metadata = reader.metadata.model_copy(update={"cameras": {camera: reader.metadata.cameras[camera]}})
-    atomic_write_model(out / METADATA_FILE, metadata)
-    SplitWriter(out).write_manifest([read_model(label_path(out, camera, i), FrameLabel)
-                                     for i in reader.indices(camera)[:frames]])
+        jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, _JPEG_QUALITY])[1].tobytes()
+        atomic_write_bytes(tmp / camera / image, jpeg)
+        labels.append(frame.label.model_copy(update={"image": image, "mask": None}))
+        atomic_write_model(label_path(tmp, camera, index), labels[-1])
+    atomic_write_model(tmp / METADATA_FILE, reader.metadata.model_copy(
+        update={"cameras": {camera: reader.metadata.cameras[camera]}}))
+    SplitWriter(tmp).write_manifest(labels)
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)
     return out
 
 
