@@ -111,7 +111,8 @@ def load_state(path: Path, required: tuple[str, ...], what: str) -> dict[str, An
     if not isinstance(state, dict) or any(k not in state for k in required):
         raise RoposeError(f"{path}: not a ropose {what} checkpoint (needs {', '.join(required)})")
     if SCALES in state:  # a compact (shipped) checkpoint: its weights back to float32
-        state = {**state, "model": dequantize(state["model"], state.pop(SCALES))}
+        scales = state.pop(SCALES)
+        state["model"] = dequantize(state["model"], scales)
     return state
 
 

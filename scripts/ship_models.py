@@ -1,8 +1,9 @@
-"""Ship the pipeline's trained models with the package (ropose/shipped/): each made compact (half-precision
-weights, no optimiser state) with a card (profile, commit, params, source checkpoint, the run's metrics),
-a labelled sample of the test sequence, and what the shipped models score on it. Run it right after the
-README's results table is regenerated from the same `dvc repro` (`python -m scripts.results_table`), and
-commit both together; a profile other than `default` is refused unless asked for.
+"""Ship the pipeline's trained models with the package (ropose/shipped/): each made compact (int8 convolution
+weights with a scale per output channel, the rest float16, no optimiser state) with a card (profile, commit,
+params, source checkpoint, the run's metrics), a labelled sample of the test sequence, and what the shipped
+and the full models score on it. Run it right after the README's results table is regenerated from the same
+`dvc repro` (`python -m scripts.results_table`), and commit both together; a profile other than `default` is
+refused unless asked for.
 
     python -m scripts.ship_models [--frames 20] [--allow-profile ci] [--out ropose/shipped]
 """
@@ -59,13 +60,14 @@ def main() -> None:
     origin = provenance(root)
     if origin["profile"] != args.allow_profile:
         raise SystemExit(f"params.yaml is profile {origin['profile']}: only {args.allow_profile}'s models ship")
-    shipped = {}
+    shipped, sources = {}, {}
     for name, (model_dir, (stage, item)) in SOURCES.items():
         source = root / model_dir / MODEL_FILE
         if not source.is_file():
             print(f"{name}: {source} not trained, not shipped")
             continue
         shipped[name] = ship(name, source, args.out, origin, numbers(report_dir(stage, root, item) / "metrics.json"))
+        sources[name] = source
     if DETECTOR not in shipped or POSE_ROBOT not in shipped:
         raise SystemExit("the detector and the robot pose network must both be trained to ship")
     total = sum(c.bytes for c in shipped.values())
@@ -74,7 +76,7 @@ def main() -> None:
     sample = write_sample(root / SAMPLE_SPLIT, args.out, args.frames)
     names = [n for n in (POSE_ROBOT, POSE_PERSON) if n in shipped]
     compact = app_scores(args.out / shipped[DETECTOR].file, [args.out / shipped[n].file for n in names], sample)
-    full = app_scores(root / DETECTOR_MODEL / MODEL_FILE, [root / SOURCES[n][0] / MODEL_FILE for n in names], sample)
+    full = app_scores(sources[DETECTOR], [sources[n] for n in names], sample)
     card = write_sample_card(args.out, compact, full, args.frames)
     print(f"shipped {', '.join(shipped)} ({total / 2**20:.1f} MiB) into {args.out}; sample scores {card.scores}")
 

@@ -15,7 +15,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from pipeline.params import format_validation_error, load_params
-from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL, trained_pose_models
+from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL, trained_pose_models
 from ropose.app.config import AppConfig, Runtime
 from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, Sink, VideoSink
 from ropose.app.overlay import BaseFrame
@@ -28,13 +28,14 @@ from ropose.finetune.config import FinetuneConfig
 from ropose.finetune.online import OnlineFinetuner
 from ropose.io import read_model
 from ropose.runtime import configure_threads
-from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, shipped_card, shipped_model
+from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, ShippedCard, shipped
 from ropose.skeleton import ARM_7, HUMANOID_15
 from ropose.structures import CameraIntrinsics, Category
 from ropose.track.config import TrackerConfig
 
 JSONL_FILE, RRD_FILE, VIDEO_FILE, IMAGES_DIR = "frames.jsonl", "recording.rrd", "annotated.mp4", "annotated"
 FINETUNE_DIR = "finetune"  # --finetune-every: each round's mined frames and detector
+TRAINED_POSE = {POSE_ROBOT: POSE_MODEL, POSE_PERSON: PERSON_MODEL}  # a shipped pose network: the out it stands in for
 
 
 @dataclass(frozen=True)
@@ -71,14 +72,15 @@ def model_files(root: Path, detector: Path | None, poses: list[Path]) -> tuple[P
     notes = []
     if detector is None:
         detector = root / DETECTOR_MODEL / MODEL_FILE
-        if not detector.is_file() and shipped_card(DETECTOR) is not None:
-            detector = shipped_model(DETECTOR)
-            notes.append(shipped_note(DETECTOR, root / DETECTOR_MODEL))
+        if not detector.is_file() and (found := shipped(DETECTOR)) is not None:
+            detector = found[0]
+            notes.append(shipped_note(*found, root / DETECTOR_MODEL))
     if not poses:
         poses = trained_pose_models(root)
-        if not poses and shipped_card(POSE_ROBOT) is not None:
-            poses = [shipped_model(n) for n in (POSE_ROBOT, POSE_PERSON) if shipped_card(n) is not None]
-            notes.append(shipped_note(POSE_ROBOT, root / POSE_MODEL))
+        if not poses:
+            ready = {n: found for n in (POSE_ROBOT, POSE_PERSON) if (found := shipped(n)) is not None}
+            poses = [path for path, _ in ready.values()]
+            notes += [shipped_note(*found, root / TRAINED_POSE[n]) for n, found in ready.items()]
         if not poses:
             raise DataError(root / POSE_MODEL / MODEL_FILE, "no pose network: train one (`dvc repro`) or pass --pose")
     for path in (detector, *poses):
@@ -87,10 +89,9 @@ def model_files(root: Path, detector: Path | None, poses: list[Path]) -> tuple[P
     return detector, poses, notes
 
 
-def shipped_note(name: str, trained: Path) -> str:
-    card = shipped_card(name)
-    origin = f"profile {card.profile}, commit {card.commit[:10]}" if card is not None else "no card"
-    return f"using the shipped {name} of {SHIPPED_DIR} ({origin}): {trained} has no trained model (`dvc repro`)"
+def shipped_note(path: Path, card: ShippedCard, trained: Path) -> str:
+    return (f"using the shipped {card.name} {path} (profile {card.profile}, commit {card.commit[:10]}): {trained} "
+            "has no trained model (`dvc repro`)")
 
 
 def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoint_score: float,

@@ -3,9 +3,8 @@
 Per frame: the detector's boxes (one pass, at its single-view cuts, unless asked for its test-time
 views); where tracking is on, the boxes the tracker predicts that no detection covers (thesis 4.2:
 the detector's misses); every category's crops batched through its pose network; a predicted box is
-kept only where the network then finds at least ``min_joints`` joints, and takes the box of the joints it
-found (so a track that lives on its own boxes follows the arm instead of its motion model); then the
-tracker gives ids.
+kept only where the network then finds at least ``min_joints`` joints (and, with ``refit_enlarge`` set,
+takes the box of the joints it found); then the tracker gives ids.
 
 Tracking-first (thesis chapter 6's way to more frames per second) skips the detector while every
 track is confident: the tracker's predicted boxes go straight to the pose networks, and the detector
@@ -168,8 +167,8 @@ class StreamApp:
         return posed, extra
 
     def _refit(self, posed: Instances, rows: np.ndarray, seen: np.ndarray, image: np.ndarray) -> Instances:
-        """The ``rows`` (poses found in the tracker's boxes) with the box of their found joints: without it the
-        track's next box is its own prediction again, which drifts off a robot that stops or turns."""
+        """With ``refit_enlarge`` set, the ``rows`` (poses found in the tracker's boxes) take the box of their found
+        joints, so a track living on its own boxes is not moved by its motion model alone."""
         if not rows.any() or self.cfg.refit_enlarge is None:
             return posed
         boxes = posed.boxes.copy()

@@ -81,13 +81,19 @@ def shipped_card(name: str, folder: Path | None = None) -> ShippedCard | None:
     return read_model(card, ShippedCard) if card.is_file() else None
 
 
+def shipped(name: str, folder: Path | None = None) -> tuple[Path, ShippedCard] | None:
+    """The shipped file of ``name`` and its card, where one ships."""
+    card = shipped_card(name, folder)
+    return None if card is None else (card_path(name, folder).parent / card.file, card)
+
+
 def shipped_model(name: str, folder: Path | None = None) -> Path:
     """The shipped file of ``name``; an error saying how to get a model where none ships."""
-    card = shipped_card(name, folder)
-    if card is None:
+    found = shipped(name, folder)
+    if found is None:
         raise DataError(card_path(name, folder), f"no {name} ships with this checkout: train one (`dvc repro`) "
                         "and pass its model.pt")
-    return card_path(name, folder).parent / card.file
+    return found[0]
 
 
 def ship(name: str, source: Path, folder: Path, provenance: Mapping[str, str], metrics: Mapping[str, float]

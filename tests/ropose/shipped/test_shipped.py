@@ -17,7 +17,7 @@ from ropose.evaluate.app_scores import app_scores
 from ropose.io import read_model
 from ropose.pose.model import load_pose_model
 from ropose.pose.predict import PoseEstimator
-from ropose.runtime import load_state, save_state
+from ropose.runtime import SCALES, load_state, save_state
 from ropose.shipped import (
     DETECTOR,
     POSE_ROBOT,
@@ -74,7 +74,9 @@ def test_a_shipped_model_is_a_quarter_of_the_bytes_and_predicts_as_the_original(
     image = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
     shipped_det = tmp_path / ship(DETECTOR, detector, tmp_path, ORIGIN, {}).file
     original = torch.load(detector, weights_only=True)["model"]
-    loaded = load_state(shipped_det, ("model",), "detector")["model"]
+    state = load_state(shipped_det, ("model",), "detector")
+    assert SCALES not in state  # the loader's state is an ordinary float32 checkpoint's
+    loaded = state["model"]
     for name, w in original.items():  # each weight within half a step of its channel's int8 grid
         if w.is_floating_point() and w.dim() >= 2:
             step = w.abs().flatten(1).amax(dim=1) / 127
