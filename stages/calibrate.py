@@ -65,6 +65,9 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
     readers = {p.name: open_split(p) for p in splits}
     seqs = {name: sequences(r, name) for name, r in readers.items()}
     flat = [s for group in seqs.values() for s in group]
+    if not flat:
+        raise DataError(folder, "no seq_* frame has a robot labelled with its joint positions (the 3D points a "
+                        "calibration needs)")
     detector = detector_file or root / DETECTOR_MODEL / MODEL_FILE
     pose = pose_file or root / POSE_MODEL / MODEL_FILE
     with stage_run(STAGE, root, params.mlflow.experiment, params.run.profile,
@@ -111,7 +114,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         title = "# Calibration from robot keypoints (seq_* splits)\n\n"
         atomic_write_text(report / "report.md", title + table + "\n")
         write_metrics(mlf, metrics, report / "metrics.json")
-        most = max((n for by_n in curves.values() for n in by_n), default=0)  # the most frames every sequence has
+        most = max((n for n in cfg.frames if all(len(s.points) >= n for s in flat)), default=0)  # every sequence has
         write_headline(report / "headline.json", metrics, tuple(f"{s}.frames_{most}.{k}" for s in HEADLINE_SOURCES
                                                                 for k in HEADLINE_KEYS))
         mlf.log_artifacts(str(plots), artifact_path="plots")

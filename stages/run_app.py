@@ -98,15 +98,20 @@ def sinks(out: Path, outputs: Outputs, models: Models, fps: float | None, keypoi
           overlay: BaseFrame | None = None) -> list[Sink]:
     skeletons = {c: est.card.skeleton for c, est in models.poses.items()}
     found: list[Sink] = []
-    if outputs.jsonl:
-        found.append(JsonLinesSink(out / JSONL_FILE))
-    if outputs.rrd or outputs.spawn or outputs.serve:
-        found.append(RerunSink(out / RRD_FILE if outputs.rrd else None, skeletons, keypoint_score,
-                               spawn=outputs.spawn, serve=outputs.serve, overlay=overlay))
-    if outputs.video:
-        found.append(VideoSink(out / VIDEO_FILE, fps or 10.0, skeletons, keypoint_score, overlay))
-    if outputs.images:
-        found.append(ImagesSink(out / IMAGES_DIR, skeletons, keypoint_score, overlay))
+    try:
+        if outputs.jsonl:
+            found.append(JsonLinesSink(out / JSONL_FILE))
+        if outputs.rrd or outputs.spawn or outputs.serve:
+            found.append(RerunSink(out / RRD_FILE if outputs.rrd else None, skeletons, keypoint_score,
+                                   spawn=outputs.spawn, serve=outputs.serve, overlay=overlay))
+        if outputs.video:
+            found.append(VideoSink(out / VIDEO_FILE, fps or 10.0, skeletons, keypoint_score, overlay))
+        if outputs.images:
+            found.append(ImagesSink(out / IMAGES_DIR, skeletons, keypoint_score, overlay))
+    except BaseException:  # a sink that cannot open (a viewer that will not spawn) closes those opened before it
+        for sink in found:
+            sink.close()
+        raise
     return found
 
 

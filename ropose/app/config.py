@@ -31,7 +31,7 @@ class AppConfig(Strict):
     tracking_first: bool = False
     redetect_every: int = Field(10, ge=1, description="tracking-first: frames between detector runs at most")
     track_confidence: float = Field(0.5, ge=0, le=1, description="tracking-first: a track's mean keypoint "
-                                    "score under this runs the detector on the frame")
+                                    "score over all its joints (one not found: 0) under this runs the detector")
     min_joints: int = Field(3, ge=1, description="joints a tracker-predicted box's pose needs to be kept")
     cover_iou: float = Field(0.5, ge=0, le=1, description="a detection overlapping a predicted box this much "
                              "covers it")

@@ -21,7 +21,9 @@ import numpy as np
 from ropose.app.overlay import AXIS_COLOURS, BaseFrame
 from ropose.app.stream import FrameResult
 from ropose.draw import _BOX_COLOURS, _pt
+from ropose.errors import DataError
 from ropose.instances import Instances
+from ropose.io import json_safe
 from ropose.skeleton import get_skeleton
 
 CLASS_IDS = {"robot": 1, "person": 2}
@@ -64,7 +66,8 @@ class JsonLinesSink:
         self.handle = self.path.open("w", encoding="utf-8")
 
     def write(self, result: FrameResult) -> None:
-        self.handle.write(json.dumps(frame_record(result), allow_nan=False) + "\n")
+        # a NaN keypoint (a network's non-finite output) is written as null, not left to end the run
+        self.handle.write(json.dumps(json_safe(frame_record(result)), allow_nan=False) + "\n")
         self.handle.flush()
 
     def close(self) -> None:
@@ -171,7 +174,8 @@ def letterbox(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 @dataclass
 class ImagesSink:
-    """The annotated frames as JPEG files named after the frames."""
+    """The annotated frames as JPEG files named by frame index and frame name (two folders' ``x.png`` and
+    ``x.jpg`` stay apart)."""
 
     folder: Path
     skeletons: Mapping[str, str]
@@ -182,8 +186,10 @@ class ImagesSink:
         image = annotate(result, self.skeletons, self.keypoint_score, self.overlay)
         if image is not None:
             self.folder.mkdir(parents=True, exist_ok=True)
-            name = result.frame.name.replace("/", "_").replace(" ", "_")
-            cv2.imwrite(str(self.folder / f"{Path(name).stem}.jpg"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+            name = Path(result.frame.name.replace("/", "_").replace(" ", "_")).stem
+            path = self.folder / f"{result.frame.index:06d}_{name}.jpg"
+            if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+                raise DataError(path, "could not write the annotated frame (disk full or not writable?)")
 
     def close(self) -> None:
         pass

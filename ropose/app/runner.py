@@ -4,14 +4,15 @@ source, Ctrl-C), and a summary of what happened."""
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from tqdm import tqdm
 
 from ropose.app.outputs import Sink
-from ropose.app.source import Source, SourceError
+from ropose.app.source import Source, SourceError, SourceFrame
 from ropose.app.stream import STAGES, StreamApp
 
 
@@ -41,10 +42,23 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
     """Process ``source`` (at most ``limit`` frames); errors other than the source's own and Ctrl-C
     propagate after the sinks are closed."""
     totals = dict.fromkeys((*STAGES, "read", "write", "total"), 0.0)
-    done, stopped = 0, "end"
     bar = tqdm(total=limit if limit is not None else source.count, unit="frame", desc="ropose run",
                disable=not progress, dynamic_ncols=True)
     frames = iter(source)
+    with contextlib.ExitStack() as closing:  # every sink closed (last opened first) even if one close fails
+        for sink in sinks:
+            closing.callback(sink.close)
+        closing.callback(getattr(frames, "close", lambda: None))  # a camera released at once
+        closing.callback(bar.close)
+        done, stopped = _loop(app, frames, sinks, limit, bar, totals)
+    means = {k: v / done for k, v in totals.items()} if done else dict.fromkeys(totals, 0.0)
+    return RunSummary(done, app.counts["failed"], app.counts["detector_runs"], app.resets, stopped, means)
+
+
+def _loop(app: StreamApp, frames: Iterator[SourceFrame], sinks: Sequence[Sink], limit: int | None, bar: tqdm,
+          totals: dict[str, float]) -> tuple[int, str]:
+    """Frames through the app into the sinks: how many, and why it stopped."""
+    done, stopped = 0, "end"
     try:
         while limit is None or done < limit:
             t0 = time.perf_counter()
@@ -68,9 +82,4 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
         stopped = "interrupted"
     except SourceError as exc:  # a camera unplugged: what came before is kept
         stopped = str(exc)
-    finally:
-        bar.close()
-        for sink in sinks:
-            sink.close()
-    means = {k: v / done for k, v in totals.items()} if done else dict.fromkeys(totals, 0.0)
-    return RunSummary(done, app.counts["failed"], app.counts["detector_runs"], app.resets, stopped, means)
+    return done, stopped

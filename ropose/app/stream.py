@@ -106,7 +106,9 @@ class StreamApp:
             return None
         if self.tracker is None or self.stream != (frame.stream, size):
             self.resets += self.tracker is not None
-            self.tracker = Tracker(self.track_cfg, self.models.joints())
+            # ids go on counting: an id names one object in the whole output, not one per stream
+            self.tracker = Tracker(self.track_cfg, self.models.joints(),
+                                   next_id=self.tracker.next_id if self.tracker is not None else 1)
             self.since_detect = 0
         self.stream = (frame.stream, size)
         return self.tracker
@@ -126,7 +128,7 @@ class StreamApp:
         if self.cfg.tracking_first and tracker is not None and len(predicted) and \
                 self.since_detect + 1 < self.cfg.redetect_every:
             tried, extra = self._pose(image, Instances.empty(), predicted, seconds)
-            if self._confident(tried, extra, len(predicted)):
+            if self._confident(tried, extra, predicted):
                 self.since_detect += 1
                 return self._track(frame, tracker, tried, extra, False, seconds)
         t0 = time.perf_counter()
@@ -176,15 +178,17 @@ class StreamApp:
                                    image.shape[1], image.shape[0])
         return replace(posed, boxes=boxes)
 
-    def _confident(self, posed: dict[str, Instances], extra: dict[str, np.ndarray], wanted: int) -> bool:
-        """Tracking-first may skip the detector: each of the ``wanted`` predicted tracks kept its pose, and
-        confidently."""
-        if sum(int(e.sum()) for e in extra.values()) < wanted:
+    def _confident(self, posed: dict[str, Instances], extra: dict[str, np.ndarray], predicted: Instances) -> bool:
+        """Tracking-first may skip the detector: every predicted track is of a category with a pose network (a
+        box-only track has nothing but the detector to confirm it), each kept its pose, and confidently: the
+        mean score over all its joints (a joint not found counts 0) is at least ``track_confidence``."""
+        if not np.isin(predicted.categories, list(self.models.poses)).all():
+            return False
+        if sum(int(e.sum()) for e in extra.values()) < len(predicted):
             return False
         for inst in posed.values():
-            if len(inst) and inst.keypoints is not None:
-                seen = visible_joints(inst.keypoints, self.track_cfg.keypoint_score)
-                score = np.where(seen, inst.keypoints[..., 2], 0).sum(axis=1) / np.maximum(seen.sum(axis=1), 1)
+            if len(inst) and inst.keypoints is not None and inst.keypoints.shape[1]:
+                score = np.nan_to_num(inst.keypoints[..., 2], nan=0.0).mean(axis=1)
                 if np.any(score < self.cfg.track_confidence):
                     return False
         return True

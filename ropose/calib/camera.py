@@ -15,7 +15,7 @@ from pydantic import Field
 
 from ropose.app.source import SourceFrame
 from ropose.calib.config import CameraCalibration, PnPConfig
-from ropose.calib.pnp import Calibration, Correspondences, solve
+from ropose.calib.pnp import Calibration, CalibrationError, Correspondences, solve
 from ropose.calib.recording import JointLog, frame_time
 from ropose.detect.predict import Detector
 from ropose.errors import DataError
@@ -58,10 +58,12 @@ def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
 
 @dataclass
 class Gathered:
-    """Per used frame its base-frame points and keypoints; frames without a joint sample, and without keypoints."""
+    """Per used frame its base-frame points and keypoints; frames unreadable, without a joint sample, and without
+    keypoints."""
 
     points: list[np.ndarray]
     keypoints: list[Keypoints]
+    unreadable: int = 0
     no_joints: int = 0
     no_keypoints: int = 0
 
@@ -75,6 +77,7 @@ def gather(frames: Iterable[SourceFrame], log: JointLog, points: Callable[[np.nd
     out = Gathered([], [])
     for frame in frames:
         if frame.image is None and frame.label is None:
+            out.unreadable += 1
             continue
         q = log.nearest(frame_time(frame, fps, start), max_gap)
         if q is None:
@@ -92,15 +95,19 @@ def gather(frames: Iterable[SourceFrame], log: JointLog, points: Callable[[np.nd
 def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:
     """One solve over every gathered frame (a `CalibrationError` names why it cannot be done)."""
     if not gathered.points:
-        raise DataError(Path("calibrate-camera"), f"no frame to calibrate from ({gathered.no_joints} without a joint "
-                        f"sample in time, {gathered.no_keypoints} without keypoints)")
+        raise CalibrationError(f"no frame to calibrate from ({gathered.unreadable} unreadable, {gathered.no_joints} "
+                               f"without a joint sample in time, {gathered.no_keypoints} without keypoints)")
     return solve(Correspondences.of_frames(gathered.points, gathered.keypoints), intrinsics, cfg)
+
+
+MIN_TRUSTED_INLIERS = 6  # fewer fit the 6 degrees of freedom of a pose nearly exactly: a low RMSE proves nothing
 
 
 def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: float,
                      flag_position_std_m: float, intrinsics: CameraIntrinsics | None = None) -> CameraCalibration:
     """What `ropose label-recording` reads, with the solve's quality; flagged where the reprojection error or
-    the bootstrap spread is above its threshold."""
+    the bootstrap spread is above its threshold, or the solve cannot be judged (under ``MIN_TRUSTED_INLIERS``
+    inliers fit a pose almost exactly, and then no spread is measured either)."""
     def finite(x: float) -> float | None:
         return x if math.isfinite(x) else None
 
@@ -110,6 +117,11 @@ def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: f
     if math.isfinite(cal.position_std_m) and cal.position_std_m > flag_position_std_m:
         reasons.append(f"camera position spread {cal.position_std_m * 1000:.0f} mm > "
                        f"{flag_position_std_m * 1000:.0f} mm")
+    if cal.inliers < MIN_TRUSTED_INLIERS:
+        reasons.append(f"only {cal.inliers} inliers (a pose has 6 degrees of freedom; at least "
+                       f"{MIN_TRUSTED_INLIERS} to judge it)")
+    elif not math.isfinite(cal.position_std_m):
+        reasons.append("no bootstrap spread measured (calibrate.pnp.bootstrap: 0)")
     return CameraCalibration(camera_from_base=cal.camera_from_base.tolist(), source=source, frames=frames,
                              rmse_px=cal.rmse_px, inliers=cal.inliers, used=cal.used,
                              position_std_m=finite(cal.position_std_m), rotation_std_deg=finite(cal.rotation_std_deg),

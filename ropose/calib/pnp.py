@@ -158,9 +158,17 @@ def _bootstrap(pts: F64, px: F64, k: F64, dist: np.ndarray, rvec: np.ndarray, tv
         angles.append(np.degrees(rotation_angle_between(m[:3, :3], base[:3, :3])))
     if not positions:
         return float("nan"), float("nan")
-    # a robust spread (1.4826 x the median deviation): a refit that falls into another minimum is one draw
-    dist = np.linalg.norm(np.array(positions), axis=1)
-    return float(1.4826 * np.median(dist)), float(1.4826 * np.median(np.abs(angles)))
+    return _axis_sigma(np.linalg.norm(np.array(positions), axis=1)), _axis_sigma(np.array(angles))
+
+
+CHI2_3_MEDIAN = 2.365974  # median of chi-square with 3 degrees of freedom (scipy.stats.chi2.median(3))
+
+
+def _axis_sigma(deviations: np.ndarray) -> float:
+    """The per-axis standard deviation of a 3D spread from the lengths of its deviations, robustly: a median, so a
+    refit that falls into another minimum is one draw. For isotropic Gaussian deviations |d|^2 / sigma^2 is
+    chi-square with 3 degrees of freedom (1.4826 x the median length would overstate sigma 2.3x)."""
+    return float(np.sqrt(np.median(np.asarray(deviations, np.float64) ** 2) / CHI2_3_MEDIAN))
 
 
 def pose_errors(camera_from_base: F64, truth_camera_from_base: F64) -> tuple[float, float]:

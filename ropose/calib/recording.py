@@ -68,33 +68,48 @@ class JointLog:
 
 def read_joint_log(path: Path, dof: int) -> JointLog:
     """A CSV (header: time, then one column per joint) or JSON ([{"time": t, "joints": [...]}, ...]) joint log;
-    a row of another length than ``dof``, a non-number or time that goes backwards names the file and row."""
+    a row of another length than ``dof``, a non-number or time that goes backwards names the file and the row
+    (a CSV's line in the file, a JSON list's entry, both counted from 1)."""
     if not path.is_file():
         raise DataError(path, "joint log not found")
-    rows: list[tuple[float, list[float]]] = []
+    rows = [_joint_row(path, where, raw) for where, raw in _raw_rows(path)]
+    if not rows:
+        raise DataError(path, "the joint log has no samples")
+    for i, (where, t, q) in enumerate(rows):
+        if len(q) != dof:
+            raise DataError(path, f"{where} has {len(q)} joint angles; the robot has {dof} (a log of another "
+                            "robot model?)", field=where)
+        if not (math.isfinite(t) and all(math.isfinite(v) for v in q)):
+            raise DataError(path, f"{where} holds a non-finite number", field=where)
+        if i and t <= rows[i - 1][1]:
+            raise DataError(path, f"{where}: time {t} does not increase", field=where)
+    return JointLog(np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), path)
+
+
+def _raw_rows(path: Path) -> list[tuple[str, object]]:
+    """The log's rows as read, each with where it is in the file."""
     try:
         if path.suffix.lower() == ".json":
             data = json.loads(path.read_text(encoding="utf-8"))
             if not isinstance(data, list):
                 raise DataError(path, "a JSON joint log is a list of {\"time\": t, \"joints\": [...]}")
-            rows = [(float(r["time"]), [float(v) for v in r["joints"]]) for r in data]
-        else:
-            with path.open(newline="", encoding="utf-8") as f:
-                table = list(csv.reader(f))
-            rows = [(float(r[0]), [float(v) for v in r[1:]]) for r in table[1:] if r]
-    except (ValueError, KeyError, TypeError, IndexError) as exc:
+            return [(f"entry {i + 1}", r) for i, r in enumerate(data)]
+        with path.open(newline="", encoding="utf-8") as f:
+            table = list(csv.reader(f))
+    except (ValueError, UnicodeDecodeError) as exc:
         raise DataError(path, f"cannot read the joint log: {exc}") from None
-    if not rows:
-        raise DataError(path, "the joint log has no samples")
-    for i, (t, q) in enumerate(rows):
-        if len(q) != dof:
-            raise DataError(path, f"row {i + 1} has {len(q)} joint angles; the robot has {dof} (a log of another "
-                            "robot model?)", field=f"row {i + 1}")
-        if not (math.isfinite(t) and all(math.isfinite(v) for v in q)):
-            raise DataError(path, f"row {i + 1} holds a non-finite number", field=f"row {i + 1}")
-        if i and t <= rows[i - 1][0]:
-            raise DataError(path, f"row {i + 1}: time {t} does not increase", field=f"row {i + 1}")
-    return JointLog(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), path)
+    return [(f"line {i + 2}", r) for i, r in enumerate(table[1:]) if r]
+
+
+def _joint_row(path: Path, where: str, raw: object) -> tuple[str, float, list[float]]:
+    try:
+        if isinstance(raw, dict):
+            return where, float(raw["time"]), [float(v) for v in raw["joints"]]
+        if isinstance(raw, list):
+            return where, float(raw[0]), [float(v) for v in raw[1:]]
+        raise TypeError(f"expected a row or an object, got {type(raw).__name__}")
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
+        raise DataError(path, f"{where}: cannot read it ({exc})", field=where) from None
 
 
 def check_intrinsics(k: CameraIntrinsics, image: np.ndarray, source: Path) -> None:

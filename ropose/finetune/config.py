@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ropose.detect.train import DetectTrainConfig, Freeze
 from ropose.schedules import LrSchedule
@@ -46,3 +46,12 @@ class FinetuneConfig(Strict):
     original_share: float = Field(1.0, ge=0, description="original training frames mixed in per mined frame")
     curve_epochs: int = Field(5, ge=1, description="epochs measured on the held-out part for the curve "
                               "(at least train.epochs; the model kept is the one after train.epochs)")
+
+    @model_validator(mode="after")
+    def _one_schedule_for_the_curve(self) -> FinetuneConfig:
+        # the curve trains max(curve_epochs, epochs) epochs in one run: a cosine schedule over that many is not
+        # the schedule a train.epochs run would follow, so the model kept would not be the one asked for
+        if self.train.lr_schedule == "cosine" and self.curve_epochs > self.train.epochs:
+            raise ValueError(f"finetune.train.lr_schedule: cosine needs finetune.curve_epochs ({self.curve_epochs})"
+                             f" <= finetune.train.epochs ({self.train.epochs}); use exponential, or equal epochs")
+        return self

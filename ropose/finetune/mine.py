@@ -114,13 +114,15 @@ def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] |
                 out.append(MinedInstance(category, box.clip(*size), DETECTOR_RULE, float(inst.scores[row]), joints,
                                          kp[row]))
                 continue
+            tracker_box = Box(x0=inst.boxes[row, 0], y0=inst.boxes[row, 1], x1=inst.boxes[row, 2],
+                              y1=inst.boxes[row, 3])
+            if inside(tracker_box, inst.boxes[~flags]) >= cfg.max_inside:
+                continue  # a part of a detected instance (a ghost of its track): no miss, and no reason to reject
             if joints < cfg.min_joints:
                 return None, "weak_pose"
             box = joints_box(kp[row], seen[row], cfg.box_enlarge, size)
             if min(box.width, box.height) < cfg.min_box_side:
                 return None, "thin_box"
-            if inside(box, inst.boxes[~flags]) >= cfg.max_inside:
-                continue  # a part of a detected instance (the tracker's box inside its detection): no miss
             out.append(MinedInstance(category, box, MINED_RULE, _mean_score(kp[row], seen[row]), joints, kp[row]))
             mined += 1
     if not mined:

@@ -2,6 +2,11 @@
 application that mines every frame it sees, finetunes a copy of the detector in a background thread
 every ``every`` new samples, and swaps the new weights into the running detector between frames.
 
+Each round trains on the samples mined since the last round began, from the weights running then: every
+sample teaches one round (a round on all samples so far would retrain the first ones again and again), and
+memory holds at most ``every`` waiting frames (the newest; older ones are counted as ``overflow``). There is
+no original training data in a stream, so ``original_share`` does not apply; ``mining.every`` does.
+
 The running detector is never trained in place: training builds its own model from a snapshot of the
 current weights, so inference and training never share a tensor, and the swap (`load_state_dict`
 on the caller's thread, after a frame's sinks and before the next frame) is the only write. Each
@@ -61,7 +66,8 @@ class OnlineFinetuner:
         # a thread shares the process's cores with inference: no DataLoader workers
         self.train_cfg = cfg.model_copy(update={"curve_epochs": cfg.train.epochs,
                                                 "train": cfg.train.model_copy(update={"workers": 0})})
-        self.samples: list[MinedFrame] = []
+        self.pending: list[MinedFrame] = []  # mined since the last round began
+        self.streak = 0  # admitted frames seen, for mining.every
         self.counts = MiningCounts()
         self.rounds: list[Round] = []
         self.swaps = 0
@@ -70,19 +76,29 @@ class OnlineFinetuner:
     # --- Sink --------------------------------------------------------------------------------------
     def write(self, result: FrameResult) -> None:
         self.counts.frames += 1
+        self._mine(result)
+        self.swap()
+        if self.running is None and len(self.pending) >= self.every:
+            self._start()
+
+    def _mine(self, result: FrameResult) -> None:
         instances, reason = admit(result, self.cfg.mining)
         if instances is None:
             self.counts.reasons[reason] += 1
-        else:
-            image = result.frame.image
-            assert image is not None
-            self.counts.admitted += 1
-            self.samples.append(MinedFrame(result.frame.stream, result.frame.name, result.frame.index, image.copy(),
-                                           instances))
-        self.swap()
-        trained = self.rounds[-1].samples if self.rounds else 0
-        if self.running is None and len(self.samples) - trained >= self.every:
-            self._start()
+            return
+        self.streak += 1
+        if (self.streak - 1) % self.cfg.mining.every:
+            self.counts.reasons["every"] += 1
+            return
+        image = result.frame.image
+        assert image is not None
+        self.counts.admitted += 1
+        self.pending.append(MinedFrame(result.frame.stream, result.frame.name, result.frame.index, image.copy(),
+                                       instances))
+        if len(self.pending) > self.every:  # a round still running: keep the newest
+            self.pending.pop(0)
+            self.counts.admitted -= 1
+            self.counts.reasons["overflow"] += 1
 
     def close(self) -> None:
         """Wait for a running round, swap it in (the stream has ended) and write what happened (rounds.json)."""
@@ -115,7 +131,7 @@ class OnlineFinetuner:
         parent = folder / "parent.pt"
         cfg = self.detector.cfg
         save_checkpoint(parent, self.detector.model, None, 0, KIND, cfg.model_dump())
-        samples = list(self.samples)
+        samples, self.pending = self.pending, []
         write_mined(samples, folder / "mined", self.robot_type, self.skeletons, self.cfg.mining.keypoint_score,
                     {"online_round": k}, f"online-{k}-{len(samples)}")
         rnd = Round(len(samples), self.work_dir / f"detector_{k}.pt")

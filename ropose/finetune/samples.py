@@ -21,6 +21,7 @@ from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.finetune.mine import MinedFrame, MinedInstance
 from ropose.skeleton import get_skeleton
 from ropose.structures import CameraIntrinsics, FrameLabel, InstanceLabel, KeypointLabel, Pose, Visibility
+from ropose.track.descriptor import visible_joints
 
 GENERATOR = "ropose.finetune"
 IDENTITY = Pose(rotation=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation=[0.0, 0.0, 0.0])
@@ -40,9 +41,10 @@ def _keypoints(inst: MinedInstance, skeletons: dict[str, str], min_score: float)
     if inst.category not in skeletons or not len(inst.keypoints):
         return []
     names = get_skeleton(skeletons[inst.category]).keypoints
-    return [KeypointLabel(name=n, u=float(x), v=float(y),
-                          visibility=Visibility.VISIBLE if np.isfinite(s) and s >= min_score else Visibility.OUTSIDE)
-            for n, (x, y, s) in zip(names, np.nan_to_num(inst.keypoints), strict=True)]
+    seen = visible_joints(inst.keypoints[None], min_score)[0]  # a NaN coordinate is not seen, whatever its score
+    uv = np.nan_to_num(inst.keypoints[:, :2])
+    return [KeypointLabel(name=n, u=float(x), v=float(y), visibility=Visibility.VISIBLE if s else Visibility.OUTSIDE)
+            for n, (x, y), s in zip(names, uv, seen, strict=True)]
 
 
 def frame_label(frame: MinedFrame, frame_index: int, skeletons: dict[str, str], min_score: float,

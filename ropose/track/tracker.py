@@ -1,7 +1,7 @@
 """Following robots and people through a stream by the shape of their kinematic chains (thesis 4.2.2).
 
 Each frame, the instances of a category are matched to that category's tracks by `similarity` against
-where each track is predicted to be now (its joints and box moved by `motion`), greedily from the
+each track's pose as last seen and its box where `motion` predicts it now, greedily from the
 highest similarity as the thesis does or by a Hungarian assignment; only pairs at or above the
 threshold match. A track is born from an unmatched instance, confirmed after ``confirm_hits``
 matches, and lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
@@ -150,15 +150,15 @@ class CategoryTracker:
     joints: int
     tracks: Tracks = field(init=False)
     version: int = 0  # bumped at the end of every update: the cached prediction is of one state
-    _cache: tuple[tuple[int, int], np.ndarray] | None = None
+    _cache: tuple[tuple[int, int, tuple[int, int]], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         self.tracks = Tracks.empty(self.cfg.history + 1, self.joints)
 
-    def predicted(self, frame: int) -> np.ndarray:
-        """Every track's (T, 4) box at ``frame`` (computed once per frame and state: `Tracker.predict` and the
-        next `update` ask for the same)."""
-        key = (frame, self.version)
+    def predicted(self, frame: int, image_size: tuple[int, int]) -> np.ndarray:
+        """Every track's (T, 4) box at ``frame``, clipped to the image as found boxes are (computed once per frame
+        and state: `Tracker.predict` and the next `update` ask for the same)."""
+        key = (frame, self.version, image_size)
         if self._cache is None or self._cache[0] != key:
             t = self.tracks
             if self.cfg.method == Method.CORNERS:
@@ -168,7 +168,8 @@ class CategoryTracker:
             else:
                 boxes, _ = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
                                          self.cfg.decay, self.cfg.box_enlarge)
-            self._cache = (key, boxes)
+            w, h = image_size
+            self._cache = (key, np.clip(boxes, 0, [w, h, w, h]))
         return self._cache[1]
 
     def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int) -> tuple[np.ndarray, int]:
@@ -196,7 +197,7 @@ class CategoryTracker:
         active = np.flatnonzero(~t.lost & free_tracks)
         if len(active) and len(unmatched):
             # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
-            boxes = self.predicted(frame)
+            boxes = self.predicted(frame, image_size)
             last = np.concatenate([t.keypoints[active, 0], t.visible[active, 0, :, None]], axis=2)
             tdesc = describe(last, t.boxes[active, 0], image_size, 0.5)
             desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
@@ -296,16 +297,14 @@ class Tracker:
 
     def predict(self, frame: int, image_size: tuple[int, int]) -> Instances:
         """Where the confirmed tracks still followed (not lost) should be at ``frame``: boxes clipped to the
-        image, the track's last score, its predicted joints, its id."""
+        image, the track's last score, its id (no keypoints: the pose network finds them in the box)."""
         parts = []
-        w, h = image_size
         for category, tracker in self.by_category.items():
             t = tracker.tracks
             keep = ~t.lost & (t.hits >= self.cfg.confirm_hits) & (frame - t.found <= self.cfg.max_predicted)
             if not len(t):
                 continue
-            boxes = tracker.predicted(frame)
-            boxes = np.clip(boxes[keep], 0, [w, h, w, h])
+            boxes = tracker.predicted(frame, image_size)[keep]
             parts.append(Instances(boxes, t.scores[keep], np.full(int(keep.sum()), category), None, t.ids[keep]))
         return Instances.cat(parts) if parts else Instances.empty()
 

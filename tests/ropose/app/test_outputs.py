@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from ropose.app.config import AppConfig
-from ropose.app.outputs import JsonLinesSink, RerunSink, VideoSink, read_records, records_to_instances
+from ropose.app.outputs import ImagesSink, JsonLinesSink, RerunSink, VideoSink, read_records, records_to_instances
 from ropose.app.runner import run_stream
 from ropose.app.source import Source, SourceError, SourceFrame
-from ropose.app.stream import Models, StreamApp
+from ropose.app.stream import FrameResult, Models, StreamApp
+from ropose.instances import Instances
 from ropose.track.config import TrackerConfig
 from tests.helpers import tiny_model_files
 
@@ -83,3 +84,36 @@ def test_an_error_inside_the_app_still_closes_the_outputs(models: Models, tmp_pa
         run_stream(stream(2, ZeroDivisionError()), app, sinks(tmp_path), progress=False)
     assert len(list(read_records(tmp_path / "frames.jsonl"))) == 3
     _verify_rrd(tmp_path / "recording.rrd")
+
+
+class _BrokenSink:
+    def write(self, result: FrameResult) -> None:
+        pass
+
+    def close(self) -> None:
+        raise OSError("disk gone")
+
+
+def test_a_sink_that_fails_to_close_does_not_leave_the_others_open(models: Models, tmp_path: Path) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    jsonl = JsonLinesSink(tmp_path / "frames.jsonl")
+    with pytest.raises(OSError, match="disk gone"):
+        run_stream(stream(2), app, [jsonl, _BrokenSink()], progress=False)
+    assert jsonl.handle.closed and len(list(read_records(tmp_path / "frames.jsonl"))) == 3
+
+
+def test_a_nan_keypoint_is_written_as_null_and_images_do_not_overwrite_each_other(tmp_path: Path) -> None:
+    kp = np.full((1, 7, 3), 0.9)
+    kp[0, 3, 0] = np.nan
+    robots = Instances(np.array([[10.0, 10.0, 60.0, 60.0]]), np.array([0.9]), np.array(["robot"]), kp, np.array([1]))
+    image = np.zeros((120, 160, 3), np.uint8)
+    results = [FrameResult(SourceFrame(i, name, image), {"robot": robots}, {"robot": np.array([False])}, True, {})
+               for i, name in enumerate(["a/x.png", "b/x.png", "x.jpg"])]
+    jsonl, images = JsonLinesSink(tmp_path / "frames.jsonl"), ImagesSink(tmp_path / "annotated", {"robot": "arm7"}, 0.5)
+    for r in results:
+        jsonl.write(r)
+        images.write(r)
+    jsonl.close()
+    record = next(read_records(tmp_path / "frames.jsonl"))
+    assert record["instances"][0]["keypoints"][3][0] is None
+    assert len(list((tmp_path / "annotated").glob("*.jpg"))) == 3

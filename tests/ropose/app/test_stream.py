@@ -3,12 +3,15 @@ tracking-first schedule, and frames that break the stream's rules."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from ropose.app.config import AppConfig
 from ropose.app.source import SourceFrame
 from ropose.app.stream import Models, StreamApp
+from ropose.instances import Instances
 from ropose.pose.crop import joints_boxes
 from ropose.track.config import TrackerConfig
 from tests.helpers import tiny_model_files
@@ -82,3 +85,26 @@ def test_a_pose_found_in_a_tracker_box_takes_its_joints_box_where_asked(models: 
         robots = r.instances["robot"]
         seen = np.ones(robots.keypoints.shape[:2], bool)  # type: ignore[union-attr]
         assert np.allclose(robots.boxes, joints_boxes(robots.keypoints, seen, cfg.refit_enlarge, 160, 120))  # type: ignore[arg-type]
+
+
+def test_a_track_is_confident_by_its_mean_score_over_all_joints(models: Models) -> None:
+    # two joints found at 0.9 and five not (0.1): the mean over all seven is 0.33, under the cut of 0.5, though
+    # the mean over the found ones alone (0.9) never could be under the keypoint cut
+    app = StreamApp(models, AppConfig(bf16=False, track_confidence=0.5), TrackerConfig(keypoint_score=0.5))
+    kp = np.concatenate([np.full((1, 7, 2), 20.0), np.array([[[0.9]] * 2 + [[0.1]] * 5])], axis=2)
+    robot = Instances(np.array([[10.0, 10.0, 60.0, 60.0]]), np.array([0.9]), np.array(["robot"]), kp,
+                      np.array([1]))
+    assert not app._confident({"robot": robot}, {"robot": np.array([True])}, robot)
+    sure = replace(robot, keypoints=np.concatenate([kp[..., :2], np.full((1, 7, 1), 0.8)], axis=2))
+    assert app._confident({"robot": sure}, {"robot": np.array([True])}, sure)
+    person = replace(sure, categories=np.array(["person"]))  # a box-only track: only the detector confirms it
+    assert not app._confident({"robot": sure}, {"robot": np.array([True])}, Instances.cat([sure, person]))
+
+
+def test_track_ids_go_on_counting_after_a_restart(models: Models) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    first = [app.process(f) for f in frames(2)]
+    before = {int(i) for r in first for inst in r.instances.values() for i in inst.track_ids if i >= 1}
+    later = app.process(SourceFrame(0, "g0", frames(1, size=(200, 100))[0].image, stream="cam1"))
+    after = {int(i) for inst in later.instances.values() for i in inst.track_ids if i >= 1}
+    assert before and after and min(after) > max(before)

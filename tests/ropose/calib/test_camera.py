@@ -4,6 +4,7 @@ says how good the solve is and flags a bad one."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from ropose.app.source import open_source
 from ropose.calib.camera import calibrate, calibration_file, gather, read_clicked
 from ropose.calib.config import CameraCalibration, PnPConfig
 from ropose.calib.kinematics import ForwardKinematics
-from ropose.calib.pnp import Calibration, pose_errors
+from ropose.calib.pnp import Calibration, CalibrationError, pose_errors
 from ropose.calib.recording import read_joint_log
 from ropose.dataset import open_split
 from ropose.errors import DataError
@@ -59,7 +60,7 @@ def test_nothing_to_calibrate_from_says_why(recording: Path) -> None:
     log = read_joint_log(recording / "joints.csv", fk.dof)
     gathered = gather(open_source(recording / "images"), log, fk.points, lambda f: None, 0.02)
     assert gathered.no_keypoints == 6
-    with pytest.raises(DataError, match="6 without keypoints"):
+    with pytest.raises(CalibrationError, match="6 without keypoints"):
         calibrate(gathered, open_split(recording / "sim/seq_0").metadata.cameras["cam0"], PnPConfig())
 
 
@@ -68,8 +69,19 @@ def test_a_poor_solve_is_flagged_and_written_without_nan() -> None:
     out = calibration_file(cal, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05)
     assert out.flagged is not None and "7.50 px" in out.flagged and "200 mm" in out.flagged
     assert out.rotation_std_deg is None and CameraCalibration.model_validate_json(out.model_dump_json()) == out
-    good = calibration_file(cal, "network", 40, flag_rmse_px=10.0, flag_position_std_m=0.5)
+    good = calibration_file(replace(cal, rotation_std_deg=0.1), "network", 40, flag_rmse_px=10.0,
+                            flag_position_std_m=0.5)
     assert good.flagged is None
+
+
+def test_a_solve_that_cannot_be_judged_is_flagged() -> None:
+    exact = Calibration(np.eye(4), rmse_px=0.01, inliers=4, used=30, position_std_m=float("nan"),
+                        rotation_std_deg=float("nan"))
+    out = calibration_file(exact, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05)
+    assert out.flagged is not None and "only 4 inliers" in out.flagged
+    unmeasured = replace(exact, inliers=30)
+    flagged = calibration_file(unmeasured, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05).flagged
+    assert flagged is not None and "no bootstrap spread" in flagged
 
 
 def test_a_distorted_camera_is_calibrated_with_its_distortion_and_not_without(recording: Path) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from ropose.calib.config import PnPConfig
 from ropose.calib.kinematics import ForwardKinematics
-from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, select, solve
+from ropose.calib.pnp import CalibrationError, Correspondences, _axis_sigma, pose_errors, select, solve
 from ropose.errors import RoposeError
 from ropose.geometry import look_at_rotation
 from ropose.structures import CameraIntrinsics
@@ -74,6 +74,22 @@ def test_noise_is_bounded_and_reported_and_more_frames_help(arm_points: list[np.
     assert errors[30] < errors[2] and errors[30] < 30.0  # mm, at 1 px
     cal = solve(correspondences(arm_points, truth, K, 1.0), K, PnPConfig())
     assert 0.5 < cal.rmse_px < 2.0 and np.isfinite(cal.position_std_m) and cal.position_std_m > 0
+
+
+def test_the_bootstrap_spread_is_the_per_axis_spread_over_noise_draws(arm_points: list[np.ndarray]) -> None:
+    truth = camera_from_base((2.5, 1.5, 1.2))
+    centres = []
+    for s in range(40):
+        m = solve(correspondences(arm_points, truth, K, 1.0, s), K, PnPConfig(bootstrap=0)).camera_from_base
+        centres.append(-m[:3, :3].T @ m[:3, 3])
+    per_axis = float(np.sqrt(np.mean(np.var(np.array(centres), axis=0))))
+    reported = solve(correspondences(arm_points, truth, K, 1.0), K, PnPConfig()).position_std_m
+    assert 0.5 * per_axis < reported < 2 * per_axis, (reported, per_axis)
+
+
+def test_axis_sigma_recovers_a_gaussian_sigma() -> None:
+    deviations = np.random.default_rng(0).normal(0, 0.01, (20000, 3))
+    assert _axis_sigma(np.linalg.norm(deviations, axis=1)) == pytest.approx(0.01, rel=0.03)
 
 
 def test_outliers_are_left_out_by_ransac(arm_points: list[np.ndarray]) -> None:

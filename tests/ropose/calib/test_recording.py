@@ -78,11 +78,15 @@ def test_a_distorted_camera_projects_with_its_distortion_and_boxes_hold_the_arm(
 def test_bad_joint_logs_and_calibrations_name_the_file_and_row(recording: Path, tmp_path: Path) -> None:
     short = tmp_path / "short.csv"
     short.write_text("time,q0,q1\n0.0,0.1,0.2\n")
-    with pytest.raises(DataError, match="row 1 has 2 joint angles"):
+    with pytest.raises(DataError, match="line 2 has 2 joint angles"):
         read_joint_log(short, 6)
+    word = tmp_path / "word.csv"
+    word.write_text("time,a,b,c,d,e,f\n0.0,0,0,0,0,0,0\n0.1,0,x,0,0,0,0\n")
+    with pytest.raises(DataError, match=r"word\.csv.*line 3: cannot read it"):
+        read_joint_log(word, 6)
     back = tmp_path / "back.json"
     back.write_text(json.dumps([{"time": 1.0, "joints": [0] * 6}, {"time": 0.5, "joints": [0] * 6}]))
-    with pytest.raises(DataError, match=r"row 2: time 0\.5 does not increase"):
+    with pytest.raises(DataError, match=r"entry 2: time 0\.5 does not increase"):
         read_joint_log(back, 6)
     nan = tmp_path / "nan.csv"
     nan.write_text("time,a,b,c,d,e,f\n0.0,nan,0,0,0,0,0\n")

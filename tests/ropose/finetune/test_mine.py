@@ -60,6 +60,14 @@ def test_a_tracker_box_inside_a_detection_is_part_of_it_not_a_miss() -> None:
     assert admit(_result(rows), CFG) == (None, "no_miss")
 
 
+def test_a_weak_ghost_inside_a_detection_does_not_reject_a_frame_with_a_real_miss() -> None:
+    rows = [((0, 0, 100, 80), _pose(5, 5, 7), False), ((30, 20, 70, 60), _pose(32, 22, 2), True),
+            ((110, 60, 158, 100), _pose(112, 65, 6), True)]
+    instances, reason = admit(_result(rows), CFG)
+    assert reason == "admitted" and instances is not None
+    assert [i.rule for i in instances] == [DETECTOR_RULE, MINED_RULE]  # the ghost left out, the miss mined
+
+
 def test_frames_the_detector_skipped_or_could_not_read_are_not_mined() -> None:
     rows = [((100, 60, 150, 100), _pose(105, 65, 6), True)]
     assert admit(_result(rows, detected=False), CFG) == (None, "not_detected")

@@ -4,6 +4,7 @@ weights replace the running detector's heads between frames (the backbone untouc
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from ropose.detect.model import head_parameter_names
 from ropose.detect.predict import Detector
 from ropose.errors import RoposeError
 from ropose.finetune.config import FinetuneConfig, FinetuneTrainConfig, MiningConfig
-from ropose.finetune.online import ROUNDS_FILE, OnlineFinetuner
+from ropose.finetune.online import ROUNDS_FILE, OnlineFinetuner, Round
 from ropose.instances import Instances
 from tests.helpers import tiny_model_files
 
@@ -54,6 +55,27 @@ def test_rounds_run_in_the_background_and_swap_in_only_new_heads(detector: Detec
     summary = json.loads((tmp_path / "ft" / ROUNDS_FILE).read_text())
     assert summary["swaps"] == sink.swaps and summary["rounds"][0]["samples"] == 2
     assert (tmp_path / "ft" / summary["rounds"][0]["model"]).is_file()
+
+
+def test_each_round_trains_on_the_new_samples_only_and_waiting_frames_are_bounded(detector: Detector,
+                                                                                  tmp_path: Path) -> None:
+    cfg = FinetuneConfig(mining=MiningConfig(min_joints=5), train=FinetuneTrainConfig(epochs=1, batch_size=2))
+    sink = OnlineFinetuner(detector, cfg, every=2, work_dir=tmp_path / "ft", skeletons=SKELETONS, background=False)
+    for i in range(6):
+        sink.write(_result(i, missed=True))
+    sink.close()
+    assert [r.samples for r in sink.rounds] == [2, 2, 2] and sink.swaps == 3 and not sink.pending
+    busy = OnlineFinetuner(detector, cfg, every=2, work_dir=tmp_path / "ft2", skeletons=SKELETONS)
+    release = threading.Event()
+    busy.running = Round(2, tmp_path / "busy.pt", thread=threading.Thread(target=release.wait))
+    busy.running.thread.start()  # type: ignore[union-attr]
+    try:  # a round in progress: frames wait, the newest kept
+        for i in range(5):
+            busy.write(_result(i, missed=True))
+    finally:
+        release.set()
+    assert [f.index for f in busy.pending] == [3, 4] and busy.counts.reasons["overflow"] == 3
+    assert busy.counts.admitted + sum(busy.counts.reasons.values()) == busy.counts.frames
 
 
 def test_an_exported_runtime_or_a_zero_interval_is_refused(detector: Detector, tmp_path: Path) -> None:

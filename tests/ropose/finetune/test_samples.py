@@ -11,8 +11,8 @@ import pytest
 from ropose.dataset import open_split
 from ropose.detect.data import DetectDataConfig, DetectionDataset
 from ropose.finetune.mine import DETECTOR_RULE, MINED_RULE, MinedFrame, MinedInstance
-from ropose.finetune.samples import write_mined
-from ropose.structures import Box
+from ropose.finetune.samples import _keypoints, write_mined
+from ropose.structures import Box, Visibility
 
 SKELETONS = {"robot": "arm7", "person": "humanoid15"}
 
@@ -55,3 +55,11 @@ def test_rewriting_replaces_the_split_and_an_unknown_skeleton_is_refused(tmp_pat
 def test_no_frames_write_an_empty_split(tmp_path: Path) -> None:
     write_mined([], tmp_path / "mined", "ur10", SKELETONS, 0.5, {}, "h0")
     assert len(open_split(tmp_path / "mined")) == 0
+
+
+def test_a_joint_with_nan_coordinates_is_never_labelled_visible() -> None:
+    kp = np.array([[10.0, 12.0, 0.9], [np.nan, 20.0, 0.95], [30.0, 32.0, 0.2]] + [[40.0, 42.0, 0.9]] * 4)
+    inst = MinedInstance("robot", Box(x0=0, y0=0, x1=50, y1=50), MINED_RULE, 0.9, 5, kp)
+    labels = _keypoints(inst, {"robot": "arm7"}, 0.5)
+    assert [kp.visibility for kp in labels][:3] == [Visibility.VISIBLE, Visibility.OUTSIDE, Visibility.OUTSIDE]
+    assert labels[1].u == 0.0 and all(np.isfinite([kp.u, kp.v]).all() for kp in labels)

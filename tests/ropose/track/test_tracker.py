@@ -274,3 +274,12 @@ def test_an_arm_entering_at_a_border_keeps_its_id_as_its_visible_part_grows() ->
     assert border_overlap(frames[0], frames[1], (640, 480))[0, 0] == 1.0  # the sliver lies inside the larger part
     away = frames[0] + [100.0, 0.0, 100.0, 0.0]  # the same boxes off the border: plain IoU
     assert border_overlap(away, frames[1] + [100.0, 0.0, 100.0, 0.0], (640, 480))[0, 0] < 0.05
+
+
+def test_a_track_leaving_the_image_is_predicted_inside_it_for_matching_too() -> None:
+    t = tracker(method=Method.CORNERS)
+    for f in range(4):  # moving right by 60 px a frame towards the right border
+        t.update(f, frame_of([chain((SIZE[0] - 260 + 60 * f, 200), ARM_A)]), SIZE)
+    boxes = t.by_category["robot"].predicted(6, SIZE)
+    assert len(boxes) and (boxes[:, [0, 2]] <= SIZE[0]).all() and (boxes >= 0).all()
+    assert np.array_equal(boxes, t.predict(6, SIZE).boxes)  # the boxes matched are the boxes shown
