@@ -435,6 +435,7 @@ stages:
       - data/tracks              # the crossings
       - models/detector/model.pt
       - models/pose_robot/model.pt
+      - models/pose_person/model.pt      # its people are posed by it where it exists
       - ropose/__init__.py
       - ropose/app/__init__.py
       - ropose/app/config.py

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated, NoReturn, TypeVar
 
 import typer
 
@@ -26,7 +26,10 @@ def _fail(exc: Exception) -> NoReturn:
     raise typer.Exit(code=2)
 
 
-def _run(stage: Callable[[], dict[str, float]]) -> dict[str, float]:
+T = TypeVar("T")
+
+
+def _run(stage: Callable[[], T]) -> T:
     """Run a stage; its deliberate errors become one line on stderr and exit code 2."""
     try:
         return stage()
@@ -175,7 +178,7 @@ def calibrate_camera(
     """Calibrate a static camera to the robot base from a recording: network keypoints, clicked pixels or a tag."""
     from stages import calibrate_camera as stage
 
-    cfg = stage.settings(params)
+    cfg = _run(lambda: stage.settings(params))  # a bad params.yaml: one line naming the file and the key
     result, gathered = _run(lambda: stage.run(source, joints, intrinsics, out, cfg, repo_root(), clicked, detector,
                                               pose, frames, fps, start, tag))
     typer.echo(f"calibrate-camera ({result.source}, {result.frames} frames; {gathered.no_joints} without a joint "
@@ -203,7 +206,7 @@ def label_recording(
     from pipeline.params import load_params
     from stages import label_recording as stage
 
-    cfg = load_params(params).label_recording if params.is_file() else stage.LabelConfig()
+    cfg = _run(lambda: load_params(params).label_recording) if params.is_file() else stage.LabelConfig()
     summary = _run(lambda: stage.run(source, joints, intrinsics, calibration, out, cfg, start, fps, progress))
     typer.echo(f"label-recording: {summary.labelled} of {summary.frames} frames labelled "
                f"({summary.no_joints} without a joint sample within {cfg.max_gap_s} s, {summary.unreadable} "

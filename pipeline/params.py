@@ -223,6 +223,8 @@ def _validate(model: type[M], data: object, source: str) -> M:
         return model.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(source, exc)) from None
+    except ConfigError as exc:  # raised by a cross-field check: it names the key, this adds the file
+        raise ConfigError(f"{source}: {exc}") from None
 
 
 def load_params(path: Path) -> Params:

@@ -4,6 +4,7 @@ naming rule, and per-epoch training curves logged the same way for every network
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,12 @@ def epoch_metrics(e: EpochResult) -> dict[str, float]:
 
 
 def log_epoch(mlf: Any, e: EpochResult) -> None:
-    mlf.log_metrics(mlflow_metrics(epoch_metrics(e)), step=e.epoch)
+    """An epoch's figures to MLflow, best effort: a busy or broken store (the UI holding the SQLite file) must
+    not end a training run; the figures are in curve.json and metrics.json whatever happens here."""
+    try:
+        mlf.log_metrics(mlflow_metrics(epoch_metrics(e)), step=e.epoch)
+    except Exception as exc:
+        print(f"warning: epoch {e.epoch} not logged to MLflow ({type(exc).__name__}: {exc})", file=sys.stderr)
 
 
 def write_curve(path: Path, epochs: list[EpochResult]) -> None:

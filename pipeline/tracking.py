@@ -130,8 +130,10 @@ def close_stale_runs(client: Any, experiment_id: str, stage: str) -> list[str]:
     when their PID is gone, and those without a PID tag (written before it existed). Returns their ids."""
     host = socket.gethostname()
     stale = []
-    for run in client.search_runs([experiment_id], filter_string=f"tags.`dvc.stage` = '{stage}' and "
-                                  "attributes.status = 'RUNNING'"):
+    # the stage is compared here, not in the filter: a path in it (`evaluate --data`) may hold a quote
+    for run in client.search_runs([experiment_id], filter_string="attributes.status = 'RUNNING'"):
+        if run.data.tags.get("dvc.stage") != stage:
+            continue
         pid, where = run.data.tags.get(PID_TAG), run.data.tags.get(HOST_TAG)
         if pid is None or (where == host and pid.isdigit() and not _alive(int(pid))):
             client.set_terminated(run.info.run_id, status="KILLED")

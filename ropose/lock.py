@@ -1,11 +1,17 @@
 """A lock on an output folder, so two runs never write into one: a lock file names its owner (PID, host); it is
 refused while the owner lives and taken over when the owner is gone (a run killed with SIGKILL).
 
-On the owner's host, liveness is its PID. A run on another host (a folder on a shared disk) cannot be asked,
-so the owner touches its lock file every HEARTBEAT_S: a foreign lock untouched for STALE_S is a dead run's."""
+On the owner's host, liveness is its PID and that process's start time (a PID the system gave to another
+process since is not the owner). A run on another host (a folder on a shared disk) cannot be asked, so the
+owner touches its lock file every HEARTBEAT_S: a foreign lock untouched for STALE_S is a dead run's.
+
+The lock file appears whole (written beside it, then hard-linked into place, which fails if one exists), and a
+dead owner's lock is taken over by renaming it aside and checking it was the one judged dead, so two runs that
+both find a dead lock never both hold the folder."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -35,20 +41,58 @@ def _owner(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+def _started(pid: int) -> str | None:
+    """A process's start time in clock ticks since boot (Linux /proc), or None where it cannot be read."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
 def _alive(owner: dict[str, Any], path: Path) -> bool:
-    """Whether the lock's owner still runs: its PID on this host, its heartbeat (the file's mtime) on another."""
+    """Whether the lock's owner still runs: its PID (and start time) on this host, its heartbeat (the file's
+    mtime) on another."""
     if owner.get("host") != socket.gethostname():
         try:
             return time.time() - path.stat().st_mtime < STALE_S
         except OSError:
             return False
     try:
-        os.kill(int(owner.get("pid", -1)), 0)
+        pid = int(owner.get("pid", -1))
+        os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except (PermissionError, ValueError, OverflowError):
         return True
-    return True
+    started = owner.get("started")
+    return started is None or _started(pid) in (None, started)  # the PID reused by another process: gone
+
+
+def _create(path: Path, me: dict[str, Any]) -> bool:
+    """Create the lock file whole, only if none exists; whether it was created."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_text(json.dumps(me), encoding="utf-8")
+    try:
+        os.link(tmp, path)
+        return True
+    except FileExistsError:
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _take_over(path: Path, dead: dict[str, Any] | None) -> None:
+    """Remove the lock judged dead: renamed aside first, so only one run removes it; one that is not the lock
+    judged (another run took the folder meanwhile) is put back."""
+    aside = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.stale")
+    try:
+        os.rename(path, aside)
+    except FileNotFoundError:
+        return  # another run removed it first
+    if _owner(aside) != dead:
+        with contextlib.suppress(FileExistsError):
+            os.link(aside, path)  # a live run's fresh lock: back where it was
+    aside.unlink(missing_ok=True)
 
 
 @contextmanager
@@ -56,21 +100,17 @@ def folder_lock(folder: Path, what: str) -> Iterator[None]:
     """Hold ``folder`` for ``what`` (e.g. "sim") until the block ends."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_FILE
-    me = {"pid": os.getpid(), "host": socket.gethostname(), "what": what}
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "what": what, "started": _started(os.getpid())}
     for _ in range(3):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            owner = _owner(path)
-            if owner is not None and _alive(owner, path) and owner.get("pid") != os.getpid():
-                raise FolderLocked(f"{folder}: in use by {owner.get('what', 'another run')} (pid {owner.get('pid')} "
-                                   f"on {owner.get('host')}); wait for it to end, or remove {path} if it is "
-                                   "gone") from None
-            path.unlink(missing_ok=True)  # its owner is gone: take the folder over
-            continue
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(me, fh)
-        break
+        if _create(path, me):
+            break
+        owner = _owner(path)
+        mine = owner is not None and (owner.get("host"), owner.get("pid")) == (me["host"], me["pid"])
+        if owner is not None and _alive(owner, path) and not mine:
+            raise FolderLocked(f"{folder}: in use by {owner.get('what', 'another run')} (pid {owner.get('pid')} "
+                               f"on {owner.get('host')}); wait for it to end, or remove {path} if it is "
+                               "gone") from None
+        _take_over(path, owner)  # its owner is gone: take the folder over
     else:
         raise FolderLocked(f"{folder}: could not take {path} (another run keeps taking it)")
     stop = threading.Event()

@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -21,7 +23,20 @@ import yaml
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, PERSON_MODEL, POSE_MODEL, report_dir
 from ropose.evaluate.app_scores import app_scores
 from ropose.fingerprint import file_sha256
-from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SHIPPED_DIR, ship, write_sample, write_sample_card
+from ropose.shipped import (
+    DETECTOR,
+    NAMES,
+    POSE_PERSON,
+    POSE_ROBOT,
+    SAMPLE_CARD,
+    SAMPLE_DIR,
+    SHIPPED_DIR,
+    SampleCard,
+    card_path,
+    ship,
+    write_sample,
+    write_sample_card,
+)
 
 MAX_BYTES = 60 * 2**20  # issue 28: the shipped models at most ~60 MB in all
 SOURCES = {DETECTOR: (DETECTOR_MODEL, ("evaluate_detector", None)),
@@ -60,25 +75,49 @@ def main() -> None:
     origin = provenance(root)
     if origin["profile"] != args.allow_profile:
         raise SystemExit(f"params.yaml is profile {origin['profile']}: only {args.allow_profile}'s models ship")
+    args.out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".shipping-", dir=args.out.parent))  # every check before the swap
+    try:
+        card, total, names = build(root, staging, origin, args.frames)
+        publish(staging, args.out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    print(f"shipped {', '.join(names)} ({total / 2**20:.1f} MiB) into {args.out}; sample scores {card.scores}")
+
+
+def build(root: Path, out: Path, origin: dict[str, str], frames: int) -> tuple[SampleCard, int, list[str]]:
+    """The whole shipped set in ``out``: compact files, cards, the sample and its scores; refused (nothing
+    kept) where a model the set needs is untrained, the set is too big, or the compact models score off."""
     shipped, sources = {}, {}
     for name, (model_dir, (stage, item)) in SOURCES.items():
         source = root / model_dir / MODEL_FILE
         if not source.is_file():
             print(f"{name}: {source} not trained, not shipped")
             continue
-        shipped[name] = ship(name, source, args.out, origin, numbers(report_dir(stage, root, item) / "metrics.json"))
+        shipped[name] = ship(name, source, out, origin, numbers(report_dir(stage, root, item) / "metrics.json"))
         sources[name] = source
     if DETECTOR not in shipped or POSE_ROBOT not in shipped:
         raise SystemExit("the detector and the robot pose network must both be trained to ship")
     total = sum(c.bytes for c in shipped.values())
     if total > MAX_BYTES:
         raise SystemExit(f"the shipped models take {total / 2**20:.1f} MiB, more than {MAX_BYTES / 2**20:.0f}")
-    sample = write_sample(root / SAMPLE_SPLIT, args.out, args.frames)
+    sample = write_sample(root / SAMPLE_SPLIT, out, frames)
     names = [n for n in (POSE_ROBOT, POSE_PERSON) if n in shipped]
-    compact = app_scores(args.out / shipped[DETECTOR].file, [args.out / shipped[n].file for n in names], sample)
+    compact = app_scores(out / shipped[DETECTOR].file, [out / shipped[n].file for n in names], sample)
     full = app_scores(sources[DETECTOR], [sources[n] for n in names], sample)
-    card = write_sample_card(args.out, compact, full, args.frames)
-    print(f"shipped {', '.join(shipped)} ({total / 2**20:.1f} MiB) into {args.out}; sample scores {card.scores}")
+    return write_sample_card(out, compact, full, frames), total, list(shipped)
+
+
+def publish(staging: Path, out: Path) -> None:
+    """The staged set in place of the old one: every shipped name's old card and file go (a model not shipped
+    this time leaves no stale card behind), then the new files move in."""
+    for name in NAMES:
+        card_path(name, out).unlink(missing_ok=True)
+        (out / f"{name}.pt").unlink(missing_ok=True)
+    (out / SAMPLE_CARD).unlink(missing_ok=True)
+    shutil.rmtree(out / SAMPLE_DIR, ignore_errors=True)
+    for item in sorted(staging.iterdir()):
+        item.rename(out / item.name)
 
 
 if __name__ == "__main__":

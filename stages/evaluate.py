@@ -67,7 +67,11 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
     if estimator.category != category:
         raise DataError(model_file, f"card.category: this is a {estimator.category} network, asked for {category}")
     model_cfg = estimator.cfg
-    data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size})
+    # the crops the model was trained and ships with (its card), not params.yaml's: a shipped or finetuned model
+    # of other enlargements is scored on its own crops, and e2e PCK and e2e OKS crop alike
+    data_cfg = data_cfg.model_copy(update={"input_size": model_cfg.input_size,
+                                           "box_enlarge": estimator.card.box_enlarge,
+                                           "detection_enlarge": estimator.card.detection_enlarge})
     test_reader = open_split(test_dir)
     skeleton = estimator.card.skeleton_def()  # the data must be labelled with it: PoseDataset refuses others
     test_set = PoseDataset([test_reader], data_cfg, skeleton, train=False, seed=train_cfg.seed)
@@ -117,7 +121,8 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
             metrics |= end_to_end(estimator, test_set, detections, primary, train_cfg.workers)
             metrics |= {f"e2e.oks.{k}": round(v, 5) for k, v in oks_end_to_end(estimator, test_set.readers,
                                                                                detections, truths, sigmas).items()}
-        _plots(report, primary, comparison, skeleton.keypoints, {n: e.errors["primary"] for n, e in baselines.items()})
+        _plots(report, primary, comparison, skeleton.keypoints, {n: e.errors["primary"] for n, e in baselines.items()},
+               "torso diagonal" if category == "person" else "base segment J0-J1")
         keys = (*tuple(f"pck_{a}" for a in THRESHOLDS), "px_median")
         atomic_write_text(report / "methods.md", "# Decoding methods (thesis table 5.5), test split\n\n"
                           + markdown_table(comparison, keys))
@@ -134,10 +139,11 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
 
 
 def _plots(report: Path, primary: KeypointErrors, comparison: dict[str, dict[str, float]],
-           names: tuple[str, ...], baselines: dict[str, KeypointErrors]) -> None:
+           names: tuple[str, ...], baselines: dict[str, KeypointErrors], reference: str) -> None:
     out = report / "plots"
     per_joint, combined = primary.pck_curve(ALPHAS)
-    plots.pck_curves(ALPHAS, per_joint, combined, names, out / "pck_curves.png", "PCK over alpha (test, GT boxes)")
+    plots.pck_curves(ALPHAS, per_joint, combined, names, out / "pck_curves.png", "PCK over alpha (test, GT boxes)",
+                     reference)
     rows = [{"alpha": float(a), "combined": float(c), **{n: float(v) for n, v in zip(names, pj, strict=True)}}
             for a, c, pj in zip(ALPHAS, combined, per_joint, strict=True)]
     for name, errors in baselines.items():

@@ -41,7 +41,7 @@ from ropose.finetune.samples import write_mined
 from ropose.finetune.train import MixedDataset, finetune_detector, original_share, parent_config
 from ropose.fingerprint import combine, file_hash
 from ropose.instances import Instances
-from ropose.io import atomic_write_json, atomic_write_text
+from ropose.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ropose.lock import folder_lock
 from ropose.structures import FrameLabel
 
@@ -156,7 +156,7 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
         out.mkdir(parents=True, exist_ok=True)
         reason = ""
         if not mined:
-            shutil.copyfile(parent, out / MODEL_FILE)
+            atomic_write_bytes(out / MODEL_FILE, parent.read_bytes())
             reason = "mining admitted no frame: the detector is left unchanged"
             print(f"finetune: {reason}")
             metrics |= {"finetuned": 0, **_before_after(before, before)}

@@ -3,13 +3,12 @@ on the shift split (reports/shift/{detector,pose_robot}) and on the normal test 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from pipeline.paths import report_dir
 from pipeline.stage import write_headline
 from ropose.errors import DataError
-from ropose.io import atomic_write_json
+from ropose.io import atomic_write_json, read_json
 
 STAGE = "shift"
 # (name in gap.json, which report pair, the key in both)
@@ -27,15 +26,15 @@ SHIFTED = {"detector": "evaluate-detector", "pose_robot": "evaluate"}
 def _metrics(path: Path, command: str) -> dict[str, float]:
     if not path.is_file():
         raise DataError(path, f"missing: run `ropose {command}` (dvc repro writes it)")
-    return json.loads(path.read_text(encoding="utf-8"))
+    return read_json(path)
 
 
 def gap(shifted: dict[str, dict[str, float]], normal: dict[str, dict[str, float]]) -> dict[str, float]:
     """Per figure: the normal test split's, the shift split's, and their difference (normal - shift)."""
     out: dict[str, float] = {}
     for name, pair, key in GAP_KEYS:
-        if key in shifted[pair] and key in normal[pair]:
-            a, b = normal[pair][key], shifted[pair][key]
+        a, b = normal[pair].get(key), shifted[pair].get(key)
+        if a is not None and b is not None:  # a figure undefined on either split (null) has no gap
             out |= {f"{name}.test": a, f"{name}.shift": b, f"{name}.gap": round(a - b, 5)}
     return out
 

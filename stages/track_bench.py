@@ -3,7 +3,7 @@
 On ground truth: the similarity of each instance between consecutive frames, clean, with displaced
 joints and with joints dropped, against pairs of different instances (fig. 5.9), a t-SNE of the
 descriptors (fig. 5.8), the predicted-joint error over k (fig. 5.10), and F1 / mIoU of the predicted
-boxes of methods A and B (table 5.7). Multi-object HOTA / MOTA / IDF1 of the kinematic tracker
+boxes of methods A, B and C (the Kalman filter; table 5.7). Multi-object HOTA / MOTA / IDF1 of the kinematic tracker
 (greedy and Hungarian), a plain IoU tracker and ByteTrack, all fed the same corrupted ground truth.
 With the trained detector and pose network (where they exist): the detector's misses without and
 with the tracker's boxes (table 5.8), and the same trackers on the detector's own output against

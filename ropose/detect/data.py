@@ -104,11 +104,19 @@ def _warp(image: np.ndarray, m: np.ndarray, size: tuple[int, int]) -> np.ndarray
                           borderValue=(0, 0, 0))
 
 
-def fit_canvas(image: np.ndarray, input_size: tuple[int, int]) -> tuple[np.ndarray, float]:
+def fit_canvas(image: np.ndarray, input_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """An RGB image scaled to fit the (H, W) input, aspect kept, exactly as the detector's unaugmented
-    frames are (training, validation and inference share it); and the scale."""
+    frames are (training, validation and inference share it); and the (2, 3) image-to-canvas map."""
     m, size, _ = _affine(image.shape[1], image.shape[0], input_size, None, DetectAugmentConfig())
-    return _warp(image, m, size), float(m[1, 1])
+    return _warp(image, m, size), m
+
+
+def canvas_to_image(boxes: torch.Tensor, m: np.ndarray) -> torch.Tensor:
+    """(N, 4) xyxy canvas boxes -> image pixels through the inverse of the axis-aligned map ``m`` (its shift
+    too: where rounding the canvas size bites, the image is not at the canvas's corner)."""
+    scale = torch.tensor([m[0, 0], m[1, 1], m[0, 0], m[1, 1]], dtype=boxes.dtype)
+    shift = torch.tensor([m[0, 2], m[1, 2], m[0, 2], m[1, 2]], dtype=boxes.dtype)
+    return (boxes - shift) / scale
 
 
 def warp_boxes(boxes: np.ndarray, m: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -140,7 +140,16 @@ def build_detector(cfg: DetectorConfig) -> nn.Module:
     model = FAMILIES[cfg.family].build(cfg)
     if cfg.pretrained_backbone is not None:
         _load_backbone(model, cfg)
+    model.head.register_forward_hook(_head_outputs_in_fp32)
     return model
+
+
+def _head_outputs_in_fp32(module: nn.Module, inputs: object, output: object) -> object:
+    """The head's outputs in float32 where it ran under bf16 autocast: torchvision decodes boxes in the codes'
+    dtype, and bf16 boxes are 2 px steps at x >= 256 (the loss's GIoU and the scores' ranking too)."""
+    if isinstance(output, dict):
+        return {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v for k, v in output.items()}
+    return output
 
 
 @contextmanager

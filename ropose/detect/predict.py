@@ -17,7 +17,7 @@ from torch import nn
 from torchvision.ops import batched_nms, box_iou
 
 from ropose.dataset.frame import SplitReader
-from ropose.detect.data import DetectDataConfig, DetectionDataset, fit_canvas
+from ropose.detect.data import DetectDataConfig, DetectionDataset, canvas_to_image, fit_canvas
 from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
 from ropose.instances import Instances
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
@@ -47,14 +47,6 @@ def inference_views(cfg: DetectorConfig) -> list[View]:
     return [View(size, flip) for size in sizes for flip in flips]
 
 
-def to_detections(output: dict[str, torch.Tensor], scale: float, min_scores: MinScores | None = None
-                  ) -> list[Detection]:
-    """One image's torchvision output (input pixels) -> detections in image pixels, each class cut at
-    its ``min_scores`` (`DetectorConfig.min_scores`; None keeps what the model returned)."""
-    raw = (output["boxes"].float().cpu() / scale, output["labels"].cpu(), output["scores"].float().cpu())
-    return as_detections(raw, min_scores)
-
-
 def as_detections(raw: Raw, min_scores: MinScores | None) -> list[Detection]:
     boxes, labels, scores = raw[0].numpy().astype(np.float64), raw[1].numpy(), raw[2].clamp(0, 1).numpy()
     out = [Detection(box=Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), category=CLASSES[int(c) - 1], score=float(s))
@@ -78,11 +70,11 @@ def view_outputs(model: nn.Module, images: Sequence[np.ndarray], view: View, dev
     with input_size(model, view.size), autocast(device, bf16):
         outputs = model(to_model_input(tensors, device))
     out = []
-    for o, (canvas, scale) in zip(outputs, canvases, strict=True):
+    for o, (canvas, m) in zip(outputs, canvases, strict=True):
         boxes = o["boxes"].float().cpu()
         if view.flip:
             boxes = mirror_boxes(boxes, canvas.shape[1])
-        out.append((boxes / scale, o["labels"].cpu(), o["scores"].float().cpu()))
+        out.append((canvas_to_image(boxes, m), o["labels"].cpu(), o["scores"].float().cpu()))
     return out
 
 
@@ -187,7 +179,7 @@ class Detector:
             return cls(onnx_detector(model.eval(), cfg.input_size, path, runtime, low), cfg,
                        torch.device("cpu"), False, batch_size)
         dev = resolve_device(device)
-        return cls(model.to(dev).eval(), cfg, dev, bf16, batch_size)
+        return cls(model.to(dev).to(memory_format=torch.channels_last).eval(), cfg, dev, bf16, batch_size)
 
     def predict(self, images: Sequence[np.ndarray]) -> list[Instances]:
         """Per RGB uint8 image of any size, what it found (boxes, scores, categories), batched."""

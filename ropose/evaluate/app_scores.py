@@ -20,8 +20,8 @@ from ropose.track.config import TrackerConfig
 
 def app_scores(detector: Path, poses: Sequence[Path], split: Path) -> dict[str, float]:
     """Per category the fraction found and PCK@0.2 / 0.5 of what the streaming application (one view each,
-    tracking on, fp32 torch on the CPU: the same on every machine) writes for the frames of ``split``, scored as
-    `ropose run`'s output is."""
+    tracking on, fp32 torch on the CPU: the same on every machine) writes for the frames of ``split``'s first camera
+    (one stream, as a user's video), scored as `ropose run`'s output is."""
     cfg = AppConfig(detector_views=Views.SINGLE, pose_views=Views.SINGLE, bf16=False, runtime=Runtime.TORCH)
     models = Models.load(detector, list(poses), cfg, "cpu")
     app = StreamApp(models, cfg, TrackerConfig())

@@ -36,7 +36,7 @@ def recall_by_group(frames: Sequence[FrameBoxes], groups: Mapping[str, Sequence[
 
 
 ERROR_KINDS = ("fp.duplicate", "fp.part", "fp.other_class", "fp.background",
-               "miss.scored_low", "miss.loose", "miss.no_box")
+               "miss.taken", "miss.scored_low", "miss.loose", "miss.no_box")
 
 
 def error_kinds(frames: Sequence[FrameBoxes], others: Sequence[FrameBoxes], score_cut: float) -> dict[str, int]:
@@ -45,8 +45,10 @@ def error_kinds(frames: Sequence[FrameBoxes], others: Sequence[FrameBoxes], scor
 
     fp.duplicate: IoU >= 0.5 with a ground truth another box took; fp.part: IoU 0.1-0.5 with one (a part
     of it, or a loose box); fp.other_class: on the other class's ground truth (IoU >= 0.3); fp.background:
-    none of those. A miss (as in `recall_by_group`) by its best box at any score: miss.scored_low: IoU >= 0.5
-    (the box was there, its score was not); miss.loose: 0.2-0.5; miss.no_box: under 0.2."""
+    none of those. A miss (as in `recall_by_group`): miss.taken: a box above the cut at IoU >= 0.5 with it went
+    to another ground truth (two instances, one box); miss.scored_low: a box under the cut at IoU >= 0.5 (the box
+    was there, its score was not); else by its best box at any score: miss.loose: 0.2-0.5; miss.no_box: under
+    0.2."""
     counts = dict.fromkeys(ERROR_KINDS, 0)
     for frame, other in zip(frames, others, strict=True):
         cut = frame.above(score_cut)
@@ -57,10 +59,15 @@ def error_kinds(frames: Sequence[FrameBoxes], others: Sequence[FrameBoxes], scor
         counts["fp.part"] += int(((own >= 0.1) & (own < 0.5)).sum())
         counts["fp.other_class"] += int(((own < 0.1) & on_other).sum())
         counts["fp.background"] += int(((own < 0.1) & ~on_other).sum())
-        best = iou_matrix(frame.gt[matched_ious(cut) < 0.5], frame.pred).max(1, initial=0.0)
-        counts["miss.scored_low"] += int((best >= 0.5).sum())
-        counts["miss.loose"] += int(((best >= 0.2) & (best < 0.5)).sum())
-        counts["miss.no_box"] += int((best < 0.2).sum())
+        missed = frame.gt[matched_ious(cut) < 0.5]
+        taken = iou_matrix(missed, cut.pred).max(1, initial=0.0) >= 0.5
+        low = ~taken & (iou_matrix(missed, frame.pred[frame.scores < score_cut]).max(1, initial=0.0) >= 0.5)
+        best = iou_matrix(missed, frame.pred).max(1, initial=0.0)
+        counts["miss.taken"] += int(taken.sum())
+        counts["miss.scored_low"] += int(low.sum())
+        rest = ~taken & ~low
+        counts["miss.loose"] += int((rest & (best >= 0.2) & (best < 0.5)).sum())
+        counts["miss.no_box"] += int((rest & (best < 0.2)).sum())
     return counts
 
 

@@ -23,12 +23,12 @@ def _save(fig: plt.Figure, path: Path) -> None:
 
 
 def pck_curves(alphas: np.ndarray, per_joint: np.ndarray, combined: np.ndarray, names: tuple[str, ...],
-               path: Path, title: str) -> None:
+               path: Path, title: str, reference: str = "base segment J0-J1") -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     for k, name in enumerate(names):
         ax.plot(alphas, per_joint[:, k], lw=1, label=name)
     ax.plot(alphas, combined, "k-", lw=2.5, label="combined")
-    ax.set(xlabel="alpha (x base segment J0-J1)", ylabel="PCK", ylim=(0, 1.02), xlim=(alphas[0], alphas[-1]),
+    ax.set(xlabel=f"alpha (x {reference})", ylabel="PCK", ylim=(0, 1.02), xlim=(alphas[0], alphas[-1]),
            title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="lower right")

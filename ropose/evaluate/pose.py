@@ -68,8 +68,9 @@ class FrameTruth:
 
 def true_poses(readers: Sequence[SplitReader], category: str, min_visible: int) -> dict[FrameKey, FrameTruth]:
     """Every instance of ``category`` in every frame, as OKS ground truth keyed by its position in the
-    label: the scale is its mask's area (COCO's segment area; the box's where no mask was written), and one
-    with fewer than ``min_visible`` joints in the image is ignored (COCO's crowd), as the pose sets skip it."""
+    label: the scale is its mask's area (COCO's segment area; the box's where no mask was written or nothing of
+    it shows), and one with fewer than ``min_visible`` joints in the image is ignored (COCO's crowd), as the
+    pose sets skip it."""
     out: dict[FrameKey, FrameTruth] = {}
     for r, reader in enumerate(readers):
         for camera in reader.cameras:
@@ -84,8 +85,9 @@ def true_poses(readers: Sequence[SplitReader], category: str, min_visible: int) 
                 for pos, inst in found.items():
                     box = inst.box or keypoint_box(inst, size.width, size.height)
                     xyxy = box.as_xyxy() if box is not None else (0.0, 0.0, 0.0, 0.0)
-                    area = float((mask == inst.instance_id).sum()) if mask is not None else \
-                        float((xyxy[2] - xyxy[0]) * (xyxy[3] - xyxy[1]))
+                    box_area = float((xyxy[2] - xyxy[0]) * (xyxy[3] - xyxy[1]))
+                    area = float((mask == inst.instance_id).sum()) if mask is not None else box_area
+                    area = area if area >= 1 else box_area  # wholly hidden (clutter over it): OKS needs a scale
                     poses[pos] = TruePose(image, inst.uv(), inst.visibility(), xyxy, area,
                                           ignore=in_image_count(inst) < min_visible or box is None)
                 out[key] = FrameTruth(image, poses)
@@ -198,7 +200,7 @@ def pck_by_reference(errors: KeypointErrors, alphas: Sequence[float] = (0.2, 0.5
     12.7 cm on a UR10 and foreshortened in views from above, so alpha x reference can be a pixel or two:
     this shows how much of a PCK figure is the resolution limit of short references."""
     ref = errors.ref_length
-    counted = np.isfinite(errors.distance).any(axis=1) & (ref > 0)
+    counted = (~np.isnan(errors.distance)).any(axis=1) & (ref > 0)
     if not counted.any():
         return []
     edges = np.quantile(ref[counted], np.linspace(0.0, 1.0, bins + 1))
@@ -219,7 +221,7 @@ def end_to_end(estimator: PoseEstimator, test_set: PoseDataset, detections: Mapp
     covers only the robots it found."""
     boxes = match_detections(test_set, detections)
     found = np.array([b is not None for b in boxes])
-    missed_joints = int(np.isfinite(gt_errors.distance[~found]).sum())
+    missed_joints = int((~np.isnan(gt_errors.distance[~found])).sum())
     out: dict[str, float] = {"e2e.found_fraction": round(float(found.mean()), 5) if len(found) else 0.0}
     if not found.any():
         return out | {f"e2e.pck_{alpha}": 0.0 for alpha in THRESHOLDS}

@@ -62,10 +62,8 @@ def score_records(records: Iterable[Mapping[str, Any]], reader: SplitReader, cat
     out: dict[str, float] = {"instances": total, "found_fraction": round(found / total, 5) if total else 0.0}
     if not total:
         return out
+    # a joint of a robot the run missed (NaN guess) sits at infinity: it counts, and it is wrong
     errors = KeypointErrors.compute(np.stack(pred), np.stack(gt), np.stack(valid), np.array(refs))
-    # a joint of a robot the run missed sits at infinity: it counts, and it is wrong
-    errors = KeypointErrors(np.where(np.stack(valid) & ~np.isfinite(errors.distance) & (np.array(refs)[:, None] > 0),
-                                     np.inf, errors.distance), errors.ref_length)
     for alpha in THRESHOLDS:
         out[f"pck_{alpha}"] = round(errors.pck(alpha)[1], 5)
     out |= {f"track.{k}": round(v, 5) for k, v in mot_over_streams(list(streams.values())).items()}

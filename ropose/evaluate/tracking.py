@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -109,7 +110,7 @@ def other_instance_similarities(streams: Sequence[GroundTruth], weights: Similar
         da = describe(ga.instances[a[1]].keypoints[a[2]][None], ga.instances[a[1]].boxes[a[2]][None],  # type: ignore
                       ga.image_size, 0.5)
         db = describe(gb.instances[b[1]].keypoints[b[2]][None], gb.instances[b[1]].boxes[b[2]][None],  # type: ignore
-                      ga.image_size, 0.5)
+                      gb.image_size, 0.5)
         sim, enough = pose_similarity(da, db, weights)
         values.append(float(sim[0, 0]) if enough[0, 0] else np.nan)
     return np.array(values)
@@ -257,7 +258,12 @@ def run_tracker(track: TrackFn, detections: Sequence[Instances], frames: Sequenc
 
 def mot_metrics(truth: Sequence[Instances], tracked: Sequence[Instances]) -> dict[str, float]:
     """HOTA (with DetA, AssA), MOTA, IDF1 and ID switches by TrackEval, IoU similarity; only tracked
-    instances (an id) count as the tracker's output."""
+    instances (an id) count as the tracker's output. Empty where the stream has no ground truth."""
+    return mot_over_streams([(truth, tracked)])
+
+
+def _sequence(truth: Sequence[Instances], tracked: Sequence[Instances]) -> dict[str, dict[str, Any]]:
+    """TrackEval's per-sequence results (HOTA, CLEAR, Identity) of one stream: raw counts, so streams pool."""
     from trackeval.metrics import CLEAR, HOTA, Identity
 
     gt_map: dict[int, int] = {}
@@ -273,26 +279,22 @@ def mot_metrics(truth: Sequence[Instances], tracked: Sequence[Instances]) -> dic
     data = {"num_timesteps": len(truth), "num_gt_dets": int(sum(len(g) for g in gt_ids)),
             "num_tracker_dets": int(sum(len(t) for t in tr_ids)), "num_gt_ids": len(gt_map),
             "num_tracker_ids": len(tr_map), "gt_ids": gt_ids, "tracker_ids": tr_ids, "similarity_scores": sims}
-    if data["num_gt_dets"] == 0:
-        return {}
-    hota = HOTA().eval_sequence(data)
-    clear = CLEAR({"PRINT_CONFIG": False}).eval_sequence(data)
-    ident = Identity({"PRINT_CONFIG": False}).eval_sequence(data)
-    return {"hota": float(np.mean(hota["HOTA"])), "deta": float(np.mean(hota["DetA"])),
-            "assa": float(np.mean(hota["AssA"])), "mota": float(clear["MOTA"]), "idf1": float(ident["IDF1"]),
-            "id_switches": float(clear["IDSW"]), "fragmentations": float(clear["Frag"])}
-
-
-COUNTS = ("id_switches", "fragmentations")  # summed over streams; the rest are ratios, weighted
+    return {"hota": HOTA().eval_sequence(data), "clear": CLEAR({"PRINT_CONFIG": False}).eval_sequence(data),
+            "ident": Identity({"PRINT_CONFIG": False}).eval_sequence(data)}
 
 
 def mot_over_streams(streams: Sequence[tuple[Sequence[Instances], Sequence[Instances]]]) -> dict[str, float]:
-    """`mot_metrics` of several streams (truth, tracked per frame) combined: ratios weighted by each stream's
-    ground-truth detections, counts summed (a tracker's ids restart with each stream)."""
-    parts = [(mot_metrics(truth, tracked), sum(map(len, truth))) for truth, tracked in streams]
-    parts = [(m, w) for m, w in parts if m]
-    if not parts:
+    """`mot_metrics` of several streams (truth, tracked per frame) pooled as TrackEval combines sequences: the
+    raw counts summed over streams, the ratios computed once (a stream without ground truth still brings its
+    false tracks). A tracker's ids restart with each stream. Empty where no stream has ground truth."""
+    from trackeval.metrics import CLEAR, HOTA, Identity
+
+    seqs = {str(i): _sequence(truth, tracked) for i, (truth, tracked) in enumerate(streams)}
+    if not seqs or not sum(s["clear"]["CLR_TP"] + s["clear"]["CLR_FN"] for s in seqs.values()):
         return {}
-    total = sum(w for _, w in parts)
-    return {k: (sum(m[k] for m, _ in parts) if k in COUNTS else sum(m[k] * w for m, w in parts) / total)
-            for k in parts[0][0]}
+    hota = HOTA().combine_sequences({k: s["hota"] for k, s in seqs.items()})
+    clear = CLEAR({"PRINT_CONFIG": False}).combine_sequences({k: s["clear"] for k, s in seqs.items()})
+    ident = Identity({"PRINT_CONFIG": False}).combine_sequences({k: s["ident"] for k, s in seqs.items()})
+    return {"hota": float(np.mean(hota["HOTA"])), "deta": float(np.mean(hota["DetA"])),
+            "assa": float(np.mean(hota["AssA"])), "mota": float(clear["MOTA"]), "idf1": float(ident["IDF1"]),
+            "id_switches": float(clear["IDSW"]), "fragmentations": float(clear["Frag"])}

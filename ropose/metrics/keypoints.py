@@ -28,8 +28,9 @@ class KeypointErrors:
             raise ValueError(f"shape mismatch: pred {pred.shape}, gt {gt.shape}, valid {valid.shape}, "
                              f"ref {ref_length.shape}")
         d = np.linalg.norm(pred.astype(np.float64) - gt, axis=-1)
-        ok = valid.astype(bool) & np.isfinite(d) & (ref_length[:, None] > 0)
-        return cls(np.where(ok, d, np.nan), ref_length.astype(np.float64))
+        ok = valid.astype(bool) & np.isfinite(gt).all(axis=-1) & (ref_length[:, None] > 0)
+        # a counted joint with no finite prediction (a miss, a NaN) sits at infinity: it counts, and it is wrong
+        return cls(np.where(ok, np.where(np.isfinite(d), d, np.inf), np.nan), ref_length.astype(np.float64))
 
     def correct(self, alpha: float) -> NDArray[np.float64]:
         """1.0 where a joint lies within alpha x reference length, 0.0 where not, NaN where it does not count."""
@@ -50,8 +51,9 @@ class KeypointErrors:
         return np.stack([r[0] for r in rows]), np.array([r[1] for r in rows])
 
     def pixel_stats(self) -> dict[str, NDArray[np.float64]]:
-        """Mean, median and variance of the absolute pixel error per joint (K,) and over all joints."""
-        d = self.distance
+        """Mean, median and variance of the absolute pixel error per joint (K,) and over all joints, of the
+        joints predicted (a joint at infinity counts in PCK, not here)."""
+        d = np.where(np.isinf(self.distance), np.nan, self.distance)
         with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
             sup.filter(RuntimeWarning)
             return {
@@ -63,7 +65,7 @@ class KeypointErrors:
             }
 
     def counted(self) -> int:
-        return int(np.isfinite(self.distance).sum())
+        return int((~np.isnan(self.distance)).sum())
 
 
 def summary(errors: KeypointErrors, joint_names: tuple[str, ...], prefix: str = "") -> dict[str, float]:

@@ -259,9 +259,14 @@ class PoseDataset(torch.utils.data.Dataset):
             keypoints, visibility = flip_keypoints(keypoints, visibility, self.skeleton)
         valid = (visibility != Visibility.OUTSIDE) & inside_input(keypoints, cfg.input_size)
         # a joint off the input has no target; its coordinates must still be finite for the maps
-        points = np.where(valid[:, None], input_to_heatmap(keypoints, cfg.stride), 0.0)
+        on_map = input_to_heatmap(keypoints, cfg.stride)
+        points = np.where(valid[:, None], on_map, 0.0)
+        # the background map's segments run to every projected joint, on the crop or not: a link cut by the
+        # image border or the crop is still robot up to the edge
+        drawn = np.isfinite(on_map).all(axis=1)
+        chain = (torch.from_numpy(np.where(drawn[:, None], on_map, 0.0)).float(), torch.from_numpy(drawn))
         target = pose_targets(torch.from_numpy(points).float(), torch.from_numpy(valid), self.skeleton.edges,
-                              cfg.heatmap_size, cfg.sigma, cfg.background_map)
+                              cfg.heatmap_size, cfg.sigma, cfg.background_map, chain)
         return {
             "image": normalise(crop),
             "target": target,

@@ -81,10 +81,14 @@ def pose_targets(
     size: tuple[int, int],
     sigma: float,
     background: bool,
+    chain: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """(K, 2) points -> (K + 1, h, w) with the background map last, or (K, h, w) without it."""
+    """(K, 2) points -> (K + 1, h, w) with the background map last, or (K, h, w) without it. ``chain``: the
+    (K, 2) points and (K,) mask the background map draws its segments from, where they differ from the joint
+    maps' (a link whose far joint is off the crop still lies on the map up to the border)."""
     maps = gaussian_heatmaps(points, valid, size, sigma)
     if not background:
         return maps
-    bg = background_map(points, valid, edges, size, thickness=sigma)
+    at, drawn = chain if chain is not None else (points, valid)
+    bg = background_map(at, drawn, edges, size, thickness=sigma)
     return torch.cat([maps, bg[None]], dim=0)

@@ -134,3 +134,8 @@ def test_the_shift_split_is_the_test_split_with_other_looks(repo_root: Path, tmp
     assert sim.appearance.mesh_materials == 1.0 and params.sim.appearance.mesh_materials == 0.0  # ...other looks
     assert composite.backgrounds.folder == str(tmp_path / "photos") and not composite.backgrounds.procedural
     assert composite.clutter.split_probability == {}  # the test split's clutter: it is not in split_probability
+
+
+def test_a_cross_field_refusal_names_the_params_file(repo_root: Path) -> None:
+    with pytest.raises(ConfigError, match=r"^params\.yaml: pose\.model\.num_joints is 5"):
+        validate_params(compose(repo_root / "params", "ci", ["pose.model.num_joints=5"]), "params.yaml")

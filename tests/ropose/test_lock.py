@@ -74,3 +74,28 @@ def test_a_split_rewritten_by_another_run_is_not_marked_complete(tmp_path: Path)
     writer = SplitWriter(tmp_path / "a/train", meta.model_copy(update={"config_hash": "another-run"}))
     with pytest.raises(DataError, match=r"metadata\.json: field 'config_hash': the split was rewritten"):
         writer.write_manifest([])
+
+
+def test_a_lock_whose_pid_now_names_another_process_is_taken_over(tmp_path: Path) -> None:
+    # a live PID, but the lock says its process started at another time: the PID was given to another process
+    owner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        reused = {"pid": owner.pid, "host": socket.gethostname(), "what": "sim", "started": "1"}
+        (tmp_path / LOCK_FILE).write_text(json.dumps(reused))
+        with folder_lock(tmp_path, "composite"):
+            assert json.loads((tmp_path / LOCK_FILE).read_text())["pid"] == os.getpid()
+        live = {**reused, "started": lock._started(owner.pid)}  # the same PID with its real start time: alive
+        (tmp_path / LOCK_FILE).write_text(json.dumps(live))
+        with pytest.raises(FolderLocked, match=f"pid {owner.pid}"), folder_lock(tmp_path, "composite"):
+            pass
+    finally:
+        owner.kill()
+        owner.wait()
+
+
+def test_a_take_over_never_removes_a_lock_another_run_made_meanwhile(tmp_path: Path) -> None:
+    path = tmp_path / LOCK_FILE
+    fresh = {"pid": os.getpid(), "host": socket.gethostname(), "what": "other run", "started": None}
+    path.write_text(json.dumps(fresh))  # the dead lock was already replaced by a live run's
+    lock._take_over(path, {"pid": 1, "host": "gone", "what": "sim"})
+    assert json.loads(path.read_text()) == fresh and sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE]

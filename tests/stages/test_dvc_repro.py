@@ -133,7 +133,7 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
             assert metrics[f"robot.groups.{group}.recall_0.2"] >= metrics[f"robot.groups.{group}.recall"]
     # every miss has one kind: the kinds add up to the robots the groups count as missed
     missed = sum(count(g) * (1 - metrics[f"robot.groups.{g}.recall"]) for g in ("simulated", "pasted") if count(g))
-    assert sum(metrics[f"robot.errors.miss.{k}"] for k in ("scored_low", "loose", "no_box")) == round(missed)
+    assert sum(metrics[f"robot.errors.miss.{k}"] for k in ("taken", "scored_low", "loose", "no_box")) == round(missed)
     pose = json.loads((ci_repro / "reports/evaluate/robot/metrics.json").read_text())
     assert 0 < pose["e2e.found_fraction"] <= 1 and "e2e.pck_0.5" in pose
 

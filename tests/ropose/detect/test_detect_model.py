@@ -77,3 +77,13 @@ def test_fcos_backbone_starts_a_pose_network(tmp_path) -> None:  # type: ignore[
     assert all(torch.equal(loaded[k], v) for k, v in state.items())
     assert not torch.equal(build_pose_model(PoseModelConfig(backbone="resnet18")).backbone.conv1.weight,
                            state["conv1.weight"])
+
+
+def test_boxes_and_scores_are_decoded_in_float32_under_bf16_autocast() -> None:
+    # torchvision decodes in the codes' dtype: bf16 head outputs gave boxes in 2 px steps beyond x = 256
+    torch.manual_seed(0)
+    model = build_detector(DetectorConfig(family="fcos_resnet18", input_size=(96, 128), fpn_channels=64,
+                                          score_threshold=0.0)).eval()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model([torch.rand(3, 96, 128)])[0]
+    assert len(out["boxes"]) and out["boxes"].dtype == torch.float32 and out["scores"].dtype == torch.float32

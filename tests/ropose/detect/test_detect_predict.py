@@ -6,15 +6,21 @@ import numpy as np
 import pytest
 import torch
 
+from ropose.detect.data import canvas_to_image, fit_canvas, warp_boxes
 from ropose.detect.model import DetectorConfig, build_detector, input_size, score_threshold
-from ropose.detect.predict import View, detect_images, fuse_views, inference_views, mirror_boxes, to_detections
+from ropose.detect.predict import View, as_detections, detect_images, fuse_views, inference_views, mirror_boxes
 from ropose.structures import Category, Detection
 
 
-def test_outputs_scale_back_to_image_pixels() -> None:
-    out = {"boxes": torch.tensor([[10.0, 20.0, 30.0, 50.0]]), "labels": torch.tensor([2]),
-           "scores": torch.tensor([0.7])}
-    (d,) = to_detections(out, scale=0.5)
+def test_outputs_map_back_to_image_pixels_through_the_canvas_map() -> None:
+    image = np.zeros((480, 640, 3), np.uint8)
+    canvas, m = fit_canvas(image, (320, 427))  # 640 x 0.667 = 426.7: the image is not at the canvas's corner
+    assert canvas.shape[:2] == (320, 427)
+    corners = np.array([[0.0, 0.0, 640.0, 480.0], [100.0, 50.0, 300.0, 200.0]])
+    on_canvas = torch.from_numpy(warp_boxes(corners, m, (427, 320)))
+    assert torch.allclose(canvas_to_image(on_canvas, m), torch.from_numpy(corners).float(), atol=1e-3)
+    raw = (torch.tensor([[20.0, 40.0, 60.0, 100.0]]), torch.tensor([2]), torch.tensor([0.7]))
+    (d,) = as_detections(raw, None)
     assert d.box.as_xyxy() == (20.0, 40.0, 60.0, 100.0) and d.category == Category.PERSON
     assert d.score == pytest.approx(0.7)
 
@@ -22,9 +28,8 @@ def test_outputs_scale_back_to_image_pixels() -> None:
 def test_each_class_is_cut_at_its_own_threshold() -> None:
     cfg = DetectorConfig(score_threshold=0.2, class_thresholds={"robot": 0.6})
     assert cfg.min_scores() == {Category.ROBOT: 0.6, Category.PERSON: 0.2}
-    out = {"boxes": torch.tensor([[0.0, 0, 10, 10]] * 4), "labels": torch.tensor([1, 1, 2, 2]),
-           "scores": torch.tensor([0.7, 0.5, 0.5, 0.1])}
-    kept = to_detections(out, 1.0, cfg.min_scores())
+    raw = (torch.tensor([[0.0, 0, 10, 10]] * 4), torch.tensor([1, 1, 2, 2]), torch.tensor([0.7, 0.5, 0.5, 0.1]))
+    kept = as_detections(raw, cfg.min_scores())
     assert [(d.category, round(d.score, 2)) for d in kept] == [(Category.ROBOT, 0.7), (Category.PERSON, 0.5)]
 
 

@@ -43,5 +43,14 @@ def test_error_kinds_name_each_false_positive_and_miss() -> None:
     robots = FrameBoxes(gt, pred, scores)
     people = FrameBoxes(np.array([[100.0, 100, 110, 110]]), np.zeros((0, 4)), np.zeros(0))
     out = error_kinds([robots], [people], score_cut=0.5)
-    assert out == {"fp.duplicate": 1, "fp.part": 1, "fp.other_class": 1, "fp.background": 1,
+    assert out == {"fp.duplicate": 1, "fp.part": 1, "fp.other_class": 1, "fp.background": 1, "miss.taken": 0,
                    "miss.scored_low": 1, "miss.loose": 1, "miss.no_box": 1}  # the fourth: no box
+
+
+def test_a_miss_whose_box_went_to_another_robot_is_taken_not_scored_low() -> None:
+    # two robots nearly on top of each other and one confident box: it goes to one, the other is not "low"
+    gt = np.array([[0.0, 0, 10, 10], [0.5, 0, 10.5, 10]])
+    robots = FrameBoxes(gt, np.array([[0.2, 0, 10.2, 10]]), np.array([0.9]))
+    people = FrameBoxes(np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0))
+    out = error_kinds([robots], [people], score_cut=0.5)
+    assert out["miss.taken"] == 1 and out["miss.scored_low"] == 0

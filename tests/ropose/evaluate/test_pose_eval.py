@@ -1,11 +1,15 @@
-"""PCK split by the reference length: the bins partition the counted instances, shortest first."""
+"""PCK split by the reference length: the bins partition the counted instances, shortest first; OKS ground truth."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
-from ropose.evaluate.pose import pck_by_reference
+from ropose.evaluate.pose import pck_by_reference, true_poses
 from ropose.metrics.keypoints import KeypointErrors
+from ropose.skeleton import ARM_7
+from ropose.structures import Category, InstanceLabel, KeypointLabel, Visibility
 
 
 def test_bins_partition_the_instances_and_show_the_short_references() -> None:
@@ -19,3 +23,18 @@ def test_bins_partition_the_instances_and_show_the_short_references() -> None:
     assert rows[0]["ref_min_px"] == 2.0 and rows[1]["ref_max_px"] == 80.0
     assert rows[0]["px_median"] == 3.0
     assert pck_by_reference(KeypointErrors(np.full((2, 3), np.nan), np.ones(2))) == []
+
+
+def test_a_wholly_hidden_instance_gets_its_box_area_as_oks_scale() -> None:
+    # clutter pasted over the whole robot: its mask has no pixel, its joints are occluded but in the image
+    names = ARM_7.keypoints
+    kps = [KeypointLabel(name=n, u=20.0 + 5 * i, v=30.0 + 4 * i, visibility=Visibility.OCCLUDED)
+           for i, n in enumerate(names)]
+    hidden = InstanceLabel(instance_id=1, category=Category.ROBOT, model="ur10", skeleton="arm7", box=None,
+                           keypoints=kps)
+    frame = SimpleNamespace(label=SimpleNamespace(instances=[hidden]), mask=lambda: np.zeros((120, 160), np.uint8))
+    reader = SimpleNamespace(cameras=["cam0"], indices=lambda camera: [0], frame=lambda camera, index: frame,
+                             metadata=SimpleNamespace(cameras={"cam0": SimpleNamespace(width=160, height=120)}))
+    (truth,) = true_poses([reader], "robot", min_visible=1).values()  # type: ignore[list-item]
+    pose = truth.poses[0]
+    assert not pose.ignore and pose.area == (pose.box[2] - pose.box[0]) * (pose.box[3] - pose.box[1]) > 0

@@ -83,3 +83,15 @@ def test_every_tracker_follows_two_clean_robots(name: str) -> None:
     tracked = T.run_tracker(fn, gt.instances, gt.frames, gt.image_size)
     m = T.mot_metrics(gt.instances, tracked)
     assert m["idf1"] > 0.9 and m["id_switches"] == 0, m
+
+
+def test_a_stream_without_ground_truth_still_brings_its_false_tracks() -> None:
+    gt = stream(10)
+    perfect = [g.with_track_ids(g.track_ids + 10) for g in gt.instances]  # type: ignore[operator]
+    alone = T.mot_over_streams([(gt.instances, perfect)])
+    empty = [g[:0] for g in gt.instances]
+    ghosts = [g.with_track_ids(g.track_ids + 50) for g in gt.instances]  # type: ignore[operator]
+    pooled = T.mot_over_streams([(gt.instances, perfect), (empty, ghosts)])
+    assert alone["mota"] == pytest.approx(1) and pooled["mota"] == pytest.approx(0)  # as many false as true
+    assert pooled["idf1"] < alone["idf1"] and pooled["hota"] < alone["hota"]
+    assert T.mot_over_streams([(empty, ghosts)]) == {}  # no ground truth anywhere: nothing to score

@@ -37,3 +37,14 @@ def test_zero_reference_and_shape_errors() -> None:
     assert e.counted() == 0 and np.isnan(e.pck(0.2)[1])
     with pytest.raises(ValueError, match="shape"):
         KeypointErrors.compute(np.ones((1, 2, 2)), np.zeros((1, 3, 2)), np.ones((1, 2), bool), np.zeros(1))
+
+
+def test_a_counted_joint_without_a_prediction_is_wrong_not_left_out() -> None:
+    gt = np.zeros((1, 3, 2))
+    pred = np.array([[[1.0, 0.0], [np.nan, np.nan], [100.0, 0.0]]])
+    valid = np.array([[True, True, False]])  # the third joint does not count, whatever its guess
+    errors = KeypointErrors.compute(pred, gt, valid, np.array([10.0]))
+    assert errors.counted() == 2 and errors.pck(0.5)[1] == 0.5  # not 1.0: the missing guess counts wrong
+    assert float(errors.pixel_stats()["all_median"]) == 1.0  # pixel errors are of the joints predicted
+    unknown = KeypointErrors.compute(pred, np.full((1, 3, 2), np.nan), valid, np.array([10.0]))
+    assert unknown.counted() == 0  # no ground truth: nothing to count

@@ -58,3 +58,14 @@ def test_pose_targets_stack() -> None:
     assert with_bg.shape == (k + 1, *SIZE) and without.shape == (k, *SIZE)
     assert torch.equal(with_bg[:k], without)
     assert with_bg[k, 5, 5] < 1e-6
+
+
+def test_a_link_whose_far_joint_is_off_the_map_is_robot_up_to_the_border() -> None:
+    points = torch.tensor([[10.0, 10.0], [0.0, 0.0]])  # joint 1 off the map: no joint target
+    valid = torch.tensor([True, False])
+    chain = (torch.tensor([[10.0, 10.0], [10.0, -40.0]]), torch.tensor([True, True]))
+    maps = pose_targets(points, valid, ((0, 1),), SIZE, sigma=2.0, background=True, chain=chain)
+    assert maps[1].abs().max() == 0  # the off-map joint has no heatmap
+    assert maps[2, 0, 10] < 1e-6 and maps[2, 5, 10] < 1e-6  # its stub from joint 0 to the border is not background
+    old = pose_targets(points, valid, ((0, 1),), SIZE, sigma=2.0, background=True)
+    assert old[2, 0, 10] > 1 - 1e-6  # without the chain the stub was taught as background
