@@ -4,6 +4,12 @@ stages:
   sim:
     cmd: ropose sim
     deps:
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/progress.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
@@ -35,6 +41,12 @@ stages:
     cmd: ropose composite
     deps:
       - data/sim
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/progress.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
@@ -83,6 +95,12 @@ stages:
         - data/composite/train
         - data/composite/val
         - models/detector/backbone.pt   # pose.model.pretrained_weights: the pose backbone starts from it
+        - pipeline/__init__.py
+        - pipeline/params.py
+        - pipeline/paths.py
+        - pipeline/resume.py
+        - pipeline/stage.py
+        - pipeline/tracking.py
         - ropose/__init__.py
         - ropose/composite/__init__.py
         - ropose/composite/photometric.py
@@ -132,6 +150,12 @@ stages:
     deps:
       - data/composite/train
       - data/composite/val
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/resume.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/dataset/__init__.py
       - ropose/dataset/cache.py
@@ -178,6 +202,11 @@ stages:
     deps:
       - data/composite/test
       - models/detector/model.pt
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/dataset/__init__.py
       - ropose/dataset/cache.py
@@ -246,6 +275,11 @@ stages:
         - data/composite/train
         - models/pose_${key}/model.pt
         - models/detector/model.pt
+        - pipeline/__init__.py
+        - pipeline/params.py
+        - pipeline/paths.py
+        - pipeline/stage.py
+        - pipeline/tracking.py
         - ropose/__init__.py
         - ropose/composite/__init__.py
         - ropose/composite/photometric.py
@@ -315,6 +349,11 @@ stages:
       - data/composite           # its seq_* splits: static cameras, joint angles recorded
       - models/detector/model.pt
       - models/pose_robot/model.pt
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/app/__init__.py
       - ropose/app/source.py
@@ -395,6 +434,11 @@ stages:
     deps:
       - data/sim                 # the green-screen seq_* splits the second arm is cut from
       - data/composite           # the seq_* splits it is pasted into
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
@@ -436,6 +480,11 @@ stages:
       - models/detector/model.pt
       - models/pose_robot/model.pt
       - models/pose_person/model.pt      # its people are posed by it where it exists
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/app/__init__.py
       - ropose/app/config.py
@@ -513,6 +562,12 @@ stages:
   domain:
     cmd: ropose domain
     deps:
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/progress.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
@@ -560,6 +615,11 @@ stages:
       - data/composite/test         # the original test split, before and after
       - models/detector/model.pt    # the parent
       - models/pose_robot/model.pt
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/app/__init__.py
       - ropose/app/config.py
@@ -643,6 +703,12 @@ stages:
     cmd: ropose shift
     deps:
       - data/composite/test        # its first frames, for the sheet beside the shifted ones
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/progress.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/backgrounds.py
@@ -687,6 +753,11 @@ stages:
     deps:
       - data/shift/composite/test
       - models/detector/model.pt
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/dataset/__init__.py
       - ropose/dataset/cache.py
@@ -732,6 +803,11 @@ stages:
       - data/composite/train        # the mean-pose baseline
       - models/detector/model.pt
       - models/pose_robot/model.pt
+      - pipeline/__init__.py
+      - pipeline/params.py
+      - pipeline/paths.py
+      - pipeline/stage.py
+      - pipeline/tracking.py
       - ropose/__init__.py
       - ropose/composite/__init__.py
       - ropose/composite/photometric.py
@@ -787,6 +863,9 @@ stages:
       - reports/shift/pose_robot
       - reports/evaluate_detector/metrics.json
       - reports/evaluate/robot/metrics.json
+      - pipeline/__init__.py
+      - pipeline/paths.py
+      - pipeline/stage.py
       - ropose/__init__.py
       - ropose/errors.py
       - ropose/io.py

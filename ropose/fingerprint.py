@@ -21,24 +21,25 @@ def module_file(module: str) -> Path | None:
 
 
 @cache
-def imported_modules(file: Path) -> frozenset[str]:
-    """The ropose modules a file imports anywhere in it (``from ropose.x import y`` names y too where y is a
-    module)."""
+def imported_modules(file: Path, packages: tuple[str, ...] = ("ropose",)) -> frozenset[str]:
+    """The modules of ``packages`` (top-level packages beside ropose) a file imports anywhere in it
+    (``from ropose.x import y`` names y too where y is a module)."""
     out: set[str] = set()
     for node in ast.walk(ast.parse(file.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "ropose":
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in packages:
             out.add(node.module)
             out |= {f"{node.module}.{a.name}" for a in node.names if module_file(f"{node.module}.{a.name}")}
         elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.split(".")[0] == "ropose"}
+            out |= {a.name for a in node.names if a.name.split(".")[0] in packages}
     return frozenset(out)
 
 
-def import_closure(*files: Path) -> list[Path]:
-    """Every ropose module the files import, directly or not, with the packages' __init__ files that importing
-    them runs (and the files themselves where they are ropose modules): what their behaviour depends on."""
+def import_closure(*files: Path, packages: tuple[str, ...] = ("ropose",)) -> list[Path]:
+    """Every module of ``packages`` the files import, directly or not, with the packages' __init__ files that
+    importing them runs (and the files themselves where they are ropose modules): what their behaviour depends
+    on. The data stages' resume fingerprints hash ropose's alone."""
     seen: set[str] = set()
-    todo = [m for f in files for m in imported_modules(f.resolve())]
+    todo = [m for f in files for m in imported_modules(f.resolve(), packages)]
     while todo:
         module = todo.pop()
         if module in seen:
@@ -48,7 +49,7 @@ def import_closure(*files: Path) -> list[Path]:
         todo += [".".join(parts[:i]) for i in range(1, len(parts))]
         file = module_file(module)
         if file is not None:
-            todo += imported_modules(file)
+            todo += imported_modules(file, packages)
     found = {f for f in (module_file(m) for m in seen) if f is not None}
     found |= {f.resolve() for f in files if f.resolve().is_relative_to(_PACKAGE)}
     return sorted(found)

@@ -10,17 +10,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ropose.fingerprint import import_closure, imported_modules, module_file
+from ropose.fingerprint import imported_modules, module_file
+from scripts.dvc_deps import stage_closure
 
 ROOT = Path(__file__).resolve().parents[2]
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 
 
 def library_closure(stage_file: Path) -> set[str]:
-    """Repository-relative paths of every ropose module the stage imports, directly or not, with the
-    packages' __init__ files that importing them runs (`ropose.fingerprint.import_closure`, which the
-    data stages' resume fingerprints hash too)."""
-    return {f.relative_to(ROOT).as_posix() for f in import_closure(stage_file)}
+    """Repository-relative paths of every ropose module the stage imports, directly or not, with the packages'
+    __init__ files that importing them runs (`ropose.fingerprint.import_closure`, which the data stages' resume
+    fingerprints hash too), and of the pipeline glue it runs (`scripts.dvc_deps.stage_closure`)."""
+    return stage_closure(stage_file)
 
 
 def _covered(file: str, deps: list[str]) -> bool:
@@ -42,6 +43,7 @@ def test_the_closure_follows_imports_through_the_library() -> None:
     closure = library_closure(ROOT / "stages" / "train_pose.py")
     assert {"ropose/pose/train.py", "ropose/schedules.py", "ropose/structures.py", "ropose/__init__.py"} <= closure
     assert "ropose/sim/recorder.py" not in closure
+    assert {"pipeline/params.py", "pipeline/stage.py"} <= closure  # the glue that shapes and runs it counts too
 
 
 def _library_graph() -> dict[str, set[str]]:
