@@ -30,8 +30,10 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from ropose.errors import RoposeError
+from ropose.fingerprint import combine
 from ropose.lock import folder_lock
 from ropose.runtime import (
+    bf16_supported,
     check_config,
     check_finite,
     init_distributed,
@@ -235,6 +237,9 @@ def _resume(task: TrainingTask, last: Path, fingerprint: str, epochs: int, model
     state = load_checkpoint(last, task.kind)
     if state.get("fingerprint") != fingerprint or int(state.get("epoch", -1)) >= epochs:
         return 0, -math.inf, 0
+    best = last.with_name(CHECKPOINT_BEST)
+    if best.is_file() and load_checkpoint(best, task.kind).get("fingerprint", fingerprint) != fingerprint:
+        return 0, -math.inf, 0  # best.pt is another run's (one killed between its two writes): nothing to trust
     task.check_compatible(last, state)
     model.load_state_dict(state["model"])
     if state.get("optimizer"):
@@ -259,9 +264,17 @@ def fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, tr
         return _fit(build, task, cfg, train_set, out_dir, resume, fingerprint, on_epoch, progress, device, rank, world)
 
 
+def runtime_fingerprint(fingerprint: str, cfg: TrainConfig, device: torch.device, world: int) -> str:
+    """``fingerprint`` with what the run resolved rather than asked for: the device, bf16 where it is really on,
+    the processes and the threads (each changes the numbers: a checkpoint of another is not continued)."""
+    return combine(fingerprint, device.type, str(cfg.bf16 and bf16_supported(device)), str(world),
+                   str(torch.get_num_threads()))
+
+
 def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, train_set: Dataset, out_dir: Path,
          resume: bool, fingerprint: str, on_epoch: Callable[[EpochResult], None] | None, progress: bool,
          device: torch.device, rank: int, world: int) -> TrainResult:
+    fingerprint = runtime_fingerprint(fingerprint, cfg, device, world)
     torch.manual_seed(cfg.seed)
     model = build().to(device)
     if cfg.channels_last:
@@ -294,7 +307,7 @@ def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, t
             if score > best or result.best_epoch < 0:
                 best, result.best_epoch = score, epoch
                 save_checkpoint(out_dir / CHECKPOINT_BEST, model, None, epoch, task.kind, task.model_config(),
-                                {"val": val})
+                                {"val": val, "fingerprint": fingerprint})
             er = EpochResult(epoch, losses.pop("total"), losses, val, learning_rate(cfg, epoch, step), seconds,
                              seen * world / max(seconds, 1e-9))
             result.epochs.append(er)

@@ -50,8 +50,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     # the score cuts are set after training, and the test-time views only apply to the export: none of
     # them may make a finished run look like another one
     fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude=set(EXPORT_FIELDS)),
-                                       data_cfg.model_dump_json(),
-                                       resumable_settings(train_cfg))
+                                       data_cfg.model_dump_json(), resumable_settings(train_cfg),
+                                       code="ropose.detect.train")
     counts = train_set.instance_counts()
     logged = {"detector": {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),
                            "train": train_cfg.model_dump(mode="json")}, "train_frames": len(train_set),

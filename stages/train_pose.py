@@ -66,7 +66,8 @@ def run(params_file: Path, root: Path, data_dir: Path | None = None, out_dir: Pa
     train_set.preload(params.cache_bytes)
     val_set.preload(params.cache_bytes)
     fingerprint = training_fingerprint(data_dir, model_cfg.model_dump_json(exclude={"pretrained_weights"}),
-                                       data_cfg.model_dump_json(), resumable_settings(train_cfg), start_hash)
+                                       data_cfg.model_dump_json(), resumable_settings(train_cfg), start_hash,
+                                       code="ropose.pose.train")
     # the effective settings (the crops follow the model's input; seed and device come from run)
     decode = params.pose_params(category).decode
     logged = {"pose": {"model": model_cfg.model_dump(mode="json"), "data": data_cfg.model_dump(mode="json"),

@@ -15,7 +15,7 @@ from ropose.detect.train import DetectTrainConfig, train_detector
 from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
-from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings
+from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings, runtime_fingerprint
 from tests.helpers import assert_resume_is_exact, small_sim_config
 
 MODEL = DetectorConfig(input_size=(96, 128), score_threshold=0.05, fpn_channels=64)
@@ -113,7 +113,8 @@ def test_resume_over_another_familys_checkpoint_starts_afresh(split: Path, tmp_p
     again = train_detector(other, _cfg(epochs=1), ds, tmp_path, ds, resume=True,
                            fingerprint="new")
     assert [e.epoch for e in again.epochs] == [0]
-    assert load_detector_state(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+    stored = load_detector_state(tmp_path / CHECKPOINT_LAST, other)["fingerprint"]
+    assert stored == runtime_fingerprint("new", _cfg(epochs=1), torch.device("cpu"), 1)
 
 
 def test_a_checkpoint_of_another_family_is_refused(split: Path, tmp_path: Path) -> None:

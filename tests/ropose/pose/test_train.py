@@ -22,8 +22,15 @@ from ropose.pose.train import train_pose
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
 from ropose.skeleton import ARM_7
-from ropose.training import CHECKPOINT_LAST, learning_rate, resumable_settings, save_checkpoint
-from tests.helpers import assert_resume_is_exact, small_sim_config
+from ropose.training import (
+    CHECKPOINT_BEST,
+    CHECKPOINT_LAST,
+    learning_rate,
+    resumable_settings,
+    runtime_fingerprint,
+    save_checkpoint,
+)
+from tests.helpers import Interrupted, assert_resume_is_exact, small_sim_config, stop_after_first_epoch
 
 MODEL = PoseModelConfig(input_size=(64, 64))
 DATA = PoseDataConfig(input_size=(64, 64), augment=AugmentConfig(enabled=False))
@@ -115,10 +122,12 @@ def test_resume_over_another_architectures_checkpoint_starts_afresh(split: Path,
     # the out folder persists under DVC: a changed architecture must retrain, not fail on the old file
     ds = _data(split)
     train_pose(MODEL, _cfg(epochs=1), ds, ds, tmp_path, fingerprint="old")
+    old = load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, MODEL)["fingerprint"]
     other = MODEL.model_copy(update={"skips": not MODEL.skips})
     result = train_pose(other, _cfg(epochs=1), ds, ds, tmp_path, resume=True, fingerprint="new")
     assert [e.epoch for e in result.epochs] == [0]
-    assert load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"] == "new"
+    new = load_pose_checkpoint(tmp_path / CHECKPOINT_LAST, other)["fingerprint"]
+    assert new != old and new == runtime_fingerprint("new", _cfg(epochs=1), torch.device("cpu"), 1)
 
 
 def test_checkpoint_bytes_do_not_depend_on_where_the_start_weights_lay(tmp_path: Path) -> None:
@@ -185,3 +194,18 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split
         return train_pose(MODEL, cfg, ds, ds, out, resume=resume, fingerprint="f", on_epoch=on_epoch)
 
     assert_resume_is_exact(train, lambda path: load_pose_checkpoint(path)["model"], tmp_path)
+
+
+def test_a_best_checkpoint_of_another_run_makes_the_resume_start_afresh(split: Path, tmp_path: Path) -> None:
+    # a run of other settings killed between writing best.pt and last.pt: its best.pt beside this run's last.pt
+    ds = PoseDataset([open_split(split)], DATA, ARM_7, train=True, seed=0)
+    cfg = _cfg(epochs=2)
+    with pytest.raises(Interrupted):
+        train_pose(MODEL, cfg, ds, ds, tmp_path / "a", resume=False, fingerprint="mine",
+                   on_epoch=stop_after_first_epoch)
+    with pytest.raises(Interrupted):
+        train_pose(MODEL, cfg, ds, ds, tmp_path / "b", resume=False, fingerprint="other",
+                   on_epoch=stop_after_first_epoch)
+    (tmp_path / "a" / CHECKPOINT_BEST).write_bytes((tmp_path / "b" / CHECKPOINT_BEST).read_bytes())
+    resumed = train_pose(MODEL, cfg, ds, ds, tmp_path / "a", resume=True, fingerprint="mine")
+    assert [e.epoch for e in resumed.epochs] == [0, 1]  # trained from epoch 0 again, not continued at 1
