@@ -65,8 +65,12 @@ def autocast(device: torch.device, enabled: bool) -> torch.autocast:
 
 
 def check_finite(loss: torch.Tensor, epoch: int, step: int, last: Path) -> None:
-    """Stop on a NaN or infinite loss, naming the checkpoint that is kept."""
-    if not torch.isfinite(loss.detach()):
+    """Stop on a NaN or infinite loss, naming the checkpoint that is kept. Under DDP every process stops
+    together (the flag is reduced first: one that raised alone would leave the others in the gradient sync)."""
+    bad = torch.tensor([0.0 if torch.isfinite(loss.detach()) else 1.0], device=loss.device)
+    if dist.is_available() and dist.is_initialized():
+        dist.all_reduce(bad, op=dist.ReduceOp.MAX)
+    if bad.item() > 0:
         kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
         raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "
                                f"stopped, {kept} (lower the learning rate?)")
@@ -79,6 +83,8 @@ def unwrap(model: nn.Module) -> nn.Module:
 def init_distributed(device: torch.device) -> tuple[int, int]:
     """(rank, world size); joins the process group when started by torchrun with WORLD_SIZE > 1."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and device.type == "cuda":
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))  # one GPU per process, not all on cuda:0
     if world > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
     return (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)

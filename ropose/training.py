@@ -286,7 +286,7 @@ def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, t
     start_epoch, best, step = (_resume(task, last, fingerprint, cfg.epochs, model, optimizer, result)
                                if resume and last.is_file() else (0, -math.inf, 0))
     if world > 1:
-        ids = [device.index] if device.type == "cuda" else None
+        ids = [torch.cuda.current_device()] if device.type == "cuda" else None  # init_distributed set it
         model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, seed=cfg.seed) if world > 1 else None
     loader = _loader(train_set, cfg, task.collate, sampler, world)
