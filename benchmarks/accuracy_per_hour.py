@@ -20,26 +20,36 @@ DEFAULT_METRIC = {"train_detector": "val_robot.ap_50", "train_pose@robot": "val_
                   "train_pose@person": "val_pck_0.5"}
 
 
-def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str
+def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, profile: str | None = None
                 ) -> tuple[list[tuple[int, float, float, float]], dict[str, str]]:
-    """(epoch, hours of that epoch, metric, train img/s) in epoch order over the stage's runs, the last run's
-    tags; an epoch logged by two runs (resumed) keeps the later run's."""
+    """(epoch, hours of that epoch, metric, train img/s) in epoch order over the stage's runs of ``profile``
+    (default: the latest run's), the last run's tags. The runs form one training as resumes do: a run that
+    starts at epoch s replaces what the runs before it logged from epoch s on (an epoch trained twice counts
+    once, the later time), and one that starts at epoch 0 starts the chain afresh (another training)."""
     exp = client.get_experiment_by_name(experiment)
     if exp is None:
         raise SystemExit(f"no MLflow experiment {experiment!r}")
-    runs = [r for r in client.search_runs([exp.experiment_id], order_by=["attributes.start_time ASC"])
-            if r.info.run_name == stage]
+    runs = client.search_runs([exp.experiment_id], filter_string=f"attributes.run_name = '{stage}'",
+                              order_by=["attributes.start_time ASC"], max_results=50000)
+    profile = profile or (runs[-1].data.tags.get("profile") if runs else None)
+    runs = [r for r in runs if r.data.tags.get("profile") == profile]
     if not runs:
-        raise SystemExit(f"no MLflow run of stage {stage!r}")
+        raise SystemExit(f"no MLflow run of stage {stage!r} (profile {profile})")
     rows: dict[int, tuple[float, float, float]] = {}
     for run in runs:
         rates = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "images_per_second")}
-        last, step = run.info.start_time, -1
-        for m in sorted(client.get_metric_history(run.info.run_id, metric), key=lambda m: m.timestamp):
-            if m.step <= step:  # the stage's summary, logged at step 0 after the last epoch
-                continue
-            rows[m.step] = ((m.timestamp - last) / 3.6e6, m.value, rates.get(m.step, float("nan")))
-            last, step = m.timestamp, m.step
+        # an epoch is a step with a training rate: the stage's summary, logged at step 0 after the last epoch,
+        # has none (a rerun of a finished training logs only that)
+        history = sorted((m for m in client.get_metric_history(run.info.run_id, metric) if m.step in rates),
+                         key=lambda m: m.step)
+        if not history:
+            continue
+        first = history[0].step
+        rows = {e: r for e, r in rows.items() if e < first}
+        last = run.info.start_time
+        for m in history:
+            rows[m.step] = ((m.timestamp - last) / 3.6e6, m.value, rates[m.step])
+            last = m.timestamp
     tags = {k: v for k, v in runs[-1].data.tags.items() if not k.startswith("mlflow.")}
     return [(e, *rows[e]) for e in sorted(rows)], tags
 
@@ -49,19 +59,24 @@ def main() -> None:
     ap.add_argument("--tracking", default="sqlite:///mlflow.db")
     ap.add_argument("--experiment", default="ropose")
     ap.add_argument("--stage", default="train_detector")
-    ap.add_argument("--metric", default=None, help="default: the stage's own ranking metric")
+    ap.add_argument("--metric", default=None, help="default: val robot AP50 for the detector, val PCK@0.5 for the "
+                                                   "pose networks (they rank epochs by PCK@0.2)")
+    ap.add_argument("--profile", default=None, help="the runs of this profile (default: the latest run's)")
     ap.add_argument("--cpu", required=True, help="the CPU the runs trained on, as the report names it "
                                                  "(MLflow does not record it)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     metric = args.metric or DEFAULT_METRIC.get(args.stage, "val_loss")
-    rows, tags = epoch_hours(MlflowClient(args.tracking), args.experiment, args.stage, metric)
+    rows, tags = epoch_hours(MlflowClient(args.tracking), args.experiment, args.stage, metric, args.profile)
     total = 0.0
     lines = [f"# Accuracy per hour of training: {args.stage} ({args.cpu})", "",
              f"Profile `{tags.get('profile', '?')}`, commit {tags.get('git.commit', '?')[:10]}, "
              f"{tags.get('torch.threads', '?')} torch threads; from its MLflow runs ({args.tracking}). Hours are wall "
-             "clock, validation included; the training's own schedule (a shorter run's schedule ends sooner, "
-             "so it scores more at its end than this run does at the same epoch).", "",
+             "clock from the previous epoch's log (or the run's start: its dataset loading before the run is not "
+             "counted) to the epoch's, validation included; pauses between resumed runs and a partial epoch lost "
+             "to an interruption are not counted, and an epoch trained twice counts its later time. The "
+             "training's own schedule (a shorter run's schedule ends sooner, so it scores more at its end than "
+             "this run does at the same epoch).", "",
              f"| epoch | hours | hours in all | {metric} | train img/s |", "|---|---|---|---|---|"]
     for epoch, hours, value, rate in rows:
         total += hours

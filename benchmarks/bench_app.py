@@ -28,7 +28,7 @@ from ropose.app.source import SourceFrame, open_source
 from ropose.app.stream import STAGES, Models, StreamApp
 from ropose.dataset import open_split
 from ropose.evaluate.run_records import score_records
-from ropose.runtime import bf16_supported
+from ropose.runtime import bf16_supported, configure_threads
 from ropose.structures import Category
 
 REFIT_ENLARGE = 0.075  # the joints' box growth that best matches the labels' (reports/bench/mined_box*.md)
@@ -44,7 +44,8 @@ def paths(base: AppConfig) -> list[RunPath]:
     single = base.model_copy(update={"detector_views": Views.SINGLE, "pose_views": Views.SINGLE, "tracking": True,
                                      "tracking_first": False})
     out = [RunPath("eager fp32, test-time views", base.model_copy(update={
-               "detector_views": Views.CARD, "pose_views": Views.CARD, "bf16": False, "runtime": Runtime.TORCH})),
+               "detector_views": Views.CARD, "pose_views": Views.CARD, "bf16": False, "runtime": Runtime.TORCH,
+               "tracking": True, "tracking_first": False})),
            RunPath("eager fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.TORCH}))]
     if bf16_supported(torch.device("cpu")):
         out.append(RunPath("bf16 + channels_last", single.model_copy(update={"bf16": True, "runtime": Runtime.TORCH})))
@@ -108,6 +109,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("reports/bench/app.md"))
     args = ap.parse_args()
     params = load_params(args.params)
+    configure_threads(params.run.threads)  # as `ropose run` does: the rows time what the command runs
     size = None if args.size == "none" else tuple(int(v) for v in args.size.split("x"))
     frames = load_frames(args.source, args.frames, size)  # type: ignore[arg-type]
     reader = open_split(args.source) if frames[0].label is not None else None
@@ -151,7 +153,7 @@ def main() -> None:
              "| path | frames/s | x eager fp32 | detect ms | pose ms | track ms | detector runs | robots found | "
              "robot PCK@0.5 | people found | person PCK@0.5 |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, fps, st, sc in rows:
-        cells = [f"{sc[c][k]:.3f}" if sc and sc[c].get("instances", 1) else "-"
+        cells = [f"{sc[c][k]:.3f}" if sc and sc[c].get("instances", 1) and c.value in models.poses else "-"
                  for c in (Category.ROBOT, Category.PERSON) for k in ("found_fraction", "pck_0.5")]
         lines.append(f"| {name} | {fps:.1f} | {fps / base_fps:.2f} | {st['detect']:.1f} | {st['pose']:.1f} | "  # type: ignore[operator]
                      f"{st['track']:.2f} | {int(st['detector runs'])} | {' | '.join(cells)} |")

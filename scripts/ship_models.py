@@ -109,15 +109,24 @@ def build(root: Path, out: Path, origin: dict[str, str], frames: int) -> tuple[S
 
 
 def publish(staging: Path, out: Path) -> None:
-    """The staged set in place of the old one: every shipped name's old card and file go (a model not shipped
-    this time leaves no stale card behind), then the new files move in."""
+    """The staged set in place of the old one: the old sample card and every old card go first (a card never
+    names a file that is not there), then the model files, the cards and the sample move in, the sample's
+    card last; a model not shipped this time leaves nothing behind."""
+    (out / SAMPLE_CARD).unlink(missing_ok=True)
     for name in NAMES:
         card_path(name, out).unlink(missing_ok=True)
-        (out / f"{name}.pt").unlink(missing_ok=True)
-    (out / SAMPLE_CARD).unlink(missing_ok=True)
+    staged = {item.name: item for item in staging.iterdir()}
+    for name in NAMES:  # files before their cards
+        for file_name in (f"{name}.pt", card_path(name, staging).name):
+            if file_name in staged:
+                staged.pop(file_name).replace(out / file_name)
+            elif file_name.endswith(".pt"):
+                (out / file_name).unlink(missing_ok=True)
     shutil.rmtree(out / SAMPLE_DIR, ignore_errors=True)
-    for item in sorted(staging.iterdir()):
-        item.rename(out / item.name)
+    if SAMPLE_DIR in staged:
+        staged.pop(SAMPLE_DIR).rename(out / SAMPLE_DIR)
+    for file_name in sorted(staged, key=lambda n: n == SAMPLE_CARD):  # anything else, the sample's card last
+        staged[file_name].replace(out / file_name)
 
 
 if __name__ == "__main__":
