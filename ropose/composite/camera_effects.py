@@ -44,17 +44,25 @@ def apply_overexposure(image: np.ndarray, rng: np.random.Generator, cfg: OverExp
     return cv2.convertScaleAbs(image, alpha=gain), {"overexposure": gain}
 
 
-def apply_backlight(image: np.ndarray, rng: np.random.Generator, cfg: Backlight) -> tuple[np.ndarray, dict]:
-    """A white window somewhere in the frame, the rest darkened, the window's glare blurred over its edges."""
+def apply_backlight(image: np.ndarray, rng: np.random.Generator, cfg: Backlight,
+                    foreground: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """A white window somewhere in the frame's background, the rest darkened, the window's glare blurred over
+    its edges. ``foreground`` (the instance mask, > 0 on robots and people): the window lies behind them, so
+    only its glare, not the window itself, reaches them (a window painted over a robot would leave its
+    keypoints labelled visible on white)."""
     if cfg.p == 0 or rng.random() >= cfg.p:
         return image, {}
     h, w = image.shape[:2]
     ww, wh = (rng.uniform(*cfg.window, 2) * [w, h]).astype(int)
     x0, y0 = int(rng.integers(0, max(1, w - ww))), int(rng.integers(0, max(1, h - wh)))
     darken, glare = float(rng.uniform(*cfg.darken)), float(rng.uniform(*cfg.glare_px))
-    light = np.zeros((h, w), np.float32)
-    light[y0:y0 + wh, x0:x0 + ww] = 1.0
-    light = np.maximum(light, cv2.GaussianBlur(light, (0, 0), glare))[..., None]
+    window = np.zeros((h, w), np.float32)
+    window[y0:y0 + wh, x0:x0 + ww] = 1.0
+    spill = cv2.GaussianBlur(window, (0, 0), glare)
+    light = np.maximum(window, spill)
+    if foreground is not None:  # in front of the window: its glare, at most half-way to white
+        light = np.where(foreground > 0, np.minimum(spill, 0.5), light)
+    light = light[..., None]
     out = image.astype(np.float32) * darken * (1 - light) + 255.0 * light
     record = {"backlight": {"window": [x0, y0, x0 + int(ww), y0 + int(wh)], "darken": darken, "glare_px": glare}}
     return np.clip(out, 0, 255).astype(np.uint8), record
@@ -87,7 +95,7 @@ def blur_moving(fg: np.ndarray, alpha: np.ndarray, mask: np.ndarray, velocities:
         return fg, alpha, {}
     premultiplied = fg.astype(np.float32) * alpha[..., None]
     still = np.isin(mask, list(layers), invert=True).astype(np.float32) * alpha
-    total_colour, total_alpha = premultiplied * still[..., None], still.copy()
+    total_colour, total_alpha = fg.astype(np.float32) * still[..., None], still.copy()  # still holds alpha once
     for i, kernel in layers.items():
         a = alpha * (mask == i)
         total_alpha += cv2.filter2D(a, -1, kernel, borderType=cv2.BORDER_CONSTANT)

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from ropose.dataset.schema import next_instance_id
+from ropose.dataset.schema import OCCLUDER_ID, next_instance_id
 from ropose.structures import (
     Box,
     Category,
@@ -95,16 +95,24 @@ def _covered(alpha: np.ndarray, u: float, v: float) -> bool:
 
 
 def paste(
-    image: np.ndarray, mask: np.ndarray, label: FrameLabel, cut: Cutout, p: Placement
+    image: np.ndarray, mask: np.ndarray, label: FrameLabel, cut: Cutout, p: Placement,
+    instance_id: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, FrameLabel]:
-    """Paste ``cut`` into the frame; returns the new image, mask and label (with the new instance)."""
+    """Paste ``cut`` into the frame; returns the new image, mask and label (with the new instance). Its id is
+    ``instance_id`` (a sequence's clutter keeps one id over its frames: ids are track ids there), or one above
+    every id in the mask and the label (an instance without pixels still holds its id)."""
     h, w = mask.shape
     rgb, alpha = _warp(cut, p, w, h)
     if not p.front:
         alpha = alpha * (mask == 0)  # behind: only where the frame showed background
     a = alpha[:, :, None]
     image = (image.astype(np.float32) * (1 - a) + rgb.astype(np.float32) * a).round().astype(np.uint8)
-    new_id = next_instance_id(mask)
+    taken = {i.instance_id for i in label.instances}
+    new_id = max(next_instance_id(mask), max(taken, default=0) + 1)
+    if instance_id is not None:
+        if instance_id in taken or instance_id == OCCLUDER_ID or instance_id in np.unique(mask):
+            raise ValueError(f"paste: instance id {instance_id} is taken in frame {label.frame}")
+        new_id = instance_id
     cover = alpha > 0.5
     before = mask.copy()
     mask = np.where(cover, np.uint8(new_id), mask).astype(np.uint8)
@@ -144,6 +152,8 @@ def _moved_instance(inst: InstanceLabel, p: Placement, new_id: int, w: int, h: i
         vis = k.visibility
         if not (0 <= u < w and 0 <= v < h):
             vis = Visibility.OUTSIDE
+        elif vis == Visibility.OUTSIDE and k.camera is not None and k.camera[2] > 0:
+            vis = Visibility.OCCLUDED  # off the donor's image, in front of its camera: here in the image, unseen
         elif vis == Visibility.VISIBLE and foreground is not None and foreground[int(v), int(u)] > 0:
             vis = Visibility.OCCLUDED  # behind the frame's own instances
         # a pasted robot is not in this camera's 3D frame: only its 2D label is true

@@ -22,7 +22,7 @@ from pydantic import Field
 from ropose import __version__
 from ropose.composite.clutter import Placement, cut_instance, paste
 from ropose.dataset.frame import SplitReader
-from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata, next_instance_id
+from ropose.dataset.schema import MANIFEST_FILE, METADATA_FILE, DatasetMetadata
 from ropose.dataset.writer import SplitWriter
 from ropose.errors import DataError
 from ropose.fingerprint import combine
@@ -104,13 +104,9 @@ def crossing_frame(pair: Pair, t: int, frames: int, scale: float, cfg: CrossingC
     # the arm's bottom row stays where its render had it: it stands on the same floor line, scaled
     bottom = robots[0].box.y0 + ch  # type: ignore[union-attr]
     placement = Placement(scale, cx - cw * scale / 2, bottom - ch * scale, pair.front)
-    image, mask, label = paste(image, mask, label, cut, placement)
-    new = next_instance_id(mask) - 1  # the id paste gave the new instance
-    if label.instances and label.instances[-1].instance_id == new and new != pasted_id:
-        mask = np.where(mask == new, np.uint8(pasted_id), mask).astype(np.uint8)
-        last = label.instances[-1].model_copy(update={"instance_id": pasted_id})
-        label = label.model_copy(update={"instances": [*label.instances[:-1], last]})
-    return image, mask, label
+    # the crossing arm keeps one id over the sequence (ids are track ids); an arm with no pixels on this frame
+    # (past the border, hidden) is left out and leaves every other id alone
+    return paste(image, mask, label, cut, placement, instance_id=pasted_id)
 
 
 def write_crossing(pair: Pair, out: Path, cfg: CrossingConfig, k: int) -> int:

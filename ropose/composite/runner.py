@@ -83,9 +83,14 @@ def foreground(rgb: np.ndarray, mask: np.ndarray, cfg: CompositeConfig) -> tuple
     return (despill(rgb, alpha) if cfg.chroma.despill else rgb), alpha
 
 
+SEQUENCE_CLUTTER_ID = 200  # a sequence's k-th pasted robot is id 200 + k in every frame: above any simulated one
+
+
 def _cutouts(reader: SplitReader, camera: str, index: int, rng: np.random.Generator,
-             cfg: CompositeConfig) -> list[Cutout]:
-    indices = [i for i in reader.indices(camera) if i != index]
+             cfg: CompositeConfig, sequence: bool = False) -> list[Cutout]:
+    # a sequence draws its donors once for all its frames (the scene's stream): from every frame, so the draw
+    # does not depend on which frame is being made; a random split's never from the frame itself
+    indices = list(reader.indices(camera)) if sequence else [i for i in reader.indices(camera) if i != index]
     if not indices or rng.random() >= cfg.clutter.probability_for(reader.root.name):
         return []
     cuts = []
@@ -132,17 +137,17 @@ def composite_frame(reader: SplitReader, frame: Frame, backgrounds: BackgroundSo
     label = frame.label.model_copy(update={
         "image": rgb_relpath(index), "mask": mask_relpath(index),
         "provenance": {**frame.label.provenance, "source": f"{split}/{cam}/{index}", "background": bg_record}})
-    cuts = [(c, sample_placement(scene_rng, c, w, h, cfg.clutter))
-            for c in _cutouts(reader, cam, index, scene_rng, cfg)]
-    for cut, place in cuts:  # behind the frame's own instances: pasted into the background
+    cuts = [(c, sample_placement(scene_rng, c, w, h, cfg.clutter), SEQUENCE_CLUTTER_ID + k if sequence else None)
+            for k, c in enumerate(_cutouts(reader, cam, index, scene_rng, cfg, sequence))]
+    for cut, place, ident in cuts:  # behind the frame's own instances: pasted into the background
         if not place.front:
-            image, mask, label = paste(image, mask, label, cut, place)
+            image, mask, label = paste(image, mask, label, cut, place, ident)
     image = composite_over(fg, alpha, image)
-    for cut, place in cuts:
+    for cut, place, ident in cuts:
         if place.front:
-            image, mask, label = paste(image, mask, label, cut, place)
+            image, mask, label = paste(image, mask, label, cut, place, ident)
     image, over = apply_overexposure(image, effects_rng, cfg.camera.overexposure)
-    image, back = apply_backlight(image, effects_rng, cfg.camera.backlight)
+    image, back = apply_backlight(image, effects_rng, cfg.camera.backlight, mask)
     effects |= over | back
     image, photo = apply_photometric(image, frame_rng, cfg.photometric)
     provenance = {**label.provenance, "photometric": photo} | ({"camera_effects": effects} if effects else {})
@@ -242,13 +247,23 @@ def check_key(reader: SplitReader, cfg: CompositeConfig, frames: int = 3) -> Non
                                        min_fraction=0.05 if frame.mask() is not None else 0.01, cfg=cfg.chroma)
 
 
-def output_metadata(source: DatasetMetadata, cfg: CompositeConfig, split: str) -> DatasetMetadata:
+def inputs_fingerprint(reader: SplitReader, backgrounds: BackgroundSource) -> str:
+    """What a frame's draws depend on beyond the settings: the source split's frames (the clutter donors' pool:
+    the simulator's hash leaves the split sizes out) and the user's background files (names and sizes)."""
+    sources = backgrounds.sources if isinstance(backgrounds, MixedBackgrounds) else [backgrounds]
+    files = [f"{s.folder.name}/{n}:{(s.folder / n).stat().st_size}" for s in sources
+             if isinstance(s, FolderBackgrounds) for n in s.files]
+    frames = [f"{c}:{len(reader.indices(c))}" for c in reader.cameras]
+    return combine(*frames, *files)
+
+
+def output_metadata(source: DatasetMetadata, cfg: CompositeConfig, split: str, inputs: str = "") -> DatasetMetadata:
     return source.model_copy(update={
         "greenscreened": False,
         "generator": GENERATOR,
         "generator_version": __version__,
         "seed": cfg.seed,
-        "config_hash": combine(source.config_hash or "", cfg.fingerprint()),
+        "config_hash": combine(source.config_hash or "", cfg.fingerprint(), inputs),
         "settings": {**source.settings, "split": split, "composite": cfg.model_dump(mode="json", exclude={"workers"})},
     })
 
@@ -303,7 +318,7 @@ def _composite_split(ctx: _Context, pool: Pool | None, reader: SplitReader,
                      progress: Progress) -> SplitResult:
     name = reader.root.name
     split_dir = ctx.out_dir / name
-    metadata = output_metadata(reader.metadata, ctx.cfg, name)
+    metadata = output_metadata(reader.metadata, ctx.cfg, name, inputs_fingerprint(reader, ctx.backgrounds))
     n = max((max(reader.indices(c), default=-1) for c in reader.cameras), default=-1) + 1
     prepare_split(split_dir, metadata, n)
     labels: dict[tuple[str, int], FrameLabel] = {}

@@ -7,8 +7,10 @@ only the visuals multiply, so each material can be coloured on its own (`changeV
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import tempfile
+import uuid
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,7 +79,7 @@ def _write_obj(path: Path, tris: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     verts = "\n".join(f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in tris.reshape(-1, 3))
     faces = "\n".join(f"f {3 * t + 1} {3 * t + 2} {3 * t + 3}" for t in range(len(tris)))
-    tmp = path.with_suffix(f".{id(tris)}.tmp")
+    tmp = path.with_suffix(f".{os.getpid()}.{uuid.uuid4().hex}.tmp")
     tmp.write_text(verts + "\n" + faces + "\n", encoding="utf-8")
     tmp.replace(path)
 

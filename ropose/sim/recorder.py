@@ -113,7 +113,9 @@ def split_metadata(config: SimConfig, renderer: str, split: str) -> DatasetMetad
         cameras={c: config.intrinsics for c in camera_names(config)},
         skeletons={Category.ROBOT.value: ROBOTS[config.robot].skeleton, Category.PERSON.value: HUMAN.skeleton},
         # same settings and the same generator code, or the split is rebuilt
-        config_hash=combine(config.fingerprint(frozenset(exclude)), closure_hash(__name__)),
+        # a random split's looks draw once per person slot, sequences' walkers included: their count counts
+        config_hash=combine(config.fingerprint(frozenset(exclude)), closure_hash(__name__),
+                            "" if split.startswith("seq_") else f"walkers={config.sequences.walkers[1]}"),
         settings={"split": split, "cameras_per_scene": config.cameras_per_scene},
     )
 

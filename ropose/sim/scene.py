@@ -413,7 +413,7 @@ class Scene:
             projectionMatrix=projection_matrix(k, near, far, self.renderer),
             renderer=renderer,
             **self._light_args(),
-            **({"shadow": 1} if self.shadows else {}),
+            shadow=int(self.shadows),  # always said: TinyRenderer keeps the last call's setting
         )
         rgb = cv2.cvtColor(np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4), cv2.COLOR_RGBA2RGB)
         body = np.asarray(seg, dtype=np.int32).reshape(k.height, k.width)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import colorsys
 import hashlib
+import os
 import tempfile
+import uuid
 from pathlib import Path
 
 import cv2
@@ -55,7 +57,7 @@ def write_textures(config: SimConfig) -> list[Path]:
         path = folder / f"{i:03d}.png"
         image = _texture(rng, config.appearance.excluded_hue_deg)
         if not path.is_file():
-            tmp = path.with_suffix(f".{id(image)}.tmp.png")
+            tmp = path.with_suffix(f".{os.getpid()}.{uuid.uuid4().hex}.tmp.png")
             cv2.imwrite(str(tmp), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
             tmp.replace(path)
         paths.append(path)

@@ -73,3 +73,15 @@ def test_a_sequence_frame_is_blurred_and_keeps_its_labels(tmp_path: Path) -> Non
     moved = blurred[2].provenance["camera_effects"]["motion_blur"]["px"]["1"]
     assert np.hypot(*moved) >= 1 and not np.array_equal(blurred[0], sharp[0])
     assert "camera_effects" not in sharp[2].provenance
+
+
+def test_the_window_lies_behind_the_robots_and_people() -> None:
+    image = np.full((60, 80, 3), 120, np.uint8)
+    lit, rec = apply_backlight(image, np.random.default_rng(0), Backlight(p=1.0, glare_px=(2.0, 2.0)))
+    x0, y0, x1, y1 = rec["backlight"]["window"]
+    robot = np.zeros((60, 80), np.uint8)
+    robot[(y0 + y1) // 2, (x0 + x1) // 2] = 1  # a robot pixel in front of the window's middle
+    lit_robot, _ = apply_backlight(image, np.random.default_rng(0), Backlight(p=1.0, glare_px=(2.0, 2.0)), robot)
+    assert lit[(y0 + y1) // 2, (x0 + x1) // 2].min() == 255  # the window itself
+    assert lit_robot[(y0 + y1) // 2, (x0 + x1) // 2].max() < 255  # the robot is not painted white
+    assert (lit_robot[robot == 0] == lit[robot == 0]).all()  # the background is lit as before

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ropose.composite.clutter import Cutout, Placement, cut_instance, paste
 from ropose.structures import Box, Category, FrameLabel, InstanceLabel, KeypointLabel, Pose, Visibility
@@ -74,3 +75,29 @@ def test_cut_instance_crops_to_the_box() -> None:
     cut = cut_instance(image, mask, label.instances[0], "x")
     assert cut is not None and cut.alpha.shape == (20, 80) and cut.alpha.min() == 1.0
     assert cut.instance.keypoints[0].u == 5.0 and cut.instance.keypoints[0].v == 10.0
+
+
+def test_a_pasted_id_never_reuses_one_the_label_holds_and_a_sequence_can_fix_it() -> None:
+    image, mask, label = _frame()
+    hidden = _robot(3, [(5.0, 5.0)] * 7, None)  # in the label, no pixel in the mask
+    label = label.model_copy(update={"instances": [*label.instances, hidden]})
+    _, out_mask, out_label = paste(image, mask, label, _square_cut(), Placement(1.0, 30.0, 35.0, front=True))
+    assert out_label.instances[-1].instance_id == 4 and (out_mask == 4).any()  # not 2, not the hidden robot's 3
+    _, fixed_mask, fixed = paste(image, mask, label, _square_cut(), Placement(1.0, 30.0, 35.0, front=True),
+                                 instance_id=200)
+    assert fixed.instances[-1].instance_id == 200 and (fixed_mask == 200).any()
+    with pytest.raises(ValueError, match="taken"):
+        paste(image, mask, label, _square_cut(), Placement(1.0, 30.0, 35.0, front=True), instance_id=3)
+
+
+def test_a_joint_off_the_donors_image_but_inside_this_one_is_occluded_not_outside() -> None:
+    image, mask, label = _frame()
+    cut = _square_cut()
+    kps = list(cut.instance.keypoints)
+    kps[0] = kps[0].model_copy(update={"visibility": Visibility.OUTSIDE})  # off the donor's image, in front
+    kps[1] = kps[1].model_copy(update={"visibility": Visibility.OUTSIDE, "camera": [0, 0, -1]})  # behind it
+    cut = Cutout(cut.rgb, cut.alpha, cut.instance.model_copy(update={"keypoints": kps}), cut.source)
+    _, _, out_label = paste(image, mask, label, cut, Placement(1.0, 30.0, 35.0, front=True))
+    pasted = out_label.instances[-1]
+    assert pasted.keypoints[0].visibility == Visibility.OCCLUDED
+    assert pasted.keypoints[1].visibility == Visibility.OUTSIDE

@@ -188,3 +188,22 @@ def test_a_split_without_its_metadata_is_an_error_naming_it(sim_dir: Path, tmp_p
     (copy / "train" / "metadata.json").unlink()
     with pytest.raises(DataError, match=r"train/metadata\.json: file is missing"):
         composite_dataset(_cfg(), copy, tmp_path / "out")
+
+
+def test_the_draws_inputs_count_in_a_splits_hash(tmp_path: Path) -> None:
+    # another background file or a larger source split changes what frames draw: a resume must not mix them
+    from types import SimpleNamespace
+
+    from ropose.composite.backgrounds import FolderBackgrounds
+    from ropose.composite.runner import inputs_fingerprint
+
+    folder = tmp_path / "bg"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    reader = SimpleNamespace(cameras=["cam0"], indices=lambda camera: list(range(10)))
+    before = inputs_fingerprint(reader, FolderBackgrounds(folder))  # type: ignore[arg-type]
+    cv2.imwrite(str(folder / "b.png"), np.zeros((8, 8, 3), np.uint8))
+    assert inputs_fingerprint(reader, FolderBackgrounds(folder)) != before  # type: ignore[arg-type]
+    bigger = SimpleNamespace(cameras=["cam0"], indices=lambda camera: list(range(12)))
+    now = FolderBackgrounds(folder)
+    assert inputs_fingerprint(bigger, now) != inputs_fingerprint(reader, now)  # type: ignore[arg-type]
