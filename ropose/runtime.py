@@ -67,10 +67,12 @@ def autocast(device: torch.device, enabled: bool) -> torch.autocast:
 def check_finite(loss: torch.Tensor, epoch: int, step: int, last: Path) -> None:
     """Stop on a NaN or infinite loss, naming the checkpoint that is kept. Under DDP every process stops
     together (the flag is reduced first: one that raised alone would leave the others in the gradient sync)."""
-    bad = torch.tensor([0.0 if torch.isfinite(loss.detach()) else 1.0], device=loss.device)
-    if dist.is_available() and dist.is_initialized():
+    finite = bool(torch.isfinite(loss.detach()))
+    if dist.is_available() and dist.is_initialized():  # one process: no tensor, no collective in the hot loop
+        bad = torch.tensor([0.0 if finite else 1.0], device=loss.device)
         dist.all_reduce(bad, op=dist.ReduceOp.MAX)
-    if bad.item() > 0:
+        finite = bad.item() == 0
+    if not finite:
         kept = f"the last good checkpoint is {last}" if last.is_file() else "no checkpoint was written yet"
         raise TrainingDiverged(f"training loss became {loss.item()} at epoch {epoch} step {step}; "
                                f"stopped, {kept} (lower the learning rate?)")

@@ -110,7 +110,7 @@ def paste(
     taken = {i.instance_id for i in label.instances}
     new_id = max(next_instance_id(mask), max(taken, default=0) + 1)
     if instance_id is not None:
-        if instance_id in taken or instance_id == OCCLUDER_ID or instance_id in np.unique(mask):
+        if instance_id in taken or instance_id == OCCLUDER_ID or bool((mask == instance_id).any()):
             raise ValueError(f"paste: instance id {instance_id} is taken in frame {label.frame}")
         new_id = instance_id
     cover = alpha > 0.5
