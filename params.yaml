@@ -229,6 +229,7 @@ pose:
     channels_last: true
     grad_clip: null
     foreground_weight: 20.0
+    keep: best
   decode:
     upsample: bicubic
     upsample_to: input
@@ -292,6 +293,7 @@ detector:
     grad_clip: 10.0
     freeze: none
     tune_threshold: true
+    keep: best
     workers: 2
     bf16: true
     channels_last: true

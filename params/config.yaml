@@ -135,6 +135,7 @@ pose:                   # the robot keypoint network (thesis 3.3.3)
     channels_last: true
     grad_clip: null
     foreground_weight: 20.0         # loss weight 1 + 20 x target on the joint maps (0: plain MSE, eq. 3.13)
+    keep: best                      # best (the epoch best on val pck_0.2) | last (where val is too small to rank)
   # heatmaps to keypoints: bicubic to the input size, then DARK; 4 views (crop, mirrored, turned, both).
   # Chosen on val by `python -m benchmarks.sweep_decode`, never on test (docs/experiments.md)
   decode: {upsample: bicubic, upsample_to: input, refine: dark, dark_blur_sigma: 1.0, threshold: 0.7, flip_test: true,
@@ -180,6 +181,7 @@ detector:               # the robot and person pre-detector (thesis 3.3.5)
     grad_clip: 10.0
     freeze: none                    # none | backbone (only the detection heads train: the finetune)
     tune_threshold: true            # then cut each class at its val F1@0.5-maximising score
+    keep: best                      # best (the epoch best on val robot AP50) | last
     workers: 2
     bf16: true
     channels_last: true

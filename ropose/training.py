@@ -71,6 +71,8 @@ class TrainConfig(Strict):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     bf16: bool = Field(default=True, description="bf16 autocast where the device supports it")
     channels_last: bool = True
+    keep: Literal["best", "last"] = Field(
+        default="best", description="the weights kept: the epoch best on val, or the last (a val too small to rank)")
     seed: int = 0
 
 
@@ -304,7 +306,7 @@ def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, t
             model.eval()
             val = task.validate(unwrap(model))
             score = val.get(task.score_key, -math.inf)
-            if score > best or result.best_epoch < 0:
+            if cfg.keep == "last" or score > best or result.best_epoch < 0:
                 best, result.best_epoch = score, epoch
                 save_checkpoint(out_dir / CHECKPOINT_BEST, model, None, epoch, task.kind, task.model_config(),
                                 {"val": val, "fingerprint": fingerprint})

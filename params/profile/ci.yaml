@@ -4,7 +4,7 @@ run:
   profile: ci
 sim:
   intrinsics: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, distortion: []}
-  splits: {train: 400, val: 16, test: 60}
+  splits: {train: 400, val: 48, test: 60}  # val 48, not 16: the detector's score cut is tuned on it
   camera:
     radius: [2.0, 4.0]
   humans:
@@ -17,24 +17,28 @@ sim:
 pose:
   model:
     input_size: [128, 96]
-    deconv_channels: 256            # the thesis's width (why not 128 here: docs/experiments.md)
-  train:
-    epochs: 16
+    deconv_channels: 128
+  train:                            # sized for a 2-core CPU without bf16 (docs/experiments.md, issue 28)
+    epochs: 8
     batch_size: 16
-    lr: 0.002
-    lr_decay: 0.03
+    lr: 0.003
+    lr_schedule: cosine
+    keep: last                      # val's few crops cannot rank epochs
+pose_person:
+  train:
+    epochs: 6
 detector:
   model:
-    input_size: [192, 256]
+    input_size: [160, 224]
     fpn_channels: 64
     score_threshold: 0.2
   train:
-    epochs: 14                      # 12 before the ci sim had people near the arm in most frames
+    epochs: 7
     batch_size: 8
-    lr: 0.002
-    lr_schedule: exponential        # what the ci suite's thresholds were measured with
-    lr_decay: 0.05
+    lr: 0.003
+    lr_schedule: cosine
     warmup_steps: 20
+    keep: last
 composite:
   clutter:
     split_probability: {train: 0.3}  # what the ci suite's thresholds were measured with

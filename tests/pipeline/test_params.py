@@ -101,11 +101,12 @@ def test_an_empty_params_file_says_so(tmp_path: Path) -> None:
 
 
 def test_the_person_network_takes_pose_with_pose_person_over_it(repo_root: Path) -> None:
-    params = validate_params(compose(repo_root / "params", "ci", ["pose.train.epochs=3",
+    params = validate_params(compose(repo_root / "params", "ci", ["pose.train.batch_size=3",
                                                                  "+pose_person.train.lr=0.0005"]))
     model, data, train = params.pose_configs("person")
     assert model.num_joints == 15 and data.category == "person" and data.input_size == params.pose.model.input_size
-    assert train.epochs == 3 and train.lr == 0.0005  # pose's value where pose_person is silent, else its own
+    assert train.batch_size == 3 and train.lr == 0.0005  # pose's value where pose_person is silent, else its own
+    assert train.epochs == params.pose_person["train"]["epochs"] != params.pose.train.epochs  # the ci profile's
     assert params.pose_configs("robot")[2].lr == params.pose.train.lr and params.pose.data.category == "robot"
     assert dict(data.flip_pairs)["right_wrist"] == "left_wrist"
 

@@ -74,7 +74,7 @@ def test_repro_trains_and_evaluates_the_pose_network(ci_repro: Path) -> None:
     assert (ci_repro / "models/pose_robot/model.pt").is_file()
     metrics = json.loads((ci_repro / "reports/evaluate/robot/metrics.json").read_text())
     # learned: far below the same network untrained in loss, and well above both baselines in PCK
-    # (measured on this profile: PCK@0.8 0.27 against the mean pose's 0.07; median error 25 px against 34)
+    # (measured on this profile, fp32: PCK@0.8 0.25 against the mean pose's 0.05; median error 28 px against 33)
     assert metrics["loss"] < 0.5 * metrics["baseline.untrained.loss"]
     for alpha in ("0.5", "0.8"):
         assert metrics[f"pck_{alpha}"] > 2 * metrics[f"baseline.mean_pose.pck_{alpha}"], metrics
@@ -107,7 +107,7 @@ def test_repro_trains_and_evaluates_the_detector(ci_repro: Path) -> None:
     assert (ci_repro / "models/detector/model.pt").is_file()
     metrics = json.loads((ci_repro / "reports/evaluate_detector/metrics.json").read_text())
     # an untrained detector finds nothing (AP ~0); the ci one must have learned to find robots
-    # (measured on this profile: robot AP50 0.35)
+    # (measured on this profile, fp32 on a Zen 4 EPYC capped to AVX2: robot AP50 0.31)
     assert metrics["robot.ap_50"] > 0.15, metrics
     for key in ("robot.coco_AP", "robot.f1_0.5", "robot.miou", "person.ap_50"):
         assert key in metrics
@@ -191,7 +191,7 @@ def test_repro_finetunes_the_detector_on_what_it_mined(ci_repro: Path) -> None:
     if not metrics["mining.admitted"]:  # the ci networks may mine nothing on some CPUs: then nothing changes
         assert metrics["finetuned"] == 0 and (ci_repro / "models/detector_finetuned/model.pt").read_bytes() == parent
         return
-    # measured here (AMX Xeon): 6 of 180 frames, 2 of 6 boxes right at IoU 0.5 (the ci pose network is weak)
+    # measured (fp32, Zen 4 EPYC capped to AVX2): 49 of 180 frames, 19 of 52 boxes right at IoU 0.5 (a weak pose net)
     assert metrics["finetuned"] == 1 and 0 <= metrics["self_supervision.precision_0.5"] <= 1
     assert all(f.label.provenance["parent_model"] for f in mined)
     curve = json.loads((ci_repro / "reports/finetune/curve.json").read_text())
@@ -219,7 +219,8 @@ def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Pa
     assert len(records) == len(seq) and (ci_repro / "runs/ci/annotated.mp4").stat().st_size > 0
     _run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", "runs/ci/recording.rrd"], ci_repro, env)
     # at IoU 0.3 (the ci detector's boxes are loose) the app finds robots, and the tracker's boxes find at least
-    # what the detector alone finds (measured: 0.37 against 0.03 on the Zen 4 networks); each has a track id
+    # what the detector alone finds (measured: 0.37 against 0.03 on the old Zen 4 networks, 0.70 both on the
+    # 160x224 ci detector tuned on 48 val frames); each has a track id
     scored = score_records(records, seq, match_iou=0.3)
     alone = score_records(list(read_records(ci_repro / "runs/ci_untracked/frames.jsonl")), seq, match_iou=0.3)
     assert scored["found_fraction"] >= alone["found_fraction"] and scored["found_fraction"] > 0, (scored, alone)
@@ -244,7 +245,7 @@ def test_repro_measures_the_look_shift(ci_repro: Path) -> None:
     for a, b in zip(shifted, normal, strict=True):
         assert all(np.allclose(x.uv(), y.uv()) for x, y in zip(a.label.instances, b.label.instances, strict=True))
     gap = json.loads((ci_repro / "reports/shift/gap.json").read_text())
-    # measured on this profile: robot AP50 0.377 -> 0.066, PCK@0.5 0.248 -> 0.155
+    # measured on this profile (fp32): robot AP50 0.312 -> 0.082, PCK@0.5 0.144 -> 0.113
     assert gap["detector.robot.ap_50.shift"] < gap["detector.robot.ap_50.test"]
     assert gap["pose_robot.pck_0.5.gap"] == round(gap["pose_robot.pck_0.5.test"] - gap["pose_robot.pck_0.5.shift"], 5)
     (evaluate,) = _runs(ci_repro, "evaluate@robot on data/shift/composite/test")

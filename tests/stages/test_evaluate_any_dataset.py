@@ -23,9 +23,10 @@ def test_evaluate_reads_the_original_format(repo_root: Path, tmp_path: Path, mon
     for frame in OriginalSplitReader(tmp_path / "set"):
         image = np.random.default_rng(frame.label.frame).integers(0, 255, (HEIGHT, WIDTH, 3), dtype=np.uint8)
         cv2.imwrite(str(frame.image_path), image)
-    cfg = PoseModelConfig(input_size=(64, 64), skips=True)  # the architecture params.yaml names
-    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, KIND, checkpoint_config(cfg))
     params = compose(repo_root / "params", "ci", ["pose.model.input_size=[64,64]", "pose.train.workers=0"])
+    model = params["pose"]["model"]  # the architecture params.yaml names
+    cfg = PoseModelConfig(input_size=(64, 64), skips=model["skips"], deconv_channels=model["deconv_channels"])
+    save_checkpoint(tmp_path / "model.pt", build_pose_model(cfg), None, 0, KIND, checkpoint_config(cfg))
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     monkeypatch.chdir(tmp_path)  # the MLflow store lands in the working folder's root
     result = CliRunner().invoke(app, ["evaluate", "--params", "params.yaml", "--data", "set", "--model", "model.pt",
