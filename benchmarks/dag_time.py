@@ -48,8 +48,9 @@ def stage_hours(client: MlflowClient, experiment: str, stage: str, runs: list[Ru
         return (last.info.end_time - last.info.start_time) / 3.6e6, "one run"
     metric = DEFAULT_METRIC.get(stage, "val_loss")
     rows, _ = epoch_hours(client, experiment, stage, metric, profile)
-    history = client.get_metric_history(last.info.run_id, metric)
-    after = (last.info.end_time - max((m.timestamp for m in history), default=last.info.start_time)) / 3.6e6
+    # from the last epoch's log: only epochs log a training rate (the summary after them logs the metric again)
+    epochs = client.get_metric_history(last.info.run_id, "images_per_second")
+    after = (last.info.end_time - max((m.timestamp for m in epochs), default=last.info.start_time)) / 3.6e6
     return sum(h for _, h, _, _ in rows) + after, f"{len(rows)} epochs over {len(resumed) + 1} runs"
 
 
