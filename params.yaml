@@ -357,7 +357,7 @@ track:
   keypoint_score: 0.5
   assignment: greedy
   iou_fallback: 0.2
-  confirm_hits: 1
+  confirm_hits: 2
   max_missed: 10
   max_predicted: 10
   reid_threshold: 0.8

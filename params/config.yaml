@@ -233,7 +233,8 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   assignment: greedy                # greedy (the thesis) | hungarian
   iou_fallback: 0.2                 # then what is left by box IoU alone, at ByteTrack's 0.2 (null: the thesis's one pass;
                                     # why: docs/experiments.md)
-  confirm_hits: 1
+  confirm_hits: 2                   # matches before an id is shown; confirmed tracks match first (ByteTrack's order;
+                                    # why: docs/experiments.md); the first frame confirms at once
   max_missed: 10                    # frames unseen before a track is lost
   max_predicted: 10                 # frames a track lives on poses in its own predicted boxes (tracking-first:
                                     # keep it >= app.redetect_every)

@@ -48,7 +48,8 @@ class TrackerConfig(Strict):
     assignment: Assignment = Assignment.GREEDY
     iou_fallback: float | None = Field(0.2, ge=0, le=1, description="a second pass matches what the chains "
                                        "left by box overlap alone at this IoU (null: the thesis's one pass)")
-    confirm_hits: int = Field(1, ge=1, description="matches before a track reports its id")
+    confirm_hits: int = Field(2, ge=1, description="matches before a track reports its id (the stream's first "
+                              "frame confirms at once)")
     max_missed: int = Field(10, ge=0, description="frames unseen before a track is lost")
     max_predicted: int = Field(10, ge=0, description="frames a track lives on poses found in its own predicted "
                                "boxes, without an instance of the detector's")

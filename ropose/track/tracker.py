@@ -3,8 +3,10 @@
 Each frame, the instances of a category are matched to that category's tracks by `similarity` against
 each track's pose as last seen and its box where `motion` predicts it now, greedily from the
 highest similarity as the thesis does or by a Hungarian assignment; only pairs at or above the
-threshold match. A track is born from an unmatched instance, confirmed after ``confirm_hits``
-matches, and lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
+threshold match. Confirmed tracks are matched first and tentative ones only to what they leave (ByteTrack's
+order: a one-frame false positive never takes a confirmed track's instance). A track is born from an
+unmatched instance, confirmed after ``confirm_hits`` matches (at once on the stream's first frame), and
+lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
 an instance that comes back with the same chain shape gets its old id again (re-identification by
 pose alone: where it comes back is not where it left). Ids are unique over all categories.
 
@@ -61,11 +63,16 @@ class Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray, predicted: bool = False) -> None:
-        """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box)."""
+                scores: np.ndarray, predicted: bool = False, cut: np.ndarray | None = None) -> None:
+        """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box).
+        ``cut`` (per row): an image border cuts the new box, whose size and centre then change by what the
+        border hides, not by motion: the box filter starts again there instead of learning that as velocity."""
         if len(rows):
             dt = (frame - self.frames[rows, 0]).astype(np.float64)
             self.kf_x[rows], self.kf_p[rows] = kalman_step(self.kf_x[rows], self.kf_p[rows], dt, boxes)
+            if cut is not None and cut.any():
+                restart = rows[cut]
+                self.kf_x[restart], self.kf_p[restart] = kalman_start(np.asarray(boxes, np.float64)[cut])
         for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
                           ("frames", np.full(len(rows), frame))):
             hist = getattr(self, name)
@@ -77,14 +84,14 @@ class Tracks:
             self.found[rows] = frame
 
     def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-               scores: np.ndarray) -> None:
-        """New tracks, each with one observation in its newest slot."""
+               scores: np.ndarray, hits: int = 1) -> None:
+        """New tracks, each with one observation in its newest slot (counted as ``hits`` matches)."""
         n, (slots, joints) = len(ids), self.visible.shape[1:]
         kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
         kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
         frames = np.full((n, slots), -1, np.int64)
         frames[:, 0] = frame
-        born = Tracks(ids, kp, vis, bx, frames, scores, np.ones(n, np.int64), np.zeros(n, bool),
+        born = Tracks(ids, kp, vis, bx, frames, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
                       np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)))
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
@@ -114,6 +121,13 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
 
 
+def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(N, 4) whether each xyxy box touches the image's left, top, right, bottom border."""
+    w, h = image_size
+    return np.stack([boxes[:, 0] <= BORDER_PX, boxes[:, 1] <= BORDER_PX, boxes[:, 2] >= w - BORDER_PX,
+                     boxes[:, 3] >= h - BORDER_PX], axis=1)
+
+
 def border_overlap(a: np.ndarray, b: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     """(Na, Nb) IoU; where both boxes touch the same image border, the intersection over the smaller box
     instead: an arm entering or leaving shows a growing or shrinking part of itself, whose box lies inside
@@ -121,11 +135,7 @@ def border_overlap(a: np.ndarray, b: np.ndarray, image_size: tuple[int, int]) ->
     iou = iou_matrix(a, b)
     if not iou.size:
         return iou
-    w, h = image_size
-    def sides(x: np.ndarray) -> np.ndarray:  # (N, 4) touches left, top, right, bottom
-        return np.stack([x[:, 0] <= BORDER_PX, x[:, 1] <= BORDER_PX, x[:, 2] >= w - BORDER_PX,
-                         x[:, 3] >= h - BORDER_PX], axis=1)
-    shared = (sides(a)[:, None, :] & sides(b)[None, :, :]).any(axis=2)
+    shared = (border_sides(a, image_size)[:, None, :] & border_sides(b, image_size)[None, :, :]).any(axis=2)
     if not shared.any():
         return iou
     lt, rb = np.maximum(a[:, None, :2], b[None, :, :2]), np.minimum(a[:, None, 2:], b[None, :, 2:])
@@ -172,8 +182,10 @@ class CategoryTracker:
             self._cache = (key, np.clip(boxes, 0, [w, h, w, h]))
         return self._cache[1]
 
-    def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int) -> tuple[np.ndarray, int]:
+    def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int, first: bool = False
+               ) -> tuple[np.ndarray, int]:
         """Match ``found`` (this category, keypoints (N, K, 3)) at ``frame``; their ids and the next free id.
+        ``first``: the stream's first frame, whose instances are confirmed at once (nothing to confirm against).
 
         An instance that already carries a track id (the pose found in a box this tracker predicted) updates
         that track and no other; it never starts a track, and is left without an id if its track is gone."""
@@ -189,29 +201,16 @@ class CategoryTracker:
         if claimed.any():
             c = np.flatnonzero(claimed)
             r = np.array([rows[int(i)] for i in claims[c]], np.int64)
-            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], predicted=True)
+            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], predicted=True,
+                      cut=self._cut(found.boxes[c], image_size))
             ids[c] = claims[c]
         free_tracks = np.ones(len(t), bool)
         free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
         unmatched = np.flatnonzero(claims < 0)
-        active = np.flatnonzero(~t.lost & free_tracks)
-        if len(active) and len(unmatched):
-            # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
-            boxes = self.predicted(frame, image_size)
-            last = np.concatenate([t.keypoints[active, 0], t.visible[active, 0, :, None]], axis=2)
-            tdesc = describe(last, t.boxes[active, 0], image_size, 0.5)
-            desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
-            sim = similarity(tdesc, boxes[active], desc, found.boxes[unmatched], cfg.weights(), cfg.gate)
-            r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
-            if cfg.iou_fallback is not None:  # what the chains left, by box overlap alone
-                rest_r, rest_c = _others(len(active), r), _others(len(unmatched), c)
-                iou = border_overlap(boxes[active[rest_r]], found.boxes[unmatched[rest_c]], image_size)
-                r2, c2 = assign(iou, cfg.iou_fallback, cfg.assignment)
-                r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
-            hit = unmatched[c]
-            t.observe(active[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit])
-            ids[hit] = t.ids[active[r]]
-            unmatched = np.delete(unmatched, c)
+        active = ~t.lost & free_tracks
+        confirmed = t.hits >= cfg.confirm_hits
+        for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
+            unmatched = self._match(rows_now, frame, kp, vis, found, unmatched, ids, image_size)
         lost = np.flatnonzero(t.lost & free_tracks)
         if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
             ldesc = describe(np.concatenate([t.keypoints[lost, 0], t.visible[lost, 0, :, None]], axis=2),
@@ -220,17 +219,49 @@ class CategoryTracker:
             pose, enough = pose_similarity(ldesc, udesc, cfg.weights())
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
             hit = unmatched[c]
-            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit])
+            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit],
+                      cut=self._cut(found.boxes[hit], image_size))
             ids[hit] = t.ids[lost[r]]
             unmatched = np.delete(unmatched, c)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
-        t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched])
+        t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
+                 cfg.confirm_hits if first else 1)
         ids[unmatched] = new_ids
         self._age(frame)
         self.version += 1
         confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
         shown = (ids[:, None] == confirmed[None, :]).any(axis=1)  # np.isin, without its overhead at these sizes
         return np.where(shown, ids, NO_TRACK), next_id + len(unmatched)
+
+    def _match(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
+               unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+        """Match the tracks at ``rows`` to the ``unmatched`` instances (by chain and predicted box, then what
+        that leaves by box overlap), set the matched ones' ``ids`` and return the instances still unmatched."""
+        cfg, t = self.cfg, self.tracks
+        if not len(rows) or not len(unmatched):
+            return unmatched
+        # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
+        boxes = self.predicted(frame, image_size)[rows]
+        last = np.concatenate([t.keypoints[rows, 0], t.visible[rows, 0, :, None]], axis=2)
+        tdesc = describe(last, t.boxes[rows, 0], image_size, 0.5)
+        desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
+        sim = similarity(tdesc, boxes, desc, found.boxes[unmatched], cfg.weights(), cfg.gate)
+        r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
+        if cfg.iou_fallback is not None:  # what the chains left, by plain IoU, then by the border rule
+            for overlap in (lambda a, b: iou_matrix(a, b), lambda a, b: border_overlap(a, b, image_size)):
+                rest_r, rest_c = _others(len(rows), r), _others(len(unmatched), c)
+                r2, c2 = assign(overlap(boxes[rest_r], found.boxes[unmatched[rest_c]]), cfg.iou_fallback,
+                                cfg.assignment)
+                r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
+        hit = unmatched[c]
+        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit],
+                  cut=self._cut(found.boxes[hit], image_size))
+        ids[hit] = t.ids[rows[r]]
+        return np.delete(unmatched, c)
+
+    @staticmethod
+    def _cut(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+        return border_sides(np.asarray(boxes, np.float64).reshape(-1, 4), image_size).any(axis=1)
 
     def _age(self, frame: int) -> None:
         """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own
@@ -274,7 +305,7 @@ class Tracker:
         if self.last_frame is not None and frame <= self.last_frame:
             self.refused_frames += 1
         else:
-            self.last_frame = frame
+            first, self.last_frame = self.last_frame is None, frame
             for category, tracker in self.by_category.items():
                 where = [np.flatnonzero(p.categories == category) for p in parts]
                 if not len(tracker.tracks) and not any(len(w) for w in where):
@@ -288,7 +319,7 @@ class Tracker:
                 if not found:
                     found = [Instances.empty(tracker.joints)]
                 both = found[0] if len(found) == 1 else Instances.cat(found)
-                mine, self.next_id = tracker.update(frame, both, image_size, self.next_id)
+                mine, self.next_id = tracker.update(frame, both, image_size, self.next_id, first)
                 counts = np.cumsum([0, *(len(w) for w in where)])
                 for i, w in enumerate(where):
                     ids[i][w] = mine[counts[i]:counts[i + 1]]

@@ -30,7 +30,8 @@ def frames(n: int, size: tuple[int, int] = (160, 120), stream: str = "0") -> lis
 
 
 def test_every_detection_gets_keypoints_and_a_track(models: Models) -> None:
-    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    # confirm_hits 1: the untrained detector's boxes come and go, and each shows its id from its first match
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig(confirm_hits=1))
     results = [app.process(f) for f in frames(4)]
     robots = results[-1].instances["robot"]
     assert len(robots) >= 1 and robots.keypoints is not None and robots.keypoints.shape[1:] == (7, 3)

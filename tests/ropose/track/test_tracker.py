@@ -30,7 +30,8 @@ def frame_of(poses: list[np.ndarray], category: str = "robot") -> Instances:
 
 
 def tracker(**kw: object) -> Tracker:
-    return Tracker(TrackerConfig(**kw), {"robot": 7, "person": 15})
+    """Ids shown from a track's first match unless a test asks otherwise (most tests follow one chain)."""
+    return Tracker(TrackerConfig(**{"confirm_hits": 1, **kw}), {"robot": 7, "person": 15})
 
 
 ARM_A = np.array([-1.2, -0.6, 0.0, 0.4, 0.9, 1.4])
@@ -160,10 +161,11 @@ def test_tracks_are_dropped_after_the_reid_window() -> None:
 
 def test_unconfirmed_tracks_report_no_id_and_vanish_when_missed() -> None:
     t = tracker(confirm_hits=2)
-    assert t.update(0, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0] == NO_TRACK
-    assert t.update(1, frame_of([chain((201, 240), ARM_A)]), SIZE).track_ids[0] != NO_TRACK
-    t.update(2, frame_of([chain((201, 240), ARM_A), chain((500, 100), ARM_B)]), SIZE)
-    t.update(3, frame_of([chain((202, 240), ARM_A)]), SIZE)
+    t.update(0, frame_of([]), SIZE)  # the stream's first frame, which would confirm at once
+    assert t.update(1, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0] == NO_TRACK
+    assert t.update(2, frame_of([chain((201, 240), ARM_A)]), SIZE).track_ids[0] != NO_TRACK
+    t.update(3, frame_of([chain((201, 240), ARM_A), chain((500, 100), ARM_B)]), SIZE)
+    t.update(4, frame_of([chain((202, 240), ARM_A)]), SIZE)
     assert len(t.by_category["robot"].tracks) == 1
 
 
@@ -283,3 +285,48 @@ def test_a_track_leaving_the_image_is_predicted_inside_it_for_matching_too() -> 
     boxes = t.by_category["robot"].predicted(6, SIZE)
     assert len(boxes) and (boxes[:, [0, 2]] <= SIZE[0]).all() and (boxes >= 0).all()
     assert np.array_equal(boxes, t.predict(6, SIZE).boxes)  # the boxes matched are the boxes shown
+
+
+def test_the_first_frame_confirms_its_instances_at_once() -> None:
+    t = tracker(confirm_hits=3)
+    first = t.update(0, frame_of([chain((200, 240), ARM_A), chain((450, 240), ARM_B)]), SIZE)
+    assert (first.track_ids >= 1).all()
+    later = t.update(1, frame_of([chain((201, 240), ARM_A), chain((450, 240), ARM_B), chain((330, 60), ARM_A)]), SIZE)
+    assert later.track_ids[:2].tolist() == first.track_ids.tolist() and later.track_ids[2] == NO_TRACK
+
+
+def test_a_confirmed_track_keeps_its_instance_from_a_tentative_one_that_fits_it_better() -> None:
+    t = tracker(confirm_hits=2)
+    a = t.update(0, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0]
+    # a tentative track born beside it, its box where the arm is about to be, its chain the arm's own
+    t.update(1, frame_of([chain((200, 240), ARM_A), chain((230, 240), ARM_A)]), SIZE)
+    only = t.update(2, frame_of([chain((228, 240), ARM_A)]), SIZE)  # the arm moved onto the tentative box
+    assert only.track_ids[0] == a
+
+
+def test_the_box_filter_restarts_where_a_border_cuts_the_box() -> None:
+    # a box sliding in from the left border at 10 px a frame: while cut, its width grows and its centre
+    # moves at half the speed; once in, it must be predicted at its true speed and width
+    t = tracker(method=Method.KALMAN)
+    def box(f: int) -> np.ndarray:
+        right = 20.0 + 10 * f
+        return np.array([[max(right - 100.0, 0.0), 200.0, right, 300.0]])
+    for f in range(14):  # in fully from frame 8
+        t.update(f, Instances(box(f), np.ones(1), np.array(["robot"]), np.zeros((1, 7, 3))), SIZE)
+    predicted, true = t.predict(16, SIZE).boxes[0], box(16)[0]
+    assert abs((predicted[2] - predicted[0]) - 100.0) < 1.0  # learnt from the cut frames: 22 px too narrow
+    assert np.abs(predicted - true).max() < 8.0  # (26 px behind); the speed is learnt from six frames in
+
+
+def test_the_overlap_fallback_takes_plain_iou_before_the_border_rule() -> None:
+    # two arms at the left border, neither with joints: by intersection over the smaller box the small
+    # one's new box lies inside the large one's as well, and greedy order would give it away
+    t = tracker()
+    large, small = np.array([0.0, 100.0, 120.0, 300.0]), np.array([0.0, 240.0, 40.0, 300.0])
+    def frame(boxes: list[np.ndarray]) -> Instances:
+        return Instances(np.stack(boxes), np.ones(len(boxes)), np.full(len(boxes), "robot"), np.zeros((len(boxes), 7, 3)))
+    first = t.update(0, frame([large, small]), SIZE).track_ids
+    # unmatched by the chains' pass (IoU 0.41 and 0.54, under its 0.65); the small box's old one lies wholly
+    # in the large one's new box (1.0 by the border rule), which greedy would take first
+    moved = t.update(1, frame([small + [0, 25, 0, 25], large + [0, 60, 0, 60]]), SIZE).track_ids
+    assert moved.tolist() == first[::-1].tolist()
