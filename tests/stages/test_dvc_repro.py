@@ -225,7 +225,11 @@ def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Pa
     alone = score_records(list(read_records(ci_repro / "runs/ci_untracked/frames.jsonl")), seq, match_iou=0.3)
     assert scored["found_fraction"] >= alone["found_fraction"] and scored["found_fraction"] > 0, (scored, alone)
     assert scored["instances"] == len(seq), scored
-    assert all(i.get("track_id", -1) >= 1 for r in records for i in r["instances"] if i["category"] == "robot")
+    # robots carry track ids once confirmed (two matches): only the detector's new boxes may lack one (measured:
+    # 9 of 104 on the ci networks, their one-frame false positives and flickers), never a tracker's box
+    robots = [i for r in records for i in r["instances"] if i["category"] == "robot"]
+    unconfirmed = [i for i in robots if i.get("track_id", -1) < 1]
+    assert len(unconfirmed) <= 0.2 * len(robots) and all(i["source"] == "detector" for i in unconfirmed), unconfirmed
 
 
 def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]

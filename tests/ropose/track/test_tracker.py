@@ -330,3 +330,13 @@ def test_the_overlap_fallback_takes_plain_iou_before_the_border_rule() -> None:
     # in the large one's new box (1.0 by the border rule), which greedy would take first
     moved = t.update(1, frame([small + [0, 25, 0, 25], large + [0, 60, 0, 60]]), SIZE).track_ids
     assert moved.tolist() == first[::-1].tolist()
+
+
+def test_a_tentative_track_is_predicted_and_a_pose_found_in_its_box_confirms_it() -> None:
+    t = tracker(confirm_hits=2)
+    t.update(0, frame_of([]), SIZE)
+    assert t.update(1, frame_of([chain((200, 240), ARM_A)]), SIZE).track_ids[0] == NO_TRACK
+    roi = t.predict(2, SIZE)  # the detector missed it in frame 2: the tracker's box is where to look
+    assert len(roi) == 1 and roi.track_ids[0] >= 1
+    again = t.update(2, frame_of([chain((201, 240), ARM_A)]).with_track_ids(roi.track_ids), SIZE)
+    assert again.track_ids.tolist() == roi.track_ids.tolist()
