@@ -324,11 +324,12 @@ def test_the_overlap_fallback_takes_plain_iou_before_the_border_rule() -> None:
     t = tracker()
     large, small = np.array([0.0, 100.0, 120.0, 300.0]), np.array([0.0, 240.0, 40.0, 300.0])
     def frame(boxes: list[np.ndarray]) -> Instances:
-        return Instances(np.stack(boxes), np.ones(len(boxes)), np.full(len(boxes), "robot"), np.zeros((len(boxes), 7, 3)))
+        n = len(boxes)
+        return Instances(np.stack(boxes), np.ones(n), np.full(n, "robot"), np.zeros((n, 7, 3)))
     first = t.update(0, frame([large, small]), SIZE).track_ids
     # unmatched by the chains' pass (IoU 0.41 and 0.54, under its 0.65); the small box's old one lies wholly
     # in the large one's new box (1.0 by the border rule), which greedy would take first
-    moved = t.update(1, frame([small + [0, 25, 0, 25], large + [0, 60, 0, 60]]), SIZE).track_ids
+    moved = t.update(1, frame([small + np.array([0, 25, 0, 25]), large + np.array([0, 60, 0, 60])]), SIZE).track_ids
     assert moved.tolist() == first[::-1].tolist()
 
 
