@@ -39,6 +39,10 @@ class Descriptor:
     def __len__(self) -> int:
         return len(self.angles)
 
+    def take(self, rows: np.ndarray) -> Descriptor:
+        """The descriptors of the instances at ``rows``."""
+        return Descriptor(self.angles[rows], self.lengths[rows], self.valid[rows], self.areas[rows], self.diagonal)
+
 
 @cache
 def joint_pairs(num_joints: int) -> tuple[np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ from scipy.optimize import linear_sum_assignment
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.track.config import Assignment, Method, TrackerConfig
-from ropose.track.descriptor import describe, pose_similarity, similarity, visible_joints
+from ropose.track.descriptor import Descriptor, describe, pose_similarity, similarity, visible_joints
 from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, kalman_step, predict_boxes
 
 
@@ -207,16 +207,19 @@ class CategoryTracker:
         free_tracks = np.ones(len(t), bool)
         free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
         unmatched = np.flatnonzero(claims < 0)
+        if len(t) and len(unmatched):  # every descriptor once: the passes below take the rows they compare
+            # a track's pose as last seen (extrapolating noisy joints amplifies their noise)
+            last = np.concatenate([t.keypoints[:, 0], t.visible[:, 0, :, None]], axis=2)
+            tdesc = describe(last, t.boxes[:, 0], image_size, 0.5)
+            desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)
         active = ~t.lost & free_tracks
         confirmed = t.hits >= cfg.confirm_hits
         for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
-            unmatched = self._match(rows_now, frame, kp, vis, found, unmatched, ids, image_size)
+            if len(rows_now) and len(unmatched):
+                unmatched = self._match(rows_now, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
         lost = np.flatnonzero(t.lost & free_tracks)
         if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
-            ldesc = describe(np.concatenate([t.keypoints[lost, 0], t.visible[lost, 0, :, None]], axis=2),
-                             t.boxes[lost, 0], image_size, 0.5)
-            udesc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
-            pose, enough = pose_similarity(ldesc, udesc, cfg.weights())
+            pose, enough = pose_similarity(tdesc.take(lost), desc.take(unmatched), cfg.weights())
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
             hit = unmatched[c]
             t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit],
@@ -234,18 +237,15 @@ class CategoryTracker:
         return np.where(shown, ids, NO_TRACK), next_id + len(unmatched)
 
     def _match(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
-               unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
-        """Match the tracks at ``rows`` to the ``unmatched`` instances (by chain and predicted box, then what
-        that leaves by box overlap), set the matched ones' ``ids`` and return the instances still unmatched."""
+               unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,
+               desc: Descriptor) -> np.ndarray:
+        """Match the tracks at ``rows`` to the ``unmatched`` instances (by chain, ``tdesc`` against ``desc``, and
+        predicted box; then what that leaves by box overlap), set the matched ones' ``ids`` and return the
+        instances still unmatched."""
         cfg, t = self.cfg, self.tracks
-        if not len(rows) or not len(unmatched):
-            return unmatched
-        # the pose as last seen (extrapolating noisy joints amplifies their noise), the box where predicted
         boxes = self.predicted(frame, image_size)[rows]
-        last = np.concatenate([t.keypoints[rows, 0], t.visible[rows, 0, :, None]], axis=2)
-        tdesc = describe(last, t.boxes[rows, 0], image_size, 0.5)
-        desc = describe(kp[unmatched], found.boxes[unmatched], image_size, cfg.keypoint_score)
-        sim = similarity(tdesc, boxes, desc, found.boxes[unmatched], cfg.weights(), cfg.gate)
+        sim = similarity(tdesc.take(rows), boxes, desc.take(unmatched), found.boxes[unmatched], cfg.weights(),
+                         cfg.gate)
         r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
         if cfg.iou_fallback is not None:  # what the chains left, by plain IoU, then by the border rule
             for overlap in (lambda a, b: iou_matrix(a, b), lambda a, b: border_overlap(a, b, image_size)):
