@@ -1,0 +1,62 @@
+"""The DAG's time from a real MLflow store: a stage run once, and a training interrupted and resumed, whose
+epochs join as `accuracy_per_hour` joins them (an epoch trained twice counts once, the later time)."""
+
+from __future__ import annotations
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from benchmarks.accuracy_per_hour import epoch_hours
+from benchmarks.dag_time import runs_by_stage, stage_hours
+
+H = 3_600_000  # one hour in MLflow's milliseconds
+T0 = 1_800_000_000_000
+
+
+def run(client: MlflowClient, exp: str, stage: str, profile: str, start: float, end: float, status: str,
+        epochs: dict[int, float] | None = None, summary_at: float | None = None) -> None:
+    """A stage's run from hour ``start`` to ``end``; ``epochs``: epoch -> the hour it was logged at."""
+    r = client.create_run(exp, start_time=T0 + int(start * H), tags={"profile": profile}, run_name=stage)
+    for epoch, at in (epochs or {}).items():
+        client.log_metric(r.info.run_id, "images_per_second", 10.0, timestamp=T0 + int(at * H), step=epoch)
+        client.log_metric(r.info.run_id, "val_robot.ap_50", 0.1 * epoch, timestamp=T0 + int(at * H), step=epoch)
+    if summary_at is not None:  # the summary: the metric again at step 0, with no training rate
+        client.log_metric(r.info.run_id, "val_robot.ap_50", 0.5, timestamp=T0 + int(summary_at * H), step=0)
+    client.set_terminated(r.info.run_id, status=status, end_time=T0 + int(end * H))
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[MlflowClient, str]:
+    tmp_path = tmp_path_factory.mktemp("mlflow")  # one store: creating its tables takes most of the time
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    exp = client.create_experiment("ropose", artifact_location=(tmp_path / "artifacts").as_uri())
+    run(client, exp, "sim", "default", 0.0, 0.5, "FINISHED")
+    # epochs 0 and 1 (an hour each), killed; resumed at hour 3 from epoch 1, which is trained again (1 h),
+    # then epoch 2 (1 h), the summary and export 0.6 h after the last epoch
+    run(client, exp, "train_detector", "default", 0.5, 2.6, "KILLED", {0: 1.5, 1: 2.5})
+    run(client, exp, "train_detector", "default", 3.0, 5.6, "FINISHED", {1: 4.0, 2: 5.0}, summary_at=5.5)
+    run(client, exp, "train_detector", "ci", 6.0, 6.1, "FINISHED", {0: 6.05})  # another profile: not counted
+    run(client, exp, "train_pose@robot", "default", 6.0, 7.0, "KILLED", {0: 6.5})  # never finished
+    return client, "ropose"
+
+
+def test_a_stage_run_once_counts_its_run(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    runs = runs_by_stage(client, exp, "default")
+    assert list(runs) == ["sim", "train_detector", "train_pose@robot"] and len(runs["train_detector"]) == 2
+    assert stage_hours(client, exp, "sim", runs["sim"], "default") == pytest.approx((0.5, "one run"))
+
+
+def test_a_resumed_training_counts_each_epoch_once_and_its_tail(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    rows, _ = epoch_hours(client, exp, "train_detector", "val_robot.ap_50", "default")
+    assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 1.0), (2, 1.0)]
+    hours, how = stage_hours(client, exp, "train_detector", runs_by_stage(client, exp, "default")["train_detector"],
+                             "default")  # type: ignore[misc]
+    assert hours == pytest.approx(3.6) and how == "3 epochs over 2 runs"
+
+
+def test_a_stage_that_never_finished_has_no_time(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    runs = runs_by_stage(client, exp, "default")
+    assert stage_hours(client, exp, "train_pose@robot", runs["train_pose@robot"], "default") is None
