@@ -23,17 +23,28 @@ from ropose.track.tracker import Tracker
 SIZE = (640, 480)
 
 
+def bounce(start: np.ndarray, velocity: np.ndarray, frames: np.ndarray, lo: np.ndarray, hi: np.ndarray
+           ) -> np.ndarray:
+    """(F, n, 2) positions moving at ``velocity`` from ``start`` and reflected off [lo, hi] (a triangle wave)."""
+    span = hi - lo
+    u = np.mod(start - lo + velocity * frames[:, None, None], 2 * span)
+    return lo + np.where(u <= span, u, 2 * span - u)
+
+
 def scene(n: int, frames: int, seed: int = 0) -> list[Instances]:
-    """n chains of random shapes drifting with their own velocities (some cross), all joints found."""
+    """n chains of random shapes drifting with their own velocities and bouncing off the image's borders, so
+    every chain stays wholly in the image all along (some cross), all joints found."""
     rng = np.random.default_rng(seed)
-    shapes, origins = rng.uniform(-np.pi, np.pi, (n, 6)), rng.uniform(60, 420, (n, 2))
+    reach = 6 * 25.0 + 8  # the chain's links and the box margin: how far a joint may lie from its origin
+    lo, hi = np.full(2, reach), np.array(SIZE, dtype=np.float64) - reach
+    shapes, origins = rng.uniform(-np.pi, np.pi, (n, 6)), rng.uniform(lo, hi, (n, 2))
     velocity = rng.uniform(-3, 3, (n, 2))
+    paths = bounce(origins, velocity, np.arange(frames, dtype=np.float64), lo, hi)
     out = []
     for f in range(frames):
         angles = shapes + 0.01 * f
         steps = 25.0 * np.stack([np.cos(angles), np.sin(angles)], axis=2)
-        xy = np.concatenate([(origins + velocity * f)[:, None], (origins + velocity * f)[:, None] + np.cumsum(
-            steps, axis=1)], axis=1)
+        xy = np.concatenate([paths[f][:, None], paths[f][:, None] + np.cumsum(steps, axis=1)], axis=1)
         kp = np.concatenate([xy, np.ones((n, 7, 1))], axis=2)
         boxes = np.concatenate([xy.min(axis=1) - 8, xy.max(axis=1) + 8], axis=1)
         out.append(Instances(boxes, np.ones(n), np.array(["robot"] * n), kp))
@@ -59,7 +70,8 @@ def main() -> None:
     args = ap.parse_args()
     lines = [f"# Tracker speed ({describe(torch.device('cpu'))})", "",
              f"Per frame: `Tracker.predict` (the boxes the application adds) and `Tracker.update`, {args.frames} "
-             "frames of 640x480, 7-joint chains with every joint found, robots and people tracked (no people here).",
+             "frames of 640x480, 7-joint chains with every joint found, each wholly in the image all along (they "
+             "bounce off its borders), robots and people tracked (no people here).",
              "", "| instances | greedy ms/frame | greedy updates/s | Hungarian ms/frame | Hungarian updates/s |",
              "|---|---|---|---|---|"]
     for n in (1, 5, 20):
