@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import overload
 
 import numpy as np
@@ -63,16 +64,17 @@ class Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray, predicted: bool = False, cut: np.ndarray | None = None) -> None:
+                scores: np.ndarray, image_size: tuple[int, int], predicted: bool = False) -> None:
         """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box).
-        ``cut`` (per row): an image border cuts the new box, whose size and centre then change by what the
-        border hides, not by motion: the box filter starts again there instead of learning that as velocity."""
+        Where an image border cuts the new box, its size and centre change by what the border hides, not by
+        motion: the box filter starts again from it instead of learning that as velocity."""
         if len(rows):
-            dt = (frame - self.frames[rows, 0]).astype(np.float64)
-            self.kf_x[rows], self.kf_p[rows] = kalman_step(self.kf_x[rows], self.kf_p[rows], dt, boxes)
-            if cut is not None and cut.any():
-                restart = rows[cut]
-                self.kf_x[restart], self.kf_p[restart] = kalman_start(np.asarray(boxes, np.float64)[cut])
+            xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
+            cut = border_sides(xyxy, image_size).any(axis=1)
+            step, restart = rows[~cut], rows[cut]
+            dt = (frame - self.frames[step, 0]).astype(np.float64)
+            self.kf_x[step], self.kf_p[step] = kalman_step(self.kf_x[step], self.kf_p[step], dt, xyxy[~cut])
+            self.kf_x[restart], self.kf_p[restart] = kalman_start(xyxy[cut])
         for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
                           ("frames", np.full(len(rows), frame))):
             hist = getattr(self, name)
@@ -201,8 +203,7 @@ class CategoryTracker:
         if claimed.any():
             c = np.flatnonzero(claimed)
             r = np.array([rows[int(i)] for i in claims[c]], np.int64)
-            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], predicted=True,
-                      cut=self._cut(found.boxes[c], image_size))
+            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], image_size, predicted=True)
             ids[c] = claims[c]
         free_tracks = np.ones(len(t), bool)
         free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
@@ -222,8 +223,7 @@ class CategoryTracker:
             pose, enough = pose_similarity(tdesc.take(lost), desc.take(unmatched), cfg.weights())
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
             hit = unmatched[c]
-            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit],
-                      cut=self._cut(found.boxes[hit], image_size))
+            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], image_size)
             ids[hit] = t.ids[lost[r]]
             unmatched = np.delete(unmatched, c)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
@@ -248,7 +248,7 @@ class CategoryTracker:
                          cfg.gate)
         r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
         if cfg.iou_fallback is not None:  # what the chains left, by plain IoU, then by the border rule
-            for overlap in (lambda a, b: iou_matrix(a, b), lambda a, b: border_overlap(a, b, image_size)):
+            for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
                 rest_r, rest_c = _others(len(rows), r), _others(len(unmatched), c)
                 if not len(rest_r) or not len(rest_c):
                     break
@@ -256,14 +256,9 @@ class CategoryTracker:
                                 cfg.assignment)
                 r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
         hit = unmatched[c]
-        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit],
-                  cut=self._cut(found.boxes[hit], image_size))
+        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], image_size)
         ids[hit] = t.ids[rows[r]]
         return np.delete(unmatched, c)
-
-    @staticmethod
-    def _cut(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
-        return border_sides(np.asarray(boxes, np.float64).reshape(-1, 4), image_size).any(axis=1)
 
     def _age(self, frame: int) -> None:
         """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own
@@ -331,8 +326,8 @@ class Tracker:
     def predict(self, frame: int, image_size: tuple[int, int]) -> Instances:
         """Where the tracks still followed (not lost) should be at ``frame``: boxes clipped to the image, the
         track's last score, its id (no keypoints: the pose network finds them in the box). Tentative tracks
-        too: a weak detector's robot seen in one frame and missed in the next is what these boxes recover
-        (on the ci networks 43 % of the misses with them, 11 % without); a pose found there confirms it."""
+        too: a robot the detector finds in one frame and misses in the next is what these boxes recover; a pose
+        found there confirms it."""
         parts = []
         for category, tracker in self.by_category.items():
             t = tracker.tracks
