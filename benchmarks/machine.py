@@ -19,6 +19,10 @@ def cpu_name() -> str:
     names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
     flags = next((set(line.split(":", 1)[1].split()) for line in lines if line.startswith("flags")), set())
     name = names[0] if names else platform.processor() or platform.machine()
+    family, model = (next((line.split(":", 1)[1].strip() for line in lines if line.split(":")[0].strip() == key), None)
+                     for key in ("cpu family", "model"))
+    if family and model:  # one name covers generations (an 'AMD EPYC' of family 23 is Zen 2, of 25 Zen 3 or 4)
+        name = f"{name} family {family} model {model}"
     isa = next((label for flag, label in (("amx_tile", "AMX"), ("avx512_bf16", "AVX512-BF16"),
                                           ("avx512f", "AVX-512 without bf16"), ("avx2", "AVX2 only"))
                 if flag in flags), None)

@@ -74,25 +74,39 @@ def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, in
                       vis[:, base] & vis[:, target], areas, diagonal)
 
 
+def _pair_mean(angles_a: np.ndarray, angles_b: np.ndarray, lengths_a: np.ndarray, lengths_b: np.ndarray,
+               both: np.ndarray, b_norm: np.ndarray, weights: SimilarityWeights) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pair similarities of two broadcastable (..., P) descriptor sets averaged over the pairs ``both``
+    marks (eq. 4.4-4.9): the mean and whether at least ``min_pairs`` joint pairs made it."""
+    d_angle = np.abs(angles_a - angles_b)  # in [0, 2 pi]: both angles lie in [-pi, pi]
+    d_angle = np.minimum(d_angle, 2 * np.pi - d_angle)  # wrapped: |d| <= pi
+    sim_len = np.abs(lengths_a - lengths_b) / b_norm[..., None]
+    sim_len = np.maximum(1.0 - sim_len, 0.0, out=sim_len)
+    # per pair: w (1 - |d_angle| / pi) + (1 - w)(1 - |d_len| / b_norm), each part in [0, 1]
+    per_pair = weights.angle * (1.0 - d_angle / np.pi) + (1.0 - weights.angle) * sim_len
+    count = both.sum(axis=-1)
+    enough = count >= weights.min_pairs
+    total = np.where(both, per_pair, 0.0).sum(axis=-1)
+    return np.where(enough, total / np.maximum(count, 1), 0.0), enough
+
+
 def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, compare: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray]:
     """(Na, Nb) mean per-pair similarity over the pairs valid in both (eq. 4.9), and (Na, Nb) whether at
     least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing). ``compare`` (Na, Nb):
-    only those instance pairs are computed (the rest count as not comparable)."""
-    rows, cols = np.nonzero(np.ones((len(a), len(b)), bool) if compare is None else compare)
-    both = a.valid[rows] & b.valid[cols]  # (P, pairs)
-    d_angle = np.abs(np.remainder(a.angles[rows] - b.angles[cols] + np.pi, 2 * np.pi) - np.pi)
-    b_norm = np.maximum(np.sqrt((a.areas[rows] + b.areas[cols]) / 2.0), 1e-9)[:, None] / a.diagonal
-    d_len = np.abs(a.lengths[rows] - b.lengths[cols])
-    # per pair: w (1 - |d_angle| / pi) + (1 - w)(1 - |d_len| / b_norm), each part clipped to [0, 1]
-    sim_angle = 1.0 - d_angle / np.pi  # already in [0, 1]: |d_angle| <= pi after wrapping
-    sim_len = np.maximum(1.0 - d_len / b_norm, 0.0)
-    per_pair = (weights.angle * sim_angle + (1.0 - weights.angle) * sim_len) * both
-    count = both.sum(axis=1)
-    mean, enough = np.zeros((len(a), len(b))), np.zeros((len(a), len(b)), bool)
-    ok = count >= weights.min_pairs
-    mean[rows[ok], cols[ok]] = per_pair[ok].sum(axis=1) / count[ok]
-    enough[rows[ok], cols[ok]] = True
+    only those instance pairs are compared (the rest count as not comparable)."""
+    b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9) / a.diagonal  # (Na, Nb)
+    if compare is None or compare.sum() * 4 >= compare.size:  # all pairs at once: cheaper than gathering
+        both = a.valid[:, None, :] & b.valid[None, :, :]
+        if compare is not None:
+            both &= compare[..., None]
+        return _pair_mean(a.angles[:, None], b.angles[None], a.lengths[:, None], b.lengths[None], both, b_norm,
+                          weights)
+    rows, cols = np.nonzero(compare)  # few near each other: only those
+    mean, enough = np.zeros(compare.shape), np.zeros(compare.shape, bool)
+    mean[rows, cols], enough[rows, cols] = _pair_mean(a.angles[rows], b.angles[cols], a.lengths[rows],
+                                                      b.lengths[cols], a.valid[rows] & b.valid[cols],
+                                                      b_norm[rows, cols], weights)
     return mean, enough
 
 

@@ -68,17 +68,20 @@ class Tracks:
         """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box).
         Where an image border cuts the new box, its size and centre change by what the border hides, not by
         motion: the box filter starts again from it instead of learning that as velocity."""
-        if len(rows):
-            xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
-            cut = border_sides(xyxy, image_size).any(axis=1)
-            step, restart = rows[~cut], rows[cut]
+        if not len(rows):
+            return
+        xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
+        cut = border_sides(xyxy, image_size).any(axis=1)
+        if not cut.all():
+            step = rows[~cut]
             dt = (frame - self.frames[step, 0]).astype(np.float64)
             self.kf_x[step], self.kf_p[step] = kalman_step(self.kf_x[step], self.kf_p[step], dt, xyxy[~cut])
-            self.kf_x[restart], self.kf_p[restart] = kalman_start(xyxy[cut])
-        for name, new in (("keypoints", keypoints[..., :2]), ("visible", visible), ("boxes", boxes),
-                          ("frames", np.full(len(rows), frame))):
-            hist = getattr(self, name)
-            hist[rows] = np.concatenate([np.asarray(new, dtype=hist.dtype)[:, None], hist[rows, :-1]], axis=1)
+        if cut.any():
+            self.kf_x[rows[cut]], self.kf_p[rows[cut]] = kalman_start(xyxy[cut])
+        for hist, new in ((self.keypoints, keypoints[..., :2]), (self.visible, visible), (self.boxes, xyxy),
+                          (self.frames, frame)):
+            hist[rows, 1:] = hist[rows, :-1]  # the right side is a copy: the shift reads before it writes
+            hist[rows, 0] = new
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
@@ -89,6 +92,8 @@ class Tracks:
                scores: np.ndarray, hits: int = 1) -> None:
         """New tracks, each with one observation in its newest slot (counted as ``hits`` matches)."""
         n, (slots, joints) = len(ids), self.visible.shape[1:]
+        if not n:
+            return
         kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
         kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
         frames = np.full((n, slots), -1, np.int64)
@@ -269,7 +274,9 @@ class CategoryTracker:
         unseen = frame - t.last_frame()
         t.lost |= (unseen > self.cfg.max_missed) | (frame - t.found > self.cfg.max_predicted)
         tentative_missed = (t.hits < self.cfg.confirm_hits) & (unseen > 0)
-        self.tracks = t.subset((unseen <= self.cfg.max_missed + self.cfg.reid_frames) & ~tentative_missed)
+        keep = (unseen <= self.cfg.max_missed + self.cfg.reid_frames) & ~tentative_missed
+        if not keep.all():
+            self.tracks = t.subset(keep)
 
 
 @dataclass

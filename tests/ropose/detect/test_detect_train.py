@@ -59,7 +59,7 @@ def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count
 def test_training_learns_against_an_untrained_baseline(split: Path, tmp_path: Path) -> None:
     ds = _data(split)
     untrained = train_detector(MODEL, _cfg(epochs=1, lr=1e-12), ds, tmp_path / "untrained", ds).epochs[0]
-    result = train_detector(MODEL, _cfg(epochs=25), ds, tmp_path, ds)
+    result = train_detector(MODEL, _cfg(epochs=14), ds, tmp_path, ds)
     best = max(e.val["robot.ap_50"] for e in result.epochs)
     assert best > untrained.val["robot.ap_50"] + 0.3, (best, untrained.val["robot.ap_50"])
     assert result.epochs[-1].train_loss < 0.7 * result.epochs[0].train_loss
