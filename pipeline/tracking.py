@@ -13,6 +13,7 @@ import sqlite3
 import subprocess
 from collections.abc import Iterator, Mapping
 from contextlib import closing, contextmanager
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -197,10 +198,27 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
 PIPELINE_ALIAS = "pipeline"
 
 
+# what unpickling a logged network imports: MLflow's own inference of this list spawns a process that loads the
+# model (about 7 s a model) and missed torchvision for the detector
+MODEL_PACKAGES = ("torch", "torchvision", "numpy", "cloudpickle", "ropose")
+
+
+def model_requirements() -> list[str]:
+    """`MODEL_PACKAGES` pinned to the versions installed here (a package not installed is left out)."""
+    pins = []
+    for package in MODEL_PACKAGES:
+        try:
+            pins.append(f"{package}=={version(package)}")
+        except PackageNotFoundError:
+            continue
+    return pins
+
+
 def log_registered_model(mlf: Any, model: Any, name: str, pipeline: bool, **kwargs: Any) -> str:
-    """Log ``model`` to the open run and register it as a new version of ``name``; the version the
-    DVC pipeline produced (``pipeline``: not an ablation into another --out folder) also gets the
-    alias `pipeline`, so the registry tells it from experiments. Returns the version."""
+    """Log ``model`` to the open run (its pip requirements `model_requirements`) and register it as a new
+    version of ``name``; the version the DVC pipeline produced (``pipeline``: not an ablation into another
+    --out folder) also gets the alias `pipeline`, so the registry tells it from experiments. Returns the version."""
+    kwargs.setdefault("pip_requirements", model_requirements())
     info = mlf.pytorch.log_model(model, name="model", registered_model_name=name, **kwargs)
     version = str(info.registered_model_version)
     if pipeline:

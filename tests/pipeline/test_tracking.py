@@ -52,6 +52,17 @@ def test_only_the_pipeline_version_gets_the_alias(root: Path) -> None:
     assert (first, second) == ("1", "2")
 
 
+def test_a_logged_model_pins_what_loading_it_needs(root: Path) -> None:
+    from importlib.metadata import version
+
+    with stage_run("train_x", root, "test", "ci", {"a": 1}) as mlf:
+        log_registered_model(mlf, nn.Linear(2, 1), "ropose-test", True, serialization_format="pickle")
+        pins = Path(mlf.pyfunc.get_model_dependencies("models:/ropose-test/1")).read_text().split()
+    # MLflow's inference found only torch for this module; the detector's pickle needs torchvision and ropose too
+    for package in ("torch", "torchvision", "ropose"):
+        assert f"{package}=={version(package)}" in pins, pins
+
+
 def test_a_new_experiment_is_a_model_training_experiment(root: Path) -> None:
     with stage_run("sim", root, "ropose", "ci", {}):
         pass
