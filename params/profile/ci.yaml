@@ -32,7 +32,7 @@ detector:
     input_size: [160, 224]
     fpn_channels: 64
     score_threshold: 0.2
-    flip_test: false                # one view: the six test-time views cost the suite minutes (issue 28)
+    flip_test: false                # one view: six test-time views cost the ci DAG ~110 s (issue 28)
     test_scales: []
   train:
     epochs: 7

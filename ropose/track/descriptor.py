@@ -96,7 +96,9 @@ def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, co
     least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing). ``compare`` (Na, Nb):
     only those instance pairs are compared (the rest count as not comparable)."""
     b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9) / a.diagonal  # (Na, Nb)
-    if compare is None or compare.sum() * 4 >= compare.size:  # all pairs at once: cheaper than gathering
+    # all pairs at once where most are compared; gathering the compared ones is cheaper below about 70 %
+    # (20 instances: 65 against 183 us at 10 %, 157 against 186 at 60 %, 201 against 184 at 80 %)
+    if compare is None or compare.mean() >= 0.7:
         both = a.valid[:, None, :] & b.valid[None, :, :]
         if compare is not None:
             both &= compare[..., None]
