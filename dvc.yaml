@@ -127,6 +127,7 @@ stages:
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
+        - ropose/training_config.py
         - stages/train_pose.py
       params:
         - run
@@ -180,6 +181,7 @@ stages:
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
+      - ropose/training_config.py
       - stages/train_detector.py
     params:
       - run
@@ -216,6 +218,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/detect/__init__.py
+      - ropose/detect/config.py
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
@@ -238,6 +241,7 @@ stages:
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
+      - ropose/training_config.py
       - stages/evaluate_detector.py
     params:
       - detector
@@ -291,6 +295,7 @@ stages:
         - ropose/dataset/schema.py
         - ropose/dataset/writer.py
         - ropose/detect/__init__.py
+        - ropose/detect/config.py
         - ropose/detect/data.py
         - ropose/detect/model.py
         - ropose/detect/predict.py
@@ -307,6 +312,7 @@ stages:
         - ropose/lock.py
         - ropose/metrics
         - ropose/pose/__init__.py
+        - ropose/pose/config.py
         - ropose/pose/crop.py
         - ropose/pose/data.py
         - ropose/pose/decode.py
@@ -320,6 +326,7 @@ stages:
         - ropose/skeleton.py
         - ropose/structures.py
         - ropose/training.py
+        - ropose/training_config.py
         - stages/evaluate.py
       params:
         - pose
@@ -368,6 +375,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/detect/__init__.py
+      - ropose/detect/config.py
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
@@ -383,6 +391,7 @@ stages:
       - ropose/io.py
       - ropose/lock.py
       - ropose/pose/__init__.py
+      - ropose/pose/config.py
       - ropose/pose/crop.py
       - ropose/pose/data.py
       - ropose/pose/decode.py
@@ -404,6 +413,7 @@ stages:
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
+      - ropose/training_config.py
       - stages/calibrate.py
     params:
       - run.seed
@@ -500,6 +510,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/detect/__init__.py
+      - ropose/detect/config.py
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
@@ -518,6 +529,7 @@ stages:
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
       - ropose/pose/__init__.py
+      - ropose/pose/config.py
       - ropose/pose/crop.py
       - ropose/pose/data.py
       - ropose/pose/decode.py
@@ -532,6 +544,7 @@ stages:
       - ropose/structures.py
       - ropose/track
       - ropose/training.py
+      - ropose/training_config.py
       - stages/track_bench.py
     params:
       - run.seed
@@ -657,6 +670,7 @@ stages:
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
       - ropose/pose/__init__.py
+      - ropose/pose/config.py
       - ropose/pose/crop.py
       - ropose/pose/data.py
       - ropose/pose/decode.py
@@ -671,6 +685,7 @@ stages:
       - ropose/structures.py
       - ropose/track
       - ropose/training.py
+      - ropose/training_config.py
       - stages/finetune.py
     params:
       - run.seed
@@ -767,6 +782,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/detect/__init__.py
+      - ropose/detect/config.py
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
@@ -789,6 +805,7 @@ stages:
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
+      - ropose/training_config.py
       - stages/evaluate_detector.py
     params:
       - detector
@@ -819,6 +836,7 @@ stages:
       - ropose/dataset/schema.py
       - ropose/dataset/writer.py
       - ropose/detect/__init__.py
+      - ropose/detect/config.py
       - ropose/detect/data.py
       - ropose/detect/model.py
       - ropose/detect/predict.py
@@ -835,6 +853,7 @@ stages:
       - ropose/lock.py
       - ropose/metrics
       - ropose/pose/__init__.py
+      - ropose/pose/config.py
       - ropose/pose/crop.py
       - ropose/pose/data.py
       - ropose/pose/decode.py
@@ -848,6 +867,7 @@ stages:
       - ropose/skeleton.py
       - ropose/structures.py
       - ropose/training.py
+      - ropose/training_config.py
       - stages/evaluate.py
     params:
       - run

@@ -25,8 +25,8 @@ from benchmarks.machine import cpu_name
 from benchmarks.rates import BF16, COMPILED, FP32, FP32_CL, TrainPath, best_of, detector_rate, pose_rate
 from benchmarks.report import publish
 from pipeline.params import load_params
-from ropose.detect.model import DetectorConfig
-from ropose.pose.model import PoseModelConfig
+from ropose.detect.config import DetectorConfig
+from ropose.pose.config import PoseModelConfig
 from ropose.runtime import bf16_supported, resolve_device
 
 

@@ -46,8 +46,9 @@ def _one(threads: int | None, workers: int, seconds: float, batch: int) -> float
     import torch
     from torch.utils.data import DataLoader, Dataset
 
+    from ropose.pose.config import PoseModelConfig
     from ropose.pose.loss import heatmap_loss
-    from ropose.pose.model import PoseModelConfig, build_pose_model
+    from ropose.pose.model import build_pose_model
     from ropose.runtime import configure_threads
 
     configure_threads(threads)

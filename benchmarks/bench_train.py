@@ -20,10 +20,10 @@ from benchmarks.machine import describe
 from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.io import atomic_write_text
+from ropose.pose.config import PoseTrainConfig as TrainConfig
 from ropose.pose.data import PoseDataset
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import build_pose_model
-from ropose.pose.train import PoseTrainConfig as TrainConfig
 from ropose.runtime import autocast, bf16_supported, resolve_device
 from ropose.skeleton import get_skeleton
 

@@ -16,8 +16,9 @@ from torch import nn
 
 from benchmarks.report import publish
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
-from ropose.detect.model import DetectorConfig, load_detector
+from ropose.detect.config import DetectDataConfig, DetectorConfig
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import load_detector
 from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames, tuned_thresholds
 from ropose.metrics.boxes import FrameBoxes, box_report

@@ -22,9 +22,10 @@ from benchmarks.machine import describe
 from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
+from ropose.detect.config import DetectorConfig, DetectTrainConfig
 from ropose.detect.data import DetectionDataset, collate
-from ropose.detect.model import DetectorConfig, build_detector
-from ropose.detect.train import DetectorTask, DetectTrainConfig
+from ropose.detect.model import build_detector
+from ropose.detect.train import DetectorTask
 from ropose.runtime import resolve_device
 from ropose.training import build_optimizer, train_step
 

@@ -9,8 +9,10 @@ from dataclasses import dataclass
 
 import torch
 
-from ropose.detect.model import DetectorConfig, build_detector
-from ropose.pose.model import PoseModelConfig, build_pose_model
+from ropose.detect.config import DetectorConfig
+from ropose.detect.model import build_detector
+from ropose.pose.config import PoseModelConfig
+from ropose.pose.model import build_pose_model
 from ropose.runtime import autocast
 
 

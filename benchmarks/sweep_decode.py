@@ -17,8 +17,8 @@ from pipeline.params import load_params
 from ropose.dataset import open_split
 from ropose.evaluate.pose import evaluate_model
 from ropose.metrics.keypoints import THRESHOLDS
+from ropose.pose.config import DecodeConfig
 from ropose.pose.data import PoseDataset
-from ropose.pose.decode import DecodeConfig
 from ropose.pose.predict import PoseEstimator
 from ropose.skeleton import get_skeleton
 

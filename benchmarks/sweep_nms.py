@@ -12,7 +12,8 @@ from pathlib import Path
 
 from benchmarks.report import publish
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.config import DetectDataConfig
+from ropose.detect.data import DetectionDataset
 from ropose.detect.model import load_detector
 from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames

@@ -13,8 +13,9 @@ from pathlib import Path
 
 from benchmarks.report import publish
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
-from ropose.detect.model import CLASSES, load_detector, score_threshold
+from ropose.detect.config import CLASSES, DetectDataConfig
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import load_detector, score_threshold
 from ropose.detect.predict import LOWEST_SCORE, View, as_detections, fuse_views, view_outputs
 from ropose.detect.thresholds import tuned_thresholds
 from ropose.metrics.boxes import FrameBoxes, pr_curve

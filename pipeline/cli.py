@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, NoReturn, TypeVar
@@ -372,9 +375,30 @@ def compose(
     typer.echo(f"wrote {out} (profile {profile})")
 
 
-def main() -> None:
-    app(prog_name="ropose")
+def main() -> NoReturn:
+    """The `ropose` command. After the command and the exit handlers, the process ends without the interpreter's
+    teardown: freeing torch, torchvision and MLflow's modules takes 1.3-1.9 s, paid by every stage of the DAG
+    (docs/pipeline.md); what must reach disk is closed by then (the stages write atomically, sinks close)."""
+    try:
+        app(prog_name="ropose")
+        code = 0
+    except SystemExit as exc:  # typer ends every command so; an unexpected error propagates as usual
+        code = _exit_code(exc.code)
+    for thread in threading.enumerate():  # what a normal exit waits for first (a background finetune round)
+        if thread is not threading.main_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()  # then MLflow's, logging's, multiprocessing's handlers, as a normal exit runs them
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def _exit_code(code: object) -> int:
+    if code is None or isinstance(code, int):
+        return code or 0
+    print(code, file=sys.stderr)  # sys.exit("message"): printed, status 1, as Python does
+    return 1
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -12,21 +12,16 @@ from ropose.app.config import AppConfig
 from ropose.calib.config import CalibrateConfig, LabelConfig
 from ropose.composite.crossing import CrossingConfig
 from ropose.composite.runner import CompositeConfig
-from ropose.detect.data import DetectDataConfig
-from ropose.detect.model import DetectorConfig
-from ropose.detect.train import DetectTrainConfig
+from ropose.detect.config import DetectDataConfig, DetectorConfig, DetectTrainConfig
 from ropose.errors import ConfigError
 from ropose.finetune.config import FinetuneConfig
-from ropose.pose.data import PoseDataConfig
-from ropose.pose.decode import DecodeConfig
-from ropose.pose.model import PoseModelConfig
-from ropose.pose.train import PoseTrainConfig
-from ropose.runtime import ThreadCount
+from ropose.pose.config import DecodeConfig, PoseDataConfig, PoseModelConfig, PoseTrainConfig
 from ropose.sim.config import SimConfig
 from ropose.sim.robots import HUMAN, ROBOTS
 from ropose.skeleton import get_skeleton
 from ropose.structures import Strict
 from ropose.track.config import TrackBenchConfig, TrackerConfig
+from ropose.training_config import ThreadCount
 
 M = TypeVar("M", bound=BaseModel)
 

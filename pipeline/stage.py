@@ -7,10 +7,12 @@ import math
 import sys
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ropose.io import atomic_write_json
-from ropose.training import EpochResult
+
+if TYPE_CHECKING:  # the training loop imports torch; the stages that train have it loaded already
+    from ropose.training import EpochResult
 
 
 def mlflow_metrics(metrics: Mapping[str, float], prefix: str = "") -> dict[str, float]:

@@ -11,6 +11,7 @@ import os
 import socket
 import sqlite3
 import subprocess
+import sys
 from collections.abc import Iterator, Mapping
 from contextlib import closing, contextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -142,12 +143,14 @@ def close_stale_runs(client: Any, experiment_id: str, stage: str) -> list[str]:
     return stale
 
 
-def _set_threads(params_file: Path) -> int:
-    """``params_file``'s run.threads set for this process (the stage validated the whole file already)."""
+def _set_threads(params_file: Path) -> str:
+    """``params_file``'s run.threads set for this process (the stage validated the whole file already), as the
+    tag's value: the count, or "none" in a stage that runs no torch (sim, composite: importing torch would cost
+    them ~3.5 s; every stage that runs torch has it loaded by its imports before its run opens)."""
     import yaml
     from pydantic import TypeAdapter, ValidationError
 
-    from ropose.runtime import ThreadCount, configure_threads
+    from ropose.training_config import ThreadCount
 
     run = (yaml.safe_load(params_file.read_text(encoding="utf-8")) or {}).get("run") or {}
     try:
@@ -155,7 +158,11 @@ def _set_threads(params_file: Path) -> int:
     except ValidationError:
         raise RoposeError(f"{params_file}: run.threads must be 'auto' or a count >= 1, "
                           f"got {run['threads']!r}") from None
-    return configure_threads(threads)
+    if "torch" not in sys.modules:
+        return "none"
+    from ropose.runtime import configure_threads
+
+    return str(configure_threads(threads))
 
 
 @contextmanager
@@ -164,7 +171,8 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
     """Open an MLflow run for one stage execution; yields the mlflow module for logging.
 
     Tags: `dvc.stage`, `git.commit`, `git.dirty`, `profile`, and with ``params_file`` its `params.sha256` (first
-    16 hex digits) and `torch.threads`, the threads its `run.threads` sets for the stage. The experiment is a
+    16 hex digits) and `torch.threads`, the threads its `run.threads` sets for the stage ("none" where it runs no
+    torch). The experiment is a
     custom-model-training one (tag `mlflow.experimentKind`, set at creation and added to an existing experiment
     without one).
 
@@ -187,7 +195,7 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
             PID_TAG: str(os.getpid()), HOST_TAG: socket.gethostname()}
     if params_file is not None:
         tags[PARAMS_SHA_TAG] = file_sha256(params_file)
-        tags[THREADS_TAG] = str(_set_threads(params_file))
+        tags[THREADS_TAG] = _set_threads(params_file)
     with mlflow.start_run(experiment_id=exp_id, run_name=stage, tags=tags):
         items = list(flatten(params).items())
         for i in range(0, len(items), 100):  # MLflow takes at most 100 params per call

@@ -6,15 +6,16 @@ from __future__ import annotations
 import io
 import os
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import torch
 import torch.distributed as dist
-from pydantic import BaseModel, Field
+from pydantic import BaseModel
 from torch import nn
 
 from ropose.errors import RoposeError
 from ropose.io import atomic_write_bytes
+from ropose.training_config import ThreadCount
 
 
 class TrainingDiverged(RoposeError):
@@ -156,7 +157,6 @@ def dequantize(weights: dict[str, torch.Tensor], scales: dict[str, torch.Tensor]
     return out
 
 
-ThreadCount = Annotated[int, Field(ge=1)] | Literal["auto"]  # `run.threads`
 _TORCH_DEFAULT_THREADS = torch.get_num_threads()  # torch's own choice: one per physical core, before any change
 
 

@@ -19,11 +19,11 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Protocol
+from typing import Any, Protocol
 
 import torch
 import torch.distributed as dist
-from pydantic import BaseModel, Field
+from pydantic import BaseModel
 from torch import nn
 from torch.profiler import record_function
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
@@ -42,40 +42,11 @@ from ropose.runtime import (
     save_state,
     unwrap,
 )
-from ropose.schedules import LrSchedule, lr_at, not_resumed_on
-from ropose.structures import Strict
+from ropose.schedules import lr_at, not_resumed_on
+from ropose.training_config import TrainConfig
 
 CHECKPOINT_LAST = "last.pt"
 CHECKPOINT_BEST = "best.pt"
-OptimizerName = Literal["sgd", "adam", "adamw"]
-
-
-class TrainConfig(Strict):
-    """Settings every training shares; a model's config adds its own fields (and may change defaults)."""
-
-    # fields that only act after training: changing them does not make a finished run another one
-    after_training: ClassVar[frozenset[str]] = frozenset()
-
-    epochs: int = Field(default=10, ge=1)
-    batch_size: int = Field(default=32, ge=1)
-    optimizer: OptimizerName = "adam"
-    lr: float = Field(default=1e-3, gt=0)
-    lr_schedule: LrSchedule = Field(
-        default="exponential", description="exponential: lr0 exp(-k epoch) (eq. 3.14); cosine: lr0 to ~0 at the end")
-    lr_decay: float = Field(default=1e-3, ge=0, description="k of the exponential schedule")
-    warmup_steps: int = Field(default=0, ge=0, description="linear warm-up from lr0 / 100 over the first steps")
-    momentum: float = Field(default=0.9, ge=0)
-    weight_decay: float = Field(default=0.0, ge=0)
-    grad_clip: float | None = Field(default=None, gt=0)
-    workers: int = Field(default=2, ge=0, description="DataLoader worker processes")
-    device: Literal["auto", "cpu", "cuda"] = "auto"
-    bf16: bool = Field(default=True, description="bf16 autocast where the device supports it")
-    channels_last: bool = True
-    keep: Literal["best", "last"] = Field(
-        default="best", description="the weights kept: the epoch best on val, or the last (a val too small to rank)")
-    seed: int = 0
-
-
 OPTIMIZERS: dict[str, Callable[[list[nn.Parameter], TrainConfig], torch.optim.Optimizer]] = {
     "sgd": lambda p, c: torch.optim.SGD(p, lr=c.lr, momentum=c.momentum, weight_decay=c.weight_decay),
     "adam": lambda p, c: torch.optim.Adam(p, lr=c.lr, weight_decay=c.weight_decay),

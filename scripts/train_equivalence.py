@@ -25,10 +25,10 @@ def train(out: Path, data: Path) -> None:
     import ropose.detect.train as dt
     import ropose.pose.train as pt
     from ropose.dataset import open_split
-    from ropose.detect.data import DetectDataConfig, DetectionDataset
-    from ropose.detect.model import DetectorConfig
-    from ropose.pose.data import PoseDataConfig, PoseDataset
-    from ropose.pose.model import PoseModelConfig
+    from ropose.detect.config import DetectDataConfig, DetectorConfig
+    from ropose.detect.data import DetectionDataset
+    from ropose.pose.config import PoseDataConfig, PoseModelConfig
+    from ropose.pose.data import PoseDataset
     from ropose.skeleton import ARM_7
 
     new = hasattr(pt, "PoseTrainConfig")

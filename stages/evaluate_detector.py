@@ -17,8 +17,9 @@ from pipeline.paths import COMPOSITE_DATA, DETECTOR_MODEL, MODEL_FILE, report_di
 from pipeline.stage import run_tag, write_headline, write_metrics
 from pipeline.tracking import stage_run
 from ropose.dataset import open_split
+from ropose.detect.config import DetectorConfig
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import DetectorConfig, load_detector
+from ropose.detect.model import load_detector
 from ropose.detect.predict import inference_views
 from ropose.detect.thresholds import class_frames
 from ropose.evaluate import plots

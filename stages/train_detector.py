@@ -18,8 +18,9 @@ from pipeline.resume import training_fingerprint
 from pipeline.stage import log_epoch, write_curve, write_metrics
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.dataset import open_split
+from ropose.detect.config import CLASSES, EXPORT_FIELDS
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import CLASSES, EXPORT_FIELDS, backbone_state, load_detector
+from ropose.detect.model import backbone_state, load_detector
 from ropose.detect.thresholds import finish_detector
 from ropose.detect.train import train_detector
 from ropose.io import atomic_write_json

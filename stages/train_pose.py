@@ -16,8 +16,9 @@ from ropose.dataset import open_split
 from ropose.errors import ConfigError, DataError
 from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_json
+from ropose.pose.config import PoseModelConfig
 from ropose.pose.data import PoseDataset
-from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_model
+from ropose.pose.model import PoseCard, load_pose_model
 from ropose.pose.train import export_pose_model, train_pose
 from ropose.skeleton import get_skeleton
 from ropose.training import CHECKPOINT_BEST, resumable_settings

@@ -182,11 +182,13 @@ def tiny_model_files(folder: Path, seed: int = 0) -> tuple[Path, Path]:
     model files the application loads; real networks, real files, seconds to build."""
     import torch
 
+    from ropose.detect.config import DetectorConfig
     from ropose.detect.model import KIND as DETECTOR_KIND
-    from ropose.detect.model import DetectorConfig, build_detector
+    from ropose.detect.model import build_detector
     from ropose.detect.thresholds import export_detector
+    from ropose.pose.config import PoseModelConfig
     from ropose.pose.model import KIND as POSE_KIND
-    from ropose.pose.model import PoseCard, PoseModelConfig, build_pose_model, checkpoint_config
+    from ropose.pose.model import PoseCard, build_pose_model, checkpoint_config
     from ropose.pose.train import export_pose_model
     from ropose.training import save_checkpoint
 

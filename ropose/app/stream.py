@@ -23,11 +23,11 @@ import numpy as np
 
 from ropose.app.config import AppConfig, Views
 from ropose.app.source import SourceFrame
-from ropose.detect.model import CLASSES
+from ropose.detect.config import CLASSES
 from ropose.detect.predict import Detector
 from ropose.instances import Instances
+from ropose.pose.config import DecodeConfig
 from ropose.pose.crop import joints_boxes
-from ropose.pose.decode import DecodeConfig
 from ropose.pose.predict import PoseEstimator
 from ropose.track.config import TrackerConfig
 from ropose.track.descriptor import visible_joints

@@ -15,27 +15,12 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 import torch
-from pydantic import Field
 
 from ropose.dataset.cache import FrameCache
 from ropose.dataset.frame import SplitReader
-from ropose.detect.model import CLASSES
+from ropose.detect.config import CLASSES, DetectAugmentConfig, DetectDataConfig
 from ropose.errors import RoposeError
-from ropose.structures import Box, Category, FrameKey, InstanceLabel, Strict
-
-
-class DetectAugmentConfig(Strict):
-    enabled: bool = True
-    scale: float = Field(default=0.25, ge=0, lt=1, description="zoom drawn from 1 +- scale")
-    translation: float = Field(default=0.1, ge=0, description="shift drawn from +- this fraction of the image")
-    flip: float = Field(default=0.5, ge=0, le=1)
-
-
-class DetectDataConfig(Strict):
-    min_box_side: float = Field(default=2.0, ge=0, description="px in the image; thinner boxes are dropped")
-    skip_unreadable: bool = Field(default=False, description="leave out and count frames whose image cannot be "
-                                  "read (found before epoch 0) instead of stopping at the first")
-    augment: DetectAugmentConfig = DetectAugmentConfig()
+from ropose.structures import Box, Category, FrameKey, InstanceLabel
 
 
 def label_of(category: Category) -> int:

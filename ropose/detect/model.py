@@ -15,10 +15,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import torch
-from pydantic import Field, ValidationInfo, field_validator
 from torch import nn
 from torchvision.models import resnet18, resnet34
 from torchvision.models.detection import FCOS, ssdlite320_mobilenet_v3_large
@@ -27,78 +26,9 @@ from torchvision.models.detection.fcos import FCOSHead
 from torchvision.models.detection.ssd import SSD
 from torchvision.ops.feature_pyramid_network import LastLevelP6P7
 
+from ropose.detect.config import DetectorConfig
 from ropose.errors import DataError
-from ropose.structures import Category, Strict
 from ropose.training import check_architecture, load_checkpoint
-
-DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3"]
-# Label 0 is the background in torchvision's detection models.
-CLASSES: tuple[Category, ...] = (Category.ROBOT, Category.PERSON)
-
-
-class DetectorConfig(Strict):
-    family: DetectorFamily = "fcos_resnet18"
-    input_size: tuple[int, int] = Field(default=(288, 384), description="network input (H, W); images are resized")
-    fpn_channels: int = Field(default=128, ge=64, multiple_of=32,
-                              description="FPN and head width (FCOS; its heads use GroupNorm with 32 groups)")
-    head_convs: int = Field(default=2, ge=1, description="conv layers per FCOS head branch (torchvision: 4)")
-    score_threshold: float = Field(default=0.3, ge=0, le=1)
-    nms_iou: float = Field(default=0.5, gt=0, le=1)
-    max_detections: int = Field(default=20, ge=1)
-    pretrained_backbone: str | None = Field(default=None, description="local .pth state dict of the backbone")
-    flip_test: bool = Field(default=False, description="inference also runs the mirrored image and fuses the views")
-    test_scales: list[Annotated[float, Field(gt=0)]] = Field(
-        default_factory=list, description="more input sizes, as multiples of input_size, that inference also "
-        "runs at, fused with input_size's views")
-    class_thresholds: dict[str, float] = Field(
-        default_factory=dict, description="a class's own score cut, above score_threshold (train_detector tunes "
-        "them on val); a class not named uses score_threshold")
-
-    single_view_thresholds: dict[str, float] = Field(
-        default_factory=dict, description="each class's cut when run without the test-time views (input_size "
-        "alone, as a live stream may): `single_view()`; train_detector tunes them on val too")
-
-    @field_validator("class_thresholds", "single_view_thresholds")
-    @classmethod
-    def _known_classes(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        names = [c.value for c in CLASSES]
-        for name, t in v.items():
-            if name not in names or not 0 <= t <= 1:
-                raise ValueError(f"{info.field_name}: {name}={t} (classes {names}, thresholds in [0, 1])")
-        return v
-
-    @property
-    def has_test_views(self) -> bool:
-        return self.flip_test or bool(self.test_scales)
-
-    def single_view(self) -> DetectorConfig:
-        """This detector without its test-time views, each class cut at its single-view threshold."""
-        if not self.has_test_views:
-            return self
-        return self.model_copy(update={"flip_test": False, "test_scales": [], "single_view_thresholds": {},
-                                       "class_thresholds": self.single_view_thresholds or self.class_thresholds})
-
-    def min_scores(self) -> dict[Category, float]:
-        """The score each class's detections must reach (the model itself cuts at score_threshold)."""
-        return {c: max(self.score_threshold, self.class_thresholds.get(c.value, 0.0)) for c in CLASSES}
-
-    @field_validator("input_size")
-    @classmethod
-    def _positive(cls, v: tuple[int, int]) -> tuple[int, int]:
-        if any(s <= 0 or s % 32 for s in v):
-            raise ValueError(f"input_size (H, W) must be positive multiples of 32, got {v}")
-        return v
-
-    @property
-    def num_classes(self) -> int:
-        return len(CLASSES) + 1
-
-
-# Inference-only settings: training never uses them (epochs are validated on the plain view), so a
-# change neither restarts a training run nor changes its weights; the export applies them.
-TEST_TIME_FIELDS = frozenset({"flip_test", "test_scales"})
-# what the export settles after training: never part of what makes a training run resumable
-EXPORT_FIELDS = TEST_TIME_FIELDS | {"class_thresholds", "single_view_thresholds"}
 
 
 @dataclass(frozen=True)

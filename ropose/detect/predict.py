@@ -17,8 +17,9 @@ from torch import nn
 from torchvision.ops import batched_nms, box_iou
 
 from ropose.dataset.frame import SplitReader
-from ropose.detect.data import DetectDataConfig, DetectionDataset, canvas_to_image, fit_canvas
-from ropose.detect.model import CLASSES, DetectorConfig, input_size, load_detector, score_threshold, to_model_input
+from ropose.detect.config import CLASSES, DetectDataConfig, DetectorConfig
+from ropose.detect.data import DetectionDataset, canvas_to_image, fit_canvas
+from ropose.detect.model import input_size, load_detector, score_threshold, to_model_input
 from ropose.instances import Instances
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
 from ropose.shipped import DETECTOR, shipped_model

@@ -13,15 +13,9 @@ from pathlib import Path
 
 from torch import nn
 
+from ropose.detect.config import CLASSES, TEST_TIME_FIELDS, DetectorConfig
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import (
-    CLASSES,
-    TEST_TIME_FIELDS,
-    DetectorConfig,
-    load_detector,
-    load_detector_state,
-    score_threshold,
-)
+from ropose.detect.model import load_detector, load_detector_state, score_threshold
 from ropose.detect.predict import LOWEST_SCORE, View, detect_dataset, inference_views
 from ropose.metrics.boxes import FrameBoxes, best_f1_threshold, box_report
 from ropose.runtime import resolve_device, save_state

@@ -12,17 +12,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any
 
 import torch
-from pydantic import Field
 from torch import nn
 from torch.utils.data import Dataset
 
+from ropose.detect.config import DetectorConfig, DetectTrainConfig, Freeze
 from ropose.detect.data import DetectionDataset, collate
 from ropose.detect.model import (
     KIND,
-    DetectorConfig,
     build_detector,
     check_family,
     head_parameter_names,
@@ -31,24 +30,9 @@ from ropose.detect.model import (
 )
 from ropose.detect.thresholds import evaluate_boxes
 from ropose.runtime import autocast
-from ropose.training import EpochResult, OptimizerName, TrainConfig, TrainResult, fit
+from ropose.training import EpochResult, TrainResult, fit
 
-Freeze = Literal["none", "backbone"]
 SCORE_KEY = "robot.ap_50"
-
-
-class DetectTrainConfig(TrainConfig):
-    after_training: ClassVar[frozenset[str]] = frozenset({"tune_threshold"})
-
-    batch_size: int = Field(default=8, ge=1)
-    optimizer: OptimizerName = "adamw"
-    lr_decay: float = Field(default=0.1, ge=0, description="k of the exponential schedule")
-    warmup_steps: int = Field(default=100, ge=0, description="linear warm-up from lr0 / 100")
-    weight_decay: float = Field(default=1e-4, ge=0)
-    grad_clip: float | None = Field(default=10.0, gt=0)
-    freeze: Freeze = Field(default="none", description="none: train all layers; backbone: only the heads")
-    tune_threshold: bool = Field(default=True, description="after training, cut each class at the score that "
-                                 "maximises its F1@0.5 on val (else at the model's score_threshold)")
 
 
 # --- freezing -------------------------------------------------------------------------------------

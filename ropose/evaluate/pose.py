@@ -16,9 +16,9 @@ from ropose.dataset.frame import SplitReader
 from ropose.metrics.boxes import iou_matrix
 from ropose.metrics.keypoints import THRESHOLDS, KeypointErrors
 from ropose.metrics.oks import PredictedPose, TruePose, oks_ap
+from ropose.pose.config import DecodeConfig, PoseDataConfig
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
-from ropose.pose.data import PoseDataConfig, PoseDataset, in_image_count, index_frames
-from ropose.pose.decode import DecodeConfig
+from ropose.pose.data import PoseDataset, in_image_count, index_frames
 from ropose.pose.predict import PoseEstimator, input_to_image
 from ropose.structures import Box, Detection, FrameKey
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pydantic import Field, model_validator
 
-from ropose.detect.train import DetectTrainConfig, Freeze
+from ropose.detect.config import DetectTrainConfig, Freeze
 from ropose.schedules import LrSchedule
 from ropose.structures import Strict
-from ropose.training import OptimizerName
+from ropose.training_config import OptimizerName
 
 
 class MiningConfig(Strict):

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ropose.detect.config import DetectorConfig
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import DetectorConfig, load_detector
+from ropose.detect.model import load_detector
 from ropose.detect.thresholds import class_frames
 from ropose.metrics.boxes import box_report
 from ropose.runtime import resolve_device

@@ -24,8 +24,9 @@ import torch
 
 from ropose.app.stream import FrameResult
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
-from ropose.detect.model import KIND, DetectorConfig
+from ropose.detect.config import DetectDataConfig, DetectorConfig
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import KIND
 from ropose.detect.predict import Detector
 from ropose.detect.thresholds import export_detector
 from ropose.errors import RoposeError

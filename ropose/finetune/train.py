@@ -14,8 +14,9 @@ import numpy as np
 from torch import nn
 from torch.utils.data import ConcatDataset, Dataset, Subset
 
+from ropose.detect.config import DetectorConfig
 from ropose.detect.data import DetectionDataset
-from ropose.detect.model import DetectorConfig, load_detector_state
+from ropose.detect.model import load_detector_state
 from ropose.detect.train import train_detector
 from ropose.finetune.config import FinetuneConfig
 from ropose.training import CHECKPOINT_LAST, EpochResult, TrainResult

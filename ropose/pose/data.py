@@ -14,18 +14,17 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
-from pydantic import Field, model_validator
 
-from ropose.composite.photometric import PhotometricConfig, apply_photometric
+from ropose.composite.photometric import apply_photometric
 from ropose.dataset.cache import FrameCache
 from ropose.dataset.frame import Frame, SplitReader
 from ropose.errors import DataError, RoposeError
+from ropose.pose.config import PoseDataConfig
 from ropose.pose.crop import (
-    AugmentConfig,
     CropTransform,
     augmented_transform,
     crop_transform,
@@ -36,42 +35,13 @@ from ropose.pose.crop import (
 )
 from ropose.pose.targets import pose_targets
 from ropose.skeleton import Skeleton
-from ropose.structures import Box, Category, FrameKey, InstanceLabel, Strict, Visibility
+from ropose.structures import Box, Category, FrameKey, InstanceLabel, Visibility
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 PERSON_REFERENCE = (("left_shoulder", "right_hip"), ("right_shoulder", "left_hip"))  # the torso's diagonals
 
 InstanceRef = tuple[int, str, int, int]  # reader index, camera, frame index, position in label.instances
-
-
-class PoseDataConfig(Strict):
-    category: Literal["robot", "person"] = "robot"
-    input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W)")
-    stride: int = Field(default=4, ge=1, description="input pixels per heatmap pixel")
-    sigma: float = Field(default=2.0, gt=0, description="Gaussian of the keypoint maps, heatmap pixels")
-    box_enlarge: float = Field(default=0.2, ge=0, description="each side out by this x the box diagonal")
-    min_visible: int = Field(default=2, ge=1, description="instances with fewer joints in the image are skipped")
-    detection_enlarge: float = Field(default=0.1, ge=0, description="a detector box's sides out by this x its "
-                                     "diagonal (detector boxes hold the whole body, keypoint boxes only the joints)")
-    flip_pairs: tuple[tuple[str, str], ...] | None = Field(default=None, description="left/right keypoint pairs a "
-                                                           "mirror swaps, by name (null: the skeleton's own)")
-    augment: AugmentConfig = AugmentConfig()
-    photometric: PhotometricConfig | None = Field(default=None, description="applied to the crop when training")
-    skip_unreadable: bool = Field(default=False, description="leave out and count frames whose image cannot be "
-                                  "read (found before epoch 0) instead of stopping at the first")
-    background_map: bool = True
-
-    @model_validator(mode="after")
-    def _divisible(self) -> PoseDataConfig:
-        h, w = self.input_size
-        if h <= 0 or w <= 0 or h % self.stride or w % self.stride:
-            raise ValueError(f"input_size {self.input_size} must be positive multiples of stride {self.stride}")
-        return self
-
-    @property
-    def heatmap_size(self) -> tuple[int, int]:
-        return self.input_size[0] // self.stride, self.input_size[1] // self.stride
 
 
 def in_image_count(instance: InstanceLabel) -> int:

@@ -9,45 +9,12 @@ the maps (heatmap, input-sized, crop-sized) back to the network input.
 from __future__ import annotations
 
 import math
-from typing import Literal
 
 import torch
 import torch.nn.functional as F
-from pydantic import Field
 
 from ropose.errors import ConfigError
-from ropose.structures import Strict
-
-
-class DecodeConfig(Strict):
-    upsample: Literal["none", "bilinear", "bicubic"] = "bicubic"
-    upsample_to: Literal["input", "crop"] = Field(
-        default="input", description="the network input size, or each sample's own crop size in image pixels"
-    )
-    refine: Literal["none", "quarter", "dark"] = "quarter"
-    threshold: float = Field(
-        default=0.7, description="detected if the peak exceeds it (thesis: 0.7 for robots, 0.9 for humans)"
-    )
-    dark_blur_sigma: float = Field(
-        default=2.0, ge=0, description="DARK's Gaussian smoothing, heatmap pixels (0 = none); 2 is its 11x11 kernel"
-    )
-    flip_test: bool = Field(
-        default=False, description="average the maps with those of the mirrored crop (twice the network's cost)"
-    )
-    rotate_test: bool = Field(
-        default=False, description="also average with the crop turned by 180 degrees (and, with flip_test, "
-        "mirrored top-bottom): twice the cost again"
-    )
-
-    def views(self) -> tuple[tuple[int, ...], ...]:
-        """The input dims each test-time view flips: () the crop itself, (-1,) mirrored, (-2, -1) turned
-        by 180 degrees, (-2,) mirrored top-bottom. Each is exact under the pixel-centre convention above."""
-        views: list[tuple[int, ...]] = [()]
-        if self.flip_test:
-            views.append((-1,))
-        if self.rotate_test:
-            views += [(-2, -1), (-2,)] if self.flip_test else [(-2, -1)]
-        return tuple(views)
+from ropose.pose.config import DecodeConfig
 
 
 def _gaussian_blur(maps: torch.Tensor, sigma: float) -> torch.Tensor:

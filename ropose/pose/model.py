@@ -11,17 +11,15 @@ from pathlib import Path
 from typing import Any, Literal
 
 import torch
-from pydantic import Field, field_validator
+from pydantic import Field
 from torch import nn
 from torchvision.models import ResNet, resnet18, resnet34, resnet50
 
 from ropose.errors import DataError
-from ropose.pose.decode import DecodeConfig
+from ropose.pose.config import DecodeConfig, PoseModelConfig
 from ropose.skeleton import Skeleton, get_skeleton
 from ropose.structures import Strict
 from ropose.training import check_architecture, load_checkpoint
-
-BackboneName = Literal["resnet18", "resnet34", "resnet50"]
 
 _BACKBONES: dict[str, Callable[..., ResNet]] = {
     "resnet18": resnet18,
@@ -32,43 +30,9 @@ _BACKBONES: dict[str, Callable[..., ResNet]] = {
 # torchvision's ResNet children up to C5 (stride 32); avgpool and fc are dropped. Keeping the names keeps
 # the backbone's state-dict keys identical to torchvision's, so its checkpoints load as they are.
 _C5_LAYERS = ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")
-_BACKBONE_STRIDE = 32
 # Lateral sources of the deconvolutions' outputs at stride 16, 8, 4 (FPN / U-Net style). From scratch
 # and on a small budget, the plain head must carry every location through the stride-32 bottleneck.
 _SKIP_SOURCES = ("layer3", "layer2", "layer1")
-
-
-class PoseModelConfig(Strict):
-    backbone: BackboneName = "resnet18"
-    num_joints: int = Field(default=7, ge=1)
-    background_map: bool = Field(default=True, description="one extra output map: 1 off the skeleton, 0 on it")
-    deconv_channels: int = Field(default=256, ge=1)
-    deconv_layers: int = Field(default=3, ge=1, le=5, description="each doubles the resolution of C5")
-    input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W), multiples of 32")
-    pretrained_weights: str | None = Field(default=None, description="local .pth state dict of the backbone")
-    skips: bool = Field(default=False, description="lateral 1x1 connections from C4, C3, C2 into the deconvolutions")
-
-    @field_validator("input_size")
-    @classmethod
-    def _multiple_of_stride(cls, v: tuple[int, int]) -> tuple[int, int]:
-        if any(s <= 0 or s % _BACKBONE_STRIDE for s in v):
-            raise ValueError(f"input_size (H, W) must be positive multiples of {_BACKBONE_STRIDE}, got {v}")
-        return v
-
-    def without_start_weights(self) -> PoseModelConfig:
-        """The same architecture from random weights: a checkpoint carries its own, a speed benchmark or an
-        untrained baseline needs none."""
-        return self.model_copy(update={"pretrained_weights": None})
-
-    @property
-    def num_maps(self) -> int:
-        return self.num_joints + int(self.background_map)
-
-    @property
-    def heatmap_size(self) -> tuple[int, int]:
-        """(h, w) of the output maps: H/4, W/4 with the default three deconvolutions."""
-        scale = 2**self.deconv_layers
-        return (self.input_size[0] // _BACKBONE_STRIDE * scale, self.input_size[1] // _BACKBONE_STRIDE * scale)
 
 
 def _resnet_c5(name: str) -> tuple[nn.Sequential, int]:

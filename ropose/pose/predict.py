@@ -19,11 +19,12 @@ import torch
 from torch import nn
 
 from ropose.instances import Instances
+from ropose.pose.config import DecodeConfig, PoseModelConfig
 from ropose.pose.crop import crop_transform, enlarge_box
 from ropose.pose.data import normalise
-from ropose.pose.decode import DecodeConfig, decode_heatmaps
+from ropose.pose.decode import decode_heatmaps
 from ropose.pose.loss import heatmap_loss
-from ropose.pose.model import PoseCard, PoseModelConfig, load_pose_checkpoint, pose_model_from_state
+from ropose.pose.model import PoseCard, load_pose_checkpoint, pose_model_from_state
 from ropose.runtime import EXPORTED_RUNTIMES, autocast, bf16_supported, resolve_device, resolve_runtime
 from ropose.shipped import POSE_ROBOT, shipped_model
 from ropose.structures import Box

@@ -12,31 +12,19 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from pydantic import Field
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from ropose.metrics.keypoints import KeypointErrors
-from ropose.pose.decode import DecodeConfig
+from ropose.pose.config import DecodeConfig, PoseModelConfig, PoseTrainConfig
 from ropose.pose.loss import heatmap_loss
-from ropose.pose.model import (
-    KIND,
-    PoseCard,
-    PoseModelConfig,
-    build_pose_model,
-    check_pose_architecture,
-    checkpoint_config,
-)
+from ropose.pose.model import KIND, PoseCard, build_pose_model, check_pose_architecture, checkpoint_config
 from ropose.pose.predict import predict_batches
 from ropose.runtime import autocast, resolve_device, save_state
-from ropose.training import EpochResult, TrainConfig, TrainResult, fit, load_checkpoint
+from ropose.training import EpochResult, TrainResult, fit, load_checkpoint
 
 VAL_DECODE = DecodeConfig(upsample="none", refine="quarter")  # cheap, good enough to rank epochs
 SCORE_KEY = "pck_0.2"
-
-
-class PoseTrainConfig(TrainConfig):
-    foreground_weight: float = Field(default=0.0, ge=0, description="extra loss weight on the heatmap peaks")
 
 
 def validation_pck(pred: dict[str, Any], name: str) -> dict[str, float]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import yaml
@@ -47,3 +49,22 @@ def test_compose_writes_a_valid_profile(tmp_path: Path) -> None:
     result = runner.invoke(app, ["compose", "--profile", "ci", "--out", str(out)])
     assert result.exit_code == 0
     assert yaml.safe_load(out.read_text())["run"]["profile"] == "ci"
+
+
+def _command(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """`ropose ARGS` as the console script runs it: `pipeline.cli.main`, which ends the process itself."""
+    return subprocess.run([sys.executable, "-c", "import sys; from pipeline.cli import main; sys.argv[0] = 'ropose'; "
+                           f"sys.argv[1:] = {list(args)!r}; main()"], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_the_command_keeps_its_exit_status_output_and_exit_handlers(repo_root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "p.yaml"
+    done = _command("compose", "--profile", "ci", "--out", str(out), cwd=repo_root)
+    assert done.returncode == 0 and f"wrote {out}" in done.stdout and yaml.safe_load(out.read_text())
+    failed = _command("compose", "--profile", "nope", "--out", str(tmp_path / "q.yaml"), cwd=repo_root)
+    assert failed.returncode == 2 and "error:" in failed.stderr and "nope" in failed.stderr
+    code = ("import atexit, sys; from pipeline.cli import main; sys.argv[1:] = ['--help']; "
+            "atexit.register(lambda: print('handler ran', flush=True)); main()")
+    helped = subprocess.run([sys.executable, "-c", code], cwd=repo_root, capture_output=True, text=True, timeout=120)
+    assert helped.returncode == 0 and "train-pose" in helped.stdout and "handler ran" in helped.stdout

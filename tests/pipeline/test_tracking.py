@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -103,6 +104,20 @@ def test_a_run_is_tagged_with_the_params_file_hash(root: Path) -> None:
     assert len(second["params.sha256"]) == 16 and second["params.sha256"] != first["params.sha256"]
     assert "params.sha256" not in without
     assert (first["dvc.stage"], first["profile"], first["git.commit"]) == ("sim", "ci", "unknown")
+
+
+def test_a_stage_without_torch_is_tagged_so_and_does_not_load_it(root: Path) -> None:
+    # in a process of its own: this one has torch loaded (and taking it out of sys.modules here would reorder
+    # the interpreter's teardown)
+    (root / "params.yaml").write_text("run:\n  threads: 1\n")
+    code = ("import sys; from pathlib import Path; from pipeline.tracking import stage_run\n"
+            "with stage_run('sim', Path('.'), 'ropose', 'ci', {}, params_file=Path('params.yaml')) as mlf:\n"
+            "    print(mlf.active_run().info.run_id)\n"
+            "print('torch' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
+    run, loaded = done.stdout.split()[-2:]
+    assert loaded == "False"
+    assert _client(root).get_run(run).data.tags["torch.threads"] == "none"
 
 
 def test_a_run_sets_and_tags_the_threads_its_params_ask_for(root: Path) -> None:

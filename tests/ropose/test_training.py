@@ -9,7 +9,8 @@ import torch
 
 from ropose.errors import RoposeError
 from ropose.runtime import save_state
-from ropose.training import EpochResult, TrainConfig, fit, load_checkpoint, save_checkpoint, summary_line
+from ropose.training import EpochResult, fit, load_checkpoint, save_checkpoint, summary_line
+from ropose.training_config import TrainConfig
 
 
 def test_a_checkpoint_of_another_kind_is_refused(tmp_path: Path) -> None:

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 from pipeline.cli import app
 from pipeline.compose import compose
 from ropose.dataset.original import OriginalSplitReader
-from ropose.pose.model import KIND, PoseModelConfig, build_pose_model, checkpoint_config
+from ropose.pose.config import PoseModelConfig
+from ropose.pose.model import KIND, build_pose_model, checkpoint_config
 from ropose.training import save_checkpoint
 from tests.helpers import HEIGHT, WIDTH, write_original_set
 

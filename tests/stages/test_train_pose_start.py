@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ropose.errors import DataError
-from ropose.pose.model import PoseModelConfig
+from ropose.pose.config import PoseModelConfig
 from stages.train_pose import _start_weights
 
 

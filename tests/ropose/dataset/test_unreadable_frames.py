@@ -8,9 +8,11 @@ from pathlib import Path
 import pytest
 
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.config import DetectDataConfig
+from ropose.detect.data import DetectionDataset
 from ropose.errors import DataError
-from ropose.pose.data import PoseDataConfig, PoseDataset
+from ropose.pose.config import PoseDataConfig
+from ropose.pose.data import PoseDataset
 from ropose.sim.recorder import generate
 from ropose.skeleton import ARM_7
 from tests.helpers import small_sim_config

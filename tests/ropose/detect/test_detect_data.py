@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from ropose.dataset import open_split
-from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset, _affine, frame_boxes, warp_boxes
+from ropose.detect.config import DetectAugmentConfig, DetectDataConfig
+from ropose.detect.data import DetectionDataset, _affine, frame_boxes, warp_boxes
 from ropose.sim.recorder import generate
 from ropose.structures import Box, Category, InstanceLabel
 from tests.helpers import small_sim_config

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from ropose.detect.model import FAMILIES, DetectorConfig, build_detector, head_parameter_names
+from ropose.detect.config import DetectorConfig
+from ropose.detect.model import FAMILIES, build_detector, head_parameter_names
 from ropose.detect.train import freeze, set_train_mode
 
 BOXES = [{"boxes": torch.tensor([[20.0, 30.0, 120.0, 150.0]]), "labels": torch.tensor([1])},
@@ -62,7 +63,8 @@ def test_fcos_backbone_starts_a_pose_network(tmp_path) -> None:  # type: ignore[
     """The detector's trained backbone (torchvision ResNet names) loads into a pose network of the same
     depth unchanged: what pose.model.pretrained_weights does in the pipeline."""
     from ropose.detect.model import backbone_state
-    from ropose.pose.model import PoseModelConfig, build_pose_model
+    from ropose.pose.config import PoseModelConfig
+    from ropose.pose.model import build_pose_model
     from ropose.runtime import save_state
 
     cfg = DetectorConfig(family="fcos_resnet18", input_size=(192, 256))

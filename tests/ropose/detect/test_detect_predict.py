@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from ropose.detect.config import DetectorConfig
 from ropose.detect.data import canvas_to_image, fit_canvas, warp_boxes
-from ropose.detect.model import DetectorConfig, build_detector, input_size, score_threshold
+from ropose.detect.model import build_detector, input_size, score_threshold
 from ropose.detect.predict import View, as_detections, detect_images, fuse_views, inference_views, mirror_boxes
 from ropose.structures import Category, Detection
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ropose.detect.model import KIND, DetectorConfig, build_detector, load_detector_state, score_threshold
+from ropose.detect.config import DetectorConfig
+from ropose.detect.model import KIND, build_detector, load_detector_state, score_threshold
 from ropose.detect.predict import Detector, detect_images
 from ropose.detect.thresholds import LOWEST_SCORE, export_detector, tuned_thresholds
 from ropose.metrics.boxes import FrameBoxes
@@ -72,7 +73,7 @@ def test_export_carries_the_test_views_and_the_single_view_cuts(tmp_path: Path) 
 
 
 def test_training_settings_leave_out_what_the_export_sets() -> None:
-    from ropose.detect.model import EXPORT_FIELDS
+    from ropose.detect.config import EXPORT_FIELDS
 
     plain = DetectorConfig().model_dump_json(exclude=set(EXPORT_FIELDS))
     exported = DetectorConfig(flip_test=True, test_scales=[1.2], class_thresholds={"robot": 0.5},

@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from ropose.dataset import open_split
-from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
-from ropose.detect.model import DetectorConfig, load_detector, load_detector_state
-from ropose.detect.train import DetectTrainConfig, train_detector
+from ropose.detect.config import DetectAugmentConfig, DetectDataConfig, DetectorConfig, DetectTrainConfig
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import load_detector, load_detector_state
+from ropose.detect.train import train_detector
 from ropose.errors import RoposeError
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate

@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from ropose.dataset import open_split
-from ropose.detect.data import DetectAugmentConfig, DetectDataConfig, DetectionDataset
-from ropose.detect.model import KIND, DetectorConfig, build_detector, head_parameter_names
+from ropose.detect.config import DetectAugmentConfig, DetectDataConfig, DetectorConfig
+from ropose.detect.data import DetectionDataset
+from ropose.detect.model import KIND, build_detector, head_parameter_names
 from ropose.detect.thresholds import export_detector
 from ropose.errors import RoposeError
 from ropose.finetune.config import FinetuneConfig, FinetuneTrainConfig

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from ropose.dataset import open_split
-from ropose.detect.data import DetectDataConfig, DetectionDataset
+from ropose.detect.config import DetectDataConfig
+from ropose.detect.data import DetectionDataset
 from ropose.finetune.mine import DETECTOR_RULE, MINED_RULE, MinedFrame, MinedInstance
 from ropose.finetune.samples import _keypoints, write_mined
 from ropose.structures import Box, Visibility

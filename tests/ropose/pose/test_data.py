@@ -13,8 +13,9 @@ from torch.utils.data import DataLoader, Subset
 from ropose.composite.photometric import PhotometricConfig
 from ropose.dataset.reader import SplitReader, open_split
 from ropose.errors import RoposeError
+from ropose.pose.config import PoseDataConfig
 from ropose.pose.crop import AugmentConfig, CropTransform, input_to_heatmap
-from ropose.pose.data import PoseDataConfig, PoseDataset, index_instances
+from ropose.pose.data import PoseDataset, index_instances
 from ropose.sim.recorder import generate
 from ropose.skeleton import ARM_7, HUMANOID_15
 from ropose.structures import Visibility

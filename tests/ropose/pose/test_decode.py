@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from ropose.errors import RoposeError
-from ropose.pose.decode import DecodeConfig, decode_heatmaps
+from ropose.pose.config import DecodeConfig
+from ropose.pose.decode import decode_heatmaps
 from ropose.pose.targets import gaussian_heatmaps
 
 INPUT = (256, 192)  # (H, W)

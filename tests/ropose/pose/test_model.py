@@ -7,7 +7,8 @@ import torch
 from torchvision.models import resnet18
 
 from ropose.errors import RoposeError
-from ropose.pose.model import PoseModelConfig, build_pose_model
+from ropose.pose.config import PoseModelConfig
+from ropose.pose.model import build_pose_model
 
 
 @pytest.mark.parametrize("backbone", ["resnet18", "resnet34"])

@@ -11,9 +11,10 @@ from torch.utils.data import DataLoader
 
 from ropose.dataset import open_split
 from ropose.instances import Instances
+from ropose.pose.config import PoseDataConfig, PoseModelConfig
 from ropose.pose.crop import AugmentConfig
-from ropose.pose.data import PoseDataConfig, PoseDataset
-from ropose.pose.model import PoseCard, PoseModelConfig, build_pose_model
+from ropose.pose.data import PoseDataset
+from ropose.pose.model import PoseCard, build_pose_model
 from ropose.pose.predict import PoseEstimator
 from ropose.pose.train import export_pose_model
 from ropose.sim.recorder import generate

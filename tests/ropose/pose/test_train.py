@@ -14,10 +14,11 @@ from torch.utils.data import Dataset
 
 from ropose.dataset import open_split
 from ropose.errors import RoposeError
+from ropose.pose.config import PoseDataConfig, PoseModelConfig
+from ropose.pose.config import PoseTrainConfig as TrainConfig
 from ropose.pose.crop import AugmentConfig
-from ropose.pose.data import PoseDataConfig, PoseDataset
-from ropose.pose.model import KIND, PoseModelConfig, checkpoint_config, load_pose_checkpoint, load_pose_model
-from ropose.pose.train import PoseTrainConfig as TrainConfig
+from ropose.pose.data import PoseDataset
+from ropose.pose.model import KIND, checkpoint_config, load_pose_checkpoint, load_pose_model
 from ropose.pose.train import train_pose
 from ropose.runtime import TrainingDiverged
 from ropose.sim.recorder import generate
