@@ -53,3 +53,4 @@ finetune:
       humans: {count: [0, 0]}       # the ci networks take a humanoid for an arm (reports/finetune/mined.png)
       appearance: {light_ambient: [0.3, 0.5]}
     mining_sequences: 3
+  curve_epochs: 3                   # the curve to the kept epoch only: epochs 4-5 and their evaluations cost ~22 s

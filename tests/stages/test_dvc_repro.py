@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from pipeline.compose import compose, write_params
 from pipeline.tracking import tracking_uri
@@ -195,7 +196,8 @@ def test_repro_finetunes_the_detector_on_what_it_mined(ci_repro: Path) -> None:
     assert metrics["finetuned"] == 1 and 0 <= metrics["self_supervision.precision_0.5"] <= 1
     assert all(f.label.provenance["parent_model"] for f in mined)
     curve = json.loads((ci_repro / "reports/finetune/curve.json").read_text())
-    assert [r["epoch"] for r in curve] == list(range(6))
+    curve_epochs = yaml.safe_load((ci_repro / "params.yaml").read_text())["finetune"]["curve_epochs"]
+    assert [r["epoch"] for r in curve] == list(range(curve_epochs + 1))
     (run,) = _runs(ci_repro, "finetune")
     import mlflow
 
