@@ -172,9 +172,8 @@ def stage_run(stage: str, root: Path, experiment: str, profile: str, params: Map
 
     Tags: `dvc.stage`, `git.commit`, `git.dirty`, `profile`, and with ``params_file`` its `params.sha256` (first
     16 hex digits) and `torch.threads`, the threads its `run.threads` sets for the stage ("none" where it runs no
-    torch). The experiment is a
-    custom-model-training one (tag `mlflow.experimentKind`, set at creation and added to an existing experiment
-    without one).
+    torch). The experiment is a custom-model-training one (tag `mlflow.experimentKind`, set at creation and added
+    to an existing experiment without one).
 
     Artifact location: the relative path `mlartifacts`, i.e. relative to the working folder, which is
     the repository root both for a stage (DVC and the `ropose` CLI run there; checked here) and for
