@@ -47,10 +47,13 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=240)
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--category", default="person")
-    ap.add_argument("--min-visible", type=int, default=2, help="fewer joints in the image: ignored (as evaluate)")
+    ap.add_argument("--min-visible", type=int, default=None, help="fewer joints in the image: ignored, as "
+                    "evaluate ignores them (default: the category's pose.data.min_visible in --params)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("reports/bench/oks_noise.md"))
     args = ap.parse_args()
+    if args.min_visible is None:
+        args.min_visible = load_params(args.params).pose_params(args.category).data.min_visible
     with tempfile.TemporaryDirectory() as tmp:
         split = args.data or render(args.params, args.frames, Path(tmp))
         reader = open_split(split)
