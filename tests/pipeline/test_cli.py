@@ -51,11 +51,11 @@ def test_compose_writes_a_valid_profile(tmp_path: Path) -> None:
     assert yaml.safe_load(out.read_text())["run"]["profile"] == "ci"
 
 
-def _command(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    """`ropose ARGS` as the console script runs it: `pipeline.cli.main`, which ends the process itself."""
-    return subprocess.run([sys.executable, "-c", "import sys; from pipeline.cli import main; sys.argv[0] = 'ropose'; "
-                           f"sys.argv[1:] = {list(args)!r}; main()"], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+def _command(*args: str, cwd: Path, setup: str = "") -> subprocess.CompletedProcess[str]:
+    """`ropose ARGS` as the console script runs it (`pipeline.cli.main`, which ends the process itself), after the
+    Python statement ``setup``."""
+    code = f"import sys\n{setup}\nfrom pipeline.cli import main\nsys.argv[:] = ['ropose', *{list(args)!r}]\nmain()"
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=120)
 
 
 def test_the_command_keeps_its_exit_status_output_and_exit_handlers(repo_root: Path, tmp_path: Path) -> None:
@@ -64,7 +64,5 @@ def test_the_command_keeps_its_exit_status_output_and_exit_handlers(repo_root: P
     assert done.returncode == 0 and f"wrote {out}" in done.stdout and yaml.safe_load(out.read_text())
     failed = _command("compose", "--profile", "nope", "--out", str(tmp_path / "q.yaml"), cwd=repo_root)
     assert failed.returncode == 2 and "error:" in failed.stderr and "nope" in failed.stderr
-    code = ("import atexit, sys; from pipeline.cli import main; sys.argv[1:] = ['--help']; "
-            "atexit.register(lambda: print('handler ran', flush=True)); main()")
-    helped = subprocess.run([sys.executable, "-c", code], cwd=repo_root, capture_output=True, text=True, timeout=120)
+    helped = _command("--help", cwd=repo_root, setup="import atexit; atexit.register(lambda: print('handler ran'))")
     assert helped.returncode == 0 and "train-pose" in helped.stdout and "handler ran" in helped.stdout

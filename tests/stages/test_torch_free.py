@@ -8,11 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ropose.fingerprint import module_file
+
 ROOT = Path(__file__).resolve().parents[2]
 TORCH_FREE = ("stages.sim", "stages.composite", "stages.crossings", "stages.domain", "stages.shift",
               "stages.shift_gap", "pipeline.params", "pipeline.cli")
-WITH_TORCH = ("stages.train_pose", "stages.train_detector", "stages.evaluate", "stages.evaluate_detector",
-              "stages.calibrate", "stages.calibrate_camera", "stages.track_bench", "stages.finetune", "stages.run_app")
+# every other stage that opens an MLflow run (stage_run, which sets run.threads) runs torch
+WITH_TORCH = tuple(sorted(f"stages.{f.stem}" for f in (ROOT / "stages").glob("*.py")
+                          if "stage_run(" in f.read_text(encoding="utf-8") and f"stages.{f.stem}" not in TORCH_FREE))
 
 
 def test_the_stages_that_run_no_network_do_not_import_torch() -> None:
@@ -20,14 +23,6 @@ def test_the_stages_that_run_no_network_do_not_import_torch() -> None:
             "print(sorted({'torch', 'torchvision'} & set(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
-
-
-def _module_file(module: str) -> Path | None:
-    base = ROOT.joinpath(*module.split("."))
-    for file in (base.with_suffix(".py"), base / "__init__.py"):
-        if file.is_file():
-            return file
-    return None
 
 
 def _top_level_imports(file: Path) -> list[str]:
@@ -48,7 +43,7 @@ def _imports_torch(module: str, seen: set[str]) -> bool:
         return False
     seen.add(module)
     parents = [".".join(module.split(".")[:i]) for i in range(1, module.count(".") + 1)]
-    file = _module_file(module)
+    file = module_file(module)
     inner = _top_level_imports(file) if file is not None else []
     return any(_imports_torch(m, seen) for m in [*parents, *inner])
 
