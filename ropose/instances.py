@@ -8,6 +8,7 @@ and from `Detection` and `InstanceLabel` keeps one vocabulary across files and m
 from __future__ import annotations
 
 from collections.abc import Sequence
+from copy import copy
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -63,7 +64,9 @@ class Instances:
         return replace(self, keypoints=keypoints)
 
     def with_track_ids(self, track_ids: np.ndarray) -> Instances:
-        return replace(self, track_ids=track_ids)
+        out = copy(self)  # the other fields are checked already: only the ids are new
+        object.__setattr__(out, "track_ids", _vector(track_ids, len(self), np.int64, "track_ids"))
+        return out
 
     @classmethod
     def empty(cls, num_keypoints: int | None = None) -> Instances:

@@ -15,6 +15,7 @@ Two of the thesis's formulas are mended here, both in ROPOSE_FACTS.md's list of 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cache
 
@@ -51,6 +52,21 @@ def joint_pairs(num_joints: int) -> tuple[np.ndarray, np.ndarray]:
     return base, target
 
 
+@cache
+def forward_pairs(num_pairs: int) -> np.ndarray:
+    """The columns of a descriptor of ``num_pairs`` ordered pairs with base < target. The pair (k, i) holds
+    the vector -v of (i, k): the same length and, wrapped, the same angle difference to any other pose, and
+    it is valid where (i, k) is, so a comparison over these half counts each pair's value once, not twice.
+    Not so for a zero vector (two joints on one pixel): atan2 calls it 0 both ways (`_has_zero_links`)."""
+    joints = (1 + math.isqrt(1 + 4 * num_pairs)) // 2  # num_pairs = joints (joints - 1)
+    base, target = joint_pairs(joints)
+    return np.flatnonzero(base < target)
+
+
+def _has_zero_links(d: Descriptor, half: np.ndarray) -> bool:
+    return bool(((d.lengths[:, half] == 0) & d.valid[:, half]).any())
+
+
 def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
     """(N, K) bool: a joint counts where its score reaches ``min_score`` and its coordinates are finite
     (a NaN keypoint is treated as not found, never as a number)."""
@@ -75,19 +91,28 @@ def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, in
 
 
 def _pair_mean(angles_a: np.ndarray, angles_b: np.ndarray, lengths_a: np.ndarray, lengths_b: np.ndarray,
-               both: np.ndarray, b_norm: np.ndarray, weights: SimilarityWeights) -> tuple[np.ndarray, np.ndarray]:
+               both: np.ndarray, b_norm: np.ndarray, weights: SimilarityWeights, stands_for: int
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Per-pair similarities of two broadcastable (..., P) descriptor sets averaged over the pairs ``both``
-    marks (eq. 4.4-4.9): the mean and whether at least ``min_pairs`` joint pairs made it."""
-    d_angle = np.abs(angles_a - angles_b)  # in [0, 2 pi]: both angles lie in [-pi, pi]
-    d_angle = np.minimum(d_angle, 2 * np.pi - d_angle)  # wrapped: |d| <= pi
-    sim_len = np.abs(lengths_a - lengths_b) / b_norm[..., None]
-    sim_len = np.maximum(1.0 - sim_len, 0.0, out=sim_len)
+    marks (eq. 4.4-4.9): the mean and whether at least ``min_pairs`` ordered joint pairs made it, each
+    column standing for ``stands_for`` of them (2 for the forward half)."""
+    d_angle = np.subtract(angles_a, angles_b)
+    np.abs(d_angle, out=d_angle)  # in [0, 2 pi]: both angles lie in [-pi, pi]
+    np.minimum(d_angle, 2 * np.pi - d_angle, out=d_angle)  # wrapped: |d| <= pi
+    sim_len = np.subtract(lengths_a, lengths_b)
+    np.abs(sim_len, out=sim_len)
+    sim_len /= b_norm[..., None]
+    np.subtract(1.0, sim_len, out=sim_len)
+    np.maximum(sim_len, 0.0, out=sim_len)
     # per pair: w (1 - |d_angle| / pi) + (1 - w)(1 - |d_len| / b_norm), each part in [0, 1]
-    per_pair = weights.angle * (1.0 - d_angle / np.pi) + (1.0 - weights.angle) * sim_len
+    d_angle *= -weights.angle / np.pi
+    d_angle += weights.angle
+    sim_len *= 1.0 - weights.angle
+    d_angle += sim_len
+    d_angle *= both
     count = both.sum(axis=-1)
-    enough = count >= weights.min_pairs
-    total = np.where(both, per_pair, 0.0).sum(axis=-1)
-    return np.where(enough, total / np.maximum(count, 1), 0.0), enough
+    enough = stands_for * count >= weights.min_pairs
+    return np.where(enough, d_angle.sum(axis=-1) / np.maximum(count, 1), 0.0), enough
 
 
 def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, compare: np.ndarray | None = None
@@ -96,19 +121,25 @@ def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, co
     least ``min_pairs`` such pairs exist (where not, the value is 0 and means nothing). ``compare`` (Na, Nb):
     only those instance pairs are compared (the rest count as not comparable)."""
     b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9) / a.diagonal  # (Na, Nb)
+    half = forward_pairs(a.angles.shape[1])
+    if _has_zero_links(a, half) or _has_zero_links(b, half):
+        half = slice(None)  # every ordered pair, each counted once
+    stands_for = 1 if isinstance(half, slice) else 2
+    a_angles, a_lengths, a_valid = a.angles[:, half], a.lengths[:, half], a.valid[:, half]
+    b_angles, b_lengths, b_valid = b.angles[:, half], b.lengths[:, half], b.valid[:, half]
     # all pairs at once where most are compared; gathering the compared ones is cheaper below about 70 %
-    # (20 instances: 65 against 183 us at 10 %, 157 against 186 at 60 %, 201 against 184 at 80 %)
+    # (20 instances, all 42 pairs: 65 against 183 us at 10 %, 157 against 186 at 60 %, 201 against 184 at 80 %)
     if compare is None or compare.mean() >= 0.7:
-        both = a.valid[:, None, :] & b.valid[None, :, :]
+        both = a_valid[:, None, :] & b_valid[None, :, :]
         if compare is not None:
             both &= compare[..., None]
-        return _pair_mean(a.angles[:, None], b.angles[None], a.lengths[:, None], b.lengths[None], both, b_norm,
-                          weights)
+        return _pair_mean(a_angles[:, None], b_angles[None], a_lengths[:, None], b_lengths[None], both, b_norm,
+                          weights, stands_for)
     rows, cols = np.nonzero(compare)  # few near each other: only those
     mean, enough = np.zeros(compare.shape), np.zeros(compare.shape, bool)
-    mean[rows, cols], enough[rows, cols] = _pair_mean(a.angles[rows], b.angles[cols], a.lengths[rows],
-                                                      b.lengths[cols], a.valid[rows] & b.valid[cols],
-                                                      b_norm[rows, cols], weights)
+    mean[rows, cols], enough[rows, cols] = _pair_mean(a_angles[rows], b_angles[cols], a_lengths[rows],
+                                                      b_lengths[cols], a_valid[rows] & b_valid[cols],
+                                                      b_norm[rows, cols], weights, stands_for)
     return mean, enough
 
 
@@ -117,8 +148,9 @@ def near(boxes_a: np.ndarray, boxes_b: np.ndarray, diagonals: float) -> np.ndarr
     instance pairs worth comparing by pose between consecutive frames."""
     ca, cb = (boxes_a[:, :2] + boxes_a[:, 2:]) / 2, (boxes_b[:, :2] + boxes_b[:, 2:]) / 2
     da, db = np.hypot(*(boxes_a[:, 2:] - boxes_a[:, :2]).T), np.hypot(*(boxes_b[:, 2:] - boxes_b[:, :2]).T)
-    dist = np.linalg.norm(ca[:, None] - cb[None], axis=2)
-    return dist <= diagonals * (da[:, None] + db[None]) / 2
+    d = ca[:, None] - cb[None]
+    d *= d
+    return np.sqrt(d[..., 0] + d[..., 1]) <= diagonals * (da[:, None] + db[None]) / 2  # np.linalg.norm's sum
 
 
 def similarity(a: Descriptor, boxes_a: np.ndarray, b: Descriptor, boxes_b: np.ndarray,
@@ -129,4 +161,5 @@ def similarity(a: Descriptor, boxes_a: np.ndarray, b: Descriptor, boxes_b: np.nd
     poses compared only for boxes `near` by that many diagonals (the rest by IoU, which is 0 there)."""
     pose, enough = pose_similarity(a, b, weights, None if gate is None else near(boxes_a, boxes_b, gate))
     iou = iou_matrix(boxes_a, boxes_b)
-    return np.clip(np.where(enough, (1.0 - weights.iou) * pose + weights.iou * iou, iou), 0.0, 1.0)
+    mixed = np.where(enough, (1.0 - weights.iou) * pose + weights.iou * iou, iou)
+    return np.minimum(np.maximum(mixed, 0.0, out=mixed), 1.0, out=mixed)  # np.clip, without its wrapper

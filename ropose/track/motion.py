@@ -102,39 +102,35 @@ def _scale(z: np.ndarray) -> np.ndarray:
     return np.concatenate([z[:, 2:], z[:, 2:]], axis=1)  # (N, 4): w, h, w, h
 
 
-def _diagonal(v: np.ndarray) -> np.ndarray:
-    """(N, D) -> (N, D, D) diagonal matrices (what einsum("ni,ij->nij", v, eye) gives, without the product)."""
-    n, d = v.shape
-    out = np.zeros((n, d, d))
-    out[:, np.arange(d), np.arange(d)] = v
-    return out
-
-
 def kalman_start(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 8) states (cx, cy, w, h and their per-frame velocities) and (N, 8, 8) covariances for new tracks."""
+    """(N, 8) states (cx, cy, w, h and their per-frame velocities) and (N, 3, 4) covariances for new tracks.
+
+    The four axes never mix (F couples an axis only with its own velocity; Q, R and the first P are diagonal),
+    so each axis's covariance is a 2x2 block kept as three (N, 4) rows: position variance, position-velocity
+    covariance, velocity variance. The step is then elementwise: no 8x8 products, no solve."""
     z = _cxcywh(boxes)
     s = _scale(z)
-    std = np.concatenate([2 * _POSITION_NOISE * s, 10 * _VELOCITY_NOISE * s], axis=1)
-    return np.concatenate([z, np.zeros_like(z)], axis=1), _diagonal(std ** 2)
+    return (np.concatenate([z, np.zeros_like(z)], axis=1),
+            np.stack([(2 * _POSITION_NOISE * s) ** 2, np.zeros_like(s), (10 * _VELOCITY_NOISE * s) ** 2], axis=1))
 
 
 def kalman_step(x: np.ndarray, p: np.ndarray, dt: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Predict each state ``dt`` frames on, then correct it with its measured (N, 4) xyxy box."""
-    n = len(x)
-    f = _diagonal(np.ones((n, 8)))
-    f[:, np.arange(4), np.arange(4) + 4] = dt[:, None]
+    """Predict each state ``dt`` frames on, then correct it with its measured (N, 4) xyxy box (the standard
+    predict and update, x' = F x, P' = F P F^T + Q, K = P' H^T (H P' H^T + R)^-1, written per axis)."""
     s = _scale(x[:, :4])
-    q = _diagonal(np.concatenate([(_POSITION_NOISE * s) ** 2, (_VELOCITY_NOISE * s) ** 2], 1)
-                  * np.maximum(dt, 1)[:, None])
-    x = np.einsum("nij,nj->ni", f, x)
-    p = f @ p @ f.transpose(0, 2, 1) + q
+    t = np.asarray(dt, np.float64)[:, None]
+    grow = np.maximum(t, 1)
+    pos, vel = x[:, :4] + t * x[:, 4:], x[:, 4:]
+    pp, pv, vv = p[:, 0], p[:, 1], p[:, 2]
+    pp = pp + 2 * t * pv + t * t * vv + (_POSITION_NOISE * s) ** 2 * grow
+    pv = pv + t * vv
+    vv = vv + (_VELOCITY_NOISE * s) ** 2 * grow
     z = _cxcywh(boxes)
-    r = _diagonal((_POSITION_NOISE * _scale(z)) ** 2)
-    innovation = p[:, :4, :4] + r
-    gain = np.linalg.solve(innovation, p[:, :4, :]).transpose(0, 2, 1)  # (N, 8, 4): P H^T S^-1
-    x = x + np.einsum("nij,nj->ni", gain, z - x[:, :4])
-    p = p - gain @ p[:, :4, :]
-    return x, p
+    innovation = pp + (_POSITION_NOISE * _scale(z)) ** 2
+    k_pos, k_vel = pp / innovation, pv / innovation
+    residual = z - pos
+    x = np.concatenate([pos + k_pos * residual, vel + k_vel * residual], axis=1)
+    return x, np.stack([pp - k_pos * pp, pv - k_pos * pv, vv - k_vel * pv], axis=1)
 
 
 def kalman_boxes(x: np.ndarray, last: np.ndarray, at: np.ndarray | int) -> np.ndarray:

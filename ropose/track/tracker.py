@@ -46,13 +46,21 @@ class Tracks:
     lost: np.ndarray  # (T,) bool
     found: np.ndarray  # (T,) the last frame an instance it did not predict matched it
     kf_x: np.ndarray  # (T, 8) method C's box state (cx, cy, w, h, velocities) at the newest slot's frame
-    kf_p: np.ndarray  # (T, 8, 8) its covariance
+    kf_p: np.ndarray  # (T, 3, 4) its covariance, per axis (`kalman_start`)
+    # the newest slot's pose descriptor (`describe` of what it holds), kept so no frame describes it again
+    d_angles: np.ndarray  # (T, P)
+    d_lengths: np.ndarray  # (T, P) over d_diagonal
+    d_valid: np.ndarray  # (T, P)
+    d_areas: np.ndarray  # (T,)
+    d_diagonal: np.ndarray  # (T,) the image diagonal it was described in
 
     @classmethod
     def empty(cls, slots: int, joints: int) -> Tracks:
+        pairs = joints * (joints - 1)
         return cls(np.zeros(0, np.int64), np.zeros((0, slots, joints, 2)), np.zeros((0, slots, joints), bool),
                    np.zeros((0, slots, 4)), np.zeros((0, slots), np.int64), np.zeros(0), np.zeros(0, np.int64),
-                   np.zeros(0, bool), np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros((0, 8, 8)))
+                   np.zeros(0, bool), np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros((0, 3, 4)),
+                   np.zeros((0, pairs)), np.zeros((0, pairs)), np.zeros((0, pairs), bool), np.zeros(0), np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -63,15 +71,29 @@ class Tracks:
     def subset(self, keep: np.ndarray) -> Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
+    def descriptor(self, image_size: tuple[int, int]) -> Descriptor:
+        """The descriptors of every track's pose as last seen (extrapolating noisy joints amplifies their noise),
+        as `describe` gives them in an image of ``image_size``."""
+        diagonal = float(np.hypot(*image_size))
+        if (self.d_diagonal == diagonal).all():
+            return Descriptor(self.d_angles, self.d_lengths, self.d_valid, self.d_areas, diagonal)
+        last = np.concatenate([self.keypoints[:, 0], self.visible[:, 0, :, None]], axis=2)  # another image size
+        return describe(last, self.boxes[:, 0], image_size, 0.5)
+
+    def _describe_newest(self, rows: np.ndarray, desc: Descriptor) -> None:
+        self.d_angles[rows], self.d_lengths[rows], self.d_valid[rows] = desc.angles, desc.lengths, desc.valid
+        self.d_areas[rows], self.d_diagonal[rows] = desc.areas, desc.diagonal
+
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray, image_size: tuple[int, int], predicted: bool = False) -> None:
-        """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box).
+                scores: np.ndarray, desc: Descriptor, image_size: tuple[int, int], predicted: bool = False) -> None:
+        """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box;
+        ``desc``: the new slot's descriptors).
         Where an image border cuts the new box, its size and centre change by what the border hides, not by
         motion: the box filter starts again from it instead of learning that as velocity."""
         if not len(rows):
             return
         xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
-        cut = border_sides(xyxy, image_size).any(axis=1)
+        cut = touches_border(xyxy, image_size)
         if not cut.all():
             step = rows[~cut]
             dt = (frame - self.frames[step, 0]).astype(np.float64)
@@ -82,6 +104,7 @@ class Tracks:
                           (self.frames, frame)):
             hist[rows, 1:] = hist[rows, :-1]  # the right side is a copy: the shift reads before it writes
             hist[rows, 0] = new
+        self._describe_newest(rows, desc)
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
@@ -89,7 +112,7 @@ class Tracks:
             self.found[rows] = frame
 
     def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-               scores: np.ndarray, hits: int = 1) -> None:
+               scores: np.ndarray, desc: Descriptor, hits: int = 1) -> None:
         """New tracks, each with one observation in its newest slot (counted as ``hits`` matches)."""
         n, (slots, joints) = len(ids), self.visible.shape[1:]
         if not n:
@@ -99,7 +122,8 @@ class Tracks:
         frames = np.full((n, slots), -1, np.int64)
         frames[:, 0] = frame
         born = Tracks(ids, kp, vis, bx, frames, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
-                      np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)))
+                      np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)),
+                      desc.angles, desc.lengths, desc.valid, desc.areas, np.full(n, desc.diagonal))
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
 
@@ -115,6 +139,9 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
         return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
     order = np.argsort(-sim, axis=None, kind="stable")
     order = order[sim.reshape(-1)[order] >= threshold]
+    rows_all, cols_all = np.divmod(order, sim.shape[1])
+    if len(set(rows_all.tolist())) == len(order) == len(set(cols_all.tolist())):
+        return rows_all, cols_all  # no two candidates share a row or a column: the loop would take them all
     used_r, used_c = np.zeros(sim.shape[0], bool), np.zeros(sim.shape[1], bool)
     rows, cols = [], []
     for r, c in zip(*np.unravel_index(order, sim.shape), strict=True):
@@ -126,6 +153,12 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
 
 
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
+
+
+def touches_border(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(N,) whether each xyxy box touches any image border (`border_sides` folded, in two comparisons)."""
+    w, h = image_size
+    return (boxes[:, :2] <= BORDER_PX).any(axis=1) | (boxes[:, 2:] >= (w - BORDER_PX, h - BORDER_PX)).any(axis=1)
 
 
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -201,6 +234,7 @@ class CategoryTracker:
             return np.zeros(0, np.int64), next_id
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
         vis = visible_joints(kp, cfg.keypoint_score)
+        desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)  # every descriptor once
         ids = np.full(len(found), NO_TRACK, np.int64)
         claims = found.track_ids if found.track_ids is not None else ids
         rows = {int(i): r for r, i in enumerate(t.ids.tolist())}
@@ -208,16 +242,14 @@ class CategoryTracker:
         if claimed.any():
             c = np.flatnonzero(claimed)
             r = np.array([rows[int(i)] for i in claims[c]], np.int64)
-            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], image_size, predicted=True)
+            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size,
+                      predicted=True)
             ids[c] = claims[c]
         free_tracks = np.ones(len(t), bool)
         free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
         unmatched = np.flatnonzero(claims < 0)
-        if len(t) and len(unmatched):  # every descriptor once: the passes below take the rows they compare
-            # a track's pose as last seen (extrapolating noisy joints amplifies their noise)
-            last = np.concatenate([t.keypoints[:, 0], t.visible[:, 0, :, None]], axis=2)
-            tdesc = describe(last, t.boxes[:, 0], image_size, 0.5)
-            desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)
+        if len(t) and len(unmatched):  # the passes below take the rows they compare
+            tdesc = t.descriptor(image_size)
         active = ~t.lost & free_tracks
         confirmed = t.hits >= cfg.confirm_hits
         for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
@@ -228,12 +260,13 @@ class CategoryTracker:
             pose, enough = pose_similarity(tdesc.take(lost), desc.take(unmatched), cfg.weights())
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
             hit = unmatched[c]
-            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], image_size)
+            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
+                      image_size)
             ids[hit] = t.ids[lost[r]]
             unmatched = np.delete(unmatched, c)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
-                 cfg.confirm_hits if first else 1)
+                 desc.take(unmatched), cfg.confirm_hits if first else 1)
         ids[unmatched] = new_ids
         self._age(frame)
         self.version += 1
@@ -261,7 +294,7 @@ class CategoryTracker:
                                 cfg.assignment)
                 r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
         hit = unmatched[c]
-        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], image_size)
+        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size)
         ids[hit] = t.ids[rows[r]]
         return np.delete(unmatched, c)
 
@@ -343,6 +376,8 @@ class Tracker:
                 continue
             boxes = tracker.predicted(frame, image_size)[keep]
             parts.append(Instances(boxes, t.scores[keep], np.full(int(keep.sum()), category), None, t.ids[keep]))
+        if len(parts) == 1:
+            return parts[0]
         return Instances.cat(parts) if parts else Instances.empty()
 
 

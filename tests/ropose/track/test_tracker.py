@@ -5,8 +5,8 @@ import pytest
 
 from ropose.instances import NO_TRACK, Instances
 from ropose.track.config import Assignment, Method, SimilarityWeights, TrackerConfig
-from ropose.track.descriptor import describe, joint_pairs, similarity
-from ropose.track.motion import history_weights, predict_boxes, predict_points
+from ropose.track.descriptor import describe, joint_pairs, pose_similarity, similarity
+from ropose.track.motion import history_weights, kalman_start, kalman_step, predict_boxes, predict_points
 from ropose.track.tracker import Tracker, assign, border_overlap, uncovered
 
 SIZE = (640, 480)
@@ -341,3 +341,53 @@ def test_a_tentative_track_is_predicted_and_a_pose_found_in_its_box_confirms_it(
     assert len(roi) == 1 and roi.track_ids[0] >= 1
     again = t.update(2, frame_of([chain((201, 240), ARM_A)]).with_track_ids(roi.track_ids), SIZE)
     assert again.track_ids.tolist() == roi.track_ids.tolist()
+
+
+def _full_kalman_step(x: np.ndarray, p: np.ndarray, dt: float, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One 8-state filter step with the full matrices (ByteTrack's model, the reference for the per-axis one)."""
+    f = np.eye(8)
+    f[range(4), range(4, 8)] = dt
+    w, h = x[2:4]
+    q = np.diag(np.r_[(np.array([w, h, w, h]) / 20) ** 2, (np.array([w, h, w, h]) / 160) ** 2]) * max(dt, 1)
+    x, p = f @ x, f @ p @ f.T + q
+    z = np.r_[(box[:2] + box[2:]) / 2, np.maximum(box[2:] - box[:2], 1.0)]
+    r = np.diag((np.r_[z[2:], z[2:]] / 20) ** 2)
+    hm = np.eye(4, 8)
+    gain = p @ hm.T @ np.linalg.inv(hm @ p @ hm.T + r)
+    return x + gain @ (z - hm @ x), (np.eye(8) - gain @ hm) @ p
+
+
+def test_the_per_axis_kalman_step_is_the_full_matrix_filter() -> None:
+    rng = np.random.default_rng(3)
+    boxes = np.cumsum(rng.uniform(-8, 12, (12, 2, 4)), axis=0) + np.array([100, 80, 220, 260])
+    x, p = kalman_start(boxes[0])
+    full = [(x[i], np.diag(np.r_[p[i, 0], p[i, 2]])) for i in range(2)]
+    for step, dt in zip(boxes[1:], [1, 1, 3, 1, 2, 1, 1, 5, 1, 1, 1], strict=True):
+        x, p = kalman_step(x, p, np.full(2, float(dt)), step)
+        full = [_full_kalman_step(fx, fp, dt, step[i]) for i, (fx, fp) in enumerate(full)]
+    for i, (fx, fp) in enumerate(full):
+        assert np.allclose(x[i], fx, rtol=1e-12, atol=1e-9)
+        blocks = np.stack([np.diag(fp)[:4], np.diag(fp, 4), np.diag(fp)[4:]])
+        assert np.allclose(p[i], blocks, rtol=1e-12, atol=1e-12)
+        assert np.allclose(fp - np.diag(np.diag(fp)) - np.diag(np.diag(fp, 4), 4) - np.diag(np.diag(fp, 4), -4), 0)
+
+
+def test_pose_similarity_over_half_the_pairs_is_the_mean_over_every_ordered_pair() -> None:
+    rng = np.random.default_rng(5)
+    kps = np.stack([chain((rng.uniform(150, 450), rng.uniform(150, 300)), rng.uniform(-np.pi, np.pi, 6))
+                    for _ in range(6)])
+    kps[1, 4:, 2] = 0.0  # joints not found
+    kps[3, 1, 1] = kps[3, 0, 1]  # a horizontal link: +0 and -0 in y
+    kps[2, 3, :2] = kps[2, 2, :2]  # two joints on one pixel: atan2 calls the zero vector 0 both ways
+    d = describe(kps, np.array([box_of(k) for k in kps]), SIZE, 0.5)
+    diff = np.abs(d.angles[:, None] - d.angles[None])
+    per_pair = 0.5 * (1 - np.minimum(diff, 2 * np.pi - diff) / np.pi)
+    b_norm = np.sqrt((d.areas[:, None] + d.areas[None]) / 2) / d.diagonal
+    per_pair += 0.5 * np.maximum(1 - np.abs(d.lengths[:, None] - d.lengths[None]) / b_norm[..., None], 0)
+    both = d.valid[:, None] & d.valid[None]
+    every = (per_pair * both).sum(axis=2) / both.sum(axis=2)
+    for rows in ([0, 1, 3, 4, 5], list(range(6))):  # the forward half alone; every pair (a zero vector)
+        mean, enough = pose_similarity(d.take(rows), d.take(rows), SimilarityWeights())
+        assert enough.all() and np.allclose(mean, every[np.ix_(rows, rows)], rtol=0, atol=1e-12)
+    assert not pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=13))[1].any()  # 4 joints: 12
+    assert pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=12))[1].all()
