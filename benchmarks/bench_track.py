@@ -2,7 +2,7 @@
 5 and 20 instances of a 7-joint chain moving through the image, greedy and Hungarian, measured in this
 one run. Writes reports/bench/track.md; not a test.
 
-    python -m benchmarks.bench_track [--frames 400]
+    python -m benchmarks.bench_track [--frames 400] [--rounds 5]
 """
 
 from __future__ import annotations
@@ -66,17 +66,19 @@ def per_frame_ms(frames: list[Instances], assignment: Assignment) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--rounds", type=int, default=5, help="best of this many passes (a shared VM's noise)")
     ap.add_argument("--out", type=Path, default=Path("reports/bench/track.md"))
     args = ap.parse_args()
     lines = [f"# Tracker speed ({describe(torch.device('cpu'))})", "",
              f"Per frame: `Tracker.predict` (the boxes the application adds) and `Tracker.update`, {args.frames} "
              "frames of 640x480, 7-joint chains with every joint found, each wholly in the image all along (they "
-             "bounce off its borders), robots and people tracked (no people here).",
+             f"bounce off its borders), robots and people tracked (no people here); best of {args.rounds} passes.",
              "", "| instances | greedy ms/frame | greedy updates/s | Hungarian ms/frame | Hungarian updates/s |",
              "|---|---|---|---|---|"]
     for n in (1, 5, 20):
         frames = scene(n, args.frames)
-        g, h = per_frame_ms(frames, Assignment.GREEDY), per_frame_ms(frames, Assignment.HUNGARIAN)
+        g, h = (min(per_frame_ms(frames, a) for _ in range(args.rounds))
+                for a in (Assignment.GREEDY, Assignment.HUNGARIAN))
         lines.append(f"| {n} | {g:.3f} | {1000 / g:.0f} | {h:.3f} | {1000 / h:.0f} |")
     publish(args.out, lines)
 
