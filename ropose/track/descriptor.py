@@ -57,14 +57,10 @@ def forward_pairs(num_pairs: int) -> np.ndarray:
     """The columns of a descriptor of ``num_pairs`` ordered pairs with base < target. The pair (k, i) holds
     the vector -v of (i, k): the same length and, wrapped, the same angle difference to any other pose, and
     it is valid where (i, k) is, so a comparison over these half counts each pair's value once, not twice.
-    Not so for a zero vector (two joints on one pixel): atan2 calls it 0 both ways (`_has_zero_links`)."""
+    Not so for a zero vector (two joints on one pixel): atan2 calls it 0 both ways (`pose_similarity`)."""
     joints = (1 + math.isqrt(1 + 4 * num_pairs)) // 2  # num_pairs = joints (joints - 1)
     base, target = joint_pairs(joints)
     return np.flatnonzero(base < target)
-
-
-def _has_zero_links(d: Descriptor, half: np.ndarray) -> bool:
-    return bool(((d.lengths[:, half] == 0) & d.valid[:, half]).any())
 
 
 def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
@@ -122,11 +118,13 @@ def pose_similarity(a: Descriptor, b: Descriptor, weights: SimilarityWeights, co
     only those instance pairs are compared (the rest count as not comparable)."""
     b_norm = np.maximum(np.sqrt((a.areas[:, None] + b.areas[None, :]) / 2.0), 1e-9) / a.diagonal  # (Na, Nb)
     half = forward_pairs(a.angles.shape[1])
-    if _has_zero_links(a, half) or _has_zero_links(b, half):
-        half = slice(None)  # every ordered pair, each counted once
-    stands_for = 1 if isinstance(half, slice) else 2
     a_angles, a_lengths, a_valid = a.angles[:, half], a.lengths[:, half], a.valid[:, half]
     b_angles, b_lengths, b_valid = b.angles[:, half], b.lengths[:, half], b.valid[:, half]
+    stands_for = 2  # each forward pair stands for itself and its reverse
+    if ((a_lengths == 0) & a_valid).any() or ((b_lengths == 0) & b_valid).any():  # a zero vector: not so
+        a_angles, a_lengths, a_valid, b_angles, b_lengths, b_valid = (a.angles, a.lengths, a.valid, b.angles,
+                                                                      b.lengths, b.valid)
+        stands_for = 1
     # all pairs at once where most are compared; gathering the compared ones is cheaper below about 70 %
     # (20 instances, all 42 pairs: 65 against 183 us at 10 %, 157 against 186 at 60 %, 201 against 184 at 80 %)
     if compare is None or compare.mean() >= 0.7:

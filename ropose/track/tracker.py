@@ -73,7 +73,8 @@ class Tracks:
 
     def descriptor(self, image_size: tuple[int, int]) -> Descriptor:
         """The descriptors of every track's pose as last seen (extrapolating noisy joints amplifies their noise),
-        as `describe` gives them in an image of ``image_size``."""
+        as `describe` gives them in an image of ``image_size``: the tracks' own arrays, which `observe` rewrites
+        row by row (each pass of an update reads only rows no earlier pass wrote)."""
         diagonal = float(np.hypot(*image_size))
         if (self.d_diagonal == diagonal).all():
             return Descriptor(self.d_angles, self.d_lengths, self.d_valid, self.d_areas, diagonal)
@@ -93,7 +94,7 @@ class Tracks:
         if not len(rows):
             return
         xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
-        cut = touches_border(xyxy, image_size)
+        cut = border_sides(xyxy, image_size).any(axis=1)
         if not cut.all():
             step = rows[~cut]
             dt = (frame - self.frames[step, 0]).astype(np.float64)
@@ -153,12 +154,6 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
 
 
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
-
-
-def touches_border(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
-    """(N,) whether each xyxy box touches any image border (`border_sides` folded, in two comparisons)."""
-    w, h = image_size
-    return (boxes[:, :2] <= BORDER_PX).any(axis=1) | (boxes[:, 2:] >= (w - BORDER_PX, h - BORDER_PX)).any(axis=1)
 
 
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
