@@ -378,6 +378,8 @@ app:
   refit_enlarge: null
   bf16: true
   runtime: auto
+  int8: false
+  calibration_frames: 16
 track_bench:
   noise_sigma: 0.5
   noise_clip_px: 40.0

@@ -1,11 +1,13 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
-eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO, detect-every-frame against tracking-first
+eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO (fp32, bf16, and int8 calibrated on frames
+of another split), detect-every-frame against tracking-first
 (on the fastest one-view path, and again with the other setting of `app.refit_enlarge`: a pose found in a
 tracker box keeps that box, or takes the box of its joints), with the per-stage breakdown and, where the
 frames have labels, the robots' and people's found fraction and PCK of what each path wrote (scored from its
 records, as `ropose run`'s output is). Writes reports/bench/app.md.
 
     python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
+        [--calibrate-on data/composite/val] [--calibration-frames 40]
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ def paths(base: AppConfig) -> list[RunPath]:
     out.append(RunPath("OpenVINO fp32", single.model_copy(update={"bf16": False, "runtime": Runtime.OPENVINO})))
     if bf16_supported(torch.device("cpu")):
         out.append(RunPath("OpenVINO bf16", single.model_copy(update={"bf16": True, "runtime": Runtime.OPENVINO})))
+    out.append(RunPath("ONNX Runtime int8", single.model_copy(update={"runtime": Runtime.ONNX, "int8": True})))
+    out.append(RunPath("OpenVINO int8", single.model_copy(update={"runtime": Runtime.OPENVINO, "int8": True})))
     return out
 
 
@@ -68,7 +72,15 @@ def load_frames(source: str, count: int, size: tuple[int, int] | None) -> list[S
     return frames
 
 
-def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFrame]) -> tuple[float, dict, list]:  # type: ignore[no-untyped-def]
+def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFrame],  # type: ignore[no-untyped-def]
+            calibration: list[SourceFrame]) -> tuple[float, dict, list]:
+    if cfg.int8:  # quantised on other frames than those timed and scored, as a stream's first frames would
+        app = StreamApp(models, cfg, params_track)
+        for f in calibration:
+            app.process(f)
+        if app.calibrating:
+            raise SystemExit(f"int8: {len(calibration)} calibration frames left {len(app.calibrating)} networks "
+                             f"without {cfg.calibration_frames} inputs")
     app = StreamApp(models, cfg, params_track)
     for f in frames[:3]:  # warm-up: kernels chosen, ONNX sessions' first runs
         app.process(f)
@@ -107,11 +119,14 @@ def main() -> None:
                                                               Path(PERSON_MODEL) / MODEL_FILE],
                     help="pose networks (robot, person); the ones that exist are used")
     ap.add_argument("--out", type=Path, default=Path("reports/bench/app.md"))
+    ap.add_argument("--calibrate-on", default="data/composite/val", help="int8 rows: frames to calibrate on")
+    ap.add_argument("--calibration-frames", type=int, default=40, help="int8 rows: how many of them")
     args = ap.parse_args()
     params = load_params(args.params)
     configure_threads(params.run.threads)  # as `ropose run` does: the rows time what the command runs
     size = None if args.size == "none" else tuple(int(v) for v in args.size.split("x"))
     frames = load_frames(args.source, args.frames, size)  # type: ignore[arg-type]
+    calibration = load_frames(args.calibrate_on, args.calibration_frames, size)  # type: ignore[arg-type]
     reader = open_split(args.source) if frames[0].label is not None else None
     scale = (1.0, 1.0)
     if reader is not None and size is not None:
@@ -122,7 +137,7 @@ def main() -> None:
 
     def run(p: RunPath) -> float:
         models = Models.load(args.detector, poses, p.cfg, "cpu")
-        fps, stages, records = measure(models, p.cfg, params.track, frames)
+        fps, stages, records = measure(models, p.cfg, params.track, frames, calibration)
         scaled = [rescaled(r, *scale) for r in records]
         scores = {c: score_records(scaled, reader, c) for c in (Category.ROBOT, Category.PERSON)} if reader else {}
         rows.append((p.name, fps, stages, scores))

@@ -323,6 +323,10 @@ def run_app(
     device: Annotated[str | None, typer.Option(help="auto | cpu | cuda (overrides run.device)")] = None,
     runtime: Annotated[str | None, typer.Option(help="auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx "
                                                     "(ONNX Runtime) | openvino (bf16 where the CPU has it)")] = None,
+    int8: Annotated[bool | None, typer.Option(help="onnx / openvino: the networks in int8, each calibrated on its "
+                                                  "first inputs of the stream (run in fp32)")] = None,
+    calibration_frames: Annotated[int | None, typer.Option(min=1, help="int8: inputs each network calibrates on")
+                                  ] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     finetune_every: Annotated[int, typer.Option(min=0, help="finetune the detector's heads in the background on "
@@ -337,7 +341,8 @@ def run_app(
 
     overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
                                    "redetect_every": redetect_every, "detector_views": detector_views,
-                                   "pose_views": pose_views, "runtime": runtime}.items() if v is not None}
+                                   "pose_views": pose_views, "runtime": runtime, "int8": int8,
+                                   "calibration_frames": calibration_frames}.items() if v is not None}
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,

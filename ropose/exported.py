@@ -144,13 +144,38 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
     return target
 
 
-class OnnxNet(nn.Module):
+class ExportedNet(nn.Module):
+    """An exported network's session, which can record its inputs and then run the int8 file calibrated on them
+    (`ropose.quantize`)."""
+
+    def __init__(self, path: Path, runtime: str, bf16: bool) -> None:
+        super().__init__()
+        self.path, self.runtime, self.bf16, self.int8 = path, runtime, bf16, False
+        self.session: Any = session(path, runtime, bf16)
+
+    def record(self, limit: int) -> None:
+        """Keep the next ``limit`` inputs (running them as before)."""
+        from ropose.quantize import RecordingSession
+
+        self.session = RecordingSession(self.session, limit)
+
+    def to_int8(self) -> Path:
+        """Run the int8 network calibrated on what `record` kept from now on; its file."""
+        from ropose.quantize import RecordingSession, quantize
+
+        if not isinstance(self.session, RecordingSession):
+            raise RoposeError(f"{self.path}: nothing recorded to calibrate the int8 network on")
+        self.path = quantize(self.path, self.session.inputs)
+        self.session = session(self.path, self.runtime, False)  # int8: the precision is the file's
+        self.int8 = True
+        return self.path
+
+
+class OnnxNet(ExportedNet):
     """A single-input, single-output exported network, called like the torch module it replaces."""
 
     def __init__(self, path: Path, runtime: str = "onnx", bf16: bool = False) -> None:
-        super().__init__()
-        self.path = path
-        self.session = session(path, runtime, bf16)
+        super().__init__(path, runtime, bf16)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.session.run(None, {"x": x.float().contiguous().numpy()})[0]
@@ -176,13 +201,13 @@ class _Dense(nn.Module):
         return out["cls_logits"], out["bbox_regression"], out["bbox_ctrness"], *sizes
 
 
-class _OnnxBackbone(nn.Module):
+class _OnnxBackbone(ExportedNet):
     """Runs the dense network and hands FCOS stand-ins of its feature maps (only their sizes are read:
     the anchors), keeping the head outputs for `_StashedHead`."""
 
     def __init__(self, path: Path, out_channels: int, runtime: str = "onnx", bf16: bool = False) -> None:
-        super().__init__()
-        self.session, self.out_channels, self.stash = session(path, runtime, bf16), out_channels, {}
+        super().__init__(path, runtime, bf16)
+        self.out_channels, self.stash = out_channels, {}
 
     def forward(self, x: torch.Tensor) -> OrderedDict[str, torch.Tensor]:
         cls, reg, ctr, *sizes = self.session.run(None, {"x": x.float().contiguous().numpy()})
@@ -214,3 +239,8 @@ def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path, r
     backbone = _OnnxBackbone(path, model.backbone.out_channels, runtime, bf16)
     model.backbone, model.head = backbone, _StashedHead(backbone)
     return model
+
+
+def exported_nets(module: nn.Module) -> list[ExportedNet]:
+    """The exported networks inside ``module`` (an `OnnxNet` itself, or a detector with an exported backbone)."""
+    return [m for m in module.modules() if isinstance(m, ExportedNet)]

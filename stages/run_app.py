@@ -142,6 +142,8 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
         intrinsics: Path | None = None, say: Callable[[str], None] = print) -> RunSummary:
     """``detector`` None: the pipeline's, else the shipped one; ``say`` gets a line where a shipped model runs."""
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
+    if finetune_every and app_cfg.int8:
+        raise ValueError("--finetune-every trains the torch detector in place: it cannot run with app.int8")
     if finetune_every and app_cfg.runtime == Runtime.AUTO:  # finetuning trains the torch detector in place
         app_cfg = app_cfg.model_copy(update={"runtime": Runtime.TORCH})
     detector, poses, notes = model_files(root, detector, poses)
@@ -154,7 +156,13 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
     found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score, overlay)
     if finetune_every:
         found.append(online_finetuner(params_file, models, finetune_every, out))
-    return run_stream(stream, app, found, progress, limit)
+    summary = run_stream(stream, app, found, progress, limit)
+    for path in app.int8_files:
+        say(f"int8: calibrated on the stream's first {app_cfg.calibration_frames} inputs: {path}")
+    if app.calibrating:
+        say(f"int8: still fp32 (fewer than {app_cfg.calibration_frames} inputs seen): "
+            + ", ".join(str(n.path) for n in app.calibrating))
+    return summary
 
 
 def summary_text(summary: RunSummary, out: Path) -> str:

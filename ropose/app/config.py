@@ -40,3 +40,6 @@ class AppConfig(Strict):
                                         "reports/bench/mined_box*.md); null: it keeps the tracker's box")
     bf16: bool = True
     runtime: Runtime = Runtime.TORCH
+    int8: bool = Field(False, description="the exported networks (runtime onnx or openvino) in int8, each "
+                       "calibrated on its first calibration_frames inputs of the stream, which run in fp32")
+    calibration_frames: int = Field(16, ge=1, description="int8: inputs each network records to calibrate on")

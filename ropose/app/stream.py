@@ -25,10 +25,12 @@ from ropose.app.config import AppConfig, Views
 from ropose.app.source import SourceFrame
 from ropose.detect.config import CLASSES
 from ropose.detect.predict import Detector
+from ropose.exported import ExportedNet, exported_nets
 from ropose.instances import Instances
 from ropose.pose.config import DecodeConfig
 from ropose.pose.crop import joints_boxes
 from ropose.pose.predict import PoseEstimator
+from ropose.runtime import EXPORTED_RUNTIMES, resolve_runtime
 from ropose.track.config import TrackerConfig
 from ropose.track.descriptor import visible_joints
 from ropose.track.tracker import Tracker, uncovered
@@ -64,6 +66,9 @@ class Models:
     def load(cls, detector: Path, poses: list[Path], cfg: AppConfig, device: str = "auto") -> Models:
         """Load each once; a pose network's category (robot, person) comes from its own model card, and two
         for one category are refused."""
+        if cfg.int8 and resolve_runtime(cfg.runtime, device) not in EXPORTED_RUNTIMES:
+            raise ValueError(f"app.int8 needs an exported runtime (app.runtime onnx or openvino), not "
+                             f"{resolve_runtime(cfg.runtime, device)}")
         det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE,
                             runtime=cfg.runtime)
         found: dict[str, PoseEstimator] = {}
@@ -75,6 +80,10 @@ class Models:
                 raise ValueError(f"{path}: a second pose network for '{est.category}'")
             found[est.category] = est
         return cls(det, found)
+
+    def exported(self) -> list[ExportedNet]:
+        """The exported networks (the detector's, then each pose network's)."""
+        return [n for m in (self.detector.model, *(p.model for p in self.poses.values())) for n in exported_nets(m)]
 
     def categories(self) -> list[str]:
         return [c.value for c in CLASSES]
@@ -100,6 +109,19 @@ class StreamApp:
     since_detect: int = 0
     resets: int = 0  # trackers restarted on a new stream or image size
     counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0})
+    calibrating: list[ExportedNet] | None = None  # int8: the networks still recording their calibration inputs
+    int8_files: list[Path] = field(default_factory=list)
+
+    def _calibrate(self) -> None:
+        """int8: start recording every exported network's inputs; quantise each that has recorded enough."""
+        if self.calibrating is None:
+            self.calibrating = [n for n in self.models.exported() if not n.int8]  # models quantised before stay
+            for net in self.calibrating:
+                net.record(self.cfg.calibration_frames)
+            return
+        for net in [n for n in self.calibrating if len(n.session.inputs) >= self.cfg.calibration_frames]:
+            self.int8_files.append(net.to_int8())
+            self.calibrating.remove(net)
 
     def _tracker_for(self, frame: SourceFrame, size: tuple[int, int]) -> Tracker | None:
         if not self.cfg.tracking:
@@ -114,7 +136,16 @@ class StreamApp:
         return self.tracker
 
     def process(self, frame: SourceFrame) -> FrameResult:
-        """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept)."""
+        """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
+        ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised."""
+        if self.cfg.int8 and (self.calibrating is None or self.calibrating):
+            self._calibrate()
+        result = self._process(frame)
+        if self.calibrating:
+            self._calibrate()
+        return result
+
+    def _process(self, frame: SourceFrame) -> FrameResult:
         self.counts["frames"] += 1
         if frame.image is None:
             self.counts["failed"] += 1
