@@ -121,6 +121,7 @@ stages:
         - ropose/metrics/__init__.py
         - ropose/metrics/keypoints.py
         - ropose/pose
+        - ropose/quantize.py
         - ropose/runtime.py
         - ropose/schedules.py
         - ropose/shipped/__init__.py
@@ -175,6 +176,7 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -235,6 +237,7 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -320,6 +323,7 @@ stages:
         - ropose/pose/model.py
         - ropose/pose/predict.py
         - ropose/pose/targets.py
+        - ropose/quantize.py
         - ropose/runtime.py
         - ropose/schedules.py
         - ropose/shipped/__init__.py
@@ -399,6 +403,7 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -537,6 +542,7 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -678,6 +684,7 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -799,6 +806,7 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -861,6 +869,7 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
+      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
