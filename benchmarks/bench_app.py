@@ -7,7 +7,7 @@ frames have labels, the robots' and people's found fraction and PCK of what each
 records, as `ropose run`'s output is). Writes reports/bench/app.md.
 
     python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
-        [--calibrate-on data/composite/val] [--calibration-frames 40]
+        [--calibrate-on data/composite/val] [--calibration-frames 40] [--passes 3]
 """
 
 from __future__ import annotations
@@ -56,7 +56,6 @@ def paths(base: AppConfig) -> list[RunPath]:
     if bf16_supported(torch.device("cpu")):
         out.append(RunPath("OpenVINO bf16", single.model_copy(update={"bf16": True, "runtime": Runtime.OPENVINO})))
     out.append(RunPath("ONNX Runtime int8", single.model_copy(update={"runtime": Runtime.ONNX, "int8": True})))
-    out.append(RunPath("OpenVINO int8", single.model_copy(update={"runtime": Runtime.OPENVINO, "int8": True})))
     return out
 
 
@@ -73,7 +72,7 @@ def load_frames(source: str, count: int, size: tuple[int, int] | None) -> list[S
 
 
 def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFrame],  # type: ignore[no-untyped-def]
-            calibration: list[SourceFrame]) -> tuple[float, dict, list]:
+            calibration: list[SourceFrame], passes: int) -> tuple[float, dict, list]:
     if cfg.int8:  # quantised on other frames than those timed and scored, as a stream's first frames would
         app = StreamApp(models, cfg, params_track)
         for f in calibration:
@@ -84,18 +83,23 @@ def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFra
     app = StreamApp(models, cfg, params_track)
     for f in frames[:3]:  # warm-up: kernels chosen, ONNX sessions' first runs
         app.process(f)
-    app = StreamApp(models, cfg, params_track)
-    stages = dict.fromkeys(STAGES, 0.0)
-    records = []
-    start = time.perf_counter()
-    for f in frames:
-        r = app.process(f)
-        for k, v in r.seconds.items():
-            stages[k] += v
-        records.append(frame_record(r))
-    total = time.perf_counter() - start
-    return len(frames) / total, {k: 1000 * v / len(frames) for k, v in stages.items()} | {
-        "detector runs": app.counts["detector_runs"]}, records
+    best: tuple[float, dict, list] | None = None
+    for _ in range(passes):  # the best pass: the VM's noise only ever slows a pass down
+        app = StreamApp(models, cfg, params_track)
+        stages = dict.fromkeys(STAGES, 0.0)
+        records = []
+        start = time.perf_counter()
+        for f in frames:
+            r = app.process(f)
+            for k, v in r.seconds.items():
+                stages[k] += v
+            records.append(frame_record(r))
+        fps = len(frames) / (time.perf_counter() - start)
+        if best is None or fps > best[0]:
+            best = fps, {k: 1000 * v / len(frames) for k, v in stages.items()} | {
+                "detector runs": app.counts["detector_runs"]}, records
+    assert best is not None
+    return best
 
 
 def rescaled(record: dict, sx: float, sy: float) -> dict:  # type: ignore[type-arg]
@@ -113,6 +117,7 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--source", default="data/composite/seq_0")
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--passes", type=int, default=3, help="timed passes per path; the fastest is reported")
     ap.add_argument("--size", default="640x480", help="WxH the frames are scaled to (none: as they are)")
     ap.add_argument("--detector", type=Path, default=Path(DETECTOR_MODEL) / MODEL_FILE)
     ap.add_argument("--pose", type=Path, nargs="+", default=[Path(POSE_MODEL) / MODEL_FILE,
@@ -137,7 +142,7 @@ def main() -> None:
 
     def run(p: RunPath) -> float:
         models = Models.load(args.detector, poses, p.cfg, "cpu")
-        fps, stages, records = measure(models, p.cfg, params.track, frames, calibration)
+        fps, stages, records = measure(models, p.cfg, params.track, frames, calibration, args.passes)
         scaled = [rescaled(r, *scale) for r in records]
         scores = {c: score_records(scaled, reader, c) for c in (Category.ROBOT, Category.PERSON)} if reader else {}
         rows.append((p.name, fps, stages, scores))
@@ -164,7 +169,8 @@ def main() -> None:
              f"{len(frames)} frames of `{args.source}` at {w}x{h} ({people} people in them); detector input "
              f"{models.detector.cfg.input_size}, pose inputs {inputs} (`{args.detector}`, "
              f"{', '.join(f'`{p}`' for p in poses)}); tracking on; frames decoded beforehand (the decode is not in "
-             "these figures). Ratios against eager fp32 with one view, in this run.", "",
+             "these figures). Ratios against eager fp32 with one view, in this run; each path's fastest of "
+             f"{args.passes} passes.", "",
              "| path | frames/s | x eager fp32 | detect ms | pose ms | track ms | detector runs | robots found | "
              "robot PCK@0.5 | people found | person PCK@0.5 |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, fps, st, sc in rows:

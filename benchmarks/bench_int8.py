@@ -1,7 +1,8 @@
 """The networks' inference in int8 against fp32 at the default profile's sizes, network alone: ms per image of
 the pose network (a batch of crops) and of the detector's dense part (one frame), eager torch fp32 (channels_last,
 as the application runs it), ONNX Runtime
-and OpenVINO in fp32 and int8 (`ropose.quantize`), measured in this one run. The networks are untrained (the
+and OpenVINO in fp32 and int8 (`ropose.quantize`; ropose runs int8 on ONNX Runtime only, the OpenVINO int8 row
+says what that leaves), measured in this one run. The networks are untrained (the
 speed is the architecture's; accuracy in int8 is what bench_app's rows measure on trained networks). Writes
 reports/bench/int8.md (or --out); not a test.
 
@@ -54,7 +55,8 @@ def rows(name: str, module: nn.Module, x: np.ndarray, calib: list[np.ndarray], f
     for runtime, label in (("onnx", "ONNX Runtime"), ("openvino", "OpenVINO")):
         for path, precision in ((fp32, "fp32"), (int8, "int8")):
             s = session(path, runtime)
-            out.append((name, f"{label} {precision}", best_ms(lambda s=s: s.run(None, {"x": x}), repeats)))
+            unused = " (not used: see docs/app.md)" if (runtime, precision) == ("openvino", "int8") else ""
+            out.append((name, f"{label} {precision}{unused}", best_ms(lambda s=s: s.run(None, {"x": x}), repeats)))
     return out
 
 

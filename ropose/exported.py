@@ -160,13 +160,14 @@ class ExportedNet(nn.Module):
         self.session = RecordingSession(self.session, limit)
 
     def to_int8(self) -> Path:
-        """Run the int8 network calibrated on what `record` kept from now on; its file."""
+        """Run the int8 network calibrated on what `record` kept from now on (on ONNX Runtime); its file."""
         from ropose.quantize import RecordingSession, quantize
 
         if not isinstance(self.session, RecordingSession):
             raise RoposeError(f"{self.path}: nothing recorded to calibrate the int8 network on")
         self.path = quantize(self.path, self.session.inputs)
-        self.session = session(self.path, self.runtime, False)  # int8: the precision is the file's
+        # ONNX Runtime whatever ran fp32: OpenVINO on the QDQ file made later torch work segfault (docs/app.md)
+        self.session = session(self.path, "onnx", False)
         self.int8 = True
         return self.path
 

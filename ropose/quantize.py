@@ -1,10 +1,10 @@
 """The exported networks in int8: ONNX Runtime's static quantisation (QDQ, weights per output channel),
 calibrated on the inputs the network really gets, recorded while it runs in fp32.
 
-On a CPU without bf16 this is the fast path (reports/bench/app.md): OpenVINO runs the QDQ file's convolutions
-on its int8 kernels, ONNX Runtime on MLAS's. The calibration is part of the result, so the int8 file is named
-by the fp32 file it quantises and a digest of the recorded inputs: the same frames give the same file, found
-in the cache the next time; other frames give another.
+On a CPU without bf16 this is the fast path (reports/bench/app.md): ONNX Runtime runs the QDQ file's
+convolutions on MLAS's int8 kernels, whichever runtime ran the network in fp32. The calibration is part of the
+result, so the int8 file is named by the fp32 file it quantises and a digest of the recorded inputs: the same
+frames give the same file, found in the cache the next time; other frames give another.
 """
 
 from __future__ import annotations

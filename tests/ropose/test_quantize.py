@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import onnxruntime
 import pytest
 import torch
 
@@ -63,6 +64,7 @@ def test_the_int8_pose_network_gives_what_fp32_gives_within_its_steps(pose_file:
     recorded = list(net.session.inputs)
     path = net.to_int8()
     assert len(recorded) == 6 and "int8" in path.name and _stamp(path) == calibration_digest(recorded)
+    assert isinstance(net.session, onnxruntime.InferenceSession)  # int8 on ONNX Runtime, whatever ran fp32
     for a, b in zip(fp32_maps, [pose.model(x) for x in _inputs(pose, 3)], strict=True):
         error, spread = float((a - b).abs().max()), float(a.abs().max())
         assert 0 < error < 0.05 * spread, (error, spread)  # another arithmetic, a few of its 255 steps off
