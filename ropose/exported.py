@@ -93,14 +93,23 @@ def _without_isa_cap() -> Iterator[None]:
             os.environ[ISA_CAP_ENV] = cap
 
 
-def _source_of(path: Path) -> str | None:
+def read_stamp(path: Path, key: str) -> str | None:
+    """The value ropose stamped into the ONNX file's metadata under ``key``; None for a truncated or foreign
+    file (made again, not run)."""
     import onnx
 
     try:
         meta = onnx.load(str(path), load_external_data=False).metadata_props
-    except Exception:  # a truncated or foreign file: export again
+    except Exception:
         return None
-    return next((p.value for p in meta if p.key == SOURCE_KEY), None)
+    return next((p.value for p in meta if p.key == key), None)
+
+
+def write_stamped(model: Any, target: Path, key: str, value: str) -> None:
+    """Write the ONNX ``model`` to ``target`` atomically, stamped with ``value`` under ``key``."""
+    entry = model.metadata_props.add()
+    entry.key, entry.value = key, value
+    atomic_write_bytes(target, model.SerializeToString())
 
 
 def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path, outputs: list[str],
@@ -116,10 +125,7 @@ def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path,
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.onnx.export(module.eval().float(), (example,), buffer, input_names=["x"], output_names=outputs,
                           opset_version=OPSET, dynamic_axes=_axes(outputs, any_size), dynamo=False)
-    model = onnx.load_from_string(buffer.getvalue())
-    entry = model.metadata_props.add()
-    entry.key, entry.value = SOURCE_KEY, file_hash(source)
-    atomic_write_bytes(target, model.SerializeToString())
+    write_stamped(onnx.load_from_string(buffer.getvalue()), target, SOURCE_KEY, file_hash(source))
 
 
 def _axes(outputs: list[str], any_size: bool) -> dict[str, dict[int, str]]:
@@ -134,7 +140,7 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
     """``source``'s ONNX file in the cache, exported now unless one of this very checkpoint is there (a broken
     one is replaced)."""
     target = export_path(source)
-    if not (target.is_file() and _source_of(target) == file_hash(source)):
+    if not (target.is_file() and read_stamp(target, SOURCE_KEY) == file_hash(source)):
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             export(module, example, target, source, outputs, any_size)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ropose.errors import RoposeError
-from ropose.io import atomic_write_bytes
+from ropose.exported import read_stamp, write_stamped
 
 CALIBRATION_KEY = "ropose.calibration_sha256"
 
@@ -72,7 +72,7 @@ def quantize(fp32: Path, inputs: list[np.ndarray]) -> Path:
     if not all(np.isfinite(x).all() for x in inputs):
         raise RoposeError(f"{fp32}: a calibration input holds NaN or infinite values")
     target, digest = int8_path(fp32, inputs), calibration_digest(inputs)
-    if target.is_file() and _stamp(target) == digest:
+    if target.is_file() and read_stamp(target, CALIBRATION_KEY) == digest:
         return target
     with tempfile.TemporaryDirectory(dir=fp32.parent) as tmp:
         pre, out = Path(tmp) / "pre.onnx", Path(tmp) / "int8.onnx"
@@ -83,10 +83,7 @@ def quantize(fp32: Path, inputs: list[np.ndarray]) -> Path:
             quantize_static(str(pre), str(out), _Reader(inputs), quant_format=QuantFormat.QDQ, per_channel=True,
                             activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                             calibrate_method=CalibrationMethod.MinMax)
-        model = onnx.load(str(out))
-    entry = model.metadata_props.add()
-    entry.key, entry.value = CALIBRATION_KEY, digest
-    atomic_write_bytes(target, model.SerializeToString())
+        write_stamped(onnx.load(str(out)), target, CALIBRATION_KEY, digest)
     return target
 
 
@@ -107,11 +104,3 @@ def _quiet_onnxruntime() -> Iterator[None]:
         root.removeFilter(note)
 
 
-def _stamp(path: Path) -> str | None:
-    import onnx
-
-    try:
-        meta = onnx.load(str(path), load_external_data=False).metadata_props
-    except Exception:  # a truncated or foreign file: quantise again
-        return None
-    return next((p.value for p in meta if p.key == CALIBRATION_KEY), None)

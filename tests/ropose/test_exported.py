@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from ropose.detect.predict import Detector
-from ropose.exported import _source_of, export_path
+from ropose.exported import SOURCE_KEY, export_path, read_stamp
 from ropose.fingerprint import file_hash
 from ropose.pose.predict import PoseEstimator
 from ropose.runtime import resolve_runtime
@@ -79,16 +79,16 @@ def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_pa
     shutil.copy(files[1], pose)
     PoseEstimator.load(pose, runtime="onnx")
     first = export_path(pose)
-    assert _source_of(first) == file_hash(pose)
+    assert read_stamp(first, SOURCE_KEY) == file_hash(pose)
     state = torch.load(pose, weights_only=False)
     next(iter(state["model"].values())).add_(1.0)  # retrained
     torch.save(state, pose)
     PoseEstimator.load(pose, runtime="onnx")
     onnx = export_path(pose)
-    assert onnx != first and _source_of(onnx) == file_hash(pose)
+    assert onnx != first and read_stamp(onnx, SOURCE_KEY) == file_hash(pose)
     onnx.write_bytes(b"not onnx")  # a broken file is replaced, not run
     PoseEstimator.load(pose, runtime="onnx")
-    assert _source_of(onnx) == file_hash(pose)
+    assert read_stamp(onnx, SOURCE_KEY) == file_hash(pose)
 
 
 def test_the_models_folder_is_never_written(files: tuple[Path, Path], tmp_path: Path) -> None:

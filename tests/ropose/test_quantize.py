@@ -13,9 +13,9 @@ from ropose.app.config import AppConfig
 from ropose.app.source import SourceFrame
 from ropose.app.stream import Models, StreamApp
 from ropose.errors import RoposeError
-from ropose.exported import exported_nets
+from ropose.exported import exported_nets, read_stamp
 from ropose.pose.predict import PoseEstimator
-from ropose.quantize import _stamp, calibration_digest, int8_path, quantize
+from ropose.quantize import CALIBRATION_KEY, calibration_digest, int8_path, quantize
 from ropose.track.config import TrackerConfig
 from tests.helpers import tiny_model_files
 
@@ -63,7 +63,8 @@ def test_the_int8_pose_network_gives_what_fp32_gives_within_its_steps(pose_file:
         pose.model(x)
     recorded = list(net.session.inputs)
     path = net.to_int8()
-    assert len(recorded) == 6 and "int8" in path.name and _stamp(path) == calibration_digest(recorded)
+    assert len(recorded) == 6 and "int8" in path.name
+    assert read_stamp(path, CALIBRATION_KEY) == calibration_digest(recorded)
     assert isinstance(net.session, onnxruntime.InferenceSession)  # int8 on ONNX Runtime, whatever ran fp32
     for a, b in zip(fp32_maps, [pose.model(x) for x in _inputs(pose, 3)], strict=True):
         error, spread = float((a - b).abs().max()), float(a.abs().max())
@@ -79,7 +80,7 @@ def test_the_same_inputs_give_the_cached_file_and_other_inputs_another(files: tu
     assert quantize(net.path, inputs) == first and first.stat().st_mtime_ns == stamp  # found, not rewritten
     assert int8_path(net.path, inputs[:2]) != first  # other frames, another calibration: another file
     first.write_bytes(b"truncated")  # a broken file is quantised again, not run
-    assert quantize(net.path, inputs) == first and _stamp(first) == calibration_digest(inputs)
+    assert quantize(net.path, inputs) == first and read_stamp(first, CALIBRATION_KEY) == calibration_digest(inputs)
 
 
 def test_bad_calibration_inputs_are_refused_by_name(files: tuple[Path, Path]) -> None:
