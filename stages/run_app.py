@@ -166,6 +166,10 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
 
 
 def summary_text(summary: RunSummary, out: Path) -> str:
-    ms = ", ".join(f"{k} {v * 1000:.1f}" for k, v in summary.seconds.items() if k != "total")
-    return (f"run: {summary.frames} frames ({summary.failed} unreadable) at {summary.fps:.1f} frames/s, detector on "
-            f"{summary.detector_runs}; ms per frame: {ms}; outputs in {out}")
+    """The run's line: frames/s over all frames and after the warm-up (exports, int8 calibration), and the
+    stages' ms per frame after the warm-up where any frame came after it."""
+    seconds, label = (summary.steady, "after it") if summary.steady else (summary.seconds, "")
+    ms = ", ".join(f"{k} {v * 1000:.1f}" for k, v in seconds.items() if k != "total")
+    after = f" ({summary.steady_fps:.1f} after the first {summary.warmup}, which warm up)" if summary.steady else ""
+    return (f"run: {summary.frames} frames ({summary.failed} unreadable) at {summary.fps:.1f} frames/s{after}, "
+            f"detector on {summary.detector_runs}; ms per frame{' ' + label if label else ''}: {ms}; outputs in {out}")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from tqdm import tqdm
 
@@ -19,7 +19,9 @@ from ropose.app.stream import STAGES, StreamApp
 @dataclass(frozen=True)
 class RunSummary:
     """Frames processed, unreadable, detector runs, tracker restarts, why the loop stopped ("end",
-    "interrupted" or an error's text) and the mean seconds per frame of each stage and in all."""
+    "interrupted" or an error's text) and the mean seconds per frame of each stage and in all; and the same
+    means over the frames after the ``warmup`` ones (the first, which exports and chooses kernels, and those
+    the int8 networks calibrate on): ``steady``, empty where no frame came after them."""
 
     frames: int
     failed: int
@@ -27,10 +29,16 @@ class RunSummary:
     tracker_resets: int
     stopped: str
     seconds: dict[str, float]
+    warmup: int = 0
+    steady: dict[str, float] = field(default_factory=dict)
 
     @property
     def fps(self) -> float:
         return 1.0 / self.seconds["total"] if self.seconds.get("total") else 0.0
+
+    @property
+    def steady_fps(self) -> float:
+        return 1.0 / self.steady["total"] if self.steady.get("total") else 0.0
 
     @property
     def ok(self) -> bool:
@@ -42,6 +50,7 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
     """Process ``source`` (at most ``limit`` frames); errors other than the source's own and Ctrl-C
     propagate after the sinks are closed."""
     totals = dict.fromkeys((*STAGES, "read", "write", "total"), 0.0)
+    steady = dict.fromkeys(totals, 0.0)
     bar = tqdm(total=limit if limit is not None else source.count, unit="frame", desc="ropose run",
                disable=not progress, dynamic_ncols=True)
     frames = iter(source)
@@ -50,36 +59,39 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
             closing.callback(sink.close)
         closing.callback(getattr(frames, "close", lambda: None))  # a camera released at once
         closing.callback(bar.close)
-        done, stopped = _loop(app, frames, sinks, limit, bar, totals)
+        done, warmup, stopped = _loop(app, frames, sinks, limit, bar, totals, steady)
     means = {k: v / done for k, v in totals.items()} if done else dict.fromkeys(totals, 0.0)
-    return RunSummary(done, app.counts["failed"], app.counts["detector_runs"], app.resets, stopped, means)
+    after = {k: v / (done - warmup) for k, v in steady.items()} if done > warmup else {}
+    return RunSummary(done, app.counts["failed"], app.counts["detector_runs"], app.resets, stopped, means, warmup,
+                      after)
 
 
 def _loop(app: StreamApp, frames: Iterator[SourceFrame], sinks: Sequence[Sink], limit: int | None, bar: tqdm,
-          totals: dict[str, float]) -> tuple[int, str]:
-    """Frames through the app into the sinks: how many, and why it stopped."""
-    done, stopped = 0, "end"
+          totals: dict[str, float], steady: dict[str, float]) -> tuple[int, int, str]:
+    """Frames through the app into the sinks: how many, how many of them warmed the app up, and why it
+    stopped. ``totals`` sums every frame's seconds, ``steady`` those after the warm-up."""
+    done, warmup, stopped = 0, 0, "end"
     try:
         while limit is None or done < limit:
             t0 = time.perf_counter()
             frame = next(frames, None)
             if frame is None:
                 break
+            warming = app.warming
             t1 = time.perf_counter()
             result = app.process(frame)
             t2 = time.perf_counter()
             for sink in sinks:
                 sink.write(result)
             t3 = time.perf_counter()
-            for stage, seconds in result.seconds.items():
-                totals[stage] += seconds
-            totals["read"] += t1 - t0
-            totals["write"] += t3 - t2
-            totals["total"] += t3 - t0
-            done += 1
+            spent = {**result.seconds, "read": t1 - t0, "write": t3 - t2, "total": t3 - t0}
+            for sums in (totals,) if warming else (totals, steady):
+                for stage, seconds in spent.items():
+                    sums[stage] += seconds
+            done, warmup = done + 1, warmup + warming
             bar.update(1)
     except KeyboardInterrupt:
         stopped = "interrupted"
     except SourceError as exc:  # a camera unplugged: what came before is kept
         stopped = str(exc)
-    return done, stopped
+    return done, warmup, stopped

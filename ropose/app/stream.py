@@ -135,6 +135,12 @@ class StreamApp:
         self.stream = (frame.stream, size)
         return self.tracker
 
+    @property
+    def warming(self) -> bool:
+        """Whether the next frame still warms up: the first (exports, kernels chosen) or, with ``int8``, one
+        while a network still calibrates (its quantisation runs after such a frame)."""
+        return self.counts["frames"] == 0 or (self.cfg.int8 and (self.calibrating is None or bool(self.calibrating)))
+
     def process(self, frame: SourceFrame) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
         ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised."""
