@@ -121,7 +121,6 @@ stages:
         - ropose/metrics/__init__.py
         - ropose/metrics/keypoints.py
         - ropose/pose
-        - ropose/quantize.py
         - ropose/runtime.py
         - ropose/schedules.py
         - ropose/shipped/__init__.py
@@ -176,7 +175,6 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
-      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -237,7 +235,6 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
-      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -323,7 +320,6 @@ stages:
         - ropose/pose/model.py
         - ropose/pose/predict.py
         - ropose/pose/targets.py
-        - ropose/quantize.py
         - ropose/runtime.py
         - ropose/schedules.py
         - ropose/shipped/__init__.py
@@ -403,7 +399,6 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
-      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -806,7 +801,6 @@ stages:
       - ropose/lock.py
       - ropose/metrics/__init__.py
       - ropose/metrics/boxes.py
-      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py
@@ -869,7 +863,6 @@ stages:
       - ropose/pose/model.py
       - ropose/pose/predict.py
       - ropose/pose/targets.py
-      - ropose/quantize.py
       - ropose/runtime.py
       - ropose/schedules.py
       - ropose/shipped/__init__.py

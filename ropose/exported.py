@@ -22,6 +22,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -150,9 +151,21 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
     return target
 
 
+class RecordingSession:
+    """A session that keeps a copy of the first ``limit`` inputs it runs, for calibration."""
+
+    def __init__(self, inner: Any, limit: int) -> None:
+        self.inner, self.limit, self.inputs = inner, limit, []  # type: list[np.ndarray]
+
+    def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
+        if len(self.inputs) < self.limit:
+            self.inputs.append(np.array(feeds["x"], dtype=np.float32, copy=True))
+        return self.inner.run(names, feeds)
+
+
 class ExportedNet(nn.Module):
     """An exported network's session, which can record its inputs and then run the int8 file calibrated on them
-    (`ropose.quantize`)."""
+    (`ropose.quantize.to_int8`)."""
 
     def __init__(self, path: Path, runtime: str, bf16: bool) -> None:
         super().__init__()
@@ -161,21 +174,12 @@ class ExportedNet(nn.Module):
 
     def record(self, limit: int) -> None:
         """Keep the next ``limit`` inputs (running them as before)."""
-        from ropose.quantize import RecordingSession
-
         self.session = RecordingSession(self.session, limit)
 
-    def to_int8(self) -> Path:
-        """Run the int8 network calibrated on what `record` kept from now on (on ONNX Runtime); its file."""
-        from ropose.quantize import RecordingSession, quantize
-
-        if not isinstance(self.session, RecordingSession):
-            raise RoposeError(f"{self.path}: nothing recorded to calibrate the int8 network on")
-        self.path = quantize(self.path, self.session.inputs)
+    def run_int8(self, path: Path) -> None:
+        """Run the int8 file ``path`` from now on."""
         # ONNX Runtime whatever ran fp32: OpenVINO on the QDQ file made later torch work segfault (docs/app.md)
-        self.session = session(self.path, "onnx", False)
-        self.int8 = True
-        return self.path
+        self.path, self.session, self.int8 = path, session(path, "onnx", False), True
 
 
 class OnnxNet(ExportedNet):

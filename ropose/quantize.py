@@ -15,26 +15,13 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ropose.errors import RoposeError
-from ropose.exported import read_stamp, write_stamped
+from ropose.exported import ExportedNet, RecordingSession, read_stamp, write_stamped
 
 CALIBRATION_KEY = "ropose.calibration_sha256"
-
-
-class RecordingSession:
-    """A session that keeps a copy of the first ``limit`` inputs it runs, for calibration."""
-
-    def __init__(self, inner: Any, limit: int) -> None:
-        self.inner, self.limit, self.inputs = inner, limit, []  # type: list[np.ndarray]
-
-    def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
-        if len(self.inputs) < self.limit:
-            self.inputs.append(np.array(feeds["x"], dtype=np.float32, copy=True))
-        return self.inner.run(names, feeds)
 
 
 def calibration_digest(inputs: list[np.ndarray]) -> str:
@@ -104,3 +91,10 @@ def _quiet_onnxruntime() -> Iterator[None]:
         root.removeFilter(note)
 
 
+def to_int8(net: ExportedNet) -> Path:
+    """Quantise ``net`` on the inputs its `ExportedNet.record` kept and run the int8 file from now on; the file."""
+    if not isinstance(net.session, RecordingSession):
+        raise RoposeError(f"{net.path}: nothing recorded to calibrate the int8 network on")
+    path = quantize(net.path, net.session.inputs)
+    net.run_int8(path)
+    return path

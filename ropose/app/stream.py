@@ -30,6 +30,7 @@ from ropose.instances import Instances
 from ropose.pose.config import DecodeConfig
 from ropose.pose.crop import joints_boxes
 from ropose.pose.predict import PoseEstimator
+from ropose.quantize import to_int8
 from ropose.runtime import EXPORTED_RUNTIMES, resolve_runtime
 from ropose.track.config import TrackerConfig
 from ropose.track.descriptor import visible_joints
@@ -120,7 +121,7 @@ class StreamApp:
                 net.record(self.cfg.calibration_frames)
             return
         for net in [n for n in self.calibrating if len(n.session.inputs) >= self.cfg.calibration_frames]:
-            self.int8_files.append(net.to_int8())
+            self.int8_files.append(to_int8(net))
             self.calibrating.remove(net)
 
     def _tracker_for(self, frame: SourceFrame, size: tuple[int, int]) -> Tracker | None:

@@ -15,7 +15,7 @@ from ropose.app.stream import Models, StreamApp
 from ropose.errors import RoposeError
 from ropose.exported import exported_nets, read_stamp
 from ropose.pose.predict import PoseEstimator
-from ropose.quantize import CALIBRATION_KEY, calibration_digest, int8_path, quantize
+from ropose.quantize import CALIBRATION_KEY, calibration_digest, int8_path, quantize, to_int8
 from ropose.track.config import TrackerConfig
 from tests.helpers import tiny_model_files
 
@@ -62,7 +62,7 @@ def test_the_int8_pose_network_gives_what_fp32_gives_within_its_steps(pose_file:
     for x in _inputs(pose, 8, seed=1):  # recorded as the pose network runs: the first 6
         pose.model(x)
     recorded = list(net.session.inputs)
-    path = net.to_int8()
+    path = to_int8(net)
     assert len(recorded) == 6 and "int8" in path.name
     assert read_stamp(path, CALIBRATION_KEY) == calibration_digest(recorded)
     assert isinstance(net.session, onnxruntime.InferenceSession)  # int8 on ONNX Runtime, whatever ran fp32
@@ -92,7 +92,7 @@ def test_bad_calibration_inputs_are_refused_by_name(files: tuple[Path, Path]) ->
     with pytest.raises(RoposeError, match=f"{net.path.name}.*NaN"):
         quantize(net.path, [bad])
     with pytest.raises(RoposeError, match="nothing recorded"):
-        net.to_int8()
+        to_int8(net)
 
 
 def test_the_app_quantises_each_network_after_its_calibration_inputs(files: tuple[Path, Path]) -> None:
