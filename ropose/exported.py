@@ -169,7 +169,7 @@ class ExportedNet(nn.Module):
 
     def __init__(self, path: Path, runtime: str, bf16: bool) -> None:
         super().__init__()
-        self.path, self.runtime, self.bf16, self.int8 = path, runtime, bf16, False
+        self.path, self.int8 = path, False
         self.session: Any = session(path, runtime, bf16)
 
     def record(self, limit: int) -> None:

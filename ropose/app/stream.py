@@ -67,9 +67,8 @@ class Models:
     def load(cls, detector: Path, poses: list[Path], cfg: AppConfig, device: str = "auto") -> Models:
         """Load each once; a pose network's category (robot, person) comes from its own model card, and two
         for one category are refused."""
-        if cfg.int8 and resolve_runtime(cfg.runtime, device) not in EXPORTED_RUNTIMES:
-            raise ValueError(f"app.int8 needs an exported runtime (app.runtime onnx or openvino), not "
-                             f"{resolve_runtime(cfg.runtime, device)}")
+        if cfg.int8 and (runtime := resolve_runtime(cfg.runtime, device)) not in EXPORTED_RUNTIMES:
+            raise ValueError(f"app.int8 needs an exported runtime (app.runtime onnx or openvino), not {runtime}")
         det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE,
                             runtime=cfg.runtime)
         found: dict[str, PoseEstimator] = {}
@@ -113,13 +112,15 @@ class StreamApp:
     calibrating: list[ExportedNet] | None = None  # int8: the networks still recording their calibration inputs
     int8_files: list[Path] = field(default_factory=list)
 
-    def _calibrate(self) -> None:
-        """int8: start recording every exported network's inputs; quantise each that has recorded enough."""
-        if self.calibrating is None:
-            self.calibrating = [n for n in self.models.exported() if not n.int8]  # models quantised before stay
-            for net in self.calibrating:
-                net.record(self.cfg.calibration_frames)
-            return
+    def _start_calibration(self) -> None:
+        """int8: every exported network not quantised before (models reused by another app stay) records."""
+        self.calibrating = [n for n in self.models.exported() if not n.int8]
+        for net in self.calibrating:
+            net.record(self.cfg.calibration_frames)
+
+    def _quantise_calibrated(self) -> None:
+        """int8: quantise each network that has recorded enough inputs."""
+        assert self.calibrating is not None
         for net in [n for n in self.calibrating if len(n.session.inputs) >= self.cfg.calibration_frames]:
             self.int8_files.append(to_int8(net))
             self.calibrating.remove(net)
@@ -140,16 +141,16 @@ class StreamApp:
     def warming(self) -> bool:
         """Whether the next frame still warms up: the first (exports, kernels chosen) or, with ``int8``, one
         while a network still calibrates (its quantisation runs after such a frame)."""
-        return self.counts["frames"] == 0 or (self.cfg.int8 and (self.calibrating is None or bool(self.calibrating)))
+        return self.counts["frames"] == 0 or (self.cfg.int8 and self.calibrating != [])
 
     def process(self, frame: SourceFrame) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
         ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised."""
-        if self.cfg.int8 and (self.calibrating is None or self.calibrating):
-            self._calibrate()
+        if self.cfg.int8 and self.calibrating is None:
+            self._start_calibration()
         result = self._process(frame)
         if self.calibrating:
-            self._calibrate()
+            self._quantise_calibrated()
         return result
 
     def _process(self, frame: SourceFrame) -> FrameResult:

@@ -42,8 +42,9 @@ def _summary(files: tuple[Path, Path], cfg: AppConfig, n: int):  # type: ignore[
 def test_the_first_frame_is_the_warm_up_and_the_rest_are_steady(files: tuple[Path, Path]) -> None:
     summary = _summary(files, AppConfig(bf16=False, runtime="onnx"), 4)
     assert summary.frames == 4 and summary.warmup == 1
-    first = 4 * summary.seconds["total"] - 3 * summary.steady["total"]  # the warm-up frame's own seconds
-    assert first > 0 and summary.steady_fps == pytest.approx(1 / summary.steady["total"])
+    assert set(summary.steady) == set(summary.seconds)  # the steady sums are the last 3 frames' of the 4 summed
+    assert all(4 * summary.seconds[k] >= 3 * summary.steady[k] - 1e-12 for k in summary.seconds)
+    assert summary.steady_fps == pytest.approx(1 / summary.steady["total"])
     text = summary_text(summary, Path("out"))
     assert f"({summary.steady_fps:.1f} after the first 1, which warm up)" in text and "ms per frame after it" in text
 
