@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ropose.track import kernels
 from ropose.track.config import Method
 
 
@@ -90,52 +91,26 @@ def predict_boxes(method: Method, keypoints: np.ndarray, visible: np.ndarray, bo
 
 
 # Method C: a constant-velocity Kalman filter on the box (SORT's and ByteTrack's model, on cx, cy, w, h), its
-# noise a share of the box's size per axis as ByteTrack sets it (position 1/20, velocity 1/160)
-_POSITION_NOISE, _VELOCITY_NOISE = 1 / 20, 1 / 160
-
-
-def _cxcywh(boxes: np.ndarray) -> np.ndarray:
-    return np.concatenate([(boxes[:, :2] + boxes[:, 2:]) / 2, np.maximum(boxes[:, 2:] - boxes[:, :2], 1.0)], 1)
-
-
-def _scale(z: np.ndarray) -> np.ndarray:
-    return np.concatenate([z[:, 2:], z[:, 2:]], axis=1)  # (N, 4): w, h, w, h
-
-
+# noise a share of the box's size per axis as ByteTrack sets it (`kernels.POSITION_NOISE`, `VELOCITY_NOISE`)
 def kalman_start(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 8) states (cx, cy, w, h and their per-frame velocities) and (N, 3, 4) covariances for new tracks.
 
     The four axes never mix (F couples an axis only with its own velocity; Q, R and the first P are diagonal),
     so each axis's covariance is a 2x2 block kept as three (N, 4) rows: position variance, position-velocity
     covariance, velocity variance. The step is then elementwise: no 8x8 products, no solve."""
-    z = _cxcywh(boxes)
-    s = _scale(z)
-    return (np.concatenate([z, np.zeros_like(z)], axis=1),
-            np.stack([(2 * _POSITION_NOISE * s) ** 2, np.zeros_like(s), (10 * _VELOCITY_NOISE * s) ** 2], axis=1))
+    return kernels.kalman_start(np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, 4))
 
 
 def kalman_step(x: np.ndarray, p: np.ndarray, dt: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Predict each state ``dt`` frames on, then correct it with its measured (N, 4) xyxy box (the standard
     predict and update, x' = F x, P' = F P F^T + Q, K = P' H^T (H P' H^T + R)^-1, written per axis)."""
-    s = _scale(x[:, :4])
-    t = np.asarray(dt, np.float64)[:, None]
-    grow = np.maximum(t, 1)
-    pos, vel = x[:, :4] + t * x[:, 4:], x[:, 4:]
-    pp, pv, vv = p[:, 0], p[:, 1], p[:, 2]
-    pp = pp + 2 * t * pv + t * t * vv + (_POSITION_NOISE * s) ** 2 * grow
-    pv = pv + t * vv
-    vv = vv + (_VELOCITY_NOISE * s) ** 2 * grow
-    z = _cxcywh(boxes)
-    innovation = pp + (_POSITION_NOISE * _scale(z)) ** 2
-    k_pos, k_vel = pp / innovation, pv / innovation
-    residual = z - pos
-    x = np.concatenate([pos + k_pos * residual, vel + k_vel * residual], axis=1)
-    return x, np.stack([pp - k_pos * pp, pv - k_pos * pv, vv - k_vel * pv], axis=1)
+    boxes = np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, 4)
+    dt = np.ascontiguousarray(np.broadcast_to(np.asarray(dt, dtype=np.float64), (len(boxes),)))
+    return kernels.kalman_step(np.asarray(x, np.float64), np.asarray(p, np.float64), dt, boxes)
 
 
 def kalman_boxes(x: np.ndarray, last: np.ndarray, at: np.ndarray | int) -> np.ndarray:
     """(T, 4) xyxy boxes of the states ``x`` (filtered at frames ``last``) moved on to frame ``at``."""
-    dt = (np.broadcast_to(np.asarray(at, dtype=np.float64), last.shape) - last)[:, None]
-    z = x[:, :4] + dt * x[:, 4:]
-    half = np.maximum(z[:, 2:], 0.0) / 2
-    return np.concatenate([z[:, :2] - half, z[:, :2] + half], axis=1)
+    last = np.ascontiguousarray(last, dtype=np.float64)
+    at = np.ascontiguousarray(np.broadcast_to(np.asarray(at, dtype=np.float64), last.shape))
+    return kernels.kalman_boxes(np.asarray(x, np.float64), last, at)

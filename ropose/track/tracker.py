@@ -28,8 +28,9 @@ from scipy.optimize import linear_sum_assignment
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.track.config import Assignment, Method, TrackerConfig
-from ropose.track.descriptor import Descriptor, describe, pose_similarity, similarity, visible_joints
-from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, kalman_step, predict_boxes
+from ropose.track.descriptor import Descriptor, describe, describe_visible, pose_similarity, similarity
+from ropose.track.kernels import greedy_pairs, push_observations
+from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, predict_boxes
 
 
 @dataclass
@@ -93,18 +94,10 @@ class Tracks:
         motion: the box filter starts again from it instead of learning that as velocity."""
         if not len(rows):
             return
-        xyxy = np.asarray(boxes, np.float64).reshape(-1, 4)
-        cut = border_sides(xyxy, image_size).any(axis=1)
-        if not cut.all():
-            step = rows[~cut]
-            dt = (frame - self.frames[step, 0]).astype(np.float64)
-            self.kf_x[step], self.kf_p[step] = kalman_step(self.kf_x[step], self.kf_p[step], dt, xyxy[~cut])
-        if cut.any():
-            self.kf_x[rows[cut]], self.kf_p[rows[cut]] = kalman_start(xyxy[cut])
-        for hist, new in ((self.keypoints, keypoints[..., :2]), (self.visible, visible), (self.boxes, xyxy),
-                          (self.frames, frame)):
-            hist[rows, 1:] = hist[rows, :-1]  # the right side is a copy: the shift reads before it writes
-            hist[rows, 0] = new
+        w, h = image_size
+        push_observations(rows, frame, np.asarray(keypoints, np.float64), visible,
+                          np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
+                          self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
         self._describe_newest(rows, desc)
         self.scores[rows] = scores
         self.hits[rows] += 1
@@ -138,19 +131,7 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
         rows, cols = linear_sum_assignment(np.where(sim >= threshold, sim, 0.0), maximize=True)
         keep = sim[rows, cols] >= threshold
         return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
-    order = np.argsort(-sim, axis=None, kind="stable")
-    order = order[sim.reshape(-1)[order] >= threshold]
-    rows_all, cols_all = np.divmod(order, sim.shape[1])
-    if len(set(rows_all.tolist())) == len(order) == len(set(cols_all.tolist())):
-        return rows_all, cols_all  # no two candidates share a row or a column: the loop would take them all
-    used_r, used_c = np.zeros(sim.shape[0], bool), np.zeros(sim.shape[1], bool)
-    rows, cols = [], []
-    for r, c in zip(*np.unravel_index(order, sim.shape), strict=True):
-        if not (used_r[r] or used_c[c]):
-            used_r[r] = used_c[c] = True
-            rows.append(r)
-            cols.append(c)
-    return np.array(rows, np.int64), np.array(cols, np.int64)
+    return greedy_pairs(np.ascontiguousarray(sim, dtype=np.float64), threshold)
 
 
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
@@ -228,8 +209,7 @@ class CategoryTracker:
         if not len(t) and not len(found):
             return np.zeros(0, np.int64), next_id
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
-        vis = visible_joints(kp, cfg.keypoint_score)
-        desc = describe(kp, found.boxes, image_size, cfg.keypoint_score)  # every descriptor once
+        desc, vis = describe_visible(kp, found.boxes, image_size, cfg.keypoint_score)  # every descriptor once
         ids = np.full(len(found), NO_TRACK, np.int64)
         claims = found.track_ids if found.track_ids is not None else ids
         rows = {int(i): r for r, i in enumerate(t.ids.tolist())}
