@@ -380,6 +380,7 @@ app:
   runtime: auto
   int8: false
   calibration_frames: 16
+  pipeline: false
 track_bench:
   noise_sigma: 0.5
   noise_clip_px: 40.0

@@ -1,8 +1,9 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
 eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO (fp32, bf16, and int8 calibrated on frames
-of another split), detect-every-frame against tracking-first
-(on the fastest one-view path, and again with the other setting of `app.refit_enlarge`: a pose found in a
-tracker box keeps that box, or takes the box of its joints), with the per-stage breakdown and, where the
+of another split); on the fastest one-view path, pipelined (the detector on the next frame while this one is
+posed and tracked, two workers of half the threads) and tracking-first against detect-every-frame (again with
+the other setting of `app.refit_enlarge`: a pose found in a tracker box keeps that box, or takes the box of its
+joints), with the per-stage breakdown and, where the
 frames have labels, the robots' and people's found fraction and PCK of what each path wrote (scored from its
 records, as `ropose run`'s output is). Writes reports/bench/app.md.
 
@@ -89,12 +90,13 @@ def measure(models: Models, cfg: AppConfig, params_track, frames: list[SourceFra
         stages = dict.fromkeys(STAGES, 0.0)
         records = []
         start = time.perf_counter()
-        for f in frames:
-            r = app.process(f)
+        for i, f in enumerate(frames):
+            r = app.process(f, frames[i + 1] if i + 1 < len(frames) else None)  # the next: a pipeline runs ahead
             for k, v in r.seconds.items():
                 stages[k] += v
             records.append(frame_record(r))
         fps = len(frames) / (time.perf_counter() - start)
+        app.close()
         if best is None or fps > best[0]:
             best = fps, {k: 1000 * v / len(frames) for k, v in stages.items()} | {
                 "detector runs": app.counts["detector_runs"]}, records
@@ -128,7 +130,7 @@ def main() -> None:
     ap.add_argument("--calibration-frames", type=int, default=40, help="int8 rows: how many of them")
     args = ap.parse_args()
     params = load_params(args.params)
-    configure_threads(params.run.threads)  # as `ropose run` does: the rows time what the command runs
+    threads = configure_threads(params.run.threads)  # as `ropose run` does: the rows time what the command runs
     size = None if args.size == "none" else tuple(int(v) for v in args.size.split("x"))
     frames = load_frames(args.source, args.frames, size)  # type: ignore[arg-type]
     calibration = load_frames(args.calibrate_on, args.calibration_frames, size)  # type: ignore[arg-type]
@@ -141,8 +143,11 @@ def main() -> None:
     rows, base_fps, fastest = [], None, None
 
     def run(p: RunPath) -> float:
+        if p.cfg.pipeline:  # as `ropose run` does: two workers, half the threads each (sessions take them when made)
+            configure_threads(max(1, threads // 2))
         models = Models.load(args.detector, poses, p.cfg, "cpu")
         fps, stages, records = measure(models, p.cfg, params.track, frames, calibration, args.passes)
+        configure_threads(threads)
         scaled = [rescaled(r, *scale) for r in records]
         scores = {c: score_records(scaled, reader, c) for c in (Category.ROBOT, Category.PERSON)} if reader else {}
         rows.append((p.name, fps, stages, scores))
@@ -154,6 +159,7 @@ def main() -> None:
         if p.cfg.detector_views == Views.SINGLE and (fastest is None or fps > fastest[1]):
             fastest = (p, fps)
     assert fastest is not None
+    run(RunPath(f"{fastest[0].name}, pipelined", fastest[0].cfg.model_copy(update={"pipeline": True})))
     first = fastest[0].cfg.model_copy(update={"tracking_first": True})
     run(RunPath(f"{fastest[0].name}, tracking-first", first))
     # the other setting of app.refit_enlarge: a tracker box's pose keeps that box, or takes its joints' box

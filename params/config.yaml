@@ -259,6 +259,7 @@ app:                    # `ropose run`, the streaming application (each has a CL
   runtime: auto                     # auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx | openvino
   int8: false                       # onnx / openvino: the networks in int8, calibrated on the stream (docs/app.md)
   calibration_frames: 16            # int8: inputs each network records (in fp32) before it is quantised
+  pipeline: false                   # the detector on the next frame while this one is posed (docs/app.md)
 
 track_bench:            # the tracking benchmark (reports/track; thesis 5.6)
   noise_sigma: 0.5                  # joints shifted by clip(N(0, 0.5), -1, 1) x 40 px (thesis 5.6.1)

@@ -327,6 +327,9 @@ def run_app(
                                                   "first inputs of the stream (run in fp32)")] = None,
     calibration_frames: Annotated[int | None, typer.Option(min=1, help="int8: inputs each network calibrates on")
                                   ] = None,
+    pipeline: Annotated[bool | None, typer.Option(help="run the detector on the next frame while this one is "
+                                                      "posed and tracked (two workers, half the threads each)")
+                        ] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="stop after this many frames")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     finetune_every: Annotated[int, typer.Option(min=0, help="finetune the detector's heads in the background on "
@@ -342,7 +345,8 @@ def run_app(
     overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
                                    "redetect_every": redetect_every, "detector_views": detector_views,
                                    "pose_views": pose_views, "runtime": runtime, "int8": int8,
-                                   "calibration_frames": calibration_frames}.items() if v is not None}
+                                   "calibration_frames": calibration_frames, "pipeline": pipeline}.items()
+                 if v is not None}
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,

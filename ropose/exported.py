@@ -50,7 +50,8 @@ def export_path(source: Path) -> Path:
 
 def session(path: Path, runtime: str = "onnx", bf16: bool = False) -> Any:
     """A CPU session on the exported file with ``run(None, {"x": array})``, using as many threads as torch does
-    (they never run at once): ONNX Runtime's, or with ``runtime`` "openvino" OpenVINO's."""
+    (torch and it take turns; the app's pipeline, whose two workers run at once, halves the count before its
+    sessions are made): ONNX Runtime's, or with ``runtime`` "openvino" OpenVINO's."""
     if runtime == "openvino":
         return OpenVinoSession(path, bf16)
     import onnxruntime as ort

@@ -51,17 +51,20 @@ class Outputs:
 def settings(params_file: Path, overrides: dict[str, Any], device: str | None
              ) -> tuple[AppConfig, TrackerConfig, str]:
     """The app's and tracker's settings and the device: params.yaml's where it exists, with the CLI's
-    overrides validated the same way; its run.threads set for this process."""
+    overrides validated the same way; its run.threads set for this process (half of them with the app's
+    pipeline, whose two workers run at once)."""
     if params_file.is_file():
         params = load_params(params_file)
         app_cfg, track_cfg, run_device, threads = params.app, params.track, params.run.device, params.run.threads
     else:
         app_cfg, track_cfg, run_device, threads = AppConfig(), TrackerConfig(), "auto", "auto"
-    configure_threads(threads)
     try:
         app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
     except ValidationError as exc:
         raise ConfigError(format_validation_error("ropose run", exc)) from None
+    count = configure_threads(threads)
+    if app_cfg.pipeline:  # two workers at once: each its half (the networks' sessions take the count when made)
+        configure_threads(max(1, count // 2))
     return app_cfg, track_cfg, device or run_device
 
 
@@ -144,6 +147,9 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
     app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
     if finetune_every and app_cfg.int8:
         raise ValueError("--finetune-every trains the torch detector in place: it cannot run with app.int8")
+    if finetune_every and app_cfg.pipeline:
+        raise ValueError("--finetune-every trains the detector in place between frames: it cannot run with "
+                         "app.pipeline, which runs the detector ahead on the next frame")
     if finetune_every and app_cfg.runtime == Runtime.AUTO:  # finetuning trains the torch detector in place
         app_cfg = app_cfg.model_copy(update={"runtime": Runtime.TORCH})
     detector, poses, notes = model_files(root, detector, poses)

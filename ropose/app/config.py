@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ropose.structures import Strict
 
@@ -43,3 +43,13 @@ class AppConfig(Strict):
     int8: bool = Field(False, description="the exported networks (runtime onnx or openvino) in int8, each "
                        "calibrated on its first calibration_frames inputs of the stream, which run in fp32")
     calibration_frames: int = Field(16, ge=1, description="int8: inputs each network records to calibrate on")
+    pipeline: bool = Field(False, description="the detector runs on the next frame while this frame's poses and "
+                           "tracks are found: two workers, each with half the threads (not with tracking_first, "
+                           "which decides per frame whether the detector runs)")
+
+    @model_validator(mode="after")
+    def _one_way_to_skip_waiting(self) -> AppConfig:
+        if self.pipeline and self.tracking_first:
+            raise ValueError("pipeline runs the detector ahead on every frame; tracking_first skips it on frames "
+                             "whose tracks are confident: choose one")
+        return self

@@ -69,17 +69,26 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
 def _loop(app: StreamApp, frames: Iterator[SourceFrame], sinks: Sequence[Sink], limit: int | None, bar: tqdm,
           totals: dict[str, float], steady: dict[str, float]) -> tuple[int, int, str]:
     """Frames through the app into the sinks: how many, how many of them warmed the app up, and why it
-    stopped. ``totals`` sums every frame's seconds, ``steady`` those after the warm-up."""
+    stopped. ``totals`` sums every frame's seconds, ``steady`` those after the warm-up. With the app's
+    pipeline, the next frame is read before this one is processed (the detector runs on it meanwhile); what that
+    read raises is raised after this frame is written, as it would have been on the next read."""
     done, warmup, stopped = 0, 0, "end"
+    upcoming: SourceFrame | None = None
+    broken: BaseException | None = None  # what reading ahead raised: raised once the frame in hand is written
     try:
-        while limit is None or done < limit:
+        while (limit is None or done < limit) and broken is None:
             t0 = time.perf_counter()
-            frame = next(frames, None)
+            frame, upcoming = upcoming if upcoming is not None else next(frames, None), None
             if frame is None:
                 break
+            if app.cfg.pipeline and (limit is None or done + 1 < limit):
+                try:
+                    upcoming = next(frames, None)
+                except (Exception, KeyboardInterrupt) as exc:  # Ctrl-C too: the frame in hand is written first
+                    broken = exc
             warming = app.warming
             t1 = time.perf_counter()
-            result = app.process(frame)
+            result = app.process(frame, upcoming)
             t2 = time.perf_counter()
             for sink in sinks:
                 sink.write(result)
@@ -90,8 +99,12 @@ def _loop(app: StreamApp, frames: Iterator[SourceFrame], sinks: Sequence[Sink], 
                     sums[stage] += seconds
             done, warmup = done + 1, warmup + warming
             bar.update(1)
+        if broken is not None:
+            raise broken
     except KeyboardInterrupt:
         stopped = "interrupted"
     except SourceError as exc:  # a camera unplugged: what came before is kept
         stopped = str(exc)
+    finally:
+        app.close()
     return done, warmup, stopped

@@ -10,12 +10,18 @@ Tracking-first (thesis chapter 6's way to more frames per second) skips the dete
 track is confident: the tracker's predicted boxes go straight to the pose networks, and the detector
 runs again every ``redetect_every`` frames, and at once on a frame where a track's mean keypoint
 score falls under ``track_confidence`` or its pose is lost.
+
+With ``pipeline``, the detector runs on the next frame (the caller passes it as ``upcoming``) on the app's
+worker thread while this frame's poses and tracks are found: the networks release the interpreter while
+they run, so two cores work at once. Nothing the detector reads depends on the frame before, so the results
+are those of the sequential loop.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -111,6 +117,8 @@ class StreamApp:
     counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0})
     calibrating: list[ExportedNet] | None = None  # int8: the networks still recording their calibration inputs
     int8_files: list[Path] = field(default_factory=list)
+    _ahead: tuple[SourceFrame, Future[tuple[Instances, float]]] | None = None  # pipeline: the next detection
+    _worker: ThreadPoolExecutor | None = None
 
     def _start_calibration(self) -> None:
         """int8: every exported network not quantised before (models reused by another app stay) records."""
@@ -143,17 +151,54 @@ class StreamApp:
         while a network still calibrates (its quantisation runs after such a frame)."""
         return self.counts["frames"] == 0 or (self.cfg.int8 and self.calibrating != [])
 
-    def process(self, frame: SourceFrame) -> FrameResult:
+    def process(self, frame: SourceFrame, upcoming: SourceFrame | None = None) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
-        ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised."""
+        ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised.
+        ``upcoming``: the frame the next call will get; with ``pipeline`` its detector starts as soon as this
+        frame's detections are in."""
         if self.cfg.int8 and self.calibrating is None:
             self._start_calibration()
-        result = self._process(frame)
+        result = self._process(frame, upcoming)
         if self.calibrating:
             self._quantise_calibrated()
         return result
 
-    def _process(self, frame: SourceFrame) -> FrameResult:
+    def close(self) -> None:
+        """Wait for a detection still running ahead (its frame will not come) and stop the worker thread."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:
+            ahead[1].exception()  # waited for; what it raised belongs to a frame nobody asks for
+        if self._worker is not None:
+            self._worker.shutdown()
+            self._worker = None
+
+    @property
+    def _looks_ahead(self) -> bool:
+        """Whether the detector may run ahead: with ``pipeline``, once no network calibrates for int8 (a
+        network is swapped for its int8 one between two frames, never while it runs)."""
+        return self.cfg.pipeline and not (self.cfg.int8 and self.calibrating != [])
+
+    def _detect(self, image: np.ndarray) -> tuple[Instances, float]:
+        t0 = time.perf_counter()
+        found = self.models.detector.predict([image])[0]
+        return found, time.perf_counter() - t0
+
+    def _detections(self, frame: SourceFrame, upcoming: SourceFrame | None) -> tuple[Instances, float]:
+        """This frame's detections and the detector's seconds on them (run ahead where it was, else now); then,
+        with the pipeline, ``upcoming``'s detector started on the worker thread."""
+        assert frame.image is not None
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] is not frame:
+            ahead[1].exception()  # a caller that skipped the frame it announced: that detection is dropped
+            ahead = None
+        found = ahead[1].result() if ahead is not None else self._detect(frame.image)
+        if upcoming is not None and upcoming.image is not None and self._looks_ahead:
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(1, thread_name_prefix="ropose-detect")
+            self._ahead = (upcoming, self._worker.submit(self._detect, upcoming.image))
+        return found
+
+    def _process(self, frame: SourceFrame, upcoming: SourceFrame | None = None) -> FrameResult:
         self.counts["frames"] += 1
         if frame.image is None:
             self.counts["failed"] += 1
@@ -170,9 +215,7 @@ class StreamApp:
             if self._confident(tried, extra, predicted):
                 self.since_detect += 1
                 return self._track(frame, tracker, tried, extra, False, seconds)
-        t0 = time.perf_counter()
-        detections = self.models.detector.predict([image])[0]
-        seconds["detect"] = time.perf_counter() - t0
+        detections, seconds["detect"] = self._detections(frame, upcoming)
         self.counts["detector_runs"] += 1
         self.since_detect = 0
         rois = uncovered(predicted, detections, self.cfg.cover_iou) if tracker is not None else Instances.empty()

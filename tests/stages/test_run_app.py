@@ -44,18 +44,33 @@ def test_run_on_a_folder_writes_what_was_asked(files: tuple[Path, Path, Path], t
     assert len(list((out / "annotated").glob("*.jpg"))) == 3
 
 
+def test_the_pipeline_runs_on_half_the_threads_each(files: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    import torch
+
+    threads = torch.get_num_threads()
+    try:
+        result = _run([str(files[2]), "--out", str(tmp_path / "out"), "--pipeline", "--no-rrd"], files, tmp_path)
+        assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
+        assert len(list(read_records(tmp_path / "out" / "frames.jsonl"))) == 3
+        assert torch.get_num_threads() == max(1, threads // 2)  # "auto" gave `threads` here: the app's run.threads
+    finally:
+        torch.set_num_threads(threads)
+
+
 @pytest.mark.parametrize(("what", "message"), [
     ("missing_source", "does not exist"),
     ("wrong_model", "a pose checkpoint, not a detector one"),
     ("missing_model", "model file is missing"),
     ("bad_option", "detector_views"),
+    ("pipeline_and_tracking_first", "choose one"),
 ])
 def test_bad_input_is_one_line(files: tuple[Path, Path, Path], tmp_path: Path, what: str, message: str) -> None:
     detector, pose, shots = files
     args = {"missing_source": [str(tmp_path / "nope.mp4")],
             "wrong_model": [str(shots), "--detector", str(pose)],
             "missing_model": [str(shots), "--detector", str(tmp_path / "x.pt")],
-            "bad_option": [str(shots), "--detector-views", "all"]}[what]
+            "bad_option": [str(shots), "--detector-views", "all"],
+            "pipeline_and_tracking_first": [str(shots), "--pipeline", "--tracking-first"]}[what]
     result = runner.invoke(app, ["run", *args, *(["--detector", str(detector)] if "--detector" not in args else []),
                                  "--pose", str(pose), "--params", str(tmp_path / "none.yaml"), "--out",
                                  str(tmp_path / "o"), "--no-progress"])

@@ -55,10 +55,11 @@ def _verify_rrd(path: Path) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+@pytest.mark.parametrize("pipeline", [False, True])  # True: each frame read before the one before is processed
 @pytest.mark.parametrize("end", [None, KeyboardInterrupt(), SourceError("camera 0: stopped delivering frames")])
 def test_outputs_survive_the_end_ctrl_c_and_a_lost_camera(models: Models, tmp_path: Path,
-                                                          end: BaseException | None) -> None:
-    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+                                                          end: BaseException | None, pipeline: bool) -> None:
+    app = StreamApp(models, AppConfig(bf16=False, pipeline=pipeline), TrackerConfig())
     summary = run_stream(stream(4, end), app, sinks(tmp_path), progress=False)
     assert summary.frames == 5 and summary.failed == 1
     lost = "camera 0: stopped delivering frames"
@@ -78,8 +79,9 @@ def test_outputs_survive_the_end_ctrl_c_and_a_lost_camera(models: Models, tmp_pa
     _verify_rrd(tmp_path / "recording.rrd")
 
 
-def test_an_error_inside_the_app_still_closes_the_outputs(models: Models, tmp_path: Path) -> None:
-    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+@pytest.mark.parametrize("pipeline", [False, True])
+def test_an_error_inside_the_app_still_closes_the_outputs(models: Models, tmp_path: Path, pipeline: bool) -> None:
+    app = StreamApp(models, AppConfig(bf16=False, pipeline=pipeline), TrackerConfig())
     with pytest.raises(ZeroDivisionError):
         run_stream(stream(2, ZeroDivisionError()), app, sinks(tmp_path), progress=False)
     assert len(list(read_records(tmp_path / "frames.jsonl"))) == 3

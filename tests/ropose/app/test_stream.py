@@ -109,3 +109,52 @@ def test_track_ids_go_on_counting_after_a_restart(models: Models) -> None:
     later = app.process(SourceFrame(0, "g0", frames(1, size=(200, 100))[0].image, stream="cam1"))
     after = {int(i) for inst in later.instances.values() for i in inst.track_ids if i >= 1}
     assert before and after and min(after) > max(before)
+
+
+def _same(a: Instances, b: Instances) -> bool:
+    return (np.array_equal(a.boxes, b.boxes) and np.array_equal(a.keypoints, b.keypoints)  # type: ignore[arg-type]
+            and np.array_equal(a.track_ids, b.track_ids))  # type: ignore[arg-type]
+
+
+def test_the_pipeline_runs_the_detector_ahead_and_finds_what_the_sequential_loop_finds(models: Models) -> None:
+    import threading
+
+    shown = frames(6)
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig(confirm_hits=1))
+    plain = [app.process(f) for f in shown]
+    where: list[str] = []
+    detector = models.detector
+    predict = detector.predict
+
+    def recorded(images: list[np.ndarray]) -> list[Instances]:
+        where.append(threading.current_thread().name)
+        return predict(images)
+
+    app = StreamApp(models, AppConfig(bf16=False, pipeline=True), TrackerConfig(confirm_hits=1))
+    object.__setattr__(detector, "predict", recorded)
+    try:
+        ahead = [app.process(f, shown[i + 1] if i + 1 < len(shown) else None) for i, f in enumerate(shown)]
+    finally:
+        object.__delattr__(detector, "predict")
+        app.close()
+    assert where[0] == threading.main_thread().name  # the first frame: nothing ran ahead of it
+    assert all(w.startswith("ropose-detect") for w in where[1:]) and len(where) == 6
+    assert all(_same(p.instances["robot"], a.instances["robot"]) for p, a in zip(plain, ahead, strict=True))
+    assert all(len(p.instances["robot"]) for p in plain)
+
+
+def test_a_frame_announced_but_not_processed_leaves_no_detections_behind(models: Models) -> None:
+    shown = frames(3)
+    app = StreamApp(models, AppConfig(bf16=False, pipeline=True), TrackerConfig(confirm_hits=1))
+    app.process(shown[0], upcoming=shown[1])
+    skipped = app.process(shown[2])  # not the frame it announced: detected afresh
+    app.close()
+    alone = StreamApp(models, AppConfig(bf16=False), TrackerConfig(confirm_hits=1))
+    alone.process(shown[0])
+    expected = alone.process(shown[2])
+    assert _same(skipped.instances["robot"], expected.instances["robot"])
+
+
+def test_the_pipeline_and_tracking_first_are_refused_together() -> None:
+    with pytest.raises(ValueError, match="choose one"):
+        AppConfig(pipeline=True, tracking_first=True)
