@@ -29,7 +29,7 @@ from torch import nn
 from ropose.errors import RoposeError
 from ropose.fingerprint import file_hash
 from ropose.io import atomic_write_bytes
-from ropose.runtime import ISA_CAP_ENV
+from ropose.runtime import ISA_CAP_ENV, auto_threads
 
 OPSET = 17
 SOURCE_KEY = "ropose.source_sha256"
@@ -71,8 +71,13 @@ class OpenVinoSession:
     def __init__(self, path: Path, bf16: bool) -> None:
         import openvino as ov
 
-        config = {"INFERENCE_NUM_THREADS": torch.get_num_threads(), "PERFORMANCE_HINT": "LATENCY",
-                  "INFERENCE_PRECISION_HINT": "bf16" if bf16 else "f32"}
+        threads = torch.get_num_threads()
+        # pinned to cores only when it takes them all: with fewer (the app's pipeline runs two sessions at once on
+        # half the threads each) pinning put both sessions' threads on one core (ci networks, Zen 3: 9.9 frames/s
+        # pipelined against 13.7 unpinned; docs/app.md)
+        config = {"INFERENCE_NUM_THREADS": threads, "PERFORMANCE_HINT": "LATENCY",
+                  "INFERENCE_PRECISION_HINT": "bf16" if bf16 else "f32",
+                  "ENABLE_CPU_PINNING": threads >= auto_threads()}
         with _without_isa_cap():
             self.compiled = ov.Core().compile_model(str(path), "CPU", config)
             self.request = self.compiled.create_infer_request()

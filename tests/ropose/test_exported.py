@@ -11,10 +11,10 @@ import pytest
 import torch
 
 from ropose.detect.predict import Detector
-from ropose.exported import SOURCE_KEY, export_path, read_stamp
+from ropose.exported import SOURCE_KEY, OpenVinoSession, export_path, read_stamp
 from ropose.fingerprint import file_hash
 from ropose.pose.predict import PoseEstimator
-from ropose.runtime import resolve_runtime
+from ropose.runtime import auto_threads, resolve_runtime
 from tests.helpers import tiny_model_files
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -111,3 +111,19 @@ def test_auto_is_an_exported_runtime_on_the_cpu_and_torch_on_cuda(monkeypatch: p
     assert resolve_runtime("onnx", "cpu") == "onnx"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert resolve_runtime("auto", "auto") == "torch"
+
+
+@pytest.mark.skipif(auto_threads() < 2, reason="one core: every session takes them all")
+def test_an_openvino_session_on_fewer_threads_than_the_cores_is_not_pinned(files: tuple[Path, Path]) -> None:
+    # the app's pipeline runs two sessions at once on half the threads each: pinned, both sat on one core
+    _, pose = files
+    PoseEstimator.load(pose, runtime="onnx")  # the exported file
+    threads = torch.get_num_threads()
+    try:
+        pinned = {}
+        for count in (auto_threads(), 1):
+            torch.set_num_threads(count)
+            pinned[count] = OpenVinoSession(export_path(pose), False).compiled.get_property("ENABLE_CPU_PINNING")
+    finally:
+        torch.set_num_threads(threads)
+    assert pinned == {auto_threads(): True, 1: False}
