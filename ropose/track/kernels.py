@@ -20,7 +20,7 @@ def _pair_mean(ang_a: np.ndarray, len_a: np.ndarray, val_a: np.ndarray, ang_b: n
                val_b: np.ndarray, i: int, j: int, cols: np.ndarray, b_norm: float, w_angle: float
                ) -> tuple[float, int]:
     """Instance i of a against instance j of b over the joint pairs ``cols``: the sum of the per-pair
-    similarities where both see the pair, and how many do (`descriptor._pair_mean`, eq. 4.4-4.9)."""
+    similarities where both see the pair, and how many do (`descriptor.pose_similarity`, eq. 4.4-4.9)."""
     total, count = 0.0, 0
     for p in cols:
         if val_a[i, p] and val_b[j, p]:
