@@ -34,15 +34,17 @@ def imported_modules(file: Path, packages: tuple[str, ...] = ("ropose",)) -> fro
     return frozenset(out)
 
 
-def import_closure(*files: Path, packages: tuple[str, ...] = ("ropose",)) -> list[Path]:
+def import_closure(*files: Path, packages: tuple[str, ...] = ("ropose",), leave_out: tuple[str, ...] = ()
+                   ) -> list[Path]:
     """Every module of ``packages`` the files import, directly or not, with the packages' __init__ files that
     importing them runs (and the files themselves where they are ropose modules): what their behaviour depends
-    on. The data stages' resume fingerprints hash ropose's alone."""
+    on. The data stages' resume fingerprints hash ropose's alone. ``leave_out``: modules neither listed nor
+    followed (what only they import stays out too)."""
     seen: set[str] = set()
     todo = [m for f in files for m in imported_modules(f.resolve(), packages)]
     while todo:
         module = todo.pop()
-        if module in seen:
+        if module in seen or module in leave_out:
             continue
         seen.add(module)
         parts = module.split(".")
@@ -56,13 +58,14 @@ def import_closure(*files: Path, packages: tuple[str, ...] = ("ropose",)) -> lis
 
 
 @cache
-def closure_hash(module: str) -> str:
-    """Hash of the source of a module and of everything it imports from ropose (`import_closure`)."""
+def closure_hash(module: str, leave_out: tuple[str, ...] = ()) -> str:
+    """Hash of the source of a module and of everything it imports from ropose (`import_closure`, without the
+    modules in ``leave_out``)."""
     file = module_file(module)
     if file is None:
         raise ValueError(f"no ropose module {module}")
     digest = hashlib.sha256()
-    for f in import_closure(file):
+    for f in import_closure(file, leave_out=leave_out):
         digest.update(str(f.relative_to(_ROOT)).encode())
         digest.update(f.read_bytes())
     return digest.hexdigest()[:16]

@@ -42,7 +42,7 @@ def test_the_code_counts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     a = _data(tmp_path / "a", "x")
     fp = training_fingerprint(a, "s1", code=CODE)
     assert fp != training_fingerprint(a, "s1", code="ropose.detect.train")
-    monkeypatch.setattr(resume, "closure_hash", lambda module: "edited")  # the same module after an edit
+    monkeypatch.setattr(resume, "closure_hash", lambda *_: "edited")  # the same module after an edit
     assert fp != training_fingerprint(a, "s1", code=CODE)
 
 
@@ -51,3 +51,30 @@ def test_data_without_a_generating_config_is_told_apart_by_its_labels(tmp_path: 
     assert training_fingerprint(a, "s1", code=CODE) == training_fingerprint(b, "s1", code=CODE)  # the same files
     (b / "train" / "label.json").write_text(json.dumps({"frame": 1}))
     assert training_fingerprint(a, "s1", code=CODE) != training_fingerprint(b, "s1", code=CODE)
+
+
+def test_an_edit_to_the_exported_runtimes_keeps_a_training_and_one_to_its_code_does_not(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
+    from ropose import fingerprint
+
+    root = Path(fingerprint.__file__).resolve().parents[1]
+    shutil.copytree(root / "ropose", tmp_path / "ropose", ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(fingerprint, "_ROOT", tmp_path)
+    monkeypatch.setattr(fingerprint, "_PACKAGE", tmp_path / "ropose")
+    data = _data(tmp_path / "data", "x")
+    try:
+        fps = []
+        for edited in (None, "exported.py", "detect/predict.py"):
+            if edited is not None:
+                f = tmp_path / "ropose" / edited
+                f.write_text(f.read_text() + "\n# edited\n")
+            for f in (fingerprint.closure_hash, fingerprint.imported_modules):
+                f.cache_clear()
+            fps.append(training_fingerprint(data, "s1", code="ropose.detect.train"))
+    finally:
+        for f in (fingerprint.closure_hash, fingerprint.imported_modules):
+            f.cache_clear()
+    assert fps[1] == fps[0]  # ONNX Runtime / OpenVINO code: a training never runs it
+    assert fps[2] != fps[1]  # the predictor a training validates with
