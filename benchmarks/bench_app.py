@@ -1,11 +1,11 @@
 """The streaming application's speed, path by path, measured in this one run on the same frames and models:
 eager fp32 against bf16 + channels_last, ONNX Runtime and OpenVINO (fp32, bf16, and int8 calibrated on frames
-of another split); on the fastest one-view path, pipelined (the detector on the next frame while this one is
-posed and tracked, two workers of half the threads) and tracking-first against detect-every-frame (again with
-the other setting of `app.refit_enlarge`: a pose found in a tracker box keeps that box, or takes the box of its
-joints), with the per-stage breakdown and, where the
-frames have labels, the robots' and people's found fraction and PCK of what each path wrote (scored from its
-records, as `ropose run`'s output is). Writes reports/bench/app.md.
+of another split), each one-view path again pipelined (the detector on the next frame while this one is posed
+and tracked, two workers of half the threads); on the fastest sequential one-view path tracking-first against
+detect-every-frame (again with the other setting of `app.refit_enlarge`: a pose found in a tracker box keeps
+that box, or takes the box of its joints); with the per-stage breakdown and, where the frames have labels, the
+robots' and people's found fraction and PCK of what each path wrote (scored from its records, as `ropose run`'s
+output is). Writes reports/bench/app.md.
 
     python -m benchmarks.bench_app [--source data/composite/seq_0] [--frames 60] [--size 640x480]
         [--calibrate-on data/composite/val] [--calibration-frames 40] [--passes 3]
@@ -57,7 +57,8 @@ def paths(base: AppConfig) -> list[RunPath]:
     if bf16_supported(torch.device("cpu")):
         out.append(RunPath("OpenVINO bf16", single.model_copy(update={"bf16": True, "runtime": Runtime.OPENVINO})))
     out.append(RunPath("ONNX Runtime int8", single.model_copy(update={"runtime": Runtime.ONNX, "int8": True})))
-    return out
+    # each one-view path again with the detector a frame ahead (`app.pipeline`)
+    return out + [RunPath(f"{p.name}, pipelined", p.cfg.model_copy(update={"pipeline": True})) for p in out[1:]]
 
 
 def load_frames(source: str, count: int, size: tuple[int, int] | None) -> list[SourceFrame]:
@@ -143,8 +144,7 @@ def main() -> None:
     rows, base_fps, fastest = [], None, None
 
     def run(p: RunPath) -> float:
-        if p.cfg.pipeline:  # as `ropose run` does: two workers, half the threads each (sessions take them when made)
-            configure_threads(max(1, threads // 2))
+        configure_threads(p.cfg.worker_threads(threads))  # as `ropose run` does (sessions take them when made)
         models = Models.load(args.detector, poses, p.cfg, "cpu")
         fps, stages, records = measure(models, p.cfg, params.track, frames, calibration, args.passes)
         configure_threads(threads)
@@ -156,10 +156,10 @@ def main() -> None:
     for p in paths(params.app):
         fps = run(p)
         base_fps = fps if p.name == "eager fp32" else base_fps
-        if p.cfg.detector_views == Views.SINGLE and (fastest is None or fps > fastest[1]):
+        # tracking-first runs on the fastest sequential path (it decides per frame whether the detector runs)
+        if p.cfg.detector_views == Views.SINGLE and not p.cfg.pipeline and (fastest is None or fps > fastest[1]):
             fastest = (p, fps)
     assert fastest is not None
-    run(RunPath(f"{fastest[0].name}, pipelined", fastest[0].cfg.model_copy(update={"pipeline": True})))
     first = fastest[0].cfg.model_copy(update={"tracking_first": True})
     run(RunPath(f"{fastest[0].name}, tracking-first", first))
     # the other setting of app.refit_enlarge: a tracker box's pose keeps that box, or takes its joints' box

@@ -62,9 +62,7 @@ def settings(params_file: Path, overrides: dict[str, Any], device: str | None
         app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
     except ValidationError as exc:
         raise ConfigError(format_validation_error("ropose run", exc)) from None
-    count = configure_threads(threads)
-    if app_cfg.pipeline:  # two workers at once: each its half (the networks' sessions take the count when made)
-        configure_threads(max(1, count // 2))
+    configure_threads(app_cfg.worker_threads(configure_threads(threads)))  # sessions take the count when made
     return app_cfg, track_cfg, device or run_device
 
 

@@ -47,6 +47,11 @@ class AppConfig(Strict):
                            "tracks are found: two workers, each with half the threads (not with tracking_first, "
                            "which decides per frame whether the detector runs)")
 
+    def worker_threads(self, threads: int) -> int:
+        """The threads each worker gets of the process's ``threads``: half with the pipeline, whose two workers
+        run at once (two sessions of all the threads each on the same cores fight over them)."""
+        return max(1, threads // 2) if self.pipeline else threads
+
     @model_validator(mode="after")
     def _one_way_to_skip_waiting(self) -> AppConfig:
         if self.pipeline and self.tracking_first:
