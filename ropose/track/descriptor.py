@@ -22,7 +22,7 @@ from functools import cache
 import numpy as np
 
 from ropose.track.config import SimilarityWeights
-from ropose.track.kernels import describe_arrays, has_zero_vector, pose_matrix, similarity_matrix
+from ropose.track.kernels import describe_arrays, has_zero_vector, pose_matrix, similarity_matrix, visible
 
 
 @dataclass(frozen=True)
@@ -66,8 +66,7 @@ def forward_pairs(num_pairs: int) -> np.ndarray:
 def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
     """(N, K) bool: a joint counts where its score reaches ``min_score`` and its coordinates are finite
     (a NaN keypoint is treated as not found, never as a number)."""
-    kp = np.asarray(keypoints, dtype=np.float64)
-    return np.isfinite(kp).all(axis=2) & (kp[..., 2] >= min_score)  # a NaN score compares False
+    return visible(np.ascontiguousarray(keypoints, dtype=np.float64), min_score)
 
 
 def describe(keypoints: np.ndarray, boxes: np.ndarray, image_size: tuple[int, int], min_score: float) -> Descriptor:

@@ -122,16 +122,24 @@ def greedy_pairs(sim: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndar
 
 
 @njit(cache=True)
+def visible(keypoints: np.ndarray, min_score: float) -> np.ndarray:
+    """(N, K) whether each (x, y, score) keypoint is finite with a score of at least ``min_score``
+    (`descriptor.visible_joints`)."""
+    vis = np.zeros(keypoints.shape[:2], np.bool_)
+    for i in range(keypoints.shape[0]):
+        for j in range(keypoints.shape[1]):
+            x, y, s = keypoints[i, j, 0], keypoints[i, j, 1], keypoints[i, j, 2]
+            vis[i, j] = np.isfinite(x) and np.isfinite(y) and np.isfinite(s) and s >= min_score
+    return vis
+
+
+@njit(cache=True)
 def describe_arrays(keypoints: np.ndarray, boxes: np.ndarray, min_score: float, diagonal: float, base: np.ndarray,
                     target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """`descriptor.describe` of (N, K, 3) keypoints: angles, lengths over ``diagonal``, valid (N, P), the
     boxes' areas (N,) and which joints are visible (N, K)."""
-    n, k, pairs = keypoints.shape[0], keypoints.shape[1], base.shape[0]
-    vis = np.zeros((n, k), np.bool_)
-    for i in range(n):
-        for j in range(k):
-            x, y, s = keypoints[i, j, 0], keypoints[i, j, 1], keypoints[i, j, 2]
-            vis[i, j] = np.isfinite(x) and np.isfinite(y) and np.isfinite(s) and s >= min_score
+    n, pairs = keypoints.shape[0], base.shape[0]
+    vis = visible(keypoints, min_score)
     angles, lengths, valid = np.empty((n, pairs)), np.empty((n, pairs)), np.empty((n, pairs), np.bool_)
     areas = np.empty(n)
     for i in range(n):

@@ -75,7 +75,8 @@ def test_pose_similarity_is_the_mean_over_pairs_seen_in_both() -> None:
 def test_describe_marks_the_joints_it_sees() -> None:
     kp, boxes = scene(4, 3)
     d = describe(kp, boxes, SIZE, 0.5)
-    vis = visible_joints(kp, 0.5)
+    vis = np.isfinite(kp).all(axis=2) & (kp[..., 2] >= 0.5)  # the rule, written out
+    assert np.array_equal(visible_joints(kp, 0.5), vis) and not vis.all()
     i, k = np.nonzero(~np.eye(7, dtype=bool))
     assert np.array_equal(d.valid, vis[:, i] & vis[:, k])
     vec = np.where(vis[..., None], kp[..., :2], 0)[:, k] - np.where(vis[..., None], kp[..., :2], 0)[:, i]
