@@ -72,9 +72,7 @@ class OpenVinoSession:
         import openvino as ov
 
         threads = torch.get_num_threads()
-        # pinned to cores only when it takes them all: with fewer (the app's pipeline runs two sessions at once on
-        # half the threads each) pinning put both sessions' threads on one core (ci networks, Zen 3: 9.9 frames/s
-        # pipelined against 13.7 unpinned; docs/app.md)
+        # pinned only when it takes all the threads: the pipeline's two half-thread sessions, pinned, shared a core
         config = {"INFERENCE_NUM_THREADS": threads, "PERFORMANCE_HINT": "LATENCY",
                   "INFERENCE_PRECISION_HINT": "bf16" if bf16 else "f32",
                   "ENABLE_CPU_PINNING": threads >= auto_threads()}
