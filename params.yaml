@@ -105,6 +105,7 @@ sim:
     - 64
     random_colors: 0.5
     human_clothes: 1.0
+    hair: 0.9
     textures: 8
     texture_probability: 0.25
     light_direction:

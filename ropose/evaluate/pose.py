@@ -47,6 +47,8 @@ class PoseEvaluation:
     loss: float
     pred: dict[str, np.ndarray]  # (N, K, 2) image pixels per method
     index: np.ndarray  # (N,) the dataset item of each row
+    gt: np.ndarray  # (N, K, 2) image pixels
+    valid: np.ndarray  # (N, K) bool: the joint is labelled in the image
 
 
 def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict[str, DecodeConfig],
@@ -57,7 +59,38 @@ def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict
     errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
               for name in methods}
     return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, float(raw["loss"]),
-                          {n: raw[f"pred/{n}"] for n in methods}, raw["index"])
+                          {n: raw[f"pred/{n}"] for n in methods}, raw["index"], raw["gt"], raw["valid"].astype(bool))
+
+
+# a pair predicted closer together than this share of its true distance is one point: both joints on one spot
+COLLAPSED = 0.3
+
+
+def left_right(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray, pairs: Sequence[tuple[int, int]],
+               names: Sequence[str]) -> dict[str, float]:
+    """How a network tells left from right, per left/right pair with both joints labelled: the share of
+    instances whose two predictions fall on one spot (``collapsed``: a network that cannot tell the front of a
+    person from the back predicts the same map for both), and of the rest the share that fit the truth
+    better swapped (``swapped``)."""
+    out: dict[str, float] = {}
+    totals = np.zeros(3)
+    for a, b in pairs:
+        ok = valid[:, a] & valid[:, b]
+        if not ok.any():
+            continue
+        pa, pb, ga, gb = pred[ok, a], pred[ok, b], gt[ok, a], gt[ok, b]
+        apart = np.linalg.norm(pa - pb, axis=-1) >= COLLAPSED * np.linalg.norm(ga - gb, axis=-1)
+        keep = np.linalg.norm(pa - ga, axis=-1) + np.linalg.norm(pb - gb, axis=-1)
+        swap = np.linalg.norm(pa - gb, axis=-1) + np.linalg.norm(pb - ga, axis=-1)
+        swapped = apart & (swap < keep)
+        pair = names[a].removeprefix("right_").removeprefix("left_")
+        out[f"lr.{pair}.collapsed"] = round(float(np.mean(~apart)), 5)
+        out[f"lr.{pair}.swapped"] = round(float(swapped.sum() / max(apart.sum(), 1)), 5)
+        totals += (int(ok.sum()), int((~apart).sum()), int(swapped.sum()))
+    if totals[0]:
+        out["lr.collapsed"] = round(float(totals[1] / totals[0]), 5)
+        out["lr.swapped"] = round(float(totals[2] / max(totals[0] - totals[1], 1)), 5)
+    return out
 
 
 @dataclass(frozen=True)
@@ -165,10 +198,10 @@ def mean_pose_evaluation(mean_input: np.ndarray, dataset: PoseDataset) -> PoseEv
         valid.append((item["visibility"] > 0).numpy())
         refs.append(item["ref_length"].numpy())
         index.append(item["index"].numpy())
-    pred, ok = np.concatenate(preds), np.concatenate(valid)
-    errors = KeypointErrors.compute(pred, np.concatenate(gts), ok, np.concatenate(refs))
+    pred, gt, ok = np.concatenate(preds), np.concatenate(gts), np.concatenate(valid)
+    errors = KeypointErrors.compute(pred, gt, ok, np.concatenate(refs))
     return PoseEvaluation({"primary": errors}, {"primary": np.ones(ok.shape)}, float("nan"), {"primary": pred},
-                          np.concatenate(index))
+                          np.concatenate(index), gt, ok)
 
 
 def match_detections(dataset: PoseDataset, detections: Mapping[FrameKey, Sequence[Detection]],

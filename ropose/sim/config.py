@@ -6,7 +6,7 @@ import hashlib
 import math
 from typing import Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from ropose.sim.motions import available_clips
 from ropose.structures import CameraIntrinsics, CountInterval, Interval, PositiveInterval, Strict
@@ -97,6 +97,11 @@ SKIN_RGB: tuple[tuple[float, float, float], ...] = (
     (0.96, 0.84, 0.75), (0.91, 0.74, 0.62), (0.80, 0.62, 0.48), (0.66, 0.47, 0.34), (0.48, 0.33, 0.23),
     (0.31, 0.21, 0.15),
 )
+# black, dark brown, brown, auburn, blond, grey (sRGB 0-1)
+HAIR_RGB: tuple[tuple[float, float, float], ...] = (
+    (0.06, 0.05, 0.05), (0.20, 0.13, 0.08), (0.38, 0.25, 0.15), (0.50, 0.24, 0.12), (0.78, 0.64, 0.40),
+    (0.62, 0.62, 0.60),
+)
 
 
 class Appearance(Strict):
@@ -111,6 +116,11 @@ class Appearance(Strict):
     skin_rgb: tuple[tuple[float, float, float], ...] = Field(
         default=SKIN_RGB, min_length=1, description="skin tones a dressed human draws from (brightness varies 10 %)")
     long_sleeves: float = Field(default=0.5, ge=0, le=1, description="chance a dressed human's forearms are covered")
+    hair: float = Field(default=0.0, ge=0, le=1, description="chance a dressed human has hair over the back and "
+                        "top of the head, the face left bare: without it the humanoid looks the same from the front "
+                        "and the back, so its left and right are a guess (0: no hair shape in the body at all)")
+    hair_rgb: tuple[tuple[float, float, float], ...] = Field(
+        default=HAIR_RGB, min_length=1, description="hair colours a human draws from (brightness varies 15 %)")
     textures: int = Field(default=0, ge=0, description="procedural textures in the pool; 0 = none")
     texture_probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot is textured")
     mesh_materials: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot wears its meshes' "
@@ -129,12 +139,13 @@ class Appearance(Strict):
     light_specular: Interval = (0.0, 0.3)
     excluded_hue_deg: Interval = Field(default=(60.0, 180.0), description="hues never drawn: the key's greens")
 
-    @field_validator("skin_rgb")
+    @field_validator("skin_rgb", "hair_rgb")
     @classmethod
-    def _unit_rgb(cls, v: tuple[tuple[float, float, float], ...]) -> tuple[tuple[float, float, float], ...]:
+    def _unit_rgb(cls, v: tuple[tuple[float, float, float], ...], info: ValidationInfo
+                  ) -> tuple[tuple[float, float, float], ...]:
         for i, rgb in enumerate(v):
             if not all(0.0 <= c <= 1.0 for c in rgb):
-                raise ValueError(f"skin_rgb[{i}] = {rgb}: each channel must be in [0, 1]")
+                raise ValueError(f"{info.field_name}[{i}] = {rgb}: each channel must be in [0, 1]")
         return v
 
 

@@ -227,8 +227,9 @@ def sample_camera(scene: Scene, rng: np.random.Generator, robot_points: F64) -> 
     )
 
 
-def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
-    """Colours, texture and light of a frame; drawn last, so they never change the geometry's draws."""
+def sample_look(scene: Scene, rng: np.random.Generator, hair_rng: np.random.Generator | None = None) -> Look:
+    """Colours, texture and light of a frame; drawn last, so they never change the geometry's draws. The hair
+    colours come from ``hair_rng`` (their own stream), so turning hair on leaves every other draw as it was."""
     a = scene.config.appearance
     look = scene.default_look()
     if rng.random() < a.random_colors:
@@ -249,8 +250,10 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
                                          diffuse=float(rng.uniform(*a.light_diffuse)),
                                          specular=float(rng.uniform(*a.light_specular))))
     # drawn after everything else, so dressing the humans leaves the robots' colours and the light as they were
-    dressed = tuple(_clothes(scene.human_parts, a, rng) if rng.random() < a.human_clothes else colours
-                    for colours in look.human_rgba)
+    hairs = [_hair(a, hair_rng) if hair_rng is not None and "hair" in scene.human_parts else None
+             for _ in look.human_rgba]
+    dressed = tuple(_clothes(scene.human_parts, a, rng, hair) if rng.random() < a.human_clothes else colours
+                    for colours, hair in zip(look.human_rgba, hairs, strict=True))
     look = replace(look, human_rgba=dressed)
     # last of all, and only where asked for, so that without it every earlier draw stays as it was
     if a.mesh_materials > 0 and rng.random() < a.mesh_materials:
@@ -263,13 +266,22 @@ def sample_look(scene: Scene, rng: np.random.Generator) -> Look:
     return look
 
 
-def _clothes(parts: list[str], a: Appearance, rng: np.random.Generator) -> tuple[RGBA, ...]:
-    """One worker's colours per link: a skin tone, a shirt, darker trousers, dark shoes."""
+def _hair(a: Appearance, rng: np.random.Generator) -> np.ndarray | None:
+    """One human's hair colour, or None (bald: the hair shape takes the skin's colour)."""
+    if rng.random() >= a.hair:
+        return None
+    return np.array(a.hair_rgb[int(rng.integers(len(a.hair_rgb)))]) * rng.uniform(0.85, 1.15)
+
+
+def _clothes(parts: list[str], a: Appearance, rng: np.random.Generator, hair: np.ndarray | None = None
+             ) -> tuple[RGBA, ...]:
+    """One worker's colours per link: a skin tone, a shirt, darker trousers, dark shoes, hair (or none)."""
     skin = np.array(a.skin_rgb[int(rng.integers(len(a.skin_rgb)))]) * rng.uniform(0.9, 1.1)
     shirt = np.array(random_rgb(rng, a.excluded_hue_deg))
     colours = {"skin": skin, "shirt": shirt, "trousers": np.array(random_rgb(rng, a.excluded_hue_deg)) *
                rng.uniform(0.3, 0.8), "shoe": np.array(random_rgb(rng, a.excluded_hue_deg)) * rng.uniform(0.15, 0.4)}
     colours["sleeve"] = shirt if rng.random() < a.long_sleeves else skin
+    colours["hair"] = skin if hair is None else hair
     return tuple(_rgba(np.clip(colours[p], 0, 1)) for p in parts)
 
 
@@ -287,7 +299,8 @@ def plan_random_frame(scene: Scene, split: str, index: int) -> FramePlan:
     points = scene.robot_keypoints()
     cameras = tuple(sample_camera(scene, rng, points) for _ in range(scene.config.cameras_per_scene))
     return FramePlan(index=index, joints=tuple(q.tolist()), humans=humans, cameras=cameras,
-                     look=sample_look(scene, rng), distractors=distractors, mount=mount)
+                     look=sample_look(scene, rng, stream(scene.config.seed, f"{split}/hair", index)),
+                     distractors=distractors, mount=mount)
 
 
 def plan_random_split(scene: Scene, split: str, frames: int) -> list[FramePlan]:
@@ -383,7 +396,8 @@ def plan_sequence(scene: Scene, k: int) -> list[FramePlan]:
     humans = place_humans(scene, rng)
     scene.set_robot(q0)
     cameras = tuple(sample_camera(scene, rng, scene.robot_keypoints()) for _ in range(scene.config.cameras_per_scene))
-    look = sample_look(scene, rng)  # one look for the whole sequence: a robot does not repaint itself
+    # one look for the whole sequence: a robot does not repaint itself
+    look = sample_look(scene, rng, stream(scene.config.seed, "seq/hair", k))
     joints = list(itertools.islice(_trajectory(scene, rng, q0), cfg.frames))
     walks = plan_walks(scene, rng, len(humans))  # drawn after the arm's path: walkers leave it as it was
     plans: list[FramePlan] = []

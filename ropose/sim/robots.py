@@ -60,6 +60,7 @@ class HumanSpec:
         ("left_shoulder", "shirt"), ("left_elbow", "sleeve"), ("left_wrist", "skin"),
         ("right_hip", "trousers"), ("right_knee", "trousers"), ("right_ankle", "shoe"),
         ("left_hip", "trousers"), ("left_knee", "trousers"), ("left_ankle", "shoe"),
+        ("hair", "hair"),
     )
 
 
@@ -123,11 +124,23 @@ def _thickened(urdf: str, girth: float) -> str:
     return re.sub(r'<link name="([^"]+)"\s*>.*?</link>', link, urdf, flags=re.S)
 
 
-def human_urdf(spec: HumanSpec = HUMAN, girth: float = 1.0, cache_dir: Path | None = None) -> Path:
-    """pybullet_data's humanoid; at another ``girth``, a thickened copy written once into a cache folder."""
+# hair over the back and top of the head (link 'neck': a sphere of radius 0.41 at y 0.7, the face at +x, where
+# the feet point): a slightly larger sphere set back and up, drawn only (no collision, so no pose changes)
+_HAIR = ('<link name="hair"><visual><origin rpy="0 0 0" xyz="-0.07 0.74 0"/><geometry><sphere radius="0.43"/>'
+         '</geometry></visual></link><joint name="hair" type="fixed"><parent link="neck"/><child link="hair"/>'
+         '<origin rpy="0 0 0" xyz="0 0 0"/></joint>')
+
+
+def human_urdf(spec: HumanSpec = HUMAN, girth: float = 1.0, hair: bool = False, cache_dir: Path | None = None
+               ) -> Path:
+    """pybullet_data's humanoid; at another ``girth`` or with ``hair``, a copy (thickened, with a hair link)
+    written once into a cache folder."""
     path = Path(pybullet_data.getDataPath()) / spec.urdf
     if not path.is_file():
         raise RoposeError(f"humanoid URDF not found: {path}")
-    if girth == 1.0:
+    if girth == 1.0 and not hair:
         return path
-    return _cached_urdf(_thickened(path.read_text(encoding="utf-8", errors="replace"), girth), spec.name, cache_dir)
+    text = _thickened(path.read_text(encoding="utf-8", errors="replace"), girth)
+    if hair:
+        text = text.replace("</robot>", f"{_HAIR}\n</robot>", 1)
+    return _cached_urdf(text, spec.name, cache_dir)

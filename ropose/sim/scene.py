@@ -271,9 +271,11 @@ class Scene:
 
     def _load_humans(self) -> list[int]:
         bodies = []
+        hair = self.config.appearance.hair > 0
         for scale, girth in self.human_builds:
             with _quiet_stdout():
-                b = self.client.loadURDF(str(human_urdf(girth=girth)), PARKED, useFixedBase=True, globalScaling=scale)
+                b = self.client.loadURDF(str(human_urdf(girth=girth, hair=hair)), PARKED, useFixedBase=True,
+                                         globalScaling=scale)
             self.park(b)
             bodies.append(b)
         return bodies

@@ -5,8 +5,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
-from ropose.evaluate.pose import pck_by_reference, true_poses
+from ropose.evaluate.pose import left_right, pck_by_reference, true_poses
 from ropose.metrics.keypoints import KeypointErrors
 from ropose.skeleton import ARM_7
 from ropose.structures import Category, InstanceLabel, KeypointLabel, Visibility
@@ -38,3 +39,16 @@ def test_a_wholly_hidden_instance_gets_its_box_area_as_oks_scale() -> None:
     (truth,) = true_poses([reader], "robot", min_visible=1).values()  # type: ignore[list-item]
     pose = truth.poses[0]
     assert not pose.ignore and pose.area == (pose.box[2] - pose.box[0]) * (pose.box[3] - pose.box[1]) > 0
+
+
+def test_left_right_tells_a_collapsed_pair_from_a_swapped_one() -> None:
+    gt = np.array([[[0.0, 0.0], [10.0, 0.0], [5.0, 20.0]]] * 4)  # joints: right, left, a middle one
+    valid = np.ones((4, 3), dtype=bool)
+    pred = gt.copy()
+    pred[1, 1] = pred[1, 0] + 1.0  # both on the right joint's spot
+    pred[2, [0, 1]] = gt[2, [1, 0]]  # swapped
+    valid[3, 1] = False  # the pair not both labelled: not counted
+    out = left_right(pred, gt, valid, [(0, 1)], ["right_hand", "left_hand", "chest"])
+    assert out["lr.hand.collapsed"] == pytest.approx(1 / 3, abs=1e-5) and out["lr.hand.swapped"] == 0.5
+    assert out["lr.collapsed"] == out["lr.hand.collapsed"] and out["lr.swapped"] == out["lr.hand.swapped"]
+    assert left_right(gt, gt, valid, [(0, 1)], ["right_hand", "left_hand", "chest"])["lr.collapsed"] == 0.0
