@@ -370,6 +370,7 @@ track:
 app:
   detector_views: single
   pose_views: single
+  min_scores: {}
   tracking: true
   tracking_first: false
   redetect_every: 10

@@ -249,6 +249,7 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
 app:                    # `ropose run`, the streaming application (each has a CLI option)
   detector_views: single            # single: one pass at the streaming cuts | card: the test-time views
   pose_views: single
+  min_scores: {}                    # a class's detector cut in place of its tuned one ({robot: 0.4}; --min-score)
   tracking: true
   tracking_first: false             # skip the detector while every track is confident
   redetect_every: 10

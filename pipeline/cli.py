@@ -298,6 +298,17 @@ def track_bench(
                f"{metrics.get('robot.gt.cross.bytetrack.idf1', nan):.3f}")
 
 
+def _class_scores(items: list[str] | None) -> dict[str, str] | None:
+    """``--min-score robot=0.4`` options as {class: score} (the scores validated with the app's settings)."""
+    if not items:
+        return None
+    pairs = [item.partition("=") for item in items]
+    bad = [item for item, (name, eq, value) in zip(items, pairs, strict=True) if not (name and eq and value)]
+    if bad:
+        raise typer.BadParameter(f"{bad[0]!r}: expected CLASS=SCORE, e.g. robot=0.4", param_hint="--min-score")
+    return {name: value for name, _, value in pairs}
+
+
 @app.command("run")
 def run_app(
     source: Annotated[str, typer.Argument(help="video file, image, folder of images, glob, camera index, or a "
@@ -315,6 +326,10 @@ def run_app(
     images: Annotated[bool, typer.Option(help="write annotated/*.jpg")] = False,
     spawn: Annotated[bool, typer.Option(help="open a live Rerun viewer (needs a display)")] = False,
     serve: Annotated[bool, typer.Option(help="serve the recording to a Rerun viewer over gRPC")] = False,
+    min_score: Annotated[list[str] | None, typer.Option(help="CLASS=SCORE: the detector's cut for a class (robot, "
+                                                         "person; repeatable), in place of its tuned one")] = None,
+    keypoint_score: Annotated[float | None, typer.Option(min=0, max=1, help="a keypoint at this score or above "
+                                                         "counts as found (overrides track.keypoint_score)")] = None,
     tracking: Annotated[bool | None, typer.Option(help="track instances (overrides app.tracking)")] = None,
     tracking_first: Annotated[bool | None, typer.Option(help="skip the detector while tracks are confident")] = None,
     redetect_every: Annotated[int | None, typer.Option(min=1, help="tracking-first: detector every N frames")] = None,
@@ -345,13 +360,15 @@ def run_app(
     overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
                                    "redetect_every": redetect_every, "detector_views": detector_views,
                                    "pose_views": pose_views, "runtime": runtime, "int8": int8,
-                                   "calibration_frames": calibration_frames, "pipeline": pipeline}.items()
+                                   "calibration_frames": calibration_frames, "pipeline": pipeline,
+                                   "min_scores": _class_scores(min_score)}.items()
                  if v is not None}
+    track = {} if keypoint_score is None else {"keypoint_score": keypoint_score}
     outputs = stage.Outputs(jsonl=jsonl, rrd=rrd, video=video, images=images, spawn=spawn, serve=serve)
     try:
         summary = stage.run(source, params, repo_root(), detector, pose or [], out, outputs, overrides, device,
                             limit, progress, finetune_every, calibration, intrinsics,
-                            say=lambda line: typer.echo(line, err=True))
+                            say=lambda line: typer.echo(line, err=True), track_overrides=track)
     except (RoposeError, ValueError, OSError) as exc:
         _fail(exc)
     typer.echo(stage.summary_text(summary, out))

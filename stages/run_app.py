@@ -48,11 +48,11 @@ class Outputs:
     serve: bool = False
 
 
-def settings(params_file: Path, overrides: dict[str, Any], device: str | None
-             ) -> tuple[AppConfig, TrackerConfig, str]:
+def settings(params_file: Path, overrides: dict[str, Any], device: str | None,
+             track_overrides: dict[str, Any] | None = None) -> tuple[AppConfig, TrackerConfig, str]:
     """The app's and tracker's settings and the device: params.yaml's where it exists, with the CLI's
-    overrides validated the same way; its run.threads set for this process (half of them with the app's
-    pipeline, whose two workers run at once)."""
+    overrides (of `app` and of `track`) validated the same way; its run.threads set for this process (half of
+    them with the app's pipeline, whose two workers run at once)."""
     if params_file.is_file():
         params = load_params(params_file)
         app_cfg, track_cfg, run_device, threads = params.app, params.track, params.run.device, params.run.threads
@@ -60,6 +60,7 @@ def settings(params_file: Path, overrides: dict[str, Any], device: str | None
         app_cfg, track_cfg, run_device, threads = AppConfig(), TrackerConfig(), "auto", "auto"
     try:
         app_cfg = AppConfig.model_validate({**app_cfg.model_dump(), **overrides})
+        track_cfg = TrackerConfig.model_validate({**track_cfg.model_dump(), **(track_overrides or {})})
     except ValidationError as exc:
         raise ConfigError(format_validation_error("ropose run", exc)) from None
     configure_threads(app_cfg.worker_threads(configure_threads(threads)))  # sessions take the count when made
@@ -140,9 +141,10 @@ def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -
 def run(source: str, params_file: Path, root: Path, detector: Path | None, poses: list[Path], out: Path,
         outputs: Outputs, overrides: dict[str, Any], device: str | None = None, limit: int | None = None,
         progress: bool = True, finetune_every: int = 0, calibration: Path | None = None,
-        intrinsics: Path | None = None, say: Callable[[str], None] = print) -> RunSummary:
+        intrinsics: Path | None = None, say: Callable[[str], None] = print,
+        track_overrides: dict[str, Any] | None = None) -> RunSummary:
     """``detector`` None: the pipeline's, else the shipped one; ``say`` gets a line where a shipped model runs."""
-    app_cfg, track_cfg, device_name = settings(params_file, overrides, device)
+    app_cfg, track_cfg, device_name = settings(params_file, overrides, device, track_overrides)
     if finetune_every and app_cfg.int8:
         raise ValueError("--finetune-every trains the torch detector in place: it cannot run with app.int8")
     if finetune_every and app_cfg.pipeline:

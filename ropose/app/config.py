@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from ropose.detect.config import CLASSES
 from ropose.structures import Strict
 
 
@@ -27,6 +28,9 @@ class AppConfig(Strict):
 
     detector_views: Views = Views.SINGLE
     pose_views: Views = Views.SINGLE
+    min_scores: dict[str, float] = Field(default_factory=dict, description="a class's detector score cut in the "
+                                         "app, in place of the one tuned on val that the model card holds "
+                                         "(robot: 0.4); a class not named keeps its tuned cut")
     tracking: bool = True
     tracking_first: bool = False
     redetect_every: int = Field(10, ge=1, description="tracking-first: frames between detector runs at most")
@@ -46,6 +50,15 @@ class AppConfig(Strict):
     pipeline: bool = Field(False, description="the detector runs on the next frame while this frame's poses and "
                            "tracks are found: two workers, each with half the threads (not with tracking_first, "
                            "which decides per frame whether the detector runs)")
+
+    @field_validator("min_scores")
+    @classmethod
+    def _known_classes(cls, v: dict[str, float]) -> dict[str, float]:
+        names = [c.value for c in CLASSES]
+        for name, cut in v.items():
+            if name not in names or not 0 <= cut <= 1:
+                raise ValueError(f"{name}={cut}: classes are {names}, scores in [0, 1]")
+        return v
 
     def worker_threads(self, threads: int) -> int:
         """The threads each worker gets of the process's ``threads``: half with the pipeline, whose two workers

@@ -76,7 +76,7 @@ class Models:
         if cfg.int8 and (runtime := resolve_runtime(cfg.runtime, device)) not in EXPORTED_RUNTIMES:
             raise ValueError(f"app.int8 needs an exported runtime (app.runtime onnx or openvino), not {runtime}")
         det = Detector.load(detector, device, cfg.bf16, single_view=cfg.detector_views == Views.SINGLE,
-                            runtime=cfg.runtime)
+                            runtime=cfg.runtime).with_min_scores(cfg.min_scores)
         found: dict[str, PoseEstimator] = {}
         for path in poses:
             est = PoseEstimator.load(path, device, cfg.bf16, runtime=cfg.runtime)

@@ -7,8 +7,8 @@ other input sizes; every view's boxes map back to the image and `fuse_views` mer
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from contextlib import nullcontext
-from dataclasses import dataclass
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +161,7 @@ class Detector:
     device: torch.device
     bf16: bool = True
     batch_size: int = 8
+    floor: float | None = None  # the score the network itself keeps boxes from, where not its own
 
     @classmethod
     def load(cls, path: Path | str | None = None, device: str = "auto", bf16: bool = True, batch_size: int = 8,
@@ -182,14 +183,30 @@ class Detector:
         dev = resolve_device(device)
         return cls(model.to(dev).to(memory_format=torch.channels_last).eval(), cfg, dev, bf16, batch_size)
 
+    def with_min_scores(self, cuts: Mapping[str, float]) -> Detector:
+        """This detector with the named classes cut at ``cuts`` instead of their tuned scores (the others keep
+        theirs); a cut under the network's own floor runs it at a lower floor, so the cut takes effect."""
+        if not cuts:
+            return self
+        kept = {c.value: s for c, s in self.cfg.min_scores().items()}
+        floor = min(self.floor if self.floor is not None else self.model.score_thresh, *cuts.values())
+        cfg = self.cfg.model_copy(update={"class_thresholds": {**kept, **cuts},
+                                          "score_threshold": min(self.cfg.score_threshold, floor)})
+        return replace(self, cfg=cfg, floor=floor)
+
     def predict(self, images: Sequence[np.ndarray]) -> list[Instances]:
         """Per RGB uint8 image of any size, what it found (boxes, scores, categories), batched."""
         return [Instances.from_detections(d) for d in self.images(images)]
 
     def images(self, images: Sequence[np.ndarray]) -> list[list[Detection]]:
-        return detect_images(self.model, images, self.cfg.input_size, self.device, self.bf16, self.batch_size,
-                             self.cfg.min_scores(), inference_views(self.cfg))
+        with self._floor():
+            return detect_images(self.model, images, self.cfg.input_size, self.device, self.bf16, self.batch_size,
+                                 self.cfg.min_scores(), inference_views(self.cfg))
 
     def frames(self, readers: Sequence[SplitReader]) -> dict[FrameKey, list[Detection]]:
-        return detect_frames(self.model, readers, self.cfg.input_size, self.device, self.bf16, self.batch_size,
-                             self.cfg.min_scores(), inference_views(self.cfg))
+        with self._floor():
+            return detect_frames(self.model, readers, self.cfg.input_size, self.device, self.bf16,
+                                 self.batch_size, self.cfg.min_scores(), inference_views(self.cfg))
+
+    def _floor(self) -> AbstractContextManager[None]:
+        return nullcontext() if self.floor is None else score_threshold(self.model, self.floor)

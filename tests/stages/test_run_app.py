@@ -121,3 +121,26 @@ def test_without_trained_models_the_shipped_ones_run_and_it_says_so(files: tuple
     assert "using the shipped detector" in result.output and "commit 0123456789" in result.output  # type: ignore[attr-defined]
     assert "using the shipped pose_robot" in result.output  # type: ignore[attr-defined]
     assert len(list(read_records(tmp_path / "out" / "frames.jsonl"))) == 3
+
+
+def test_score_cuts_from_the_command_line(files: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    def categories(*args: str) -> set[str]:
+        out = tmp_path / "-".join(args)
+        result = _run([str(files[2]), "--out", str(out), "--no-rrd", "--no-tracking", *args], files, tmp_path)
+        assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
+        return {i["category"] for r in read_records(out / "frames.jsonl") for i in r["instances"]}
+
+    assert categories() == {"robot"}  # the tiny detector claims robots at ~0.5 everywhere
+    assert categories("--min-score", "robot=0.99") == set()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--min-score", "robot"], "CLASS=SCORE"),
+    (["--min-score", "cat=0.3"], "classes are"),
+    (["--min-score", "robot=2"], "scores in [0, 1]"),
+    (["--keypoint-score", "1.5"], "keypoint-score"),
+])
+def test_a_bad_cut_is_one_line(files: tuple[Path, Path, Path], tmp_path: Path, args: list[str], message: str) -> None:
+    result = _run([str(files[2]), "--out", str(tmp_path / "o"), *args], files, tmp_path)
+    assert result.exit_code == 2, result.output  # type: ignore[attr-defined]
+    assert message in result.output and "Traceback" not in result.output  # type: ignore[attr-defined]

@@ -113,3 +113,22 @@ def test_other_sizes_run_and_the_model_keeps_its_own() -> None:
         with input_size(model, (144, 192)):
             assert model.transform.max_size == 192
         assert (model.transform.min_size, model.transform.max_size, model.transform.fixed_size) == before
+
+
+def test_a_cut_given_at_run_time_replaces_the_tuned_one_and_lowers_the_floor(tmp_path) -> None:
+    from ropose.detect.predict import Detector
+    from tests.helpers import tiny_model_files
+
+    det_file, _ = tiny_model_files(tmp_path)  # every location claims a robot (score ~0.5), a person (~0.15)
+    image = np.random.default_rng(0).integers(0, 255, (96, 128, 3), dtype=np.uint8)
+    tuned = Detector.load(det_file, "cpu", bf16=False)
+    assert {d.category for d in tuned.images([image])[0]} == {Category.ROBOT}
+    assert not tuned.with_min_scores({"robot": 0.99}).images([image])[0]
+    with torch.no_grad():  # no robots left to fill the detector's top boxes: the persons' turn
+        tuned.model.head.classification_head.cls_logits.bias.copy_(torch.tensor([-9.0, -9.0, -3.0]))
+    tuned.model.score_thresh = 0.3  # a network that keeps boxes from 0.3 on
+    assert not tuned.images([image])[0]
+    found = tuned.with_min_scores({"person": 0.01}).images([image])[0]
+    assert found and {d.category for d in found} == {Category.PERSON}
+    assert not tuned.images([image])[0] and tuned.model.score_thresh == 0.3  # the original as it was
+    assert tuned.with_min_scores({}) is tuned
