@@ -106,6 +106,7 @@ sim:
     random_colors: 0.5
     human_clothes: 1.0
     hair: 0.9
+    face: true
     textures: 8
     texture_probability: 0.25
     light_direction:

@@ -61,6 +61,7 @@ sim:
     random_colors: 0.5                # chance of random link/human colours (greens excluded)
     human_clothes: 1.0                # workers dressed: skin on head and hands, shirt, trousers, shoes (else one colour)
     hair: 0.9                         # hair on the back of the head, the face bare: the front is told from the back
+    face: true                        # dark eyes and a nose: a front whatever the hair and skin colours
     textures: 8                       # procedural texture pool
     texture_probability: 0.25
     light_direction: [0.4, -0.3, 1.0]

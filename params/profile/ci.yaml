@@ -11,9 +11,10 @@ sim:
     count: [0, 2]                 # enough people near the arm for the person network to learn from
     distance: [1.2, 2.5]
   appearance:
-    # off: the ci frames as before hair came (2026-12-24); with it the 7-epoch ci detector found none of seq_0's
-    # robot (test AP50 0.33 as before) and the run test needs some (docs/experiments.md)
+    # hair and face off: the ci frames as before hair came (2026-12-24); with hair the 7-epoch ci detector
+    # found none of seq_0's robot (test AP50 0.33 as before) and the run test needs some (docs/experiments.md)
     hair: 0.0
+    face: false
   sequences:
     count: 1
     frames: 30

@@ -121,6 +121,9 @@ class Appearance(Strict):
                         "and the back, so its left and right are a guess (0: no hair shape in the body at all)")
     hair_rgb: tuple[tuple[float, float, float], ...] = Field(
         default=HAIR_RGB, min_length=1, description="hair colours a human draws from (brightness varies 15 %)")
+    face: bool = Field(default=False, description="two dark eyes and a nose on every humanoid's head: a front "
+                       "that shows whatever the hair and skin colours (a uniform head is a face or hair alike)")
+    eye_rgb: tuple[float, float, float] = Field(default=(0.08, 0.06, 0.05), description="a dressed human's eyes")
     textures: int = Field(default=0, ge=0, description="procedural textures in the pool; 0 = none")
     texture_probability: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot is textured")
     mesh_materials: float = Field(default=0.0, ge=0, le=1, description="chance a frame's robot wears its meshes' "
@@ -138,6 +141,13 @@ class Appearance(Strict):
     light_diffuse: Interval = (0.2, 0.6)
     light_specular: Interval = (0.0, 0.3)
     excluded_hue_deg: Interval = Field(default=(60.0, 180.0), description="hues never drawn: the key's greens")
+
+    @field_validator("eye_rgb")
+    @classmethod
+    def _unit_eye(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(0.0 <= c <= 1.0 for c in v):
+            raise ValueError(f"eye_rgb = {v}: each channel must be in [0, 1]")
+        return v
 
     @field_validator("skin_rgb", "hair_rgb")
     @classmethod

@@ -275,13 +275,14 @@ def _hair(a: Appearance, rng: np.random.Generator) -> np.ndarray | None:
 
 def _clothes(parts: list[str], a: Appearance, rng: np.random.Generator, hair: np.ndarray | None = None
              ) -> tuple[RGBA, ...]:
-    """One worker's colours per link: a skin tone, a shirt, darker trousers, dark shoes, hair (or none)."""
+    """One worker's colours per link: a skin tone, a shirt, darker trousers, dark shoes, hair (or none), eyes."""
     skin = np.array(a.skin_rgb[int(rng.integers(len(a.skin_rgb)))]) * rng.uniform(0.9, 1.1)
     shirt = np.array(random_rgb(rng, a.excluded_hue_deg))
     colours = {"skin": skin, "shirt": shirt, "trousers": np.array(random_rgb(rng, a.excluded_hue_deg)) *
                rng.uniform(0.3, 0.8), "shoe": np.array(random_rgb(rng, a.excluded_hue_deg)) * rng.uniform(0.15, 0.4)}
     colours["sleeve"] = shirt if rng.random() < a.long_sleeves else skin
     colours["hair"] = skin if hair is None else hair
+    colours["eyes"] = np.array(a.eye_rgb)
     return tuple(_rgba(np.clip(colours[p], 0, 1)) for p in parts)
 
 

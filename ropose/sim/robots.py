@@ -60,7 +60,7 @@ class HumanSpec:
         ("left_shoulder", "shirt"), ("left_elbow", "sleeve"), ("left_wrist", "skin"),
         ("right_hip", "trousers"), ("right_knee", "trousers"), ("right_ankle", "shoe"),
         ("left_hip", "trousers"), ("left_knee", "trousers"), ("left_ankle", "shoe"),
-        ("hair", "hair"),
+        ("hair", "hair"), ("right_eye", "eyes"), ("left_eye", "eyes"), ("nose", "skin"),
     )
 
 
@@ -131,16 +131,27 @@ _HAIR = ('<link name="hair"><visual><origin rpy="0 0 0" xyz="-0.07 0.74 0"/><geo
          '<origin rpy="0 0 0" xyz="0 0 0"/></joint>')
 
 
-def human_urdf(spec: HumanSpec = HUMAN, girth: float = 1.0, hair: bool = False, cache_dir: Path | None = None
-               ) -> Path:
-    """pybullet_data's humanoid; at another ``girth`` or with ``hair``, a copy (thickened, with a hair link)
-    written once into a cache folder."""
+# eyes and a nose on the face (+x), drawn only like the hair: each eye a small sphere sunk into the head so
+# a dark disc shows, the nose a skin-coloured bump that shows in profile; the humanoid's right is +z
+_FACE = "".join(
+    f'<link name="{name}"><visual><origin rpy="0 0 0" xyz="{xyz}"/><geometry><sphere radius="{r}"/></geometry>'
+    f'</visual></link><joint name="{name}" type="fixed"><parent link="neck"/><child link="{name}"/>'
+    '<origin rpy="0 0 0" xyz="0 0 0"/></joint>'
+    for name, xyz, r in (("right_eye", "0.35 0.77 0.14", 0.085), ("left_eye", "0.35 0.77 -0.14", 0.085),
+                         ("nose", "0.40 0.64 0", 0.07)))
+
+
+def human_urdf(spec: HumanSpec = HUMAN, girth: float = 1.0, hair: bool = False, face: bool = False,
+               cache_dir: Path | None = None) -> Path:
+    """pybullet_data's humanoid; at another ``girth``, with ``hair`` or a ``face``, a copy (thickened, with
+    the extra drawn-only links) written once into a cache folder."""
     path = Path(pybullet_data.getDataPath()) / spec.urdf
     if not path.is_file():
         raise RoposeError(f"humanoid URDF not found: {path}")
-    if girth == 1.0 and not hair:
+    if girth == 1.0 and not hair and not face:
         return path
     text = _thickened(path.read_text(encoding="utf-8", errors="replace"), girth)
-    if hair:
-        text = text.replace("</robot>", f"{_HAIR}\n</robot>", 1)
+    extra = (_HAIR if hair else "") + (_FACE if face else "")
+    if extra:
+        text = text.replace("</robot>", f"{extra}\n</robot>", 1)
     return _cached_urdf(text, spec.name, cache_dir)

@@ -271,10 +271,10 @@ class Scene:
 
     def _load_humans(self) -> list[int]:
         bodies = []
-        hair = self.config.appearance.hair > 0
+        hair, face = self.config.appearance.hair > 0, self.config.appearance.face
         for scale, girth in self.human_builds:
             with _quiet_stdout():
-                b = self.client.loadURDF(str(human_urdf(girth=girth, hair=hair)), PARKED, useFixedBase=True,
+                b = self.client.loadURDF(str(human_urdf(girth=girth, hair=hair, face=face)), PARKED, useFixedBase=True,
                                          globalScaling=scale)
             self.park(b)
             bodies.append(b)
