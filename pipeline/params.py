@@ -40,7 +40,7 @@ class MlflowParams(Strict):
 
 
 # pose.data settings that follow from pose.model: set in params they must agree with it
-DERIVED_POSE_DATA = ("input_size", "stride", "background_map")
+DERIVED_POSE_DATA = ("input_size", "stride", "background_map", "facing_map", "sides")
 POSE_CATEGORIES = ("robot", "person")  # one keypoint network each (dvc.yaml: train_pose@robot, train_pose@person)
 
 
@@ -53,7 +53,8 @@ class PoseParams(Strict):
     def derived_data(self) -> dict[str, object]:
         """What the data's crops and targets take from the model: its input, its heatmap stride, its maps."""
         return {"input_size": self.model.input_size, "stride": self.model.input_size[0] // self.model.heatmap_size[0],
-                "background_map": self.model.background_map}
+                "background_map": self.model.background_map, "facing_map": self.model.facing_map,
+                "sides": self.model.sides}
 
     @model_validator(mode="after")
     def _data_follows_model(self) -> PoseParams:
@@ -180,6 +181,12 @@ class Params(Strict):
                     skeleton.with_flip_pairs(p.data.flip_pairs)
                 except ValueError as exc:
                     raise ConfigError(f"{source}.data.flip_pairs: {exc}") from None
+            if p.model.facing_map:
+                names = p.data.facing_joints
+                missing = [n for n in names or () if n not in skeleton.keypoints]
+                if names is None or missing:
+                    raise ConfigError(f"{source}.data.facing_joints: {names}: the facing map needs four joints of "
+                                      f"the {category} skeleton '{skeleton.name}' (not found: {missing})")
         return self
 
     def pose_configs(self, category: str = "robot") -> tuple[PoseModelConfig, PoseDataConfig, PoseTrainConfig]:

@@ -47,7 +47,7 @@ from ropose.pose.predict import PoseEstimator
 STAGE = "evaluate"
 HEADLINE = ("pck_0.2", "pck_0.5", "pck_0.8", "px_median", "oks.AP", "e2e.found_fraction", "e2e.pck_0.5", "e2e.oks.AP",
             "baseline.untrained.pck_0.5", "baseline.mean_pose.pck_0.5", "baseline.untrained.oks.AP",
-            "baseline.mean_pose.oks.AP", "lr.collapsed", "lr.swapped")
+            "baseline.mean_pose.oks.AP", "lr.collapsed", "lr.swapped", "facing.accuracy")
 REFERENCE = {"robot": "J0-J1", "person": "the longer torso diagonal, shoulder to the other hip"}
 ALPHAS = np.round(np.linspace(0.0, 1.0, 41), 3)
 
@@ -102,6 +102,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, model_file: Pat
         if skeleton.flip_pairs:  # left and right told apart, or one spot for both (docs/stages/evaluate.md)
             metrics |= left_right(trained.pred["primary"], trained.gt, trained.valid, skeleton.flip_pairs,
                                   skeleton.keypoints)
+        metrics |= {k: round(v, 5) for k, v in trained.facing.items()}
         for name, evaluation in baselines.items():
             errors = evaluation.errors["primary"]
             for alpha in THRESHOLDS:

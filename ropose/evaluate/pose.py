@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -19,7 +19,7 @@ from ropose.metrics.oks import PredictedPose, TruePose, oks_ap
 from ropose.pose.config import DecodeConfig, PoseDataConfig
 from ropose.pose.crop import crop_transform, enlarge_box, keypoint_box
 from ropose.pose.data import PoseDataset, in_image_count, index_frames
-from ropose.pose.predict import PoseEstimator, input_to_image
+from ropose.pose.predict import PoseEstimator, facing_accuracy, input_to_image
 from ropose.structures import Box, Detection, FrameKey
 
 # Thesis table 5.5: where the maps are upsampled before the peak search, plus sub-pixel refinement.
@@ -49,6 +49,7 @@ class PoseEvaluation:
     index: np.ndarray  # (N,) the dataset item of each row
     gt: np.ndarray  # (N, K, 2) image pixels
     valid: np.ndarray  # (N, K) bool: the joint is labelled in the image
+    facing: dict[str, float] = field(default_factory=dict)  # facing.accuracy where the network has a facing map
 
 
 def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict[str, DecodeConfig],
@@ -59,7 +60,8 @@ def evaluate_model(estimator: PoseEstimator, dataset: PoseDataset, methods: dict
     errors = {name: KeypointErrors.compute(raw[f"pred/{name}"], raw["gt"], raw["valid"], raw["ref"])
               for name in methods}
     return PoseEvaluation(errors, {n: raw[f"score/{n}"] for n in methods}, float(raw["loss"]),
-                          {n: raw[f"pred/{n}"] for n in methods}, raw["index"], raw["gt"], raw["valid"].astype(bool))
+                          {n: raw[f"pred/{n}"] for n in methods}, raw["index"], raw["gt"], raw["valid"].astype(bool),
+                          facing_accuracy(raw))
 
 
 # a pair predicted closer together than this share of its true distance is one point: both joints on one spot

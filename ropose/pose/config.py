@@ -20,6 +20,12 @@ class PoseModelConfig(Strict):
     backbone: BackboneName = "resnet18"
     num_joints: int = Field(default=7, ge=1)
     background_map: bool = Field(default=True, description="one extra output map: 1 off the skeleton, 0 on it")
+    facing_map: bool = Field(default=False, description="one more map, the last: 1 where the person faces the "
+                             "camera, 0 where they turn their back (a person's left and right follow from it)")
+    sides: Literal["body", "viewer"] = Field(default="body", description="body: each left/right joint its own "
+                                             "channel; viewer: a pair's channels are the viewer's sides (the "
+                                             "body's where the person faces the camera, swapped where not), turned "
+                                             "into the body's by the facing map when decoding")
     deconv_channels: int = Field(default=256, ge=1)
     deconv_layers: int = Field(default=3, ge=1, le=5, description="each doubles the resolution of C5")
     input_size: tuple[int, int] = Field(default=(256, 192), description="network input (H, W), multiples of 32")
@@ -33,6 +39,12 @@ class PoseModelConfig(Strict):
             raise ValueError(f"input_size (H, W) must be positive multiples of {BACKBONE_STRIDE}, got {v}")
         return v
 
+    @model_validator(mode="after")
+    def _viewer_sides_need_facing(self) -> PoseModelConfig:
+        if self.sides == "viewer" and not self.facing_map:
+            raise ValueError("sides: viewer needs facing_map: true (the facing map turns them into the body's)")
+        return self
+
     def without_start_weights(self) -> PoseModelConfig:
         """The same architecture from random weights: a checkpoint carries its own, a speed benchmark or an
         untrained baseline needs none."""
@@ -40,7 +52,7 @@ class PoseModelConfig(Strict):
 
     @property
     def num_maps(self) -> int:
-        return self.num_joints + int(self.background_map)
+        return self.num_joints + int(self.background_map) + int(self.facing_map)
 
     @property
     def heatmap_size(self) -> tuple[int, int]:
@@ -65,6 +77,20 @@ class PoseDataConfig(Strict):
     skip_unreadable: bool = Field(default=False, description="leave out and count frames whose image cannot be "
                                   "read (found before epoch 0) instead of stopping at the first")
     background_map: bool = True
+    facing_map: bool = False
+    sides: Literal["body", "viewer"] = "body"
+    facing_joints: tuple[str, str, str, str] | None = Field(
+        default=None, description="(lower, upper, right, left) joints: the torso's up axis and its right, whose "
+        "3D labels say whether the person faces the camera (the facing map's target)")
+    facing_margin: float = Field(default=0.3, ge=0, lt=1, description="the facing map is taught only where the "
+                                 "torso's normal and the line of sight meet at a cosine of at least this (not "
+                                 "side on)")
+
+    @model_validator(mode="after")
+    def _facing_has_joints(self) -> PoseDataConfig:
+        if self.facing_map and self.facing_joints is None:
+            raise ValueError("facing_map needs facing_joints: (lower, upper, right, left) joint names")
+        return self
 
     @model_validator(mode="after")
     def _divisible(self) -> PoseDataConfig:

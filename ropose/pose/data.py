@@ -33,7 +33,7 @@ from ropose.pose.crop import (
     input_to_heatmap,
     keypoint_box,
 )
-from ropose.pose.targets import pose_targets
+from ropose.pose.targets import facing_cosine, facing_target, pose_targets
 from ropose.skeleton import Skeleton
 from ropose.structures import Box, Category, FrameKey, InstanceLabel, Visibility
 
@@ -151,6 +151,7 @@ class PoseDataset(torch.utils.data.Dataset):
         self.index, self.frames, self.skipped = index_frames(self.readers, self.category, cfg.min_visible)
         self.cache = FrameCache()
         self.boxes: list[Box] | None = None  # detector boxes replacing the labels' boxes, aligned with index
+        self.facing = _joint_indices(skeleton, cfg.facing_joints) if cfg.facing_map else None
 
     def with_boxes(self, boxes: Sequence[Box | None]) -> PoseDataset:
         """A copy that crops the given boxes (one per item, e.g. the detector's), unaugmented; items
@@ -187,6 +188,21 @@ class PoseDataset(torch.utils.data.Dataset):
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def _maps(self, keypoints: np.ndarray, visibility: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+        """The joint maps (and background) of input-pixel keypoints in channel order, and which joints have one."""
+        cfg = self.cfg
+        valid = (visibility != Visibility.OUTSIDE) & inside_input(keypoints, cfg.input_size)
+        # a joint off the input has no target; its coordinates must still be finite for the maps
+        on_map = input_to_heatmap(keypoints, cfg.stride)
+        points = np.where(valid[:, None], on_map, 0.0)
+        # the background map's segments run to every projected joint, on the crop or not: a link cut by the
+        # image border or the crop is still robot up to the edge
+        drawn = np.isfinite(on_map).all(axis=1)
+        chain = (torch.from_numpy(np.where(drawn[:, None], on_map, 0.0)).float(), torch.from_numpy(drawn))
+        target = pose_targets(torch.from_numpy(points).float(), torch.from_numpy(valid), self.skeleton.edges,
+                              cfg.heatmap_size, cfg.sigma, cfg.background_map, chain)
+        return target, valid
 
     def _instance(self, i: int) -> tuple[np.ndarray, InstanceLabel, int, int]:
         r, camera, frame_index, pos = self.index[i]
@@ -227,17 +243,18 @@ class PoseDataset(torch.utils.data.Dataset):
         keypoints, visibility = tf.to_input(inst.uv()), inst.visibility()
         if flipped:
             keypoints, visibility = flip_keypoints(keypoints, visibility, self.skeleton)
-        valid = (visibility != Visibility.OUTSIDE) & inside_input(keypoints, cfg.input_size)
-        # a joint off the input has no target; its coordinates must still be finite for the maps
-        on_map = input_to_heatmap(keypoints, cfg.stride)
-        points = np.where(valid[:, None], on_map, 0.0)
-        # the background map's segments run to every projected joint, on the crop or not: a link cut by the
-        # image border or the crop is still robot up to the edge
-        drawn = np.isfinite(on_map).all(axis=1)
-        chain = (torch.from_numpy(np.where(drawn[:, None], on_map, 0.0)).float(), torch.from_numpy(drawn))
-        target = pose_targets(torch.from_numpy(points).float(), torch.from_numpy(valid), self.skeleton.edges,
-                              cfg.heatmap_size, cfg.sigma, cfg.background_map, chain)
+        channels, facing, maps = (keypoints, visibility), {}, []  # channels: in the network's order
+        if self.facing is not None:  # a mirror or a turn keeps a front a front: no change under augmentation
+            cos = facing_cosine(_camera_joints(inst), self.facing)
+            value, weight = facing_target(cos, cfg.facing_margin)
+            facing = {"facing_weight": torch.tensor(weight, dtype=torch.float32)}
+            maps = [torch.full((1, *cfg.heatmap_size), value)]
+            if cfg.sides == "viewer" and cos is not None and cos < 0:  # the back turned: the viewer's sides swap
+                channels = flip_keypoints(keypoints, visibility, self.skeleton)
+        target, valid = self._maps(*channels)
+        target = torch.cat([target, *maps])
         return {
+            **facing,
             "image": normalise(crop),
             "target": target,
             "target_weight": torch.from_numpy(valid.astype(np.float32)),
@@ -249,3 +266,19 @@ class PoseDataset(torch.utils.data.Dataset):
             "flipped": flipped,
             "index": i,
         }
+
+
+def _joint_indices(skeleton: Skeleton, names: tuple[str, ...] | None) -> tuple[int, int, int, int]:
+    missing = [n for n in names or () if n not in skeleton.keypoints]
+    if names is None or len(names) != 4 or missing:
+        raise RoposeError(f"facing_joints {names}: four joints of skeleton '{skeleton.name}' are needed "
+                          f"(not found: {missing})")
+    a, b, c, d = (skeleton.keypoints.index(n) for n in names)
+    return a, b, c, d
+
+
+def _camera_joints(inst: InstanceLabel) -> np.ndarray | None:
+    """(K, 3) camera-frame joints, or None where the label has none (a pasted robot, a real recording)."""
+    if any(k.camera is None for k in inst.keypoints):
+        return None
+    return inst.joints_camera()

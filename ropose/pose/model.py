@@ -158,7 +158,8 @@ def build_pose_model(cfg: PoseModelConfig) -> SimpleBaseline:
 
 # --- trained models -------------------------------------------------------------------------------
 KIND = "pose"  # the checkpoints' kind (ropose.training)
-ARCHITECTURE_KEYS = ("backbone", "num_joints", "background_map", "deconv_channels", "deconv_layers", "skips")
+ARCHITECTURE_KEYS = ("backbone", "num_joints", "background_map", "facing_map", "deconv_channels", "deconv_layers",
+                     "skips")
 
 
 class PoseCard(Strict):

@@ -78,10 +78,20 @@ def view_maps(model: nn.Module, x: torch.Tensor, device: torch.device, bf16: boo
     return {v: torch.stack([heat[f][:, :joints] for f in v]).mean(0).cpu() for v in views}, heat[()]
 
 
+def to_body_sides(maps: dict[tuple[View, ...], torch.Tensor], plain: torch.Tensor,
+                  flip_permutation: Sequence[int]) -> dict[tuple[View, ...], torch.Tensor]:
+    """A viewer-sided network's joint maps in the body's channels: swapped where its facing map (the last of
+    ``plain``, averaged) says the person turns their back."""
+    back = (plain[:, -1].mean(dim=(1, 2)) < 0.5).cpu()
+    perm = list(flip_permutation)
+    return {v: torch.where(back[:, None, None, None], m[:, perm], m) for v, m in maps.items()}
+
+
 @torch.no_grad()
 def predict_batches(model: nn.Module, loader: Iterable[dict[str, torch.Tensor]], device: torch.device, bf16: bool,
                     channels_last: bool, decodes: dict[str, DecodeConfig], input_size: tuple[int, int],
-                    flip_permutation: Sequence[int] | None = None) -> dict[str, np.ndarray]:
+                    flip_permutation: Sequence[int] | None = None, viewer_sides: bool = False
+                    ) -> dict[str, np.ndarray]:
     """Run the model once over a `PoseDataset` loader and decode with every given method.
 
     Returns ground truth and, per method name, predictions in image pixels (``pred/<name>``,
@@ -99,7 +109,15 @@ def predict_batches(model: nn.Module, loader: Iterable[dict[str, torch.Tensor]],
             x = x.contiguous(memory_format=torch.channels_last)
         k = batch["keypoints"].shape[1]  # joint maps only, not the background
         maps, plain = view_maps(model, x, device, bf16, views, k, flip_permutation)
-        losses.append(float(heatmap_loss(plain, batch["target"].to(device), batch["target_weight"].to(device))))
+        if viewer_sides and flip_permutation is not None:
+            maps = to_body_sides(maps, plain, flip_permutation)
+        facing = batch.get("facing_weight")
+        losses.append(float(heatmap_loss(plain, batch["target"].to(device), batch["target_weight"].to(device),
+                                         facing_weight=None if facing is None else facing.to(device))))
+        if facing is not None:  # the last map: the plain view's mean, and what the label says
+            out.setdefault("facing", []).append(plain[:, -1].mean(dim=(1, 2)).cpu().numpy())
+            out.setdefault("facing_target", []).append(batch["target"][:, -1, 0, 0].numpy())
+            out.setdefault("facing_weight", []).append(facing.numpy())
         matrix = batch["matrix"]
         for name, decode in decodes.items():
             coords, scores, _ = decode_heatmaps(maps[decode.views()], decode, input_size,
@@ -113,6 +131,17 @@ def predict_batches(model: nn.Module, loader: Iterable[dict[str, torch.Tensor]],
     result = {k: np.concatenate(v) for k, v in out.items()}
     result["loss"] = np.array(float(np.mean(losses)) if losses else float("nan"))
     return result
+
+
+def facing_accuracy(result: dict[str, np.ndarray]) -> dict[str, float]:
+    """Of the instances not side on, the share whose facing map (mean over the map, cut at 0.5) says front or
+    back as the label does; {} for a network without a facing map."""
+    if "facing" not in result:
+        return {}
+    taught = result["facing_weight"] > 0
+    right = (result["facing"][taught] > 0.5) == (result["facing_target"][taught] > 0.5)
+    return {"facing.accuracy": float(right.mean()) if taught.any() else float("nan"),
+            "facing.instances": float(taught.sum())}
 
 
 @dataclass
@@ -190,7 +219,10 @@ class PoseEstimator:
         for start in range(0, len(jobs), self.batch_size):
             chunk = [self.crop(images[i], box) for i, box in jobs[start : start + self.batch_size]]
             x = torch.stack([c[0] for c in chunk]).to(self.device).contiguous(memory_format=torch.channels_last)
-            maps, _ = view_maps(self.model, x, self.device, self.bf16, [decode.views()], k, self.flip_permutation)
+            maps, plain = view_maps(self.model, x, self.device, self.bf16, [decode.views()], k,
+                                    self.flip_permutation)
+            if self.cfg.sides == "viewer":
+                maps = to_body_sides(maps, plain, self.flip_permutation)
             coords, scores, _ = decode_heatmaps(maps[decode.views()], decode, self.cfg.input_size,
                                                 crop_sizes=torch.stack([c[2] for c in chunk]))
             uv = input_to_image(coords, torch.stack([c[1] for c in chunk])).numpy()
@@ -210,4 +242,4 @@ class PoseEstimator:
                         ) -> dict[str, np.ndarray]:
         """A `PoseDataset` loader's crops, decoded with each method (see `predict_batches`)."""
         return predict_batches(self.model, loader, self.device, self.bf16, True, decodes,
-                               self.cfg.input_size, self.flip_permutation)
+                               self.cfg.input_size, self.flip_permutation, self.cfg.sides == "viewer")

@@ -5,6 +5,7 @@ All coordinates are heatmap pixels (x, y) with pixel centres at integer coordina
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 # A point farther than this many sigmas outside the map leaves no visible mass in it: its map stays zero.
@@ -72,6 +73,27 @@ def background_map(
     g = torch.exp(-_segment_distance_sq(pixels, p[idx[:, 0]], p[idx[:, 1]]) / (2 * thickness**2))
     g = g * edge_ok[:, None].to(torch.float32)
     return out - g.amax(dim=0).reshape(h, w)
+
+
+def facing_cosine(camera: np.ndarray | None, joints: tuple[int, int, int, int]) -> float | None:
+    """How squarely the torso faces the camera, from (K, 3) camera-frame joints: 1 facing it, -1 the back
+    turned, 0 side on; None without 3D labels. ``joints``: (lower, upper, right, left); up x right is the
+    body's forward (a right-handed body frame)."""
+    if camera is None or not np.isfinite(camera[list(joints)]).all():
+        return None
+    lower, upper, right, left = (camera[j] for j in joints)
+    forward = np.cross(upper - lower, right - left)
+    to_camera = -(upper + lower) / 2
+    norm = np.linalg.norm(forward) * np.linalg.norm(to_camera)
+    return None if norm < 1e-12 else float(np.dot(forward, to_camera) / norm)
+
+
+def facing_target(cos: float | None, margin: float) -> tuple[float, float]:
+    """(target, weight) of the facing map: 1 facing the camera, 0 the back; weight 0 side on (|cos| under
+    ``margin``) or without 3D labels."""
+    if cos is None:
+        return 0.0, 0.0
+    return float(cos > 0), float(abs(cos) >= margin)
 
 
 def pose_targets(

@@ -19,7 +19,7 @@ from ropose.metrics.keypoints import KeypointErrors
 from ropose.pose.config import DecodeConfig, PoseModelConfig, PoseTrainConfig
 from ropose.pose.loss import heatmap_loss
 from ropose.pose.model import KIND, PoseCard, build_pose_model, check_pose_architecture, checkpoint_config
-from ropose.pose.predict import predict_batches
+from ropose.pose.predict import facing_accuracy, predict_batches
 from ropose.runtime import autocast, resolve_device, save_state
 from ropose.training import EpochResult, TrainResult, fit, load_checkpoint
 
@@ -57,16 +57,18 @@ class PoseTask:
             x = x.contiguous(memory_format=torch.channels_last)
         with autocast(device, self.cfg.bf16):
             pred = model(x)
+        facing = batch.get("facing_weight")
         loss = heatmap_loss(pred, batch["target"].to(device), batch["target_weight"].to(device),
-                            self.cfg.foreground_weight)
+                            self.cfg.foreground_weight, None if facing is None else facing.to(device))
         return loss, {}, x.shape[0]
 
     def validate(self, model: nn.Module) -> dict[str, float]:
         loader = DataLoader(self.val_set, batch_size=self.cfg.batch_size, num_workers=self.cfg.workers,
                             generator=torch.Generator().manual_seed(self.cfg.seed))
         val = predict_batches(model, loader, resolve_device(self.cfg.device), self.cfg.bf16, self.cfg.channels_last,
-                              {"val": VAL_DECODE}, self.model_cfg.input_size, self.flip_permutation)
-        return {"loss": float(val["loss"]), **validation_pck(val, "val")}
+                              {"val": VAL_DECODE}, self.model_cfg.input_size, self.flip_permutation,
+                              self.model_cfg.sides == "viewer")
+        return {"loss": float(val["loss"]), **validation_pck(val, "val"), **facing_accuracy(val)}
 
     def train_mode(self, model: nn.Module) -> None:
         model.train()

@@ -208,3 +208,44 @@ def test_a_person_is_measured_by_the_longer_torso_diagonal(reader: SplitReader) 
             assert ds[i]["ref_length"] == pytest.approx(expected)
             checked += 1
     assert checked > 0
+
+
+def test_the_facing_map_is_the_last_map_and_a_mirror_keeps_it(reader: SplitReader) -> None:
+    facing = ("pelvis", "neck", "right_shoulder", "left_shoulder")
+    cfg = CFG.model_copy(update={"category": "person", "facing_map": True, "facing_joints": facing})
+    mirrored = cfg.model_copy(update={"augment": AugmentConfig(scale=0.0, rotation_deg=0.0, translation=0.0,
+                                                               flip=1.0)})
+    plain = PoseDataset([reader], cfg, HUMANOID_15, train=False, seed=0)
+    flipped = PoseDataset([reader], mirrored, HUMANOID_15, train=True, seed=0)
+    values = []
+    for i in range(len(plain)):
+        a, b = plain[i], flipped[i]
+        assert a["target"].shape[0] == HUMANOID_15.num_keypoints + 2 and b["flipped"]
+        assert torch.equal(a["target"][-1], b["target"][-1]) and a["facing_weight"] == b["facing_weight"]
+        assert float(a["target"][-1].min()) == float(a["target"][-1].max())  # one value over the map
+        values.append(float(a["target"][-1, 0, 0]))
+    assert set(values) == {0.0, 1.0}  # people facing the camera and turned away
+    with pytest.raises(ValueError, match="facing_joints"):
+        CFG.model_copy(update={"category": "person"}).model_validate({"facing_map": True})
+    assert "facing_weight" not in PoseDataset([reader], CFG.model_copy(update={"category": "person"}),
+                                              HUMANOID_15, train=False, seed=0)[0]
+
+
+
+def test_viewer_sides_swap_the_channels_of_a_person_turned_away_and_keep_the_labels(reader: SplitReader) -> None:
+    facing = ("pelvis", "neck", "right_shoulder", "left_shoulder")
+    body = CFG.model_copy(update={"category": "person", "facing_map": True, "facing_joints": facing})
+    viewer = body.model_copy(update={"sides": "viewer"})
+    a, b = PoseDataset([reader], body, HUMANOID_15, train=False, seed=0), PoseDataset([reader], viewer,
+                                                                                     HUMANOID_15, train=False, seed=0)
+    perm = HUMANOID_15.flip_permutation()
+    k = HUMANOID_15.num_keypoints
+    turned = 0
+    for i in range(len(a)):
+        x, y = a[i], b[i]
+        assert torch.equal(x["keypoints"], y["keypoints"])  # the labels stay the body's
+        back = float(x["target"][-1, 0, 0]) == 0.0
+        turned += back
+        expected = x["target"][:k][perm] if back else x["target"][:k]
+        assert torch.equal(y["target"][:k], expected) and torch.equal(y["target"][k:], x["target"][k:])
+    assert 0 < turned < len(a)

@@ -73,3 +73,16 @@ def test_only_the_models_category_is_predicted_and_the_card_travels(split: Path,
     assert len(out) == 1 and out.categories[0] == "robot" and out.keypoints.shape == (1, 7, 3)  # type: ignore[union-attr]
     with pytest.raises(ValueError, match="2 images but 1"):
         estimator.predict([image, image], [both])
+
+
+def test_a_viewer_sided_network_swaps_a_pair_where_its_facing_map_says_back() -> None:
+    from ropose.pose.predict import to_body_sides
+    from ropose.skeleton import HUMANOID_15
+
+    perm = HUMANOID_15.flip_permutation()
+    maps = {(): torch.rand(2, 15, 8, 6)}
+    plain = torch.zeros(2, 17, 8, 6)
+    plain[0, -1] = 0.9  # facing the camera: the viewer's sides are the body's
+    plain[1, -1] = 0.1  # the back turned: swapped
+    body = to_body_sides(maps, plain, perm)[()]
+    assert torch.equal(body[0], maps[()][0]) and torch.equal(body[1], maps[()][1, perm])

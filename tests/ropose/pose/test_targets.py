@@ -69,3 +69,23 @@ def test_a_link_whose_far_joint_is_off_the_map_is_robot_up_to_the_border() -> No
     assert maps[2, 0, 10] < 1e-6 and maps[2, 5, 10] < 1e-6  # its stub from joint 0 to the border is not background
     old = pose_targets(points, valid, ((0, 1),), SIZE, sigma=2.0, background=True)
     assert old[2, 0, 10] > 1 - 1e-6  # without the chain the stub was taught as background
+
+
+def test_the_facing_target_says_front_back_and_nothing_side_on() -> None:
+    import numpy as np
+
+    from ropose.pose.targets import facing_cosine, facing_target
+
+    def target(camera: np.ndarray | None) -> tuple[float, float]:
+        return facing_target(facing_cosine(camera, (0, 1, 2, 3)), 0.3)
+
+    # camera frame: x right, y down, z forward; a person 3 m ahead, upright (up is -y)
+    def body(right: list[float]) -> np.ndarray:
+        centre = np.array([0.0, 0.0, 3.0])
+        r = np.array(right)
+        return np.stack([centre + [0, 0.3, 0], centre - [0, 0.3, 0], centre + 0.2 * r, centre - 0.2 * r])
+
+    assert target(body([-1.0, 0.0, 0.0])) == (1.0, 1.0)  # their right on image-left: facing us
+    assert target(body([1.0, 0.0, 0.0])) == (0.0, 1.0)  # their back
+    assert target(body([0.0, 0.0, 1.0]))[1] == 0.0  # side on: not taught
+    assert target(None) == (0.0, 0.0)  # no 3D labels
