@@ -81,9 +81,8 @@ def test_the_facing_target_says_front_back_and_nothing_side_on() -> None:
 
     # camera frame: x right, y down, z forward; a person 3 m ahead, upright (up is -y)
     def body(right: list[float]) -> np.ndarray:
-        centre = np.array([0.0, 0.0, 3.0])
-        r = np.array(right)
-        return np.stack([centre + [0, 0.3, 0], centre - [0, 0.3, 0], centre + 0.2 * r, centre - 0.2 * r])
+        centre, down, r = np.array([0.0, 0.0, 3.0]), np.array([0.0, 0.3, 0.0]), np.array(right)
+        return np.stack([centre + down, centre - down, centre + 0.2 * r, centre - 0.2 * r])
 
     assert target(body([-1.0, 0.0, 0.0])) == (1.0, 1.0)  # their right on image-left: facing us
     assert target(body([1.0, 0.0, 0.0])) == (0.0, 1.0)  # their back
