@@ -243,8 +243,15 @@ pose:
 pose_person:
   model:
     num_joints: 15
+    facing_map: true
+    sides: viewer
   data:
     min_visible: 4
+    facing_joints:
+    - pelvis
+    - neck
+    - right_shoulder
+    - left_shoulder
     flip_pairs:
     - - right_shoulder
       - left_shoulder

@@ -30,6 +30,9 @@ pose:
     lr_schedule: cosine
     keep: last                      # val's few crops cannot rank epochs
 pose_person:
+  model:
+    facing_map: false   # the ci people have no face (sim.appearance.face) and 6 epochs learn no front and back
+    sides: body
   train:
     epochs: 6
 detector:
