@@ -32,7 +32,6 @@ pose:
 pose_person:
   model:
     facing_map: false   # the ci people have no face (sim.appearance.face) and 6 epochs learn no front and back
-    sides: body
   train:
     epochs: 6
 detector:
