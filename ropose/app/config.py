@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from ropose.detect.config import CLASSES
+from ropose.detect.config import check_class_scores
 from ropose.structures import Strict
 
 
@@ -53,12 +53,8 @@ class AppConfig(Strict):
 
     @field_validator("min_scores")
     @classmethod
-    def _known_classes(cls, v: dict[str, float]) -> dict[str, float]:
-        names = [c.value for c in CLASSES]
-        for name, cut in v.items():
-            if name not in names or not 0 <= cut <= 1:
-                raise ValueError(f"{name}={cut}: classes are {names}, scores in [0, 1]")
-        return v
+    def _known_classes(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
+        return check_class_scores(v, info.field_name)
 
     def worker_threads(self, threads: int) -> int:
         """The threads each worker gets of the process's ``threads``: half with the pipeline, whose two workers

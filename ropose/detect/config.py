@@ -15,6 +15,15 @@ DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3
 CLASSES: tuple[Category, ...] = (Category.ROBOT, Category.PERSON)
 
 
+def check_class_scores(scores: dict[str, float], field: str | None) -> dict[str, float]:
+    """Per-class score cuts: each a known class, each in [0, 1]; the error names the field and the class."""
+    names = [c.value for c in CLASSES]
+    for name, t in scores.items():
+        if name not in names or not 0 <= t <= 1:
+            raise ValueError(f"{field}: {name}={t} (classes {names}, scores in [0, 1])")
+    return scores
+
+
 class DetectorConfig(Strict):
     family: DetectorFamily = "fcos_resnet18"
     input_size: tuple[int, int] = Field(default=(288, 384), description="network input (H, W); images are resized")
@@ -40,11 +49,7 @@ class DetectorConfig(Strict):
     @field_validator("class_thresholds", "single_view_thresholds")
     @classmethod
     def _known_classes(cls, v: dict[str, float], info: ValidationInfo) -> dict[str, float]:
-        names = [c.value for c in CLASSES]
-        for name, t in v.items():
-            if name not in names or not 0 <= t <= 1:
-                raise ValueError(f"{info.field_name}: {name}={t} (classes {names}, thresholds in [0, 1])")
-        return v
+        return check_class_scores(v, info.field_name)
 
     @property
     def has_test_views(self) -> bool:

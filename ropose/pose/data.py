@@ -273,7 +273,7 @@ def _joint_indices(skeleton: Skeleton, names: tuple[str, ...] | None) -> tuple[i
     if names is None or len(names) != 4 or missing:
         raise RoposeError(f"facing_joints {names}: four joints of skeleton '{skeleton.name}' are needed "
                           f"(not found: {missing})")
-    a, b, c, d = (skeleton.keypoints.index(n) for n in names)
+    a, b, c, d = (skeleton.index(n) for n in names)
     return a, b, c, d
 
 

@@ -136,7 +136,7 @@ def test_score_cuts_from_the_command_line(files: tuple[Path, Path, Path], tmp_pa
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--min-score", "robot"], "CLASS=SCORE"),
-    (["--min-score", "cat=0.3"], "classes are"),
+    (["--min-score", "cat=0.3"], "(classes"),
     (["--min-score", "robot=2"], "scores in [0, 1]"),
     (["--keypoint-score", "1.5"], "keypoint-score"),
 ])

@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from ropose.geometry import look_at_rotation, make_transform
 from ropose.sim.motions import BodyPose
 from ropose.sim.planning import human_state, place_humans, sample_look, stand_on_floor
 from ropose.sim.robots import human_urdf
 from ropose.sim.scene import Look, Scene
 from tests.helpers import small_sim_config
-from tests.ropose.sim.test_hair import K
+from tests.ropose.sim.test_hair import head_pixels
 
 SKIN, EYES, REST = (0.9, 0.1, 0.1, 1.0), (0.1, 0.9, 0.1, 1.0), (0.5, 0.5, 0.5, 1.0)
 
@@ -53,11 +52,8 @@ def _by_link(scene: Scene, look: Look) -> dict[str, tuple[float, ...]]:
 
 
 def _pixels(scene: Scene, body: int, direction: np.ndarray) -> tuple[int, int]:
-    """(skin, eye) pixels of the head seen from ``direction`` (unit, horizontal) at 2.5 m."""
-    head = scene.human_keypoints(body)[2] + np.array([0.0, 0.0, 0.12])
-    eye = head + 2.5 * direction
-    rgb = scene.render(make_transform(look_at_rotation(eye, head, np.array([0.0, 0.0, 1.0])), eye), K).rgb
-    px = rgb.reshape(-1, 3).astype(int)
+    """(skin, eye) pixels of the head seen from ``direction``."""
+    px = head_pixels(scene, body, direction)
     skin = (px[:, 0] > px[:, 2] + 60) & (px[:, 0] > px[:, 1] + 60)
     eyes = (px[:, 1] > px[:, 0] + 60) & (px[:, 1] > px[:, 2] + 60)
     return int(skin.sum()), int(eyes.sum())

@@ -59,12 +59,17 @@ def test_a_bald_human_wears_skin_on_the_hair_shape() -> None:
     assert plain.human_rgba == look.human_rgba  # hair stays off however its stream is seeded
 
 
-def _head_colours(scene: Scene, body: int, direction: np.ndarray) -> tuple[int, int]:
-    """(skin, hair) pixels of the head seen from ``direction`` (unit, horizontal) at 2.5 m."""
+def head_pixels(scene: Scene, body: int, direction: np.ndarray) -> np.ndarray:
+    """(N, 3) int RGB of a render of the head seen from ``direction`` (unit, horizontal) at 2.5 m."""
     head = scene.human_keypoints(body)[2] + np.array([0.0, 0.0, 0.12])  # the neck, then up into the head
     eye = head + 2.5 * direction
     rgb = scene.render(make_transform(look_at_rotation(eye, head, np.array([0.0, 0.0, 1.0])), eye), K).rgb
-    px = rgb.reshape(-1, 3).astype(int)
+    return rgb.reshape(-1, 3).astype(int)
+
+
+def _head_colours(scene: Scene, body: int, direction: np.ndarray) -> tuple[int, int]:
+    """(skin, hair) pixels of the head seen from ``direction``."""
+    px = head_pixels(scene, body, direction)
     skin = (px[:, 0] > px[:, 2] + 60) & (px[:, 0] > px[:, 1] + 60)
     hair = (px[:, 2] > px[:, 0] + 60) & (px[:, 2] > px[:, 1] + 60)
     return int(skin.sum()), int(hair.sum())
