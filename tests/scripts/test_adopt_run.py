@@ -1,0 +1,48 @@
+"""Adopting another checkout's run: refused while its DAG is incomplete, and its reports replace this
+checkout's except the benchmark reports."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from scripts.adopt_run import copy_reports, run_profile, stale_stages
+
+DVC = str(Path(sys.executable).with_name("dvc"))
+
+
+def dvc_project(tmp: Path) -> Path:
+    """A one-stage DVC project (no git) whose stage copies in.txt to out.txt."""
+    tmp.mkdir()
+    subprocess.run([DVC, "init", "--no-scm", "-q"], cwd=tmp, check=True)
+    (tmp / "in.txt").write_text("a\n")
+    (tmp / "dvc.yaml").write_text("stages:\n  copy:\n    cmd: cp in.txt out.txt\n    deps: [in.txt]\n"
+                                  "    outs: [out.txt]\n")
+    return tmp
+
+
+def test_a_stage_not_run_is_listed_and_a_finished_dag_is_not(tmp_path: Path) -> None:
+    project = dvc_project(tmp_path / "p")
+    assert stale_stages(project) == ["copy"]
+    subprocess.run([DVC, "repro", "-q"], cwd=project, check=True)
+    assert stale_stages(project) == []
+
+
+def test_reports_are_replaced_but_the_benchmarks_kept(tmp_path: Path) -> None:
+    run, root = tmp_path / "run", tmp_path / "root"
+    for base, text in ((run, "run"), (root, "old")):
+        (base / "reports" / "evaluate").mkdir(parents=True)
+        (base / "reports" / "evaluate" / "metrics.json").write_text(text)
+        (base / "reports" / "bench").mkdir()
+        (base / "reports" / "bench" / "x.md").write_text(text)
+        (base / "dvc.lock").write_text(text)
+    (root / "reports" / "evaluate" / "gone.json").write_text("stale")
+    (run / "params.yaml").write_text("run: {profile: default}\n")
+    copied = copy_reports(run, root)
+    assert copied == ["dvc.lock", "reports/evaluate"]
+    assert (root / "reports" / "evaluate" / "metrics.json").read_text() == "run"
+    assert not (root / "reports" / "evaluate" / "gone.json").exists()
+    assert (root / "reports" / "bench" / "x.md").read_text() == "old"
+    assert (root / "dvc.lock").read_text() == "run"
+    assert run_profile(run) == "default"
