@@ -46,8 +46,9 @@ from ropose.lock import folder_lock
 from ropose.structures import FrameLabel
 
 STAGE = "finetune"
-HEADLINE = ("mining.admitted", "self_supervision.precision_0.5", "before.domain.robot.recall_0.5",
-            "after.domain.robot.recall_0.5", "gain.domain.robot.recall_0.5", "gain.original.robot.ap_50")
+HEADLINE = ("mining.admitted", "self_supervision.precision_0.5", "self_supervision.labels_precision_0.5",
+            "before.domain.robot.recall_0.5", "after.domain.robot.recall_0.5", "gain.domain.robot.recall_0.5",
+            "gain.original.robot.ap_50")
 TABLE_KEYS = ("ap_50", "coco_AP", "f1_0.2", "f1_0.5", "f1_0.8", "recall_0.5", "miou")
 
 
@@ -135,14 +136,18 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
         # torch, whatever app.runtime says: its figures must not depend on the runtime a CPU picks
         models = Models.load(parent, [pose], params.app.model_copy(update={"runtime": "torch"}), params.run.device)
         mined, counts, checked = mine(params, models, mining_splits)
+        # what decides the mined labels: the models, the mining rules, and the application and tracker around them
         config_hash = combine(lineage["parent_model"], lineage["pose_model"], ft.mining.model_dump_json(),
+                              params.app.model_dump_json(), params.track.model_dump_json(),
                               *(open_split(s).metadata.config_hash or s.name for s in mining_splits))
         # every category's skeleton as the domain names it; a pose network's own where one runs
         skeletons = {**open_split(mining_splits[0]).metadata.skeletons,
                      **{c: est.card.skeleton for c, est in models.poses.items()}}
         write_mined(mined, mined_dir, open_split(mining_splits[0]).metadata.robot_type, skeletons,
                     ft.mining.keypoint_score, lineage, config_hash)
-        mined_hash = combine(*(file_hash(p) for p in sorted(mined_dir.rglob("*.json"))))
+        # labels and pixels: the manifest holds no image hashes
+        mined_hash = combine(*(f"{p.relative_to(mined_dir).as_posix()}:{file_hash(p)}"
+                               for p in sorted(mined_dir.rglob("*")) if p.is_file()))
         metrics: dict[str, float] = {"mining_seconds": round(time.perf_counter() - start, 2),
                                      **{f"mining.{k}": v for k, v in counts.as_metrics().items()},
                                      **{f"self_supervision.{k}": round(v, 5) for k, v in checked.as_metrics().items()}}

@@ -159,9 +159,11 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
     models = Models.load(detector, poses, app_cfg, device_name)
     app = StreamApp(models, app_cfg, track_cfg)
     overlay = base_frame(calibration, intrinsics) if calibration is not None else None
+    # the finetuner first: it can refuse the models, and the sinks would already have replaced earlier outputs
+    finetuner = online_finetuner(params_file, models, finetune_every, out) if finetune_every else None
     found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score, overlay)
-    if finetune_every:
-        found.append(online_finetuner(params_file, models, finetune_every, out))
+    if finetuner is not None:
+        found.append(finetuner)
     summary = run_stream(stream, app, found, progress, limit)
     for path in app.int8_files:
         say(f"int8: calibrated on the stream's first {app_cfg.calibration_frames} inputs: {path}")

@@ -232,10 +232,21 @@ class RerunSink:
                 keypoint_annotations=[rr.AnnotationInfo(id=i, label=k) for i, k in enumerate(sk.keypoints)] if sk
                 else [], keypoint_connections=list(sk.edges) if sk else []))
         self.recording.log("camera", rr.AnnotationContext(classes), static=True)
-        segments = self.overlay.segments() if self.overlay is not None else None
-        if segments is not None:  # a static camera: the base frame is drawn once for every frame
-            self.recording.log("camera/base_frame", rr.LineStrips2D(segments, colors=list(AXIS_COLOURS),
-                                                                     labels=["x", "y", "z"]), static=True)
+        self.base_frame = self.overlay.segments() if self.overlay is not None else None
+        self.base_shown = False
+
+    def _log_base_frame(self, image: np.ndarray) -> None:
+        """The calibrated base frame, logged when the images start to fit its camera and cleared when they stop
+        (a recording of several cameras or sizes): it holds in between, as the camera is static."""
+        if self.base_frame is None or self.overlay is None:
+            return
+        fits = self.overlay.fits(image)
+        if fits and not self.base_shown:
+            self.recording.log("camera/base_frame", self.rr.LineStrips2D(self.base_frame, colors=list(AXIS_COLOURS),
+                                                                          labels=["x", "y", "z"]))
+        elif self.base_shown and not fits:
+            self.recording.log("camera/base_frame", self.rr.Clear(recursive=False))
+        self.base_shown = fits
 
     def write(self, result: FrameResult) -> None:
         rr, rec, f = self.rr, self.recording, result.frame
@@ -247,6 +258,7 @@ class RerunSink:
                                [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if ok:
             rec.log("camera/image", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
+        self._log_base_frame(f.image)
         now: set[str] = set()
         for category, inst in result.instances.items():
             class_id = CLASS_IDS.get(category, 0)

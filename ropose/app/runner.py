@@ -60,6 +60,9 @@ def run_stream(source: Source, app: StreamApp, sinks: Sequence[Sink], progress: 
         closing.callback(getattr(frames, "close", lambda: None))  # a camera released at once
         closing.callback(bar.close)
         done, warmup, stopped = _loop(app, frames, sinks, limit, bar, totals, steady)
+        if stopped == "interrupted":  # Ctrl-C: a sink with work in the background drops it instead of waiting
+            for sink in sinks:
+                getattr(sink, "interrupt", lambda: None)()
     means = {k: v / done for k, v in totals.items()} if done else dict.fromkeys(totals, 0.0)
     after = {k: v / (done - warmup) for k, v in steady.items()} if done > warmup else {}
     return RunSummary(done, app.counts["failed"], app.counts["detector_runs"], app.resets, stopped, means, warmup,

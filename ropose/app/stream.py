@@ -56,6 +56,9 @@ class FrameResult:
     from_tracker: dict[str, np.ndarray]
     detected: bool
     seconds: dict[str, float]
+    # per category, the (N, 4) boxes the tracker predicted whose pose was too weak to keep (not in instances):
+    # an instance may be there all the same, which mining must not teach as background
+    weak: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def size(self) -> tuple[int, int] | None:
@@ -184,14 +187,16 @@ class StreamApp:
         return found, time.perf_counter() - t0
 
     def _detections(self, frame: SourceFrame, upcoming: SourceFrame | None) -> tuple[Instances, float]:
-        """This frame's detections and the detector's seconds on them (run ahead where it was, else now); then,
-        with the pipeline, ``upcoming``'s detector started on the worker thread."""
+        """This frame's detections and the seconds this frame spent on them: running the detector, or, where it
+        ran ahead on the worker thread, waiting for it (so the stages' times add up to the frame's); then, with
+        the pipeline, ``upcoming``'s detector started on the worker thread."""
         assert frame.image is not None
+        t0 = time.perf_counter()
         ahead, self._ahead = self._ahead, None
         if ahead is not None and ahead[0] is not frame:
             ahead[1].exception()  # a caller that skipped the frame it announced: that detection is dropped
             ahead = None
-        found = ahead[1].result() if ahead is not None else self._detect(frame.image)
+        found = (ahead[1].result() if ahead is not None else self._detect(frame.image))[0], time.perf_counter() - t0
         if upcoming is not None and upcoming.image is not None and self._looks_ahead:
             if self._worker is None:
                 self._worker = ThreadPoolExecutor(1, thread_name_prefix="ropose-detect")
@@ -211,24 +216,26 @@ class StreamApp:
         tried: dict[str, Instances] | None = None  # the tracker's boxes posed already, on a frame tracked first
         if self.cfg.tracking_first and tracker is not None and len(predicted) and \
                 self.since_detect + 1 < self.cfg.redetect_every:
-            tried, extra = self._pose(image, Instances.empty(), predicted, seconds)
+            tried, extra, weak = self._pose(image, Instances.empty(), predicted, seconds)
             if self._confident(tried, extra, predicted):
                 self.since_detect += 1
-                return self._track(frame, tracker, tried, extra, False, seconds)
+                return self._track(frame, tracker, tried, extra, False, seconds, weak)
         detections, seconds["detect"] = self._detections(frame, upcoming)
         self.counts["detector_runs"] += 1
         self.since_detect = 0
         rois = uncovered(predicted, detections, self.cfg.cover_iou) if tracker is not None else Instances.empty()
-        posed, extra = self._pose(image, detections, rois, seconds, tried)
-        return self._track(frame, tracker, posed, extra, True, seconds)
+        posed, extra, weak = self._pose(image, detections, rois, seconds, tried)
+        return self._track(frame, tracker, posed, extra, True, seconds, weak)
 
     def _pose(self, image: np.ndarray, detections: Instances, rois: Instances, seconds: dict[str, float],
-              tried: dict[str, Instances] | None = None) -> tuple[dict[str, Instances], dict[str, np.ndarray]]:
+              tried: dict[str, Instances] | None = None
+              ) -> tuple[dict[str, Instances], dict[str, np.ndarray], dict[str, np.ndarray]]:
         """Per category with a pose network: its detections and tracker boxes with keypoints, the tracker
-        boxes kept only where their pose has ``min_joints`` joints; and which rows came from the tracker.
+        boxes kept only where their pose has ``min_joints`` joints; which rows came from the tracker; and the
+        boxes of the tracker's rows left out for a weak pose.
         ``tried``: the tracker's boxes as posed already this frame (their poses are reused, not rerun)."""
         t0 = time.perf_counter()
-        posed, extra = {}, {}
+        posed, extra, weak = {}, {}, {}
         for category in self.models.categories():
             det, roi = detections.of(category), rois.of(category)
             est = self.models.poses.get(category)
@@ -247,8 +254,9 @@ class StreamApp:
             keep = ~from_tracker | (seen.sum(axis=1) >= self.cfg.min_joints)
             both = self._refit(both, from_tracker & keep, seen, image)
             posed[category], extra[category] = both[keep], from_tracker[keep]
+            weak[category] = both.boxes[from_tracker & ~keep]
         seconds["pose"] += time.perf_counter() - t0
-        return posed, extra
+        return posed, extra, weak
 
     def _refit(self, posed: Instances, rows: np.ndarray, seen: np.ndarray, image: np.ndarray) -> Instances:
         """With ``refit_enlarge`` set, the ``rows`` (poses found in the tracker's boxes) take the box of their found
@@ -276,11 +284,12 @@ class StreamApp:
         return True
 
     def _track(self, frame: SourceFrame, tracker: Tracker | None, posed: dict[str, Instances],
-               extra: dict[str, np.ndarray], detected: bool, seconds: dict[str, float]) -> FrameResult:
+               extra: dict[str, np.ndarray], detected: bool, seconds: dict[str, float],
+               weak: dict[str, np.ndarray] | None = None) -> FrameResult:
         t0 = time.perf_counter()
         if tracker is not None and frame.image is not None:
             size = (frame.image.shape[1], frame.image.shape[0])
             tracked = tracker.update(frame.index, list(posed.values()), size)
             posed = dict(zip(posed, tracked, strict=True))
         seconds["track"] = time.perf_counter() - t0
-        return FrameResult(frame, posed, extra, detected, seconds)
+        return FrameResult(frame, posed, extra, detected, seconds, weak or {})

@@ -5,7 +5,8 @@ A frame is admitted when at least one of its instances came from the tracker's p
 detection covered it) and its pose has ``min_joints`` joints scoring ``keypoint_score`` or more. Its label
 then holds every instance the application kept in that frame: the detections with their own boxes, and
 the mined ones with the box of their joints, grown and clipped to the image as a label's box would be.
-A frame with a tracker box whose pose was too weak to admit is rejected as a whole: that instance would
+A frame with a tracker box whose pose was too weak to admit is rejected as a whole (also where the
+application already left that box out for a pose under its own ``min_joints``): that instance would
 otherwise be taught as background. A tracker box lying inside a detection of its category is a part of
 that instance (a ghost of its track), not a miss, and is left out. Every label records where it came
 from (`provenance`).
@@ -94,6 +95,18 @@ def _mean_score(keypoints: np.ndarray, seen: np.ndarray) -> float:
     return float(keypoints[seen, 2].mean()) if seen.any() else 0.0
 
 
+def _weak_miss(result: FrameResult, cfg: MiningConfig) -> bool:
+    """Whether the application left out a tracker box for its weak pose (under ``app.min_joints``) that is no
+    part of a detection: an instance may be there, and the frame would teach it as background."""
+    for category, boxes in result.weak.items():
+        inst = result.instances.get(category, Instances.empty())
+        detected = inst.boxes[~result.from_tracker.get(category, np.zeros(len(inst), bool))]
+        for b in boxes.tolist():
+            if inside(Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), detected) < cfg.max_inside:
+                return True
+    return False
+
+
 def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] | None, str]:
     """The frame's instances if mining admits it, else None; and the reason (``admitted`` or why not)."""
     if result.frame.image is None:
@@ -101,6 +114,8 @@ def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] |
     if not result.detected:
         return None, "not_detected"  # tracking-first skipped the detector: a miss cannot be told
     size = (result.frame.image.shape[1], result.frame.image.shape[0])
+    if _weak_miss(result, cfg):
+        return None, "weak_pose"
     out: list[MinedInstance] = []
     mined = 0
     for category, inst in result.instances.items():
@@ -153,60 +168,109 @@ def mine_stream(app: StreamApp, frames: Iterable[SourceFrame], cfg: MiningConfig
 
 
 # --- how good the self-made labels are, where ground truth exists (sim) ----------------------------------
+@dataclass
+class LabelCounts:
+    """One rule's labels against the ground truth: matched at IoU >= 0.5 (``correct``), loose (0.2 to 0.5),
+    ghosts (below 0.2: nothing there) and duplicates (their ground truth already taken by another label)."""
+
+    labels: int = 0
+    correct: int = 0
+    loose: int = 0
+    ghost: int = 0
+    duplicate: int = 0
+
+    @property
+    def precision(self) -> float:
+        return self.correct / self.labels if self.labels else math.nan
+
+    def add(self, verdict: str) -> None:
+        self.labels += 1
+        setattr(self, verdict, getattr(self, verdict) + 1)
+
+
 @dataclass(frozen=True)
 class Audit:
-    """Mined boxes against the ground truth: matched at IoU >= 0.5, loose (0.2 to 0.5), ghosts (below
-    0.2: nothing there), duplicates (their ground truth already taken), and the ground-truth instances
-    of admitted frames that no label holds (taught as background)."""
+    """Every label of the admitted frames against the ground truth, per rule (the mined boxes and the detections
+    taught beside them), the ground-truth instances no label holds (taught as background), and the frames with
+    any wrong label or unlabelled instance."""
 
-    mined: int
-    correct: int
-    loose: int
-    ghost: int
-    duplicate: int
+    mined_counts: LabelCounts
+    detected: LabelCounts
     unlabelled: int
     wrong_frames: int
 
     @property
+    def mined(self) -> int:
+        return self.mined_counts.labels
+
+    @property
+    def correct(self) -> int:
+        return self.mined_counts.correct
+
+    @property
+    def loose(self) -> int:
+        return self.mined_counts.loose
+
+    @property
+    def ghost(self) -> int:
+        return self.mined_counts.ghost
+
+    @property
     def precision(self) -> float:
-        return self.correct / self.mined if self.mined else math.nan
+        return self.mined_counts.precision
+
+    @property
+    def labels_precision(self) -> float:
+        """Of everything the finetune is taught as an instance, the share that is one."""
+        n = self.mined_counts.labels + self.detected.labels
+        return (self.mined_counts.correct + self.detected.correct) / n if n else math.nan
 
     def as_metrics(self) -> dict[str, float]:
-        precision = {"precision_0.5": self.precision} if self.mined else {}  # none mined: no precision to state
-        return {"mined_boxes": self.mined, "correct": self.correct, **precision, "loose": self.loose,
-                "ghost": self.ghost, "duplicate": self.duplicate, "unlabelled_ground_truth": self.unlabelled,
-                "wrong_frames": self.wrong_frames}
+        m, d = self.mined_counts, self.detected
+        out: dict[str, float] = {"mined_boxes": m.labels, "correct": m.correct}
+        if m.labels:  # none mined: no precision to state
+            out["precision_0.5"] = m.precision
+        out |= {"loose": m.loose, "ghost": m.ghost, "duplicate": m.duplicate, "detector_labels": d.labels,
+                "detector_correct": d.correct, "detector_loose": d.loose, "detector_ghost": d.ghost,
+                "detector_duplicate": d.duplicate}
+        if m.labels + d.labels:
+            out["labels_precision_0.5"] = self.labels_precision
+        return out | {"unlabelled_ground_truth": self.unlabelled, "wrong_frames": self.wrong_frames}
+
+
+def _verdict(iou: np.ndarray, taken: np.ndarray) -> tuple[str, int]:
+    """A label's verdict from its IoU with each ground-truth box, and the box it takes (-1: none): the best free
+    one at 0.5 or more; else a duplicate where only taken ones reach 0.5; else loose or a ghost."""
+    free = np.where(taken, -1.0, iou)
+    if len(iou) and free.max() >= 0.5:
+        return "correct", int(free.argmax())
+    if len(iou) and iou.max() >= 0.5:
+        return "duplicate", -1
+    return ("loose" if len(iou) and iou.max() >= 0.2 else "ghost"), -1
 
 
 def audit(frames: list[MinedFrame], truth: dict[tuple[str, str], Instances]) -> Audit:
-    """``truth``: per (stream, frame name) its ground-truth instances (`Instances.from_labels`)."""
-    n = correct = loose = ghost = dup = unlabelled = wrong = 0
+    """``truth``: per (stream, frame name) its ground-truth instances (`Instances.from_labels`). Detections take
+    their ground truth first (they are the application's own boxes), then the mined boxes."""
+    counts = {DETECTOR_RULE: LabelCounts(), MINED_RULE: LabelCounts()}
+    unlabelled = wrong = 0
     for f in frames:
         gt = truth.get((f.stream, f.name), Instances.empty())
         bad = False
         for category in {i.category for i in f.instances} | set(gt.categories.tolist()):
             g = gt.of(category).boxes
-            labelled = np.array([i.box.as_xyxy() for i in f.instances if i.category == category]).reshape(-1, 4)
-            rules = [i.rule for i in f.instances if i.category == category]
+            mine = [i for i in f.instances if i.category == category]
+            labelled = np.array([i.box.as_xyxy() for i in mine]).reshape(-1, 4)
             iou = iou_matrix(labelled, g) if len(g) else np.zeros((len(labelled), 0))
             taken = np.zeros(len(g), bool)
-            for r in np.argsort([rule != DETECTOR_RULE for rule in rules], kind="stable"):  # detections first
-                best = int(iou[r].argmax()) if len(g) else -1
-                hit = best >= 0 and iou[r, best] >= 0.5
-                if rules[r] == MINED_RULE:
-                    n += 1
-                    if hit and not taken[best]:
-                        correct += 1
-                    elif hit:
-                        dup, bad = dup + 1, True
-                    elif best >= 0 and iou[r, best] >= 0.2:
-                        loose, bad = loose + 1, True
-                    else:
-                        ghost, bad = ghost + 1, True
-                if hit:
-                    taken[best] = True
+            for r in np.argsort([i.rule != DETECTOR_RULE for i in mine], kind="stable"):
+                verdict, box = _verdict(iou[r], taken)
+                counts[mine[r].rule].add(verdict)
+                bad |= verdict != "correct"
+                if box >= 0:
+                    taken[box] = True
             covered = (iou >= 0.2).any(axis=0) if len(labelled) else np.zeros(len(g), bool)
             unlabelled += int((~covered).sum())
             bad |= bool((~covered).any())
         wrong += bad
-    return Audit(n, correct, loose, ghost, dup, unlabelled, wrong)
+    return Audit(counts[MINED_RULE], counts[DETECTOR_RULE], unlabelled, wrong)

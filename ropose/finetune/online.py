@@ -73,6 +73,7 @@ class OnlineFinetuner:
         self.rounds: list[Round] = []
         self.swaps = 0
         self.running: Round | None = None
+        self.interrupted = False
 
     # --- Sink --------------------------------------------------------------------------------------
     def write(self, result: FrameResult) -> None:
@@ -101,10 +102,21 @@ class OnlineFinetuner:
             self.counts.admitted -= 1
             self.counts.reasons["overflow"] += 1
 
+    def interrupt(self) -> None:
+        """The stream was stopped by the user: `close` leaves a running round unfinished instead of waiting a
+        whole training for it (its thread is a daemon; what it wrote so far was written atomically)."""
+        self.interrupted = True
+
     def close(self) -> None:
-        """Wait for a running round, swap it in (the stream has ended) and write what happened (rounds.json)."""
-        if self.running is not None and self.running.thread is not None:
-            self.running.thread.join()
+        """Wait for a running round (unless interrupted), swap it in (the stream has ended) and write what
+        happened (rounds.json)."""
+        running = self.running
+        if running is not None and running.thread is not None and running.thread.is_alive():
+            if self.interrupted:
+                running.error = "abandoned: the stream was interrupted while this round trained"
+                self.running = None
+            else:
+                running.thread.join()
         self.swap()
         atomic_write_json(self.work_dir / ROUNDS_FILE, self.summary())
 

@@ -104,6 +104,30 @@ def test_a_sink_that_fails_to_close_does_not_leave_the_others_open(models: Model
     assert jsonl.handle.closed and len(list(read_records(tmp_path / "frames.jsonl"))) == 3
 
 
+class _BackgroundSink:
+    """A sink with work in the background: told when the user stops the stream."""
+
+    def __init__(self) -> None:
+        self.interrupted = self.closed = False
+
+    def write(self, result: FrameResult) -> None:
+        pass
+
+    def interrupt(self) -> None:
+        self.interrupted = not self.closed  # before it is closed
+
+    def close(self) -> None:
+        self.closed = True
+
+
+@pytest.mark.parametrize("end", [None, KeyboardInterrupt()])
+def test_ctrl_c_tells_a_background_sink_before_closing_it(models: Models, end: BaseException | None) -> None:
+    app = StreamApp(models, AppConfig(bf16=False), TrackerConfig())
+    sink = _BackgroundSink()
+    run_stream(stream(2, end), app, [sink], progress=False)
+    assert sink.closed and sink.interrupted == (end is not None)
+
+
 def test_a_nan_keypoint_is_written_as_null_and_images_do_not_overwrite_each_other(tmp_path: Path) -> None:
     kp = np.full((1, 7, 3), 0.9)
     kp[0, 3, 0] = np.nan
@@ -119,3 +143,21 @@ def test_a_nan_keypoint_is_written_as_null_and_images_do_not_overwrite_each_othe
     record = next(read_records(tmp_path / "frames.jsonl"))
     assert record["instances"][0]["keypoints"][3][0] is None
     assert len(list((tmp_path / "annotated").glob("*.jpg"))) == 3
+
+
+def test_the_base_frame_shows_only_on_images_of_its_camera() -> None:
+    from types import SimpleNamespace
+
+    from ropose.app.overlay import BaseFrame
+    from ropose.structures import CameraIntrinsics
+
+    k = CameraIntrinsics(width=160, height=120, fx=131.25, fy=131.25, cx=79.5, cy=59.5)
+    camera_from_base = np.eye(4)
+    camera_from_base[:3, 3] = [-0.1, 0.0, 1.5]
+    sink = RerunSink(None, {"robot": "arm7"}, 0.5, overlay=BaseFrame(camera_from_base, k))
+    logged: list[tuple[str, str]] = []
+    sink.recording = SimpleNamespace(log=lambda entity, value, **_: logged.append((entity, type(value).__name__)),
+                                     set_time=lambda *_, **__: None)
+    for i, (h, w) in enumerate([(120, 160), (120, 160), (60, 80), (120, 160)]):  # its camera, another, its again
+        sink.write(FrameResult(SourceFrame(i, f"f{i}", np.zeros((h, w, 3), np.uint8)), {}, {}, True, {}))
+    assert [v for e, v in logged if e == "camera/base_frame"] == ["LineStrips2D", "Clear", "LineStrips2D"]

@@ -143,6 +143,29 @@ def test_the_pipeline_runs_the_detector_ahead_and_finds_what_the_sequential_loop
     assert all(len(p.instances["robot"]) for p in plain)
 
 
+def test_a_frame_detected_ahead_counts_the_wait_not_the_detector_run(models: Models) -> None:
+    import time
+
+    shown = frames(2)
+    detector = models.detector
+    predict = detector.predict
+
+    def slow(images: list[np.ndarray]) -> list[Instances]:
+        time.sleep(0.5)
+        return predict(images)
+
+    app = StreamApp(models, AppConfig(bf16=False, pipeline=True), TrackerConfig(confirm_hits=1))
+    object.__setattr__(detector, "predict", slow)
+    try:
+        first = app.process(shown[0], upcoming=shown[1])
+        app._ahead[1].result()  # type: ignore[index]  # the second frame's detector has finished meanwhile
+        second = app.process(shown[1])
+    finally:
+        object.__delattr__(detector, "predict")
+        app.close()
+    assert first.seconds["detect"] >= 0.5 > 0.25 > second.seconds["detect"]  # it ran for 0.5 s, off this frame's path
+
+
 def test_a_frame_announced_but_not_processed_leaves_no_detections_behind(models: Models) -> None:
     shown = frames(3)
     app = StreamApp(models, AppConfig(bf16=False, pipeline=True), TrackerConfig(confirm_hits=1))

@@ -55,6 +55,17 @@ def test_a_weak_pose_rejects_the_whole_frame() -> None:
     assert admit(_result(rows), CFG) == (None, "weak_pose")
 
 
+def test_a_tracker_box_the_app_left_out_for_its_weak_pose_rejects_the_frame_too() -> None:
+    from dataclasses import replace
+
+    rows = [((0, 0, 60, 50), _pose(5, 5, 7), False), ((100, 60, 150, 100), _pose(105, 65, 6), True)]
+    assert admit(_result(rows), CFG)[1] == "admitted"
+    dropped = replace(_result(rows), weak={"robot": np.array([[70.0, 0.0, 95.0, 40.0]])})  # 0-2 joints: not kept
+    assert admit(dropped, CFG) == (None, "weak_pose")
+    ghost = replace(_result(rows), weak={"robot": np.array([[10.0, 10.0, 40.0, 40.0]])})  # inside the detection
+    assert admit(ghost, CFG)[1] == "admitted"
+
+
 def test_a_tracker_box_inside_a_detection_is_part_of_it_not_a_miss() -> None:
     rows = [((0, 0, 100, 80), _pose(5, 5, 7), False), ((30, 20, 70, 60), _pose(32, 22, 7), True)]
     assert admit(_result(rows), CFG) == (None, "no_miss")
@@ -104,3 +115,21 @@ def test_the_audit_tells_right_loose_ghost_and_unlabelled() -> None:
     assert result.unlabelled == 1 and result.wrong_frames == 1 and result.precision == pytest.approx(1 / 3)
     missing = audit([MinedFrame("s", "b", 1, IMAGE, [_mined((0, 0, 40, 40))])], truth)
     assert missing.unlabelled == 1 and missing.correct == 1 and missing.wrong_frames == 1
+
+
+def test_the_audit_judges_the_detections_taught_beside_the_mined_boxes() -> None:
+    truth = {("s", "a"): Instances(np.array([[0, 0, 40, 40]]), np.ones(1), np.array(["robot"]))}
+    # a correct mined box, and a false detection where nothing is: the frame teaches a robot that is not there
+    frame = MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40)), _mined((60, 60, 95, 95), DETECTOR_RULE)])
+    result = audit([frame], truth)
+    assert (result.correct, result.detected.labels, result.detected.ghost) == (1, 1, 1)
+    assert result.wrong_frames == 1 and result.labels_precision == pytest.approx(0.5)
+    assert result.as_metrics()["detector_ghost"] == 1 and result.as_metrics()["precision_0.5"] == 1.0
+
+
+def test_a_box_whose_best_match_is_taken_takes_the_next_free_one() -> None:
+    # two robots side by side; the detection takes the left one, the mined box overlaps both at IoU >= 0.5
+    truth = {("s", "a"): Instances(np.array([[0, 0, 40, 40], [8, 0, 48, 40]]), np.ones(2), np.array(["robot"] * 2))}
+    frame = MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40), DETECTOR_RULE), _mined((2, 0, 42, 40))])
+    result = audit([frame], truth)
+    assert (result.correct, result.mined_counts.duplicate, result.wrong_frames) == (1, 0, 0)

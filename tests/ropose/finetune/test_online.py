@@ -84,3 +84,21 @@ def test_an_exported_runtime_or_a_zero_interval_is_refused(detector: Detector, t
     onnx = Detector(object(), detector.cfg, detector.device)  # type: ignore[arg-type]
     with pytest.raises(RoposeError, match="runtime torch"):
         OnlineFinetuner(onnx, FinetuneConfig(), every=1, work_dir=tmp_path, skeletons=SKELETONS)
+
+
+def test_an_interrupted_stream_leaves_a_running_round_instead_of_waiting(detector: Detector, tmp_path: Path) -> None:
+    sink = OnlineFinetuner(detector, FinetuneConfig(), every=2, work_dir=tmp_path / "ft", skeletons=SKELETONS)
+    release = threading.Event()
+    sink.running = Round(2, tmp_path / "busy.pt", thread=threading.Thread(target=release.wait, daemon=True))
+    sink.rounds.append(sink.running)
+    sink.running.thread.start()  # type: ignore[union-attr]
+    try:
+        sink.interrupt()
+        closer = threading.Thread(target=sink.close)  # a join of the round would block until release
+        closer.start()
+        closer.join(10)
+        assert not closer.is_alive()
+        summary = json.loads((tmp_path / "ft" / ROUNDS_FILE).read_text())
+        assert sink.swaps == 0 and summary["rounds"][0]["error"].startswith("abandoned")
+    finally:
+        release.set()
