@@ -100,14 +100,15 @@ def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) 
     return solve(Correspondences.of_frames(gathered.points, gathered.keypoints), intrinsics, cfg)
 
 
-MIN_TRUSTED_INLIERS = 6  # fewer fit the 6 degrees of freedom of a pose nearly exactly: a low RMSE proves nothing
+MIN_TRUSTED_INLIERS = 6  # distinct places: fewer fit a pose's 6 degrees of freedom nearly exactly, proving nothing
 
 
 def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: float,
                      flag_position_std_m: float, intrinsics: CameraIntrinsics | None = None) -> CameraCalibration:
     """What `ropose label-recording` reads, with the solve's quality; flagged where the reprojection error or
-    the bootstrap spread is above its threshold, or the solve cannot be judged (under ``MIN_TRUSTED_INLIERS``
-    inliers fit a pose almost exactly, and then no spread is measured either)."""
+    the bootstrap spread is above its threshold, where a plane's two poses fit about equally, or where the solve
+    cannot be judged (under ``MIN_TRUSTED_INLIERS`` distinct 3D places fit a pose almost exactly, however many
+    frames repeat them, and then no spread is measured either)."""
     def finite(x: float) -> float | None:
         return x if math.isfinite(x) else None
 
@@ -117,15 +118,19 @@ def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: f
     if math.isfinite(cal.position_std_m) and cal.position_std_m > flag_position_std_m:
         reasons.append(f"camera position spread {cal.position_std_m * 1000:.0f} mm > "
                        f"{flag_position_std_m * 1000:.0f} mm")
-    if cal.inliers < MIN_TRUSTED_INLIERS:
-        reasons.append(f"only {cal.inliers} inliers (a pose has 6 degrees of freedom; at least "
-                       f"{MIN_TRUSTED_INLIERS} to judge it)")
+    if cal.ambiguous:
+        reasons.append(f"two poses fit the planar points about equally (RMSE {cal.rmse_px:.2f} px and "
+                       f"{cal.alternative_rmse_px:.2f} px): move the arm out of one plane")
+    if cal.distinct_points < MIN_TRUSTED_INLIERS:
+        reasons.append(f"only {cal.distinct_points} distinct 3D points among the {cal.inliers} inliers (a pose has "
+                       f"6 degrees of freedom; at least {MIN_TRUSTED_INLIERS} to judge it: move the arm)")
     elif not math.isfinite(cal.position_std_m):
         reasons.append("no bootstrap spread measured (calibrate.pnp.bootstrap: 0)")
     return CameraCalibration(camera_from_base=cal.camera_from_base.tolist(), source=source, frames=frames,
-                             rmse_px=cal.rmse_px, inliers=cal.inliers, used=cal.used,
-                             position_std_m=finite(cal.position_std_m), rotation_std_deg=finite(cal.rotation_std_deg),
-                             flagged="; ".join(reasons) or None, intrinsics=intrinsics)
+                             rmse_px=cal.rmse_px, inliers=cal.inliers, distinct_points=cal.distinct_points,
+                             used=cal.used, position_std_m=finite(cal.position_std_m),
+                             rotation_std_deg=finite(cal.rotation_std_deg), flagged="; ".join(reasons) or None,
+                             intrinsics=intrinsics)
 
 
 def network_finder(detector: Detector, estimator: PoseEstimator, min_score: float) -> Callable[[np.ndarray],

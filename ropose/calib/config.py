@@ -23,7 +23,8 @@ class PnPConfig(Strict):
     min_confidence: float = Field(0.0, ge=0, le=1, description="correspondences rated under this are dropped")
     ransac_px: float = Field(8.0, gt=0, description="RANSAC's reprojection threshold")
     ransac_iterations: int = Field(500, ge=1)
-    bootstrap: int = Field(50, ge=0, description="refits on resampled inliers for the uncertainty (0: none)")
+    bootstrap: int = Field(50, ge=0, description="refits on inliers resampled by distinct 3D place for the "
+                           "uncertainty (0: none)")
     seed: int = 0
 
 
@@ -55,7 +56,7 @@ class CalibrateConfig(Strict):
     trials: int = Field(5, ge=1, description="random frame subsets (and noise draws) per setting")
     flag_rmse_px: float = Field(5.0, gt=0, description="a calibration reprojecting worse than this is flagged")
     flag_position_std_m: float = Field(0.05, gt=0, description="a calibration whose camera position spreads more "
-                                       "than this over the bootstrap is flagged")
+                                       "than this over the bootstrap (3D RMS, m) is flagged")
     tag: TagConfig = TagConfig()
     distortion: DistortionConfig = DistortionConfig()
 
@@ -80,11 +81,14 @@ class CameraCalibration(Strict):
     source: str | None = Field(None, description="network | clicked | a user's own")
     frames: int | None = Field(None, ge=0, description="frames whose keypoints were used")
     rmse_px: float | None = Field(None, ge=0, description="reprojection RMSE over the inliers")
-    inliers: int | None = Field(None, ge=0)
+    inliers: int | None = Field(None, ge=0, description="correspondences within ransac_px of the pose")
+    distinct_points: int | None = Field(None, ge=0, description="distinct 3D places among the inliers (a static "
+                                        "arm's frames repeat them; null: not counted)")
     used: int | None = Field(None, ge=0, description="correspondences the solver kept (selection)")
-    position_std_m: float | None = Field(None, description="bootstrap spread of the camera position, m (null: not "
-                                         "measured)")
-    rotation_std_deg: float | None = None
+    position_std_m: float | None = Field(None, description="bootstrap spread of the camera position, m: the 3D RMS "
+                                         "(sqrt(3) x the per-axis sigma), as calibrate.flag_position_std_m (null: "
+                                         "not measured)")
+    rotation_std_deg: float | None = Field(None, description="bootstrap spread of the rotation angle, deg: 3D RMS")
     flagged: str | None = Field(None, description="why this calibration should not be trusted, if it should not")
     intrinsics: CameraIntrinsics | None = Field(None, description="the camera it was found for")
 

@@ -3,8 +3,9 @@
 Correspondences from any number of frames of a static camera: the keypoints' pixels (from the pose
 network with its heatmap confidences, hand-clicked, or a marker) and their 3D positions in the base
 frame (forward kinematics of the recorded joint angles). The best-rated are kept with a minimum 3D
-spacing (thesis: 50, at least 0.05 m apart), EPnP inside RANSAC finds the inliers, Levenberg-Marquardt
-refines on them (OpenCV), and a bootstrap over the inliers gives the uncertainty. Lens distortion is
+spacing (thesis: 50, at least 0.05 m apart); of several candidate poses (RANSAC EPnP, SQPnP, and on a plane
+both of IPPE's) the one with the most inliers wins, Levenberg-Marquardt refines on them (OpenCV), and a
+bootstrap over the inliers' distinct 3D places gives the uncertainty. Lens distortion is
 the intrinsics' own (OpenCV's coefficient order). Degenerate input is an error, never a silent pose.
 """
 
@@ -14,6 +15,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from ropose.calib.config import PnPConfig
 from ropose.errors import RoposeError
@@ -75,8 +79,8 @@ def select(corr: Correspondences, cfg: PnPConfig) -> Correspondences:
 
 
 def check_geometry(points: F64) -> None:
-    """Refuse points that cannot fix a pose: fewer than 4, or all on one line (a plane is fine for EPnP
-    with 4 or more points, but is reported by the caller's inlier count)."""
+    """Refuse points that cannot fix a pose: fewer than 4, or all on one line. Points on a plane are solved
+    (`solve` tries both of a plane's poses and reports whether they fit about equally)."""
     if len(points) < 4:
         raise CalibrationError(f"{len(points)} usable correspondences: a camera pose needs at least 4")
     spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
@@ -85,21 +89,48 @@ def check_geometry(points: F64) -> None:
                                "(move the arm between frames)")
 
 
+PLANAR_RATIO = 0.1  # thinner than this (smallest / largest RMS extent): a plane, whose mirrored pose may fit too
+AMBIGUOUS_RMSE_RATIO = 1.5  # a plane's other pose reprojecting within this factor of the best: both fit
+SAME_PLACE_M = 1e-3  # correspondences closer in the base frame are one place seen again (a static arm's repeats)
+
+
+def is_planar(points: F64) -> bool:
+    """Whether the points lie (nearly) on one plane, where IPPE's two poses both need trying."""
+    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    return bool(spread[2] < PLANAR_RATIO * max(spread[0], 1e-12))
+
+
+def distinct_places(points: F64, tol: float = SAME_PLACE_M) -> np.ndarray:
+    """(N,) labels: correspondences whose 3D points lie within ``tol`` of each other (chained) share one."""
+    pairs = cKDTree(points).query_pairs(tol, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points), len(points)))
+    return connected_components(graph, directed=False)[1]
+
+
 @dataclass(frozen=True)
 class Calibration:
-    """camera_from_base (4, 4); its reprojection RMSE over the inliers (px); inliers of the used points;
-    the bootstrap's standard deviation of the camera position (m) and rotation (deg)."""
+    """camera_from_base (4, 4); its reprojection RMSE over the inliers (px); inliers (correspondences) of the used
+    points and the distinct 3D places among them (a static arm's frames repeat the same places); the bootstrap's 3D
+    RMS spread of the camera position (m) and rotation angle (deg); where the points are (near-)planar, the RMSE of
+    the plane's other pose on the same inliers (NaN: not planar)."""
 
     camera_from_base: F64
     rmse_px: float
     inliers: int
     used: int
+    distinct_points: int
     position_std_m: float
     rotation_std_deg: float
+    alternative_rmse_px: float = float("nan")
 
     @property
     def base_from_camera(self) -> F64:
         return np.linalg.inv(self.camera_from_base)
+
+    @property
+    def ambiguous(self) -> bool:
+        """Two poses (a plane's and its mirror's) fit the inliers about equally: either may be the camera."""
+        return bool(self.alternative_rmse_px <= AMBIGUOUS_RMSE_RATIO * self.rmse_px)
 
 
 def _matrix(rvec: np.ndarray, tvec: np.ndarray) -> F64:
@@ -109,66 +140,164 @@ def _matrix(rvec: np.ndarray, tvec: np.ndarray) -> F64:
     return t
 
 
-def _refine(points: F64, pixels: F64, k: F64, dist: np.ndarray, rvec: np.ndarray, tvec: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
-    rvec, tvec = cv2.solvePnPRefineLM(points, pixels, k, dist, rvec.copy(), tvec.copy())
-    return rvec, tvec
+_Pose = tuple[np.ndarray, np.ndarray]  # OpenCV's rvec, tvec
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """The selected correspondences and the camera, as OpenCV takes them."""
+
+    pts: F64
+    px: F64
+    k: F64
+    dist: np.ndarray
+    ransac_px: float
+
+    def residuals(self, pose: _Pose) -> F64:
+        """(N,) reprojection error (px); infinite for points not in front of the camera."""
+        rvec, tvec = pose
+        depth = (self.pts @ cv2.Rodrigues(rvec)[0].T + tvec.reshape(1, 3))[:, 2]
+        projected = cv2.projectPoints(self.pts, rvec, tvec, self.k, self.dist)[0].reshape(-1, 2)
+        err = np.linalg.norm(projected - self.px, axis=1)
+        return np.where((depth > 0) & np.isfinite(err), err, np.inf)
+
+    def inliers(self, pose: _Pose) -> np.ndarray:
+        return np.flatnonzero(self.residuals(pose) <= self.ransac_px)
+
+    def rmse(self, pose: _Pose, idx: np.ndarray) -> float:
+        err = self.residuals(pose)[idx]
+        return float(np.sqrt(np.mean(err ** 2))) if len(idx) else float("inf")
+
+    def refine(self, pose: _Pose, idx: np.ndarray) -> _Pose:
+        rvec, tvec = cv2.solvePnPRefineLM(self.pts[idx], self.px[idx], self.k, self.dist,
+                                          pose[0].reshape(3, 1).copy(), pose[1].reshape(3, 1).copy())
+        return rvec, tvec
+
+
+def _candidates(p: _Problem, cfg: PnPConfig) -> list[_Pose]:
+    """Poses to choose from: OpenCV 5.0's EPnP alone is wrong on planar points (2.8 m off on 20 exact ones),
+    so RANSAC's EPnP, RANSAC refitted by SQPnP, SQPnP on all points and, on a plane, both IPPE poses."""
+    out: list[_Pose] = []
+    for flags in (cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_SQPNP):
+        ok, rvec, tvec, _ = cv2.solvePnPRansac(p.pts, p.px, p.k, p.dist, iterationsCount=cfg.ransac_iterations,
+                                               reprojectionError=cfg.ransac_px, flags=flags)
+        if ok:
+            out.append((rvec, tvec))
+    ok, rvec, tvec = cv2.solvePnP(p.pts, p.px, p.k, p.dist, flags=cv2.SOLVEPNP_SQPNP)
+    if ok:
+        out.append((rvec, tvec))
+    if is_planar(p.pts):
+        out += _ippe(p, np.arange(len(p.pts)))
+    return [c for c in out if np.isfinite(c[0]).all() and np.isfinite(c[1]).all()]
+
+
+def _ippe(p: _Problem, idx: np.ndarray) -> list[_Pose]:
+    """IPPE's two poses of the points ``idx``, solved in their own plane's frame (OpenCV 5.0's IPPE is 130 px off
+    for a plane off the origin, and refuses points 1 % out of plane) and brought back to the base frame."""
+    pts = p.pts[idx]
+    centre = pts.mean(axis=0)
+    axes = np.linalg.svd(pts - centre)[2]
+    axes[2] *= np.linalg.det(axes)  # a proper rotation: rows are the plane's x, y and normal
+    flat = (pts - centre) @ axes.T
+    flat[:, 2] = 0.0
+    n, rvecs, tvecs, _ = cv2.solvePnPGeneric(flat, p.px[idx], p.k, p.dist, flags=cv2.SOLVEPNP_IPPE)
+    plane_from_base = np.eye(4)
+    plane_from_base[:3, :3], plane_from_base[:3, 3] = axes, -axes @ centre
+    out = []
+    for rvec, tvec in zip(rvecs, tvecs, strict=True) if n else ():
+        m = _matrix(rvec, tvec) @ plane_from_base
+        out.append((cv2.Rodrigues(m[:3, :3])[0], m[:3, 3].reshape(3, 1).copy()))
+    return out
+
+
+def _best(p: _Problem, poses: list[_Pose]) -> _Pose:
+    """The pose with the most inliers within ransac_px, then the lowest RMSE over them."""
+    def score(pose: _Pose) -> tuple[int, float]:
+        idx = p.inliers(pose)
+        return len(idx), -p.rmse(pose, idx)
+
+    return max(poses, key=score)
+
+
+def _refined(p: _Problem, pose: _Pose) -> tuple[_Pose, np.ndarray]:
+    """LM on the pose's inliers, the inliers recomputed, until they stop changing (a few rounds)."""
+    idx = p.inliers(pose)
+    for _ in range(3):
+        if len(idx) < 4:
+            break
+        pose = p.refine(pose, idx)
+        new = p.inliers(pose)
+        if np.array_equal(new, idx):
+            break
+        idx = new
+    return pose, idx
+
+
+def _mirror(p: _Problem, pose: _Pose, idx: np.ndarray) -> tuple[_Pose, float]:
+    """On planar inliers: the better of the chosen pose and IPPE's two (each refined on ``idx``), and the RMSE
+    of the best other pose more than 1 deg away from it (inf where there is none)."""
+    poses = [pose, *(p.refine(c, idx) for c in _ippe(p, idx))]
+    rmse = [p.rmse(c, idx) for c in poses]
+    best = int(np.argmin(rmse))
+    rot = cv2.Rodrigues(poses[best][0])[0]
+    others = [r for c, r in zip(poses, rmse, strict=True)
+              if np.degrees(rotation_angle_between(cv2.Rodrigues(c[0])[0], rot)) > 1.0]
+    return poses[best], min(others, default=float("inf"))
 
 
 def solve(corr: Correspondences, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:
     """The refined pose of the selected correspondences (`select`), with its error and uncertainty."""
     chosen = select(corr, cfg)
     check_geometry(chosen.points)
-    k, dist = intrinsics.matrix(), np.asarray(intrinsics.distortion, dtype=np.float64)
-    pts, px = np.ascontiguousarray(chosen.points), np.ascontiguousarray(chosen.pixels)
-    ok, rvec, tvec, inliers = cv2.solvePnPRansac(pts, px, k, dist, iterationsCount=cfg.ransac_iterations,
-                                                 reprojectionError=cfg.ransac_px, flags=cv2.SOLVEPNP_EPNP)
-    if not ok or inliers is None or len(inliers) < 4:
+    p = _Problem(np.ascontiguousarray(chosen.points), np.ascontiguousarray(chosen.pixels), intrinsics.matrix(),
+                 np.asarray(intrinsics.distortion, dtype=np.float64), cfg.ransac_px)
+    candidates = _candidates(p, cfg)
+    pose, idx = _refined(p, _best(p, candidates)) if candidates else (None, np.empty(0, int))
+    if pose is None or len(idx) < 4:
         raise CalibrationError(f"no pose agrees with 4 or more of the {len(chosen)} correspondences within "
-                               f"{cfg.ransac_px} px")
-    idx = inliers.reshape(-1)
-    rvec, tvec = _refine(pts[idx], px[idx], k, dist, rvec, tvec)
-    depth = (pts[idx] @ cv2.Rodrigues(rvec)[0].T + tvec.reshape(1, 3))[:, 2]
-    if np.mean(depth <= 0) > 0.5:  # the mirror solution of a flat or wrong set: a camera that looks away
-        raise CalibrationError(f"the best pose puts {int(np.sum(depth <= 0))} of {len(idx)} inliers behind the "
-                               "camera: the keypoints do not fix the pose")
-    projected = cv2.projectPoints(pts[idx], rvec, tvec, k, dist)[0].reshape(-1, 2)
-    rmse = float(np.sqrt(np.mean(np.sum((projected - px[idx]) ** 2, axis=1))))
-    pose = _matrix(rvec, tvec)
-    pos_std, rot_std = _bootstrap(pts[idx], px[idx], k, dist, rvec, tvec, cfg)
-    return Calibration(pose, rmse, len(idx), len(chosen), pos_std, rot_std)
+                               f"{cfg.ransac_px} px, in front of the camera")
+    alternative = float("nan")
+    if is_planar(p.pts[idx]):
+        pose, alternative = _mirror(p, pose, idx)
+        idx = p.inliers(pose)
+    places = distinct_places(p.pts[idx])
+    pos_std, rot_std = _bootstrap(p, idx, places, pose, cfg)
+    return Calibration(_matrix(*pose), p.rmse(pose, idx), len(idx), len(chosen), int(places.max()) + 1,
+                       pos_std, rot_std, alternative)
 
 
-def _bootstrap(pts: F64, px: F64, k: F64, dist: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, cfg: PnPConfig
+def _bootstrap(p: _Problem, idx: np.ndarray, places: np.ndarray, pose: _Pose, cfg: PnPConfig
                ) -> tuple[float, float]:
-    """Spread of the camera position (m) and rotation (deg) over refits on inliers drawn with replacement."""
-    if cfg.bootstrap == 0 or len(pts) < 5:
+    """3D RMS spread of the camera position (m) and rotation angle (deg) over refits on the inliers resampled by
+    distinct place: a place seen in many frames is drawn with all its repeats (their errors are one error)."""
+    n = int(places.max()) + 1 if len(places) else 0
+    if cfg.bootstrap == 0 or n < 5:
         return float("nan"), float("nan")
     rng = np.random.default_rng(cfg.seed)
-    base = _matrix(rvec, tvec)
+    members = [idx[places == u] for u in range(n)]
+    base = _matrix(*pose)
     centre = -base[:3, :3].T @ base[:3, 3]
     positions, angles = [], []
     for _ in range(cfg.bootstrap):
-        pick = rng.integers(0, len(pts), len(pts))
-        if len(np.unique(pick)) < 4:
+        units = rng.integers(0, n, n)
+        if len(np.unique(units)) < 4:
             continue
-        r, t = _refine(pts[pick], px[pick], k, dist, rvec, tvec)
-        m = _matrix(r, t)
+        m = _matrix(*p.refine(pose, np.concatenate([members[u] for u in units])))
         positions.append(-m[:3, :3].T @ m[:3, 3] - centre)
         angles.append(np.degrees(rotation_angle_between(m[:3, :3], base[:3, :3])))
     if not positions:
         return float("nan"), float("nan")
-    return _axis_sigma(np.linalg.norm(np.array(positions), axis=1)), _axis_sigma(np.array(angles))
+    return _rms_spread(np.linalg.norm(np.array(positions), axis=1)), _rms_spread(np.array(angles))
 
 
 CHI2_3_MEDIAN = 2.365974  # median of chi-square with 3 degrees of freedom (scipy.stats.chi2.median(3))
 
 
-def _axis_sigma(deviations: np.ndarray) -> float:
-    """The per-axis standard deviation of a 3D spread from the lengths of its deviations, robustly: a median, so a
-    refit that falls into another minimum is one draw. For isotropic Gaussian deviations |d|^2 / sigma^2 is
-    chi-square with 3 degrees of freedom (1.4826 x the median length would overstate sigma 2.3x)."""
-    return float(np.sqrt(np.median(np.asarray(deviations, np.float64) ** 2) / CHI2_3_MEDIAN))
+def _rms_spread(deviations: np.ndarray) -> float:
+    """The 3D RMS (sqrt(3) x the per-axis sigma) of a spread from the lengths of its deviations, robustly: from the
+    median, so a refit that falls into another minimum is one draw. For isotropic Gaussian deviations
+    |d|^2 / sigma^2 is chi-square with 3 degrees of freedom, so E|d|^2 = 3 median|d|^2 / 2.366."""
+    return float(np.sqrt(3.0 * np.median(np.asarray(deviations, np.float64) ** 2) / CHI2_3_MEDIAN))
 
 
 def pose_errors(camera_from_base: F64, truth_camera_from_base: F64) -> tuple[float, float]:

@@ -65,7 +65,8 @@ def test_nothing_to_calibrate_from_says_why(recording: Path) -> None:
 
 
 def test_a_poor_solve_is_flagged_and_written_without_nan() -> None:
-    cal = Calibration(np.eye(4), rmse_px=7.5, inliers=20, used=30, position_std_m=0.2, rotation_std_deg=float("nan"))
+    cal = Calibration(np.eye(4), rmse_px=7.5, inliers=20, used=30, distinct_points=20, position_std_m=0.2,
+                      rotation_std_deg=float("nan"))
     out = calibration_file(cal, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05)
     assert out.flagged is not None and "7.50 px" in out.flagged and "200 mm" in out.flagged
     assert out.rotation_std_deg is None and CameraCalibration.model_validate_json(out.model_dump_json()) == out
@@ -75,13 +76,37 @@ def test_a_poor_solve_is_flagged_and_written_without_nan() -> None:
 
 
 def test_a_solve_that_cannot_be_judged_is_flagged() -> None:
-    exact = Calibration(np.eye(4), rmse_px=0.01, inliers=4, used=30, position_std_m=float("nan"),
+    exact = Calibration(np.eye(4), rmse_px=0.01, inliers=4, used=30, distinct_points=4, position_std_m=float("nan"),
                         rotation_std_deg=float("nan"))
     out = calibration_file(exact, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05)
-    assert out.flagged is not None and "only 4 inliers" in out.flagged
-    unmeasured = replace(exact, inliers=30)
+    assert out.flagged is not None and "only 4 distinct 3D points" in out.flagged
+    unmeasured = replace(exact, inliers=30, distinct_points=30)
     flagged = calibration_file(unmeasured, "network", 40, flag_rmse_px=5.0, flag_position_std_m=0.05).flagged
     assert flagged is not None and "no bootstrap spread" in flagged
+
+
+def test_repeats_of_few_places_are_not_trusted() -> None:
+    """A tag on a static arm: 4 corners over 10 frames are 40 inliers but 4 places (before: trusted as 40)."""
+    tag = Calibration(np.eye(4), rmse_px=0.5, inliers=40, used=40, distinct_points=4, position_std_m=0.001,
+                      rotation_std_deg=0.01)
+    out = calibration_file(tag, "tag", 10, flag_rmse_px=5.0, flag_position_std_m=0.05)
+    assert out.flagged is not None and "only 4 distinct 3D points among the 40 inliers" in out.flagged
+    assert out.inliers == 40 and out.distinct_points == 4
+
+
+def test_a_planes_two_fitting_poses_are_flagged() -> None:
+    cal = Calibration(np.eye(4), rmse_px=0.5, inliers=60, used=60, distinct_points=60, position_std_m=0.01,
+                      rotation_std_deg=0.1, alternative_rmse_px=0.6)
+    flagged = calibration_file(cal, "tag", 10, flag_rmse_px=5.0, flag_position_std_m=0.05).flagged
+    assert flagged is not None and "two poses fit the planar points about equally" in flagged
+    clear = replace(cal, alternative_rmse_px=3.0)
+    assert calibration_file(clear, "tag", 10, flag_rmse_px=5.0, flag_position_std_m=0.05).flagged is None
+
+
+def test_an_old_calibration_file_without_the_new_fields_still_reads() -> None:
+    old = {"camera_from_base": np.eye(4).tolist(), "source": "clicked", "frames": 6, "rmse_px": 0.2, "inliers": 42,
+           "used": 42, "position_std_m": 0.003, "rotation_std_deg": 0.05, "flagged": None}
+    assert CameraCalibration.model_validate(old).distinct_points is None
 
 
 def test_a_distorted_camera_is_calibrated_with_its_distortion_and_not_without(recording: Path) -> None:

@@ -9,7 +9,15 @@ import pytest
 
 from ropose.calib.config import PnPConfig
 from ropose.calib.kinematics import ForwardKinematics
-from ropose.calib.pnp import CalibrationError, Correspondences, _axis_sigma, pose_errors, select, solve
+from ropose.calib.pnp import (
+    CalibrationError,
+    Correspondences,
+    _rms_spread,
+    distinct_places,
+    pose_errors,
+    select,
+    solve,
+)
 from ropose.errors import RoposeError
 from ropose.geometry import look_at_rotation
 from ropose.structures import CameraIntrinsics
@@ -76,20 +84,45 @@ def test_noise_is_bounded_and_reported_and_more_frames_help(arm_points: list[np.
     assert 0.5 < cal.rmse_px < 2.0 and np.isfinite(cal.position_std_m) and cal.position_std_m > 0
 
 
-def test_the_bootstrap_spread_is_the_per_axis_spread_over_noise_draws(arm_points: list[np.ndarray]) -> None:
+def test_the_bootstrap_spread_is_the_3d_rms_spread_over_noise_draws(arm_points: list[np.ndarray]) -> None:
+    """The 3D RMS, as every other error here is a 3D norm and flag_position_std_m is compared with it (the per-axis
+    sigma it was made the flag fire at twice the spread)."""
     truth = camera_from_base((2.5, 1.5, 1.2))
     centres = []
     for s in range(40):
         m = solve(correspondences(arm_points, truth, K, 1.0, s), K, PnPConfig(bootstrap=0)).camera_from_base
         centres.append(-m[:3, :3].T @ m[:3, 3])
-    per_axis = float(np.sqrt(np.mean(np.var(np.array(centres), axis=0))))
+    rms_3d = float(np.sqrt(np.sum(np.var(np.array(centres), axis=0))))
     reported = solve(correspondences(arm_points, truth, K, 1.0), K, PnPConfig()).position_std_m
-    assert 0.5 * per_axis < reported < 2 * per_axis, (reported, per_axis)
+    assert 0.6 * rms_3d < reported < 1.6 * rms_3d, (reported, rms_3d)
 
 
-def test_axis_sigma_recovers_a_gaussian_sigma() -> None:
+def test_rms_spread_recovers_a_gaussian_3d_rms() -> None:
     deviations = np.random.default_rng(0).normal(0, 0.01, (20000, 3))
-    assert _axis_sigma(np.linalg.norm(deviations, axis=1)) == pytest.approx(0.01, rel=0.03)
+    assert _rms_spread(np.linalg.norm(deviations, axis=1)) == pytest.approx(0.01 * np.sqrt(3), rel=0.03)
+
+
+def test_repeats_of_one_place_are_one_place() -> None:
+    pts = np.array([[0, 0, 0], [0.0004, 0, 0], [1, 0, 0], [0, 0, 0.0003], [1, 0.0002, 0]])
+    labels = distinct_places(pts)
+    assert len(set(labels.tolist())) == 2 and labels[0] == labels[1] == labels[3] and labels[2] == labels[4]
+
+
+def test_a_static_arms_repeated_errors_are_not_averaged_away() -> None:
+    """One arm pose over 50 frames with a fixed 2 px error per keypoint: the frames repeat one error, so the spread
+    must be that of 7 places, not of 350 independent points (before: 5.4 mm reported, 96.5 mm true error)."""
+    truth = camera_from_base((4.0, 1.5, 1.5))
+    rng = np.random.default_rng(5)
+    arm = rng.uniform([-0.6, -0.6, 0], [0.6, 0.6, 1.4], (7, 3))
+    errors, spreads = [], []
+    for s in range(8):
+        view = project(arm, truth, K) + rng.normal(0, 2.0, (7, 2))
+        pts, px = np.tile(arm, (50, 1)), np.tile(view, (50, 1)) + rng.normal(0, 0.2, (350, 2))
+        cal = solve(Correspondences(pts, px, np.ones(350), np.repeat(np.arange(50), 7)), K, PnPConfig(seed=s))
+        assert cal.inliers == 350 and cal.distinct_points == 7
+        errors.append(pose_errors(cal.camera_from_base, truth)[0])
+        spreads.append(1000 * cal.position_std_m)
+    assert np.median(spreads) > 0.5 * np.median(errors), (spreads, errors)
 
 
 def test_outliers_are_left_out_by_ransac(arm_points: list[np.ndarray]) -> None:
@@ -117,3 +150,35 @@ def test_degenerate_input_is_refused(arm_points: list[np.ndarray]) -> None:
     on_line = Correspondences(line, project(line, truth, K), np.ones(8), np.zeros(8, int))
     with pytest.raises(CalibrationError, match="one line"):
         solve(on_line, K, PnPConfig(min_spacing_m=0.0))
+
+
+PLANE = np.c_[np.zeros(20), np.random.default_rng(1).uniform(-0.8, 0.8, 20),
+              np.random.default_rng(2).uniform(0, 1.5, 20)]  # the arm moving in one vertical plane
+TAG = np.array([[-0.1, 0.1, 0.8], [0.1, 0.1, 0.8], [0.1, -0.1, 0.8], [-0.1, -0.1, 0.8]])
+
+
+def test_coplanar_points_give_the_true_pose() -> None:
+    """OpenCV 5.0's EPnP alone put this camera 2.8 m off (through solve: 2.3 m, 11 of 20 inliers)."""
+    truth = camera_from_base((3.0, 1.0, 1.5))
+    cal = solve(Correspondences(PLANE, project(PLANE, truth, K), np.ones(20), np.zeros(20, int)), K, PnPConfig())
+    mm, deg = pose_errors(cal.camera_from_base, truth)
+    assert mm < 0.1 and deg < 0.01 and cal.inliers == 20 and not cal.ambiguous, (mm, deg, cal)
+
+
+def test_a_static_tag_takes_the_better_of_the_planes_two_poses() -> None:
+    """4 corners over 10 frames, 0.5 px noise: before, 2 of 10 trials took the mirrored pose (6 m, 155 deg off)."""
+    truth = camera_from_base((3.0, 1.0, 1.5))
+    pts = np.tile(TAG, (10, 1))
+    for s in range(10):
+        px = project(pts, truth, K) + np.random.default_rng(s).normal(0, 0.5, (40, 2))
+        cal = solve(Correspondences(pts, px, np.ones(40), np.repeat(np.arange(10), 4)), K, PnPConfig(bootstrap=0))
+        mm, deg = pose_errors(cal.camera_from_base, truth)
+        assert mm < 100 and deg < 2 and cal.distinct_points == 4, (s, mm, deg)
+
+
+def test_a_plane_whose_two_poses_fit_alike_is_reported() -> None:
+    """One frame of a tag, 0.5 px noise: its mirrored pose reprojects at 0.47 px, the chosen one at 0.43 px."""
+    truth = camera_from_base((3.0, 1.0, 1.5))
+    px = project(TAG, truth, K) + np.random.default_rng(2).normal(0, 0.5, (4, 2))
+    cal = solve(Correspondences(TAG, px, np.ones(4), np.zeros(4, int)), K, PnPConfig(bootstrap=0))
+    assert cal.ambiguous and cal.alternative_rmse_px < 1.5 * cal.rmse_px
