@@ -186,7 +186,7 @@ def calibrate_camera(
                                               pose, frames, fps, start, tag))
     typer.echo(f"calibrate-camera ({result.source}, {result.frames} frames; {gathered.no_joints} without a joint "
                f"sample, {gathered.no_keypoints} without keypoints): reprojection {result.rmse_px:.2f} px, "
-               f"{result.inliers} of {result.used} inliers -> {out}")
+               f"{result.inliers} of {result.used} inliers ({result.distinct_points} distinct 3D points) -> {out}")
     if result.flagged:
         typer.echo(f"warning: {result.flagged}", err=True)
 
@@ -204,13 +204,16 @@ def label_recording(
     fps: Annotated[float | None, typer.Option(help="frame rate (default: the video's; images: their names)")] = None,
     start: Annotated[float, typer.Option(help="seconds added to every frame's time (the clocks' offset)")] = 0.0,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    allow_flagged: Annotated[bool, typer.Option("--allow-flagged", help="label with a calibration its report "
+                                                                       "flags (refused otherwise)")] = False,
 ) -> None:
     """Label a recording of a real robot from its joint log and a calibrated camera: a dataset split."""
     from pipeline.params import load_params
     from stages import label_recording as stage
 
     cfg = _run(lambda: load_params(params).label_recording) if params.is_file() else stage.LabelConfig()
-    summary = _run(lambda: stage.run(source, joints, intrinsics, calibration, out, cfg, start, fps, progress))
+    summary = _run(lambda: stage.run(source, joints, intrinsics, calibration, out, cfg, start, fps, progress,
+                                     allow_flagged))
     typer.echo(f"label-recording: {summary.labelled} of {summary.frames} frames labelled "
                f"({summary.no_joints} without a joint sample within {cfg.max_gap_s} s, {summary.unreadable} "
                f"unreadable) -> {out}")

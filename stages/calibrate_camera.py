@@ -16,18 +16,27 @@ import numpy as np
 from pipeline.params import load_params
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
 from ropose.app.source import SourceFrame, open_source
-from ropose.calib.camera import Gathered, Keypoints, calibrate, calibration_file, gather, network_finder, read_clicked
+from ropose.calib.camera import (
+    Gathered,
+    Keypoints,
+    calibrate,
+    calibration_file,
+    check_clicked_images,
+    gather,
+    network_finder,
+    read_clicked,
+    size_checked,
+)
 from ropose.calib.config import CalibrateConfig, CameraCalibration, LabelConfig
 from ropose.calib.kinematics import ForwardKinematics
-from ropose.calib.recording import read_joint_log
+from ropose.calib.recording import read_intrinsics, read_joint_log
 from ropose.calib.tag import TagDetector, tag_keypoints, tag_points
 from ropose.detect.predict import Detector
 from ropose.errors import DataError, RoposeError
-from ropose.io import atomic_write_model, read_model
+from ropose.io import atomic_write_model
 from ropose.pose.predict import PoseEstimator
 from ropose.sim.robots import ROBOTS
 from ropose.skeleton import get_skeleton
-from ropose.structures import CameraIntrinsics
 
 
 def spread(frames: Iterator[SourceFrame], count: int | None, wanted: int) -> Iterator[SourceFrame]:
@@ -60,13 +69,15 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
         clicked: Path | None = None, detector: Path | None = None, pose: Path | None = None, frames: int = 50,
         fps: float | None = None, start: float = 0.0, tag: bool = False) -> tuple[CameraCalibration, Gathered]:
     label_cfg, cal_cfg = params.label, params.calibrate
-    k = read_model(intrinsics, CameraIntrinsics)
+    k = read_intrinsics(intrinsics)
     fk = ForwardKinematics(label_cfg.robot)
     log = read_joint_log(joints, fk.dof)
     if tag and clicked is not None:
         raise RoposeError("calibrate-camera: --tag and --clicked are two sources of 2D points; pass one")
     stream = open_source(source)
     points: Callable[[np.ndarray], np.ndarray] = fk.points
+    table: dict[str, Keypoints] = {}
+    seen: list[str] = []  # the recording's frame names, for clicks on images it lacks
     if tag:
         detect = TagDetector(cal_cfg.tag)
 
@@ -82,7 +93,13 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
         def find(frame: SourceFrame) -> Keypoints | None:
             return table.get(frame.name)
 
-        picked = (f for f in stream if f.name in table)
+        def matched(frames: Iterator[SourceFrame]) -> Iterator[SourceFrame]:
+            for f in frames:
+                seen.append(f.name)
+                if f.name in table:
+                    yield f
+
+        picked = matched(iter(stream))
         name = "clicked"
     else:
         det_file, pose_file = detector or root / DETECTOR_MODEL / MODEL_FILE, pose or root / POSE_MODEL / MODEL_FILE
@@ -98,7 +115,10 @@ def run(source: str, joints: Path, intrinsics: Path, out: Path, params: Settings
 
         picked = spread(iter(stream), stream.count, frames)
         name = "network"
-    gathered = gather(picked, log, points, find, label_cfg.max_gap_s, fps or stream.fps, start)
+    gathered = gather(size_checked(picked, k, intrinsics), log, points, find, label_cfg.max_gap_s,
+                      fps or stream.fps, start)
+    if clicked is not None:
+        check_clicked_images(clicked, table, seen)
     pnp = cal_cfg.pnp.model_copy(update={"seed": params.seed})
     result = calibration_file(calibrate(gathered, k, pnp), name, len(gathered.points), cal_cfg.flag_rmse_px,
                               cal_cfg.flag_position_std_m, k)

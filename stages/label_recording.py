@@ -8,20 +8,29 @@ from pathlib import Path
 
 from ropose.app.source import open_source
 from ropose.calib.config import CameraCalibration, LabelConfig
-from ropose.calib.recording import LabelSummary, RecordingLabeller, label_recording, read_joint_log
+from ropose.calib.recording import (
+    LabelSummary,
+    RecordingLabeller,
+    check_calibration,
+    label_recording,
+    read_intrinsics,
+    read_joint_log,
+)
 from ropose.composite.runner import sample_frames
 from ropose.draw import contact_sheet, draw_label
 from ropose.io import atomic_write_json, read_model, write_png
-from ropose.structures import CameraIntrinsics
 
 SHEET = "label_sheet.png"  # beside the split's metadata: what a person checks
 SUMMARY = "label_summary.json"
 
 
 def run(source: str, joints: Path, intrinsics: Path, calibration: Path, out: Path, cfg: LabelConfig,
-        start: float = 0.0, fps: float | None = None, progress: bool = True) -> LabelSummary:
-    k = read_model(intrinsics, CameraIntrinsics)
-    camera_from_base = read_model(calibration, CameraCalibration).matrix(calibration)
+        start: float = 0.0, fps: float | None = None, progress: bool = True, allow_flagged: bool = False
+        ) -> LabelSummary:
+    k = read_intrinsics(intrinsics)
+    cal = read_model(calibration, CameraCalibration)
+    check_calibration(cal, calibration, k, intrinsics, allow_flagged)
+    camera_from_base = cal.matrix(calibration)
     stream = open_source(source)
     labeller = RecordingLabeller(k, camera_from_base, cfg)
     try:

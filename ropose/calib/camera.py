@@ -6,7 +6,7 @@ solve over all of them (`ropose.calib.pnp.solve`), and the result as the calibra
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +16,7 @@ from pydantic import Field
 from ropose.app.source import SourceFrame
 from ropose.calib.config import CameraCalibration, PnPConfig
 from ropose.calib.pnp import Calibration, CalibrationError, Correspondences, solve
-from ropose.calib.recording import JointLog, frame_time
+from ropose.calib.recording import JointLog, check_intrinsics, frame_time
 from ropose.detect.predict import Detector
 from ropose.errors import DataError
 from ropose.io import read_model
@@ -45,6 +45,8 @@ def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
     clicked = read_model(path, ClickedFile)
     out: dict[str, Keypoints] = {}
     for i, frame in enumerate(clicked.frames):
+        if frame.image in out:  # a second entry would silently replace the first's clicks
+            raise DataError(path, f"image '{frame.image}' is clicked twice", field=f"frames.{i}.image")
         kp = np.full((skeleton.num_keypoints, 3), np.nan)
         for name, (u, v) in frame.pixels.items():
             if name not in skeleton.keypoints:
@@ -54,6 +56,18 @@ def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
             kp[skeleton.index(name)] = (u, v, 1.0)
         out[frame.image] = kp
     return out
+
+
+def check_clicked_images(path: Path, clicked: dict[str, Keypoints], seen: Iterable[str]) -> None:
+    """Refuse clicks on images the recording does not have (``seen``: its frames' names), naming the first's entry:
+    dropped silently, 4 misspelt names of 6 calibrated from 2 frames."""
+    names = set(seen)
+    missing = [(i, name) for i, name in enumerate(clicked) if name not in names]
+    if missing:
+        listed = ", ".join(f"'{n}'" for _, n in missing[:8]) + (", ..." if len(missing) > 8 else "")
+        like = f" (its images are named like '{min(names)}')" if names else " (it has no frames)"
+        raise DataError(path, f"{len(missing)} of {len(clicked)} clicked images are not in the recording{like}: "
+                        f"{listed}", field=f"frames.{missing[0][0]}.image")
 
 
 @dataclass
@@ -90,6 +104,18 @@ def gather(frames: Iterable[SourceFrame], log: JointLog, points: Callable[[np.nd
         out.points.append(points(q))
         out.keypoints.append(kp)
     return out
+
+
+def size_checked(frames: Iterable[SourceFrame], intrinsics: CameraIntrinsics, source: Path
+                 ) -> Iterator[SourceFrame]:
+    """The frames, the first readable one's size checked against the intrinsics (named by ``source``): intrinsics
+    for 320x240 on 160x120 images put the camera 8 m off at an RMSE of 0.13 px."""
+    checked = False
+    for frame in frames:
+        if not checked and frame.image is not None:
+            check_intrinsics(intrinsics, frame.image, source)
+            checked = True
+        yield frame
 
 
 def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:

@@ -24,13 +24,14 @@ from tqdm import tqdm
 
 from ropose import __version__
 from ropose.app.source import Source, SourceFrame
-from ropose.calib.config import LabelConfig
+from ropose.calib.config import CameraCalibration, LabelConfig
 from ropose.calib.lens import distortion_maps
 from ropose.dataset.schema import DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.errors import DataError
 from ropose.fingerprint import combine
 from ropose.geometry import F64, invert_transform, transform_points
+from ropose.io import read_model
 from ropose.sim.config import SimConfig
 from ropose.sim.labels import keypoint_visibility
 from ropose.sim.robots import ROBOTS
@@ -112,11 +113,49 @@ def _joint_row(path: Path, where: str, raw: object) -> tuple[str, float, list[fl
         raise DataError(path, f"{where}: cannot read it ({exc})", field=where) from None
 
 
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)  # OpenCV's models; any other length is its raw assertion error
+
+
+def read_intrinsics(path: Path) -> CameraIntrinsics:
+    """A camera's intrinsics JSON, its distortion list of a length OpenCV takes (named by file and field: the
+    shared CameraIntrinsics model does not check it)."""
+    k = read_model(path, CameraIntrinsics)
+    if len(k.distortion) not in DISTORTION_LENGTHS:
+        raise DataError(path, f"{len(k.distortion)} distortion coefficients; OpenCV takes "
+                        f"{', '.join(map(str, DISTORTION_LENGTHS))} (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [tx ty]]]])",
+                        field="distortion")
+    if not all(math.isfinite(c) for c in k.distortion):
+        raise DataError(path, "a distortion coefficient is not a finite number", field="distortion")
+    return k
+
+
 def check_intrinsics(k: CameraIntrinsics, image: np.ndarray, source: Path) -> None:
+    """Refuse intrinsics made for another image size (a pose found with them would be silently wrong)."""
     h, w = image.shape[:2]
     if (k.width, k.height) != (w, h):
         raise DataError(source, f"the intrinsics are for {k.width}x{k.height} images, the recording's are {w}x{h}",
-                        field="width")
+                        field="width" if k.width != w else "height")
+
+
+def check_calibration(cal: CameraCalibration, path: Path, k: CameraIntrinsics, intrinsics_file: Path,
+                      allow_flagged: bool = False) -> None:
+    """Refuse a calibration its own report distrusts (``flagged``, unless ``allow_flagged``) or one found for
+    another camera than ``k`` (its ``intrinsics``; a user's own file without them is taken as it is)."""
+    if cal.flagged and not allow_flagged:
+        raise DataError(path, f"this calibration is flagged ({cal.flagged}); recalibrate, or pass --allow-flagged "
+                        "to label with it anyway", field="flagged")
+    if cal.intrinsics is not None and (diff := _differing(cal.intrinsics, k)):
+        raise DataError(path, f"found for another camera than {intrinsics_file}'s ({', '.join(diff)} differ): "
+                        "recalibrate with these intrinsics", field="intrinsics")
+
+
+def _differing(a: CameraIntrinsics, b: CameraIntrinsics) -> list[str]:
+    """The intrinsics' fields that differ (distortion zero-padded: [] and [0, 0, 0, 0] are one lens)."""
+    out = [f for f in ("width", "height", "fx", "fy", "cx", "cy")
+           if not math.isclose(getattr(a, f), getattr(b, f), rel_tol=1e-6, abs_tol=1e-9)]
+    n = max(len(a.distortion), len(b.distortion))
+    da, db = (np.pad(np.asarray(d.distortion, np.float64), (0, n - len(d.distortion))) for d in (a, b))
+    return [*out, "distortion"] if not np.allclose(da, db, rtol=1e-6, atol=1e-9) else out
 
 
 def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:

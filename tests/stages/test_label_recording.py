@@ -63,3 +63,30 @@ def test_calibrate_then_label_a_recording_from_clicked_pixels(recording: Path) -
     for truth, got in zip(open_split(recording / "sim/seq_0"), open_split(out), strict=True):
         a, b = (f.label.instances_of(Category.ROBOT)[0].uv() for f in (truth, got))
         assert abs(a - b).max() < 0.5
+
+
+def _calibration(root: Path, name: str, **fields: object) -> Path:
+    data = {**json.loads((root / "calibration.json").read_text()), **fields}
+    (root / name).write_text(json.dumps(data))
+    return root / name
+
+
+def test_a_flagged_calibration_is_refused_unless_allowed(recording: Path) -> None:
+    """Before, label-recording read only camera_from_base: a calibration its own report distrusts labelled."""
+    path = _calibration(recording, "flagged.json", flagged="camera position spread 218 mm > 50 mm")
+    result = runner.invoke(app, _args(recording, recording / "f", **{"--calibration": str(path)}))
+    assert result.exit_code != 0 and "flagged.json" in result.output and "field 'flagged'" in result.output
+    assert "218 mm" in result.output and "--allow-flagged" in result.output and not (recording / "f").exists()
+    allowed = runner.invoke(app, [*_args(recording, recording / "f", **{"--calibration": str(path)}),
+                                  "--allow-flagged"])
+    assert allowed.exit_code == 0, allowed.output
+
+
+def test_a_calibration_for_another_camera_is_refused(recording: Path) -> None:
+    k = json.loads((recording / "intrinsics.json").read_text())
+    path = _calibration(recording, "other_k.json", intrinsics={**k, "fx": k["fx"] * 1.5})
+    result = runner.invoke(app, _args(recording, recording / "o", **{"--calibration": str(path)}))
+    assert result.exit_code != 0 and "other_k.json" in result.output and "field 'intrinsics'" in result.output
+    assert "intrinsics.json" in result.output and "fx" in result.output and not (recording / "o").exists()
+    same = _calibration(recording, "same_k.json", intrinsics=k)
+    assert runner.invoke(app, _args(recording, recording / "s", **{"--calibration": str(same)})).exit_code == 0

@@ -13,11 +13,17 @@ import pytest
 
 from ropose.app.source import open_source
 from ropose.calib.config import CameraCalibration, LabelConfig
-from ropose.calib.recording import RecordingLabeller, label_recording, read_joint_log
+from ropose.calib.recording import (
+    RecordingLabeller,
+    check_calibration,
+    label_recording,
+    read_intrinsics,
+    read_joint_log,
+)
 from ropose.dataset import open_split
 from ropose.errors import DataError
 from ropose.metrics.boxes import iou_matrix
-from ropose.structures import Category
+from ropose.structures import CameraIntrinsics, Category
 from tests.helpers import write_simulated_recording
 
 
@@ -103,3 +109,41 @@ def test_intrinsics_for_another_image_size_are_refused(recording: Path) -> None:
     log = read_joint_log(recording / "joints.csv", labeller.dof)
     with pytest.raises(DataError, match="320x240 images, the recording's are 160x120"):
         label_recording(open_source(recording / "images"), log, labeller, recording / "bad", progress=False)
+
+
+@pytest.mark.parametrize("n", [1, 3, 6, 9, 13, 15])
+def test_a_distortion_list_opencv_does_not_take_names_the_file_and_field(tmp_path: Path, n: int) -> None:
+    path = tmp_path / "k.json"
+    path.write_text(CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24, distortion=[0.01] * n)
+                    .model_dump_json())
+    with pytest.raises(DataError, match=f"field 'distortion': {n} distortion coefficients") as err:
+        read_intrinsics(path)
+    assert err.value.path == path
+
+
+@pytest.mark.parametrize("n", [0, 4, 5, 8, 12, 14])
+def test_distortion_lists_opencv_takes_are_read(tmp_path: Path, n: int) -> None:
+    path = tmp_path / "k.json"
+    path.write_text(CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24, distortion=[0.0] * n)
+                    .model_dump_json())
+    assert len(read_intrinsics(path).distortion) == n
+
+
+K64 = CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24)
+
+
+def test_a_flagged_calibration_is_refused_unless_allowed() -> None:
+    cal = CameraCalibration(camera_from_base=np.eye(4).tolist(), flagged="reprojection RMSE 7.50 px > 5.0 px",
+                            intrinsics=K64)
+    with pytest.raises(DataError, match=r"c\.json: field 'flagged'.*RMSE 7\.50 px.*--allow-flagged"):
+        check_calibration(cal, Path("c.json"), K64, Path("k.json"))
+    check_calibration(cal, Path("c.json"), K64, Path("k.json"), allow_flagged=True)
+
+
+def test_a_calibration_for_other_intrinsics_is_refused() -> None:
+    cal = CameraCalibration(camera_from_base=np.eye(4).tolist(), intrinsics=K64)
+    other = K64.model_copy(update={"fx": 60.0, "distortion": [-0.3, 0.08, 0, 0, 0]})
+    with pytest.raises(DataError, match=r"field 'intrinsics'.*k\.json.*fx, distortion differ"):
+        check_calibration(cal, Path("c.json"), other, Path("k.json"))
+    check_calibration(cal, Path("c.json"), K64.model_copy(update={"distortion": [0.0] * 5}), Path("k.json"))
+    check_calibration(CameraCalibration(camera_from_base=np.eye(4).tolist()), Path("c.json"), other, Path("k.json"))
