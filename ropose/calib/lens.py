@@ -14,9 +14,20 @@ def distortion_maps(k: CameraIntrinsics, pinhole: CameraIntrinsics) -> tuple[np.
     """(H, W) float32 maps for cv2.remap: where each pixel of ``k``'s distorted image looks in the image of the
     pinhole camera ``pinhole`` (same camera centre and axes). cv2.initUndistortRectifyMap maps the other way."""
     grid = np.stack(np.meshgrid(np.arange(k.width, dtype=np.float64), np.arange(k.height, dtype=np.float64)), axis=-1)
-    ideal = cv2.undistortPoints(grid.reshape(-1, 1, 2), k.matrix(), np.asarray(k.distortion, dtype=np.float64),
-                                P=pinhole.matrix()).reshape(k.height, k.width, 2)
+    ideal = undistorted(grid.reshape(-1, 2), k, pinhole).reshape(k.height, k.width, 2)
     return ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
+
+
+# OpenCV's default is 5 fixed-point rounds: up to 0.3 px off for the default lens, 4.2 px for a strong one
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 500, 1e-6)  # the epsilon is in pixels
+
+
+def undistorted(uv: F64, k: CameraIntrinsics, pinhole: CameraIntrinsics) -> F64:
+    """(N, 2) pixels of ``k``'s distorted image -> where the pinhole camera ``pinhole`` sees the same rays,
+    iterated to convergence."""
+    return cv2.undistortPoints(np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 1, 2), k.matrix(),
+                               np.asarray(k.distortion, dtype=np.float64), P=pinhole.matrix(),
+                               criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
 
 
 class Lens:

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from ropose import __version__
 from ropose.app.source import Source, SourceFrame
 from ropose.calib.config import CameraCalibration, LabelConfig
-from ropose.calib.lens import distortion_maps
+from ropose.calib.lens import distortion_maps, undistorted
 from ropose.dataset.schema import DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.errors import DataError
@@ -167,7 +167,7 @@ def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, 
     w, h = k.width, k.height
     border = np.array([[x, y] for x in np.linspace(0, w - 1, 33) for y in (0, h - 1)] +
                       [[x, y] for y in np.linspace(0, h - 1, 25) for x in (0, w - 1)], dtype=np.float64)
-    ideal = cv2.undistortPoints(border.reshape(-1, 1, 2), k.matrix(), dist, P=k.matrix()).reshape(-1, 2)
+    ideal = undistorted(border, k, k)
     lo = np.minimum(ideal.min(axis=0), 0) - 2
     hi = np.maximum(ideal.max(axis=0), [w - 1, h - 1]) + 2
     canvas = CameraIntrinsics(width=int(np.ceil(hi[0] - lo[0])) + 1, height=int(np.ceil(hi[1] - lo[1])) + 1,

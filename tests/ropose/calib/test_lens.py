@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from ropose.calib.lens import Lens
 from ropose.structures import CameraIntrinsics
@@ -34,3 +35,14 @@ def test_a_spot_of_the_pinhole_image_lands_on_its_moved_pixel() -> None:
     moved = lens.pixels(spot)[0]
     assert np.linalg.norm(centre - moved) < 0.5 and np.linalg.norm(moved - spot[0]) > 5  # barrel: pulled inwards
     assert lens.inside(np.array([moved]))[0] and not lens.inside(np.array([[1.0, 1.0]]))[0]  # corners: black
+
+
+@pytest.mark.parametrize("coefficients", [BARREL, [-0.4, 0.15, 0.001, -0.001, -0.03]])
+def test_the_maps_distort_back_onto_their_own_pixels(coefficients: list[float]) -> None:
+    """Where each distorted pixel looks in the pinhole image, distorted again, is that pixel (before: OpenCV's
+    default 5 rounds missed by up to 0.30 px for the default lens and 4.19 px for the strong one, at 640x480)."""
+    k = CameraIntrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5)
+    lens = Lens(k, coefficients)
+    ys, xs = np.mgrid[0:k.height, 0:k.width]
+    back = lens.pixels(np.stack([lens.map_x.ravel(), lens.map_y.ravel()], axis=1).astype(np.float64))
+    assert np.linalg.norm(back - np.stack([xs.ravel(), ys.ravel()], axis=1), axis=1).max() < 0.01
