@@ -175,6 +175,39 @@ def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, 
     return canvas, *distortion_maps(k, canvas)
 
 
+def project_distorted(cam: F64, k: CameraIntrinsics, canvas: CameraIntrinsics, near: float) -> F64:
+    """(N, 2) pixels of (N, 3) camera-frame points through ``k``'s lens. A point the lens cannot show gets a pixel
+    outside the image (finite, in its direction from the centre): behind the camera or nearer than ``near``, its
+    ray outside the pinhole ``canvas`` that holds every ray of the image, or folded over (strong barrel
+    distortion maps a point 60 deg off-axis back inside the image: k1 -0.4, u 137.6 of 640)."""
+    dist = np.asarray(k.distortion, dtype=np.float64)
+    ahead = cam[:, 2] > near
+    safe = np.where(ahead[:, None], cam, np.array([0.0, 0.0, 1.0]))
+    uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                           dist if len(dist) else None)[0].reshape(-1, 2)
+    ideal = safe[:, :2] / safe[:, 2:] * [k.fx, k.fy] + [k.cx, k.cy]
+    shown = ahead.copy()
+    if len(dist) and dist.any():
+        on_canvas = ideal + np.array([canvas.cx - k.cx, canvas.cy - k.cy])
+        shown &= (on_canvas >= 0).all(axis=1) & (on_canvas[:, 0] < canvas.width) & (on_canvas[:, 1] < canvas.height)
+        if shown.any():  # a folded-over pixel undistorts to another ray than its own
+            back = undistorted(uv[shown], k, k)
+            shown[shown] = np.linalg.norm(back - ideal[shown], axis=1) < 1.0
+    if not shown.all():
+        uv[~shown] = _outside_pixels(cam[~shown], k, near)
+    return uv
+
+
+def _outside_pixels(cam: F64, k: CameraIntrinsics, near: float) -> F64:
+    """Pixels beyond the image for points it cannot show: in the direction of their pinhole projection from the
+    image centre, at least w + h from it (farther than any pixel of the image)."""
+    d = cam[:, :2] * [k.fx, k.fy]
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    unit = np.where(length > 0, d / np.maximum(length, 1e-300), -np.sqrt(0.5))
+    radius = np.where(cam[:, 2:] > near, length / np.maximum(cam[:, 2:], near), 0.0)
+    return np.array([k.cx, k.cy]) + unit * np.maximum(radius, k.width + k.height)
+
+
 class RecordingLabeller:
     """Labels of ``robot`` at any joint angles, seen by one calibrated camera."""
 
@@ -204,13 +237,8 @@ class RecordingLabeller:
                       .astype(np.int32), depth=remap(r.depth))
 
     def project(self, cam: F64) -> F64:
-        """(N, 2) pixels, with the lens distortion, of (N, 3) points in the camera frame."""
-        dist = np.asarray(self.k.distortion, dtype=np.float64)
-        z = cam[:, 2]
-        safe = np.where(z[:, None] > self.cfg.near, cam, np.array([0.0, 0.0, 1.0]))  # behind: any finite value
-        uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.k.matrix(),
-                               dist if len(dist) else None)[0].reshape(-1, 2)
-        return uv
+        """(N, 2) pixels, with the lens distortion, of (N, 3) points in the camera frame (`project_distorted`)."""
+        return project_distorted(cam, self.k, self.canvas, self.cfg.near)
 
     def label(self, q: F64) -> tuple[InstanceLabel, np.ndarray]:
         """The robot's label at joint angles ``q`` and its (H, W) bool silhouette."""

@@ -15,8 +15,10 @@ from ropose.app.source import open_source
 from ropose.calib.config import CameraCalibration, LabelConfig
 from ropose.calib.recording import (
     RecordingLabeller,
+    _pinhole_canvas,
     check_calibration,
     label_recording,
+    project_distorted,
     read_intrinsics,
     read_joint_log,
 )
@@ -147,3 +149,21 @@ def test_a_calibration_for_other_intrinsics_is_refused() -> None:
         check_calibration(cal, Path("c.json"), other, Path("k.json"))
     check_calibration(cal, Path("c.json"), K64.model_copy(update={"distortion": [0.0] * 5}), Path("k.json"))
     check_calibration(CameraCalibration(camera_from_base=np.eye(4).tolist()), Path("c.json"), other, Path("k.json"))
+
+
+def test_points_a_strong_lens_folds_back_inside_are_outside() -> None:
+    """k1 -0.4: OpenCV maps a point 60 deg off-axis to u 137.6 of 640, inside the image (labelled VISIBLE or
+    OCCLUDED before); its ray is outside every ray the image has, so it is OUTSIDE, at a pixel beyond the image.
+    A point behind the camera was put at the image centre."""
+    k = CameraIntrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5, distortion=[-0.4, 0, 0, 0, 0])
+    angles = np.radians([20, 40, 60, 70])
+    cam = np.c_[2 * np.tan(angles), np.zeros(4), np.full(4, 2.0)]
+    cam = np.vstack([cam, [[0.5, 0.2, -1.0], [0.0, 0.0, -1.0], [0.1, 0.0, 0.01]]])
+    uv = project_distorted(cam, k, _pinhole_canvas(k)[0], near=0.05)
+    opencv = cv2.projectPoints(cam[:2].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                               np.array(k.distortion))[0].reshape(-1, 2)
+    assert np.abs(uv[:2] - opencv).max() < 1e-9 and 0 <= uv[1, 0] < k.width  # 40 deg: still in the image
+    assert np.isfinite(uv).all()
+    off = uv[2:]
+    assert ((off[:, 0] < 0) | (off[:, 0] >= k.width) | (off[:, 1] < 0) | (off[:, 1] >= k.height)).all(), off
+    assert np.linalg.norm(off - [k.cx, k.cy], axis=1).min() > 0.99 * (k.width + k.height)
