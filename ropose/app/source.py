@@ -11,6 +11,7 @@ delivering ends it with a `SourceError`.
 from __future__ import annotations
 
 import glob
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,19 @@ class Source:
 
     def __iter__(self) -> Iterator[SourceFrame]:
         return self.frames
+
+
+_NUMBER = re.compile(r"(\d+(?:\.\d+)?)")
+
+
+def natural_order(paths: list[Path]) -> list[Path]:
+    """Paths with the numbers in their names compared as numbers (img_2 before img_10, 9.5.png before 10.0.png, a
+    decimal one number: 12.25 before 12.5), so that frame i of an image folder is its i-th image in time (--fps)."""
+    def key(path: Path) -> tuple[list[str | float], str]:
+        parts = _NUMBER.split(str(path))
+        return [float(c) if i % 2 else c for i, c in enumerate(parts)], str(path)
+
+    return sorted(paths, key=key)
 
 
 def _image_frames(paths: list[Path]) -> Iterator[SourceFrame]:
@@ -128,7 +142,7 @@ def open_source(spec: str | Path) -> Source:
         return Source(f"camera {text}", _capture_frames(capture, f"camera {text}", live=True), None, fps)
     path = Path(text)
     if any(ch in text for ch in "*?["):
-        paths = sorted(Path(p) for p in glob.glob(text) if Path(p).suffix.lower() in IMAGE_SUFFIXES)
+        paths = natural_order([Path(p) for p in glob.glob(text) if Path(p).suffix.lower() in IMAGE_SUFFIXES])
         if not paths:
             raise SourceError(f"{text}: no images match")
         return Source(f"{len(paths)} images matching {text}", _image_frames(paths), len(paths), None)
@@ -138,7 +152,7 @@ def open_source(spec: str | Path) -> Source:
         if is_original_format(path) or looks_like_split(path):
             frames, count, fps = _dataset_frames(path)
             return Source(f"dataset split {path}", frames, count, fps)
-        paths = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        paths = natural_order([p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES])
         if not paths:
             raise SourceError(f"{path}: a folder with no images in it (and not a dataset split)")
         return Source(f"{len(paths)} images in {path}", _image_frames(paths), len(paths), None)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ropose.app.source import SourceError, open_source
+from ropose.calib.recording import frame_time
 from ropose.sim.recorder import generate
 from tests.helpers import small_sim_config
 
@@ -38,6 +39,24 @@ def test_a_folder_of_images_in_name_order_with_a_corrupt_one_reported(tmp_path: 
     assert [f.name for f in frames] == ["img_00.png", "img_01.png", "img_02.png"]
     assert frames[1].image is None and "img_01.png" in (frames[1].error or "")
     assert frames[2].image is not None and frames[2].image.shape == (48, 64, 3)
+
+
+def test_images_are_in_the_order_of_the_numbers_in_their_names(tmp_path: Path) -> None:
+    """Before, as text: img_1, img_10, img_11, img_2, so --fps timed img_10 as the second frame."""
+    folder = tmp_path / "shots"
+    folder.mkdir()
+    for name in ("img_10.png", "img_2.png", "img_11.png", "img_1.png"):
+        cv2.imwrite(str(folder / name), np.zeros((4, 4, 3), np.uint8))
+    frames = list(open_source(folder))
+    assert [f.name for f in frames] == ["img_1.png", "img_2.png", "img_10.png", "img_11.png"]
+    assert [frame_time(f, 10.0, 0.0) for f in frames] == pytest.approx([0.0, 0.1, 0.2, 0.3])
+    assert [f.name for f in open_source(str(folder / "img_*.png"))] == [f.name for f in frames]
+
+
+def test_decimal_names_are_ordered_as_decimals(tmp_path: Path) -> None:
+    for name in ("10.0.png", "9.5.png", "12.5.png", "12.25.png"):
+        cv2.imwrite(str(tmp_path / name), np.zeros((4, 4, 3), np.uint8))
+    assert [f.name for f in open_source(tmp_path)] == ["9.5.png", "10.0.png", "12.25.png", "12.5.png"]
 
 
 def test_a_glob_a_single_image_and_a_video(tmp_path: Path) -> None:
