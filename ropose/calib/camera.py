@@ -6,7 +6,7 @@ solve over all of them (`ropose.calib.pnp.solve`), and the result as the calibra
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +16,7 @@ from pydantic import Field
 from ropose.app.source import SourceFrame
 from ropose.calib.config import CameraCalibration, PnPConfig
 from ropose.calib.pnp import Calibration, CalibrationError, Correspondences, solve
-from ropose.calib.recording import JointLog, frame_time
+from ropose.calib.recording import JointLog, check_intrinsics, frame_time
 from ropose.detect.predict import Detector
 from ropose.errors import DataError
 from ropose.io import read_model
@@ -45,6 +45,8 @@ def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
     clicked = read_model(path, ClickedFile)
     out: dict[str, Keypoints] = {}
     for i, frame in enumerate(clicked.frames):
+        if frame.image in out:  # a second entry would silently replace the first's clicks
+            raise DataError(path, f"image '{frame.image}' is clicked twice", field=f"frames.{i}.image")
         kp = np.full((skeleton.num_keypoints, 3), np.nan)
         for name, (u, v) in frame.pixels.items():
             if name not in skeleton.keypoints:
@@ -54,6 +56,18 @@ def read_clicked(path: Path, skeleton: Skeleton) -> dict[str, Keypoints]:
             kp[skeleton.index(name)] = (u, v, 1.0)
         out[frame.image] = kp
     return out
+
+
+def check_clicked_images(path: Path, clicked: dict[str, Keypoints], seen: Iterable[str]) -> None:
+    """Refuse clicks on images the recording does not have (``seen``: its frames' names), naming the first's entry:
+    dropped silently, 4 misspelt names of 6 calibrated from 2 frames."""
+    names = set(seen)
+    missing = [(i, name) for i, name in enumerate(clicked) if name not in names]
+    if missing:
+        listed = ", ".join(f"'{n}'" for _, n in missing[:8]) + (", ..." if len(missing) > 8 else "")
+        like = f" (its images are named like '{min(names)}')" if names else " (it has no frames)"
+        raise DataError(path, f"{len(missing)} of {len(clicked)} clicked images are not in the recording{like}: "
+                        f"{listed}", field=f"frames.{missing[0][0]}.image")
 
 
 @dataclass
@@ -92,6 +106,18 @@ def gather(frames: Iterable[SourceFrame], log: JointLog, points: Callable[[np.nd
     return out
 
 
+def size_checked(frames: Iterable[SourceFrame], intrinsics: CameraIntrinsics, source: Path
+                 ) -> Iterator[SourceFrame]:
+    """The frames, the first readable one's size checked against the intrinsics (named by ``source``): intrinsics
+    for 320x240 on 160x120 images put the camera 8 m off at an RMSE of 0.13 px."""
+    checked = False
+    for frame in frames:
+        if not checked and frame.image is not None:
+            check_intrinsics(intrinsics, frame.image, source)
+            checked = True
+        yield frame
+
+
 def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:
     """One solve over every gathered frame (a `CalibrationError` names why it cannot be done)."""
     if not gathered.points:
@@ -100,14 +126,15 @@ def calibrate(gathered: Gathered, intrinsics: CameraIntrinsics, cfg: PnPConfig) 
     return solve(Correspondences.of_frames(gathered.points, gathered.keypoints), intrinsics, cfg)
 
 
-MIN_TRUSTED_INLIERS = 6  # fewer fit the 6 degrees of freedom of a pose nearly exactly: a low RMSE proves nothing
+MIN_TRUSTED_INLIERS = 6  # distinct places: fewer fit a pose's 6 degrees of freedom nearly exactly, proving nothing
 
 
 def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: float,
                      flag_position_std_m: float, intrinsics: CameraIntrinsics | None = None) -> CameraCalibration:
     """What `ropose label-recording` reads, with the solve's quality; flagged where the reprojection error or
-    the bootstrap spread is above its threshold, or the solve cannot be judged (under ``MIN_TRUSTED_INLIERS``
-    inliers fit a pose almost exactly, and then no spread is measured either)."""
+    the bootstrap spread is above its threshold, where a plane's two poses fit about equally, or where the solve
+    cannot be judged (under ``MIN_TRUSTED_INLIERS`` distinct 3D places fit a pose almost exactly, however many
+    frames repeat them, and then no spread is measured either)."""
     def finite(x: float) -> float | None:
         return x if math.isfinite(x) else None
 
@@ -117,15 +144,19 @@ def calibration_file(cal: Calibration, source: str, frames: int, flag_rmse_px: f
     if math.isfinite(cal.position_std_m) and cal.position_std_m > flag_position_std_m:
         reasons.append(f"camera position spread {cal.position_std_m * 1000:.0f} mm > "
                        f"{flag_position_std_m * 1000:.0f} mm")
-    if cal.inliers < MIN_TRUSTED_INLIERS:
-        reasons.append(f"only {cal.inliers} inliers (a pose has 6 degrees of freedom; at least "
-                       f"{MIN_TRUSTED_INLIERS} to judge it)")
+    if cal.ambiguous:
+        reasons.append(f"two poses fit the planar points about equally (RMSE {cal.rmse_px:.2f} px and "
+                       f"{cal.alternative_rmse_px:.2f} px): move the arm out of one plane")
+    if cal.distinct_points < MIN_TRUSTED_INLIERS:
+        reasons.append(f"only {cal.distinct_points} distinct 3D points among the {cal.inliers} inliers (a pose has "
+                       f"6 degrees of freedom; at least {MIN_TRUSTED_INLIERS} to judge it: move the arm)")
     elif not math.isfinite(cal.position_std_m):
         reasons.append("no bootstrap spread measured (calibrate.pnp.bootstrap: 0)")
     return CameraCalibration(camera_from_base=cal.camera_from_base.tolist(), source=source, frames=frames,
-                             rmse_px=cal.rmse_px, inliers=cal.inliers, used=cal.used,
-                             position_std_m=finite(cal.position_std_m), rotation_std_deg=finite(cal.rotation_std_deg),
-                             flagged="; ".join(reasons) or None, intrinsics=intrinsics)
+                             rmse_px=cal.rmse_px, inliers=cal.inliers, distinct_points=cal.distinct_points,
+                             used=cal.used, position_std_m=finite(cal.position_std_m),
+                             rotation_std_deg=finite(cal.rotation_std_deg), flagged="; ".join(reasons) or None,
+                             intrinsics=intrinsics)
 
 
 def network_finder(detector: Detector, estimator: PoseEstimator, min_score: float) -> Callable[[np.ndarray],

@@ -24,13 +24,14 @@ from tqdm import tqdm
 
 from ropose import __version__
 from ropose.app.source import Source, SourceFrame
-from ropose.calib.config import LabelConfig
-from ropose.calib.lens import distortion_maps
+from ropose.calib.config import CameraCalibration, LabelConfig
+from ropose.calib.lens import distortion_maps, undistorted
 from ropose.dataset.schema import DatasetMetadata
 from ropose.dataset.writer import SplitWriter, frame_paths
 from ropose.errors import DataError
 from ropose.fingerprint import combine
 from ropose.geometry import F64, invert_transform, transform_points
+from ropose.io import read_model
 from ropose.sim.config import SimConfig
 from ropose.sim.labels import keypoint_visibility
 from ropose.sim.robots import ROBOTS
@@ -112,11 +113,49 @@ def _joint_row(path: Path, where: str, raw: object) -> tuple[str, float, list[fl
         raise DataError(path, f"{where}: cannot read it ({exc})", field=where) from None
 
 
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)  # OpenCV's models; any other length is its raw assertion error
+
+
+def read_intrinsics(path: Path) -> CameraIntrinsics:
+    """A camera's intrinsics JSON, its distortion list of a length OpenCV takes (named by file and field: the
+    shared CameraIntrinsics model does not check it)."""
+    k = read_model(path, CameraIntrinsics)
+    if len(k.distortion) not in DISTORTION_LENGTHS:
+        raise DataError(path, f"{len(k.distortion)} distortion coefficients; OpenCV takes "
+                        f"{', '.join(map(str, DISTORTION_LENGTHS))} (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [tx ty]]]])",
+                        field="distortion")
+    if not all(math.isfinite(c) for c in k.distortion):
+        raise DataError(path, "a distortion coefficient is not a finite number", field="distortion")
+    return k
+
+
 def check_intrinsics(k: CameraIntrinsics, image: np.ndarray, source: Path) -> None:
+    """Refuse intrinsics made for another image size (a pose found with them would be silently wrong)."""
     h, w = image.shape[:2]
     if (k.width, k.height) != (w, h):
         raise DataError(source, f"the intrinsics are for {k.width}x{k.height} images, the recording's are {w}x{h}",
-                        field="width")
+                        field="width" if k.width != w else "height")
+
+
+def check_calibration(cal: CameraCalibration, path: Path, k: CameraIntrinsics, intrinsics_file: Path,
+                      allow_flagged: bool = False) -> None:
+    """Refuse a calibration its own report distrusts (``flagged``, unless ``allow_flagged``) or one found for
+    another camera than ``k`` (its ``intrinsics``; a user's own file without them is taken as it is)."""
+    if cal.flagged and not allow_flagged:
+        raise DataError(path, f"this calibration is flagged ({cal.flagged}); recalibrate, or pass --allow-flagged "
+                        "to label with it anyway", field="flagged")
+    if cal.intrinsics is not None and (diff := _differing(cal.intrinsics, k)):
+        raise DataError(path, f"found for another camera than {intrinsics_file}'s ({', '.join(diff)} differ): "
+                        "recalibrate with these intrinsics", field="intrinsics")
+
+
+def _differing(a: CameraIntrinsics, b: CameraIntrinsics) -> list[str]:
+    """The intrinsics' fields that differ (distortion zero-padded: [] and [0, 0, 0, 0] are one lens)."""
+    out = [f for f in ("width", "height", "fx", "fy", "cx", "cy")
+           if not math.isclose(getattr(a, f), getattr(b, f), rel_tol=1e-6, abs_tol=1e-9)]
+    n = max(len(a.distortion), len(b.distortion))
+    da, db = (np.pad(np.asarray(d.distortion, np.float64), (0, n - len(d.distortion))) for d in (a, b))
+    return [*out, "distortion"] if not np.allclose(da, db, rtol=1e-6, atol=1e-9) else out
 
 
 def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:
@@ -128,12 +167,45 @@ def _pinhole_canvas(k: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, 
     w, h = k.width, k.height
     border = np.array([[x, y] for x in np.linspace(0, w - 1, 33) for y in (0, h - 1)] +
                       [[x, y] for y in np.linspace(0, h - 1, 25) for x in (0, w - 1)], dtype=np.float64)
-    ideal = cv2.undistortPoints(border.reshape(-1, 1, 2), k.matrix(), dist, P=k.matrix()).reshape(-1, 2)
+    ideal = undistorted(border, k, k)
     lo = np.minimum(ideal.min(axis=0), 0) - 2
     hi = np.maximum(ideal.max(axis=0), [w - 1, h - 1]) + 2
     canvas = CameraIntrinsics(width=int(np.ceil(hi[0] - lo[0])) + 1, height=int(np.ceil(hi[1] - lo[1])) + 1,
                               fx=k.fx, fy=k.fy, cx=k.cx - lo[0], cy=k.cy - lo[1])
     return canvas, *distortion_maps(k, canvas)
+
+
+def project_distorted(cam: F64, k: CameraIntrinsics, canvas: CameraIntrinsics, near: float) -> F64:
+    """(N, 2) pixels of (N, 3) camera-frame points through ``k``'s lens. A point the lens cannot show gets a pixel
+    outside the image (finite, in its direction from the centre): behind the camera or nearer than ``near``, its
+    ray outside the pinhole ``canvas`` that holds every ray of the image, or folded over (strong barrel
+    distortion maps a point 60 deg off-axis back inside the image: k1 -0.4, u 137.6 of 640)."""
+    dist = np.asarray(k.distortion, dtype=np.float64)
+    ahead = cam[:, 2] > near
+    safe = np.where(ahead[:, None], cam, np.array([0.0, 0.0, 1.0]))
+    uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                           dist if len(dist) else None)[0].reshape(-1, 2)
+    ideal = safe[:, :2] / safe[:, 2:] * [k.fx, k.fy] + [k.cx, k.cy]
+    shown = ahead.copy()
+    if len(dist) and dist.any():
+        on_canvas = ideal + np.array([canvas.cx - k.cx, canvas.cy - k.cy])
+        shown &= (on_canvas >= 0).all(axis=1) & (on_canvas[:, 0] < canvas.width) & (on_canvas[:, 1] < canvas.height)
+        if shown.any():  # a folded-over pixel undistorts to another ray than its own
+            back = undistorted(uv[shown], k, k)
+            shown[shown] = np.linalg.norm(back - ideal[shown], axis=1) < 1.0
+    if not shown.all():
+        uv[~shown] = _outside_pixels(cam[~shown], k, near)
+    return uv
+
+
+def _outside_pixels(cam: F64, k: CameraIntrinsics, near: float) -> F64:
+    """Pixels beyond the image for points it cannot show: in the direction of their pinhole projection from the
+    image centre, at least w + h from it (farther than any pixel of the image)."""
+    d = cam[:, :2] * [k.fx, k.fy]
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    unit = np.where(length > 0, d / np.maximum(length, 1e-300), -np.sqrt(0.5))
+    radius = np.where(cam[:, 2:] > near, length / np.maximum(cam[:, 2:], near), 0.0)
+    return np.array([k.cx, k.cy]) + unit * np.maximum(radius, k.width + k.height)
 
 
 class RecordingLabeller:
@@ -165,13 +237,8 @@ class RecordingLabeller:
                       .astype(np.int32), depth=remap(r.depth))
 
     def project(self, cam: F64) -> F64:
-        """(N, 2) pixels, with the lens distortion, of (N, 3) points in the camera frame."""
-        dist = np.asarray(self.k.distortion, dtype=np.float64)
-        z = cam[:, 2]
-        safe = np.where(z[:, None] > self.cfg.near, cam, np.array([0.0, 0.0, 1.0]))  # behind: any finite value
-        uv = cv2.projectPoints(safe.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.k.matrix(),
-                               dist if len(dist) else None)[0].reshape(-1, 2)
-        return uv
+        """(N, 2) pixels, with the lens distortion, of (N, 3) points in the camera frame (`project_distorted`)."""
+        return project_distorted(cam, self.k, self.canvas, self.cfg.near)
 
     def label(self, q: F64) -> tuple[InstanceLabel, np.ndarray]:
         """The robot's label at joint angles ``q`` and its (H, W) bool silhouette."""

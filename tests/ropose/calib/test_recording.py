@@ -13,11 +13,19 @@ import pytest
 
 from ropose.app.source import open_source
 from ropose.calib.config import CameraCalibration, LabelConfig
-from ropose.calib.recording import RecordingLabeller, label_recording, read_joint_log
+from ropose.calib.recording import (
+    RecordingLabeller,
+    _pinhole_canvas,
+    check_calibration,
+    label_recording,
+    project_distorted,
+    read_intrinsics,
+    read_joint_log,
+)
 from ropose.dataset import open_split
 from ropose.errors import DataError
 from ropose.metrics.boxes import iou_matrix
-from ropose.structures import Category
+from ropose.structures import CameraIntrinsics, Category
 from tests.helpers import write_simulated_recording
 
 
@@ -103,3 +111,59 @@ def test_intrinsics_for_another_image_size_are_refused(recording: Path) -> None:
     log = read_joint_log(recording / "joints.csv", labeller.dof)
     with pytest.raises(DataError, match="320x240 images, the recording's are 160x120"):
         label_recording(open_source(recording / "images"), log, labeller, recording / "bad", progress=False)
+
+
+@pytest.mark.parametrize("n", [1, 3, 6, 9, 13, 15])
+def test_a_distortion_list_opencv_does_not_take_names_the_file_and_field(tmp_path: Path, n: int) -> None:
+    path = tmp_path / "k.json"
+    path.write_text(CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24, distortion=[0.01] * n)
+                    .model_dump_json())
+    with pytest.raises(DataError, match=f"field 'distortion': {n} distortion coefficients") as err:
+        read_intrinsics(path)
+    assert err.value.path == path
+
+
+@pytest.mark.parametrize("n", [0, 4, 5, 8, 12, 14])
+def test_distortion_lists_opencv_takes_are_read(tmp_path: Path, n: int) -> None:
+    path = tmp_path / "k.json"
+    path.write_text(CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24, distortion=[0.0] * n)
+                    .model_dump_json())
+    assert len(read_intrinsics(path).distortion) == n
+
+
+K64 = CameraIntrinsics(width=64, height=48, fx=50, fy=50, cx=32, cy=24)
+
+
+def test_a_flagged_calibration_is_refused_unless_allowed() -> None:
+    cal = CameraCalibration(camera_from_base=np.eye(4).tolist(), flagged="reprojection RMSE 7.50 px > 5.0 px",
+                            intrinsics=K64)
+    with pytest.raises(DataError, match=r"c\.json: field 'flagged'.*RMSE 7\.50 px.*--allow-flagged"):
+        check_calibration(cal, Path("c.json"), K64, Path("k.json"))
+    check_calibration(cal, Path("c.json"), K64, Path("k.json"), allow_flagged=True)
+
+
+def test_a_calibration_for_other_intrinsics_is_refused() -> None:
+    cal = CameraCalibration(camera_from_base=np.eye(4).tolist(), intrinsics=K64)
+    other = K64.model_copy(update={"fx": 60.0, "distortion": [-0.3, 0.08, 0, 0, 0]})
+    with pytest.raises(DataError, match=r"field 'intrinsics'.*k\.json.*fx, distortion differ"):
+        check_calibration(cal, Path("c.json"), other, Path("k.json"))
+    check_calibration(cal, Path("c.json"), K64.model_copy(update={"distortion": [0.0] * 5}), Path("k.json"))
+    check_calibration(CameraCalibration(camera_from_base=np.eye(4).tolist()), Path("c.json"), other, Path("k.json"))
+
+
+def test_points_a_strong_lens_folds_back_inside_are_outside() -> None:
+    """k1 -0.4: OpenCV maps a point 60 deg off-axis to u 137.6 of 640, inside the image (labelled VISIBLE or
+    OCCLUDED before); its ray is outside every ray the image has, so it is OUTSIDE, at a pixel beyond the image.
+    A point behind the camera was put at the image centre."""
+    k = CameraIntrinsics(width=640, height=480, fx=525, fy=525, cx=319.5, cy=239.5, distortion=[-0.4, 0, 0, 0, 0])
+    angles = np.radians([20, 40, 60, 70])
+    cam = np.c_[2 * np.tan(angles), np.zeros(4), np.full(4, 2.0)]
+    cam = np.vstack([cam, [[0.5, 0.2, -1.0], [0.0, 0.0, -1.0], [0.1, 0.0, 0.01]]])
+    uv = project_distorted(cam, k, _pinhole_canvas(k)[0], near=0.05)
+    opencv = cv2.projectPoints(cam[:2].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), k.matrix(),
+                               np.array(k.distortion))[0].reshape(-1, 2)
+    assert np.abs(uv[:2] - opencv).max() < 1e-9 and 0 <= uv[1, 0] < k.width  # 40 deg: still in the image
+    assert np.isfinite(uv).all()
+    off = uv[2:]
+    assert ((off[:, 0] < 0) | (off[:, 0] >= k.width) | (off[:, 1] < 0) | (off[:, 1] >= k.height)).all(), off
+    assert np.linalg.norm(off - [k.cx, k.cy], axis=1).min() > 0.99 * (k.width + k.height)
