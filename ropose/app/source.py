@@ -112,8 +112,10 @@ def _capture_frames(capture: cv2.VideoCapture, what: str, live: bool) -> Iterato
             if ok and bgr is not None:
                 bad = 0
                 ms = capture.get(cv2.CAP_PROP_POS_MSEC)
+                # 0 ms is a file's first frame; a camera reports 0 (or less) when it has no clock
+                known = ms > 0 or (ms == 0 and i == 0 and not live)
                 yield SourceFrame(i, f"frame {i:06d}", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
-                                  timestamp=ms / 1000.0 if ms > 0 else None)
+                                  timestamp=ms / 1000.0 if known else None)
             elif live:
                 raise SourceError(f"{what}: stopped delivering frames after {i}")
             elif i >= total - 1 or bad >= MAX_BAD_READS:

@@ -68,6 +68,7 @@ def test_a_glob_a_single_image_and_a_video(tmp_path: Path) -> None:
     frames = list(video)
     assert len(frames) == video.count == 5 and video.fps == pytest.approx(10.0)
     assert all(f.image is not None and f.image.shape == (48, 64, 3) for f in frames)
+    assert [f.timestamp for f in frames] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])  # the first at 0, not unknown
 
 
 def test_a_dataset_split_brings_its_labels(tmp_path: Path) -> None:
