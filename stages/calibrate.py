@@ -49,7 +49,7 @@ STAGE = "calibrate"
 HEADLINE_SOURCES = ("gt_1px", "network", "tag", "lens_gt_1px", "lens_network", "lens_tag")
 Curves = dict[str, dict[int, dict[str, float]]]
 THESIS_SELECTION = {"max_points": 50, "min_spacing_m": 0.05}  # its curves: the sources' names + "_n50_5cm"
-HEADLINE_KEYS = ("translation_mm", "rotation_deg", "reprojection_px", "pair_translation_mm")
+HEADLINE_KEYS = ("translation_mm", "base_translation_mm", "rotation_deg", "reprojection_px", "pair_translation_mm")
 
 
 def run(params_file: Path, root: Path, data: Path | None = None, detector_file: Path | None = None,
@@ -105,11 +105,13 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         atomic_write_json(plots / "translation_mm.json", [
             {"frames": n, **{s: by_n.get(n, {}).get("translation_mm") for s, by_n in curves.items()}}
             for n in cfg.frames])
-        rows = [[s, n, f"{m['translation_mm']:.1f}", f"{m['rotation_deg']:.3f}", f"{m['reprojection_px']:.2f}",
+        rows = [[s, n, f"{m['translation_mm']:.1f}", f"{m['base_translation_mm']:.1f}", f"{m['rotation_deg']:.3f}",
+                 f"{m['reprojection_px']:.2f}",
                  f"{m['failed']:.2f}", f"{m.get('pair_translation_mm', float('nan')):.1f}",
                  f"{m.get('pair_rotation_deg', float('nan')):.3f}"]
                 for s, by_n in curves.items() for n, m in by_n.items()]
-        table = rows_table(["source", "frames", "translation mm", "rotation deg", "reprojection px", "failed",
+        table = rows_table(["source", "frames", "camera centre mm", "base in camera mm", "rotation deg",
+                            "reprojection px", "failed",
                             "camera-to-camera mm", "camera-to-camera deg"], rows)
         title = "# Calibration from robot keypoints (seq_* splits)\n\n"
         atomic_write_text(report / "report.md", title + table + "\n")

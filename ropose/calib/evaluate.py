@@ -19,7 +19,7 @@ from ropose.calib.config import CalibrateConfig, TagConfig
 from ropose.calib.kinematics import ForwardKinematics
 from ropose.calib.lens import Lens
 from ropose.calib.plots import draw_corners
-from ropose.calib.pnp import CalibrationError, Correspondences, pose_errors, solve
+from ropose.calib.pnp import CalibrationError, Correspondences, base_translation_error, pose_errors, solve
 from ropose.calib.tag import TagDetector, TagPainter, tag_keypoints, tag_points
 from ropose.dataset.frame import SplitReader
 from ropose.geometry import transform_points
@@ -144,14 +144,15 @@ def ground_truth_source(noise_px: float) -> Source:
 
 def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg: CalibrateConfig, seed: int
                        ) -> dict[int, dict[str, float]]:
-    """Per frame count: median translation (mm), rotation (deg) and reprojection (px) errors over sequences
-    and trials, and the share of attempts that failed (fewer than 4 usable points, no consensus); and, where
+    """Per frame count: median camera-centre translation (mm), the base's translation in the camera frame (mm,
+    `base_translation_error`), rotation (deg) and reprojection (px) errors over sequences and trials, and the
+    share of attempts that failed (fewer than 4 usable points, no consensus); and, where
     there are several cameras, the median error of the camera-to-camera poses that follow from each trial's
     calibrations (`pair_errors`)."""
     rng = np.random.default_rng(seed)
     out = {}
     for n in cfg.frames:
-        mm, deg, rmse, failed, tries = [], [], [], 0, 0
+        mm, deg, base_mm, rmse, failed, tries = [], [], [], [], 0, 0
         found: dict[str, list[np.ndarray | None]] = {}
         for seq in seqs:
             if n > len(seq.points):
@@ -172,9 +173,11 @@ def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg:
                 t, r = pose_errors(cal.camera_from_base, seq.truth)
                 mm.append(t)
                 deg.append(r)
+                base_mm.append(base_translation_error(cal.camera_from_base, seq.truth))
                 rmse.append(cal.rmse_px)
         if tries:
             out[n] = {"translation_mm": float(np.median(mm)) if mm else float("nan"),
+                      "base_translation_mm": float(np.median(base_mm)) if base_mm else float("nan"),
                       "rotation_deg": float(np.median(deg)) if deg else float("nan"),
                       "reprojection_px": float(np.median(rmse)) if rmse else float("nan"),
                       "failed": failed / tries, "attempts": tries}

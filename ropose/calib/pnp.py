@@ -308,3 +308,10 @@ def pose_errors(camera_from_base: F64, truth_camera_from_base: F64) -> tuple[flo
     error_m = float(np.linalg.norm(centre(camera_from_base) - centre(truth_camera_from_base)))
     return 1000.0 * error_m, float(np.degrees(rotation_angle_between(camera_from_base[:3, :3],
                                                                      truth_camera_from_base[:3, :3])))
+
+
+def base_translation_error(camera_from_base: F64, truth_camera_from_base: F64) -> float:
+    """How far (mm) the estimate puts the robot base from where the camera truly sees it: the translation of
+    camera_from_base, the usual PnP translation error. A rotation error about the base moves the camera centre
+    (`pose_errors`) by the angle times the distance, but not this."""
+    return 1000.0 * float(np.linalg.norm(camera_from_base[:3, 3] - truth_camera_from_base[:3, 3]))

@@ -13,6 +13,7 @@ from ropose.calib.pnp import (
     CalibrationError,
     Correspondences,
     _rms_spread,
+    base_translation_error,
     distinct_places,
     pose_errors,
     select,
@@ -182,3 +183,16 @@ def test_a_plane_whose_two_poses_fit_alike_is_reported() -> None:
     px = project(TAG, truth, K) + np.random.default_rng(2).normal(0, 0.5, (4, 2))
     cal = solve(Correspondences(TAG, px, np.ones(4), np.zeros(4, int)), K, PnPConfig(bootstrap=0))
     assert cal.ambiguous and cal.alternative_rmse_px < 1.5 * cal.rmse_px
+
+
+def test_a_turn_about_the_base_moves_the_camera_centre_but_not_the_base_in_the_camera() -> None:
+    truth = np.eye(4)
+    truth[:3, 3] = [0.0, 0.0, 4.0]  # the base 4 m in front of the camera
+    turned = truth.copy()
+    turned[:3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(0.1), 0.0]))[0]  # 0.1 deg about the camera's y
+    centre_mm, deg = pose_errors(turned, truth)
+    assert deg == pytest.approx(0.1) and centre_mm == pytest.approx(4000 * np.radians(0.1), rel=1e-3)  # ~7 mm
+    assert base_translation_error(turned, truth) == pytest.approx(0.0, abs=1e-9)
+    shifted = truth.copy()
+    shifted[2, 3] += 0.003
+    assert base_translation_error(shifted, truth) == pytest.approx(3.0)
