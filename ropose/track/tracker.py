@@ -294,7 +294,7 @@ class Tracker:
     cfg: TrackerConfig
     joints: Mapping[str, int]
     last_frame: int | None = None
-    refused_frames: int = 0  # updates refused for coming out of order
+    refused_frames: int = 0  # updates and predictions refused for coming out of order
     next_id: int = 1
     by_category: dict[str, CategoryTracker] = field(default_factory=dict)
 
@@ -342,7 +342,11 @@ class Tracker:
         """Where the tracks still followed (not lost) should be at ``frame``: boxes clipped to the image, the
         track's last score, its id (no keypoints: the pose network finds them in the box). Tentative tracks
         too: a robot the detector finds in one frame and misses in the next is what these boxes recover; a pose
-        found there confirms it."""
+        found there confirms it. A frame before the last update's is refused like an out-of-order update (no
+        boxes, counted in ``refused_frames``): the box filter would extrapolate backwards."""
+        if self.last_frame is not None and frame < self.last_frame:
+            self.refused_frames += 1
+            return Instances.empty()
         parts = []
         for category, tracker in self.by_category.items():
             t = tracker.tracks

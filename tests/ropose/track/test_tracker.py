@@ -391,3 +391,11 @@ def test_pose_similarity_over_half_the_pairs_is_the_mean_over_every_ordered_pair
         assert enough.all() and np.allclose(mean, every[np.ix_(rows, rows)], rtol=0, atol=1e-12)
     assert not pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=13))[1].any()  # 4 joints: 12
     assert pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=12))[1].all()
+
+
+def test_a_prediction_for_a_frame_before_the_last_is_refused() -> None:
+    t = tracker()
+    for f in range(3):
+        t.update(5 + f, frame_of([chain((200 + 10 * f, 240), ARM_A)]), SIZE)
+    assert len(t.predict(7, SIZE)) == 1 and len(t.predict(8, SIZE)) == 1
+    assert len(t.predict(6, SIZE)) == 0 and t.refused_frames == 1
