@@ -176,25 +176,43 @@ def kalman_start_row(box: np.ndarray, x: np.ndarray, p: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def kalman_step_row(x: np.ndarray, p: np.ndarray, dt: float, box: np.ndarray) -> None:
-    """One state predicted ``dt`` frames on and corrected by its measured xyxy box, in place
-    (`motion.kalman_step`)."""
-    z = np.empty(4)
-    _cxcywh(box, z)
+def kalman_predict_row(x: np.ndarray, p: np.ndarray, dt: float) -> None:
+    """One state predicted ``dt`` frames on, in place, its process noise from the state's size
+    (`motion.kalman_step`'s x' = F x, P' = F P F^T + Q)."""
     grow = max(dt, 1.0)
     s = (x[2], x[3], x[2], x[3])
     for a in range(4):
-        pos, vel = x[a] + dt * x[4 + a], x[4 + a]
         q, r = POSITION_NOISE * s[a], VELOCITY_NOISE * s[a]
         pp = p[0, a] + 2 * dt * p[1, a] + dt * dt * p[2, a] + q * q * grow
         pv = p[1, a] + dt * p[2, a]
-        vv = p[2, a] + r * r * grow
-        m = POSITION_NOISE * z[2 + a % 2]
+        x[a] += dt * x[4 + a]
+        p[0, a], p[1, a], p[2, a] = pp, pv, p[2, a] + r * r * grow
+
+
+@njit(cache=True)
+def kalman_correct_row(x: np.ndarray, p: np.ndarray, box: np.ndarray) -> None:
+    """A predicted state corrected by its measured xyxy box, in place. The measurement noise scales with the
+    predicted size, not the measured one (ByteTrack's `project`): a box measured far too small must not be
+    trusted the more for it."""
+    z = np.empty(4)
+    _cxcywh(box, z)
+    size = (max(x[2], 1.0), max(x[3], 1.0))
+    for a in range(4):
+        m = POSITION_NOISE * size[a % 2]
+        pp, pv, vv = p[0, a], p[1, a], p[2, a]
         innovation = pp + m * m
         k_pos, k_vel = pp / innovation, pv / innovation
-        residual = z[a] - pos
-        x[a], x[4 + a] = pos + k_pos * residual, vel + k_vel * residual
+        residual = z[a] - x[a]
+        x[a], x[4 + a] = x[a] + k_pos * residual, x[4 + a] + k_vel * residual
         p[0, a], p[1, a], p[2, a] = pp - k_pos * pp, pv - k_pos * pv, vv - k_vel * pv
+
+
+@njit(cache=True)
+def kalman_step_row(x: np.ndarray, p: np.ndarray, dt: float, box: np.ndarray) -> None:
+    """One state predicted ``dt`` frames on and corrected by its measured xyxy box, in place
+    (`motion.kalman_step`)."""
+    kalman_predict_row(x, p, dt)
+    kalman_correct_row(x, p, box)
 
 
 @njit(cache=True)
@@ -220,22 +238,51 @@ def is_cut(box: np.ndarray, width: float, height: float, border: float) -> bool:
 
 
 @njit(cache=True)
+def is_degenerate(box: np.ndarray, min_side: float) -> bool:
+    """Whether an xyxy box is no box: not finite, inverted, empty or a side under ``min_side``."""
+    for v in box:
+        if not np.isfinite(v):
+            return True
+    w, h = box[2] - box[0], box[3] - box[1]
+    return w <= 0.0 or h <= 0.0 or w < min_side or h < min_side
+
+
+@njit(cache=True)
+def _state_box(x: np.ndarray, box: np.ndarray) -> None:
+    """The xyxy box of a (cx, cy, w, h, ...) state, into ``box``."""
+    for a in range(2):
+        half = max(x[2 + a], 0.0) / 2
+        box[a], box[2 + a] = x[a] - half, x[a] + half
+
+
+@njit(cache=True)
 def push_observations(rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                      width: float, height: float, border: float, hist_kp: np.ndarray, hist_vis: np.ndarray,
-                      hist_boxes: np.ndarray, hist_frames: np.ndarray, kf_x: np.ndarray, kf_p: np.ndarray) -> None:
+                      width: float, height: float, border: float, min_side: float, hist_kp: np.ndarray,
+                      hist_vis: np.ndarray, hist_boxes: np.ndarray, hist_frames: np.ndarray, kf_x: np.ndarray,
+                      kf_p: np.ndarray) -> None:
     """Each track at ``rows`` gets a new newest history slot (the oldest falls off) holding its observation, and
-    its box filter steps to it, or starts again from it where an image border cuts the box (`Tracks.observe`)."""
+    its box filter steps to it, or starts again from it where an image border cuts the box (`Tracks.observe`).
+    A degenerate box (`is_degenerate`) measures nothing: the filter only predicts to the frame and the slot
+    holds that predicted box beside the observation's joints."""
     for n in range(rows.shape[0]):
         t = rows[n]
-        if is_cut(boxes[n], width, height, border):
+        dt = float(frame - hist_frames[t, 0])
+        degenerate = is_degenerate(boxes[n], min_side)
+        if degenerate:
+            kalman_predict_row(kf_x[t], kf_p[t], dt)
+        elif is_cut(boxes[n], width, height, border):
             kalman_start_row(boxes[n], kf_x[t], kf_p[t])
         else:
-            kalman_step_row(kf_x[t], kf_p[t], float(frame - hist_frames[t, 0]), boxes[n])
+            kalman_step_row(kf_x[t], kf_p[t], dt, boxes[n])
         for s in range(hist_frames.shape[1] - 1, 0, -1):
             hist_kp[t, s], hist_vis[t, s] = hist_kp[t, s - 1], hist_vis[t, s - 1]
             hist_boxes[t, s], hist_frames[t, s] = hist_boxes[t, s - 1], hist_frames[t, s - 1]
         hist_kp[t, 0], hist_vis[t, 0] = keypoints[n, :, :2], visible[n]
-        hist_boxes[t, 0], hist_frames[t, 0] = boxes[n], frame
+        if degenerate:
+            _state_box(kf_x[t], hist_boxes[t, 0])
+        else:
+            hist_boxes[t, 0] = boxes[n]
+        hist_frames[t, 0] = frame
 
 
 @njit(cache=True)

@@ -97,8 +97,9 @@ class Tracks:
         w, h = image_size
         push_observations(rows, frame, np.asarray(keypoints, np.float64), visible,
                           np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
-                          self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
+                          MIN_SIDE, self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
         self._describe_newest(rows, desc)
+        self.d_areas[rows] = np.prod(self.boxes[rows, 0, 2:] - self.boxes[rows, 0, :2], axis=1)  # the box kept
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
@@ -135,6 +136,7 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
 
 
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
+MIN_SIDE = 2.0  # a box with a side under this many pixels is no box (found boxes are not learnt from, ROIs not shown)
 
 
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -360,7 +362,8 @@ class Tracker:
         return Instances.cat(parts) if parts else Instances.empty()
 
 
-def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_side: float = 2.0) -> Instances:
+def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_side: float = MIN_SIDE
+              ) -> Instances:
     """The predicted boxes no detection of their category covers (IoU below ``iou``) and not too thin: the
     regions of interest the tracker adds where the detector missed (thesis 4.2)."""
     keep = np.ones(len(predicted), bool)

@@ -351,7 +351,8 @@ def _full_kalman_step(x: np.ndarray, p: np.ndarray, dt: float, box: np.ndarray) 
     q = np.diag(np.r_[(np.array([w, h, w, h]) / 20) ** 2, (np.array([w, h, w, h]) / 160) ** 2]) * max(dt, 1)
     x, p = f @ x, f @ p @ f.T + q
     z = np.r_[(box[:2] + box[2:]) / 2, np.maximum(box[2:] - box[:2], 1.0)]
-    r = np.diag((np.r_[z[2:], z[2:]] / 20) ** 2)
+    size = np.maximum(x[2:4], 1.0)  # the predicted state's size, as ByteTrack's project: not the measured box's
+    r = np.diag((np.r_[size, size] / 20) ** 2)
     hm = np.eye(4, 8)
     gain = p @ hm.T @ np.linalg.inv(hm @ p @ hm.T + r)
     return x + gain @ (z - hm @ x), (np.eye(8) - gain @ hm) @ p
@@ -399,3 +400,27 @@ def test_a_prediction_for_a_frame_before_the_last_is_refused() -> None:
         t.update(5 + f, frame_of([chain((200 + 10 * f, 240), ARM_A)]), SIZE)
     assert len(t.predict(7, SIZE)) == 1 and len(t.predict(8, SIZE)) == 1
     assert len(t.predict(6, SIZE)) == 0 and t.refused_frames == 1
+
+
+def with_boxes(poses: list[np.ndarray], boxes: list[np.ndarray], scores: list[float] | None = None) -> Instances:
+    n = len(poses)
+    return Instances(np.array(boxes, float).reshape(-1, 4), np.array(scores or [1.0] * n), np.full(n, "robot"),
+                     np.stack(poses))
+
+
+def test_a_zero_area_box_matched_on_its_pose_leaves_the_box_filter_as_it_was() -> None:
+    t = tracker(method=Method.KALMAN)
+    poses = [chain((100 + 5 * f, 240), ARM_A) for f in range(6)]
+    for f in range(4):
+        t.update(f, frame_of([poses[f]]), SIZE)
+    size = np.diff(t.predict(4, SIZE).boxes[0].reshape(2, 2), axis=0)[0]
+    centre = box_of(poses[4])[:2] / 2 + box_of(poses[4])[2:] / 2
+    for bad in ([*centre, *centre], [*centre + 5, *centre - 5]):  # a point; an inverted box
+        t4 = tracker(method=Method.KALMAN)
+        for f in range(4):
+            t4.update(f, frame_of([poses[f]]), SIZE)
+        tid = t4.predict(4, SIZE).track_ids[0]
+        assert t4.update(4, with_boxes([poses[4]], [np.array(bad)]), SIZE).track_ids[0] == tid  # by its pose
+        after = t4.predict(5, SIZE).boxes[0]
+        assert np.diff(after.reshape(2, 2), axis=0)[0] == pytest.approx(size, rel=0.1)
+        assert np.abs(after - box_of(poses[5])).max() < 6.0
