@@ -28,7 +28,7 @@ from scipy.optimize import linear_sum_assignment
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.track.config import Assignment, Method, TrackerConfig
-from ropose.track.descriptor import Descriptor, describe, describe_visible, pose_similarity, similarity
+from ropose.track.descriptor import Descriptor, describe_visible, pose_similarity, similarity
 from ropose.track.kernels import greedy_pairs, push_observations
 from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, predict_boxes
 
@@ -73,23 +73,29 @@ class Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
     def descriptor(self, image_size: tuple[int, int]) -> Descriptor:
-        """The descriptors of every track's pose as last seen (extrapolating noisy joints amplifies their noise),
-        as `describe` gives them in an image of ``image_size``: the tracks' own arrays, which `observe` rewrites
-        row by row (each pass of an update reads only rows no earlier pass wrote)."""
+        """The descriptors of every track's pose as last described (extrapolating noisy joints amplifies their
+        noise), in an image of ``image_size``: the tracks' own arrays, which `observe` rewrites row by row (each
+        pass of an update reads only rows no earlier pass wrote), or their lengths rescaled to another diagonal."""
         diagonal = float(np.hypot(*image_size))
-        if (self.d_diagonal == diagonal).all():
-            return Descriptor(self.d_angles, self.d_lengths, self.d_valid, self.d_areas, diagonal)
-        last = np.concatenate([self.keypoints[:, 0], self.visible[:, 0, :, None]], axis=2)  # another image size
-        return describe(last, self.boxes[:, 0], image_size, 0.5)
+        lengths = self.d_lengths
+        if not (self.d_diagonal == diagonal).all():  # lengths are in pixels over the diagonal they were found in
+            lengths = self.d_lengths * (self.d_diagonal / diagonal)[:, None]
+        return Descriptor(self.d_angles, lengths, self.d_valid, self.d_areas, diagonal)
 
-    def _describe_newest(self, rows: np.ndarray, desc: Descriptor) -> None:
+    def _describe_newest(self, rows: np.ndarray, desc: Descriptor, min_pairs: int) -> None:
+        """The descriptors of ``rows`` replaced where the new pose has ``min_pairs`` visible joint pairs: a pose
+        found without joints keeps the chain last seen, which re-identification compares."""
+        keep = desc.valid.sum(axis=1) >= min_pairs
+        rows, desc = rows[keep], desc.take(np.flatnonzero(keep))
         self.d_angles[rows], self.d_lengths[rows], self.d_valid[rows] = desc.angles, desc.lengths, desc.valid
-        self.d_areas[rows], self.d_diagonal[rows] = desc.areas, desc.diagonal
+        self.d_areas[rows] = np.prod(self.boxes[rows, 0, 2:] - self.boxes[rows, 0, :2], axis=1)  # the box kept
+        self.d_diagonal[rows] = desc.diagonal
 
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray, desc: Descriptor, image_size: tuple[int, int], predicted: bool = False) -> None:
+                scores: np.ndarray, desc: Descriptor, image_size: tuple[int, int], min_pairs: int,
+                predicted: bool = False) -> None:
         """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box;
-        ``desc``: the new slot's descriptors).
+        ``desc``: the new slot's descriptors, kept where they have ``min_pairs`` joint pairs).
         Where an image border cuts the new box, its size and centre change by what the border hides, not by
         motion: the box filter starts again from it instead of learning that as velocity."""
         if not len(rows):
@@ -98,8 +104,7 @@ class Tracks:
         push_observations(rows, frame, np.asarray(keypoints, np.float64), visible,
                           np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
                           MIN_SIDE, self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
-        self._describe_newest(rows, desc)
-        self.d_areas[rows] = np.prod(self.boxes[rows, 0, 2:] - self.boxes[rows, 0, :2], axis=1)  # the box kept
+        self._describe_newest(rows, desc, min_pairs)
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
@@ -220,7 +225,7 @@ class CategoryTracker:
             c = np.flatnonzero(claimed)
             r = np.array([rows[int(i)] for i in claims[c]], np.int64)
             t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size,
-                      predicted=True)
+                      cfg.min_pairs, predicted=True)
             ids[c] = claims[c]
         free_tracks = np.ones(len(t), bool)
         free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
@@ -238,7 +243,7 @@ class CategoryTracker:
             r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
             hit = unmatched[c]
             t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
-                      image_size)
+                      image_size, cfg.min_pairs)
             ids[hit] = t.ids[lost[r]]
             unmatched = np.delete(unmatched, c)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
@@ -271,7 +276,8 @@ class CategoryTracker:
                                 cfg.assignment)
                 r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
         hit = unmatched[c]
-        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size)
+        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size,
+                  cfg.min_pairs)
         ids[hit] = t.ids[rows[r]]
         return np.delete(unmatched, c)
 

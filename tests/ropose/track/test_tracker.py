@@ -424,3 +424,23 @@ def test_a_zero_area_box_matched_on_its_pose_leaves_the_box_filter_as_it_was() -
         after = t4.predict(5, SIZE).boxes[0]
         assert np.diff(after.reshape(2, 2), axis=0)[0] == pytest.approx(size, rel=0.1)
         assert np.abs(after - box_of(poses[5])).max() < 6.0
+
+
+def test_a_pose_without_joints_keeps_the_tracks_chain_for_reidentification() -> None:
+    t = tracker(max_missed=2, reid_frames=50)
+    a = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    blind = a.copy()
+    blind[:, 2] = 0.0
+    assert t.update(1, frame_of([blind]), SIZE).track_ids[0] == first  # by its box
+    for f in range(2, 10):
+        t.update(f, frame_of([]), SIZE)
+    assert t.update(10, frame_of([chain((420, 100), ARM_A)]), SIZE).track_ids[0] == first
+
+
+def test_track_descriptors_in_another_image_size_are_the_pose_described_there() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    t.update(0, frame_of([a]), SIZE)
+    d, ref = t.by_category["robot"].tracks.descriptor((1280, 960)), describe(a[None], box_of(a)[None], (1280, 960), 0.5)
+    assert d.diagonal == ref.diagonal and np.allclose(d.lengths, ref.lengths) and np.array_equal(d.valid, ref.valid)
