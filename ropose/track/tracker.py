@@ -211,27 +211,21 @@ class CategoryTracker:
         ``first``: the stream's first frame, whose instances are confirmed at once (nothing to confirm against).
 
         An instance that already carries a track id (the pose found in a box this tracker predicted) updates
-        that track and no other; it never starts a track, and is left without an id if its track is gone."""
+        that track and no other (`_claims`); it never starts a track, and is left without an id if its track is
+        gone."""
         cfg, t = self.cfg, self.tracks
         if not len(t) and not len(found):
             return np.zeros(0, np.int64), next_id
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
         desc, vis = describe_visible(kp, found.boxes, image_size, cfg.keypoint_score)  # every descriptor once
         ids = np.full(len(found), NO_TRACK, np.int64)
-        claims = found.track_ids if found.track_ids is not None else ids
-        rows = {int(i): r for r, i in enumerate(t.ids.tolist())}
-        claimed = np.array([c >= 0 and int(c) in rows for c in claims.tolist()], bool).reshape(-1)
-        if claimed.any():
-            c = np.flatnonzero(claimed)
-            r = np.array([rows[int(i)] for i in claims[c]], np.int64)
-            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size,
-                      cfg.min_pairs, predicted=True)
-            ids[c] = claims[c]
+        tdesc = t.descriptor(image_size)  # read before any pass writes a row: each pass takes the rows it compares
+        c, r, unmatched = self._claims(found, desc, tdesc)
+        t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size, cfg.min_pairs,
+                  predicted=True)
+        ids[c] = t.ids[r]
         free_tracks = np.ones(len(t), bool)
-        free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
-        unmatched = np.flatnonzero(claims < 0)
-        if len(t) and len(unmatched):  # the passes below take the rows they compare
-            tdesc = t.descriptor(image_size)
+        free_tracks[r] = False
         active = ~t.lost & free_tracks
         confirmed = t.hits >= cfg.confirm_hits
         for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
@@ -255,6 +249,35 @@ class CategoryTracker:
         confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
         shown = (ids[:, None] == confirmed[None, :]).any(axis=1)  # np.isin, without its overhead at these sizes
         return np.where(shown, ids, NO_TRACK), next_id + len(unmatched)
+
+    def _claims(self, found: Instances, desc: Descriptor, tdesc: Descriptor
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The instances whose claimed track id stands, their track rows, and the instances to match like any
+        detection. A claim stands where its track exists, its pose is not judged another (a pose similarity
+        to the track under the threshold, where both have the joint pairs to compare) and no higher-scored
+        instance claims the same track; the losers of that last rule get no id (their track is taken)."""
+        n = len(found)
+        claims = found.track_ids if found.track_ids is not None else np.full(n, NO_TRACK, np.int64)
+        rows = {int(i): r for r, i in enumerate(self.tracks.ids.tolist())}
+        c = np.array([i for i, k in enumerate(claims.tolist()) if k >= 0 and int(k) in rows], np.int64)
+        r = np.array([rows[int(k)] for k in claims[c]], np.int64)
+        free = claims < 0
+        if len(c):
+            pose, enough = pose_similarity(tdesc.take(r), desc.take(c), self.cfg.weights(), np.eye(len(c), dtype=bool))
+            other = np.diag(enough) & (np.diag(pose) < self.cfg.similarity_threshold)
+            free[c[other]] = True
+            c, r = c[~other], r[~other]
+            c, r = self._best_per_track(c, r, found.scores)
+        return c, r, np.flatnonzero(free)
+
+    @staticmethod
+    def _best_per_track(c: np.ndarray, r: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Of instances ``c`` claiming track rows ``r``, the highest-scored per track (ties: the first)."""
+        order = np.lexsort((-scores[c], r))  # by track, then by falling score; stable
+        c, r = c[order], r[order]
+        first = np.ones(len(c), bool)
+        first[1:] = r[1:] != r[:-1]
+        return c[first], r[first]
 
     def _match(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
                unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,

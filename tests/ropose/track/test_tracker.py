@@ -234,8 +234,8 @@ def test_an_instance_found_in_a_predicted_box_updates_its_own_track_and_never_st
     t = tracker()
     a, b = chain((150, 240), ARM_A), chain((450, 240), ARM_B)
     ids = t.update(0, frame_of([a, b]), SIZE).track_ids
-    # the tracker's box for track 0, posed: the chain came out looking like b, beside b; it still updates track 0
-    roi = frame_of([chain((440, 240), ARM_B)]).with_track_ids(ids[:1])
+    # the tracker's box for track 0, posed: its own chain, beside b (and fitting b's box); it still updates track 0
+    roi = frame_of([chain((440, 240), ARM_A)]).with_track_ids(ids[:1])
     out = t.update(1, Instances.cat([roi, frame_of([b]).with_track_ids([NO_TRACK])]), SIZE)
     assert out.track_ids.tolist() == ids.tolist()
     gone = frame_of([a]).with_track_ids([999])  # a track that does not exist
@@ -444,3 +444,25 @@ def test_track_descriptors_in_another_image_size_are_the_pose_described_there() 
     t.update(0, frame_of([a]), SIZE)
     d, ref = t.by_category["robot"].tracks.descriptor((1280, 960)), describe(a[None], box_of(a)[None], (1280, 960), 0.5)
     assert d.diagonal == ref.diagonal and np.allclose(d.lengths, ref.lengths) and np.array_equal(d.valid, ref.valid)
+
+
+def test_two_instances_claiming_one_track_update_it_once_with_the_higher_scored() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    tid = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    near = chain((203, 240), ARM_A)
+    claims = with_boxes([a, near], [box_of(a), box_of(near)], [0.4, 0.9]).with_track_ids(np.array([tid, tid]))
+    out = t.update(1, claims, SIZE).track_ids
+    assert out.tolist() == [NO_TRACK, tid]
+    tracks = t.by_category["robot"].tracks
+    assert tracks.frames[0, :3].tolist() == [1, 0, -1] and tracks.boxes[0, 0] == pytest.approx(box_of(near))
+
+
+def test_a_claim_whose_chain_is_another_robots_is_matched_like_any_instance() -> None:
+    t = tracker()
+    a, b = chain((150, 240), ARM_A), chain((450, 240), ARM_B)
+    ids = t.update(0, frame_of([a, b]), SIZE).track_ids
+    # the tracker's box for track a came back with b's chain beside b, and the detector missed b
+    roi = frame_of([chain((445, 240), ARM_B)]).with_track_ids(ids[:1])
+    assert t.update(1, roi, SIZE).track_ids.tolist() == [ids[1]]
+    assert t.by_category["robot"].tracks.frames[0, 0] == 0  # track a saw nothing
