@@ -290,19 +290,31 @@ class CategoryTracker:
         sim = similarity(tdesc.take(rows), boxes, desc.take(unmatched), found.boxes[unmatched], cfg.weights(),
                          cfg.gate)
         r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
-        if cfg.iou_fallback is not None:  # what the chains left, by plain IoU, then by the border rule
-            for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
-                rest_r, rest_c = _others(len(rows), r), _others(len(unmatched), c)
-                if not len(rest_r) or not len(rest_c):
-                    break
-                r2, c2 = assign(overlap(boxes[rest_r], found.boxes[unmatched[rest_c]]), cfg.iou_fallback,
-                                cfg.assignment)
-                r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
+        if cfg.iou_fallback is not None and len(r) < min(len(rows), len(unmatched)):
+            r, c = self._overlap_pass(r, c, boxes, found.boxes[unmatched], tdesc.take(rows), desc.take(unmatched),
+                                      image_size)
         hit = unmatched[c]
         t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size,
                   cfg.min_pairs)
         ids[hit] = t.ids[rows[r]]
         return np.delete(unmatched, c)
+
+    def _overlap_pass(self, r: np.ndarray, c: np.ndarray, boxes: np.ndarray, found_boxes: np.ndarray,
+                      tdesc: Descriptor, desc: Descriptor, image_size: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs ``r``, ``c`` the chains matched, and what they left matched by box overlap (plain IoU, then
+        the border rule) at ``iou_fallback``, only where the two poses could not be compared (too few joint
+        pairs): overlap never overrules a pose judged to be another chain's."""
+        cfg = self.cfg
+        judged = pose_similarity(tdesc, desc, cfg.weights())[1]
+        for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
+            rest_r, rest_c = _others(len(boxes), r), _others(len(found_boxes), c)
+            if not len(rest_r) or not len(rest_c):
+                break
+            value = np.where(judged[np.ix_(rest_r, rest_c)], -1.0, overlap(boxes[rest_r], found_boxes[rest_c]))
+            r2, c2 = assign(value, cfg.iou_fallback or 0.0, cfg.assignment)  # -1: under any threshold
+            r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
+        return r, c
 
     def _age(self, frame: int) -> None:
         """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own

@@ -466,3 +466,16 @@ def test_a_claim_whose_chain_is_another_robots_is_matched_like_any_instance() ->
     roi = frame_of([chain((445, 240), ARM_B)]).with_track_ids(ids[:1])
     assert t.update(1, roi, SIZE).track_ids.tolist() == [ids[1]]
     assert t.by_category["robot"].tracks.frames[0, 0] == 0  # track a saw nothing
+
+
+def test_box_overlap_never_matches_a_pose_judged_to_be_another() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    t.update(1, frame_of([a]), SIZE)
+    other = chain((200, 240), ARM_B)  # another chain, its box half over the arm's
+    box = box_of(a) + np.array([40, 0, 40, 0])
+    d = describe(np.stack([a, other]), np.stack([box_of(a), box]), SIZE, 0.5)
+    pose, enough = pose_similarity(d.take([0]), d.take([1]), SimilarityWeights())
+    assert enough[0, 0] and pose[0, 0] < 0.6  # judged, and different
+    assert t.update(2, with_boxes([other], [box]), SIZE).track_ids[0] not in (first, NO_TRACK)
