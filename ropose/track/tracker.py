@@ -6,9 +6,11 @@ highest similarity as the thesis does or by a Hungarian assignment; only pairs a
 threshold match. Confirmed tracks are matched first and tentative ones only to what they leave (ByteTrack's
 order: a one-frame false positive never takes a confirmed track's instance). A track is born from an
 unmatched instance, confirmed after ``confirm_hits`` matches (at once on the stream's first frame), and
-lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
-an instance that comes back with the same chain shape gets its old id again (re-identification by
-pose alone: where it comes back is not where it left). Ids are unique over all categories.
+lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames. What the passes leave
+is offered, before any birth, to every track that has missed a frame, lost or not, so an instance that comes
+back with the same chain shape gets its old id again (re-identification by pose alone: where it comes back
+is not where it left). Box overlap alone matches only where the poses cannot be compared. Ids are unique
+over all categories.
 
 Bad input never corrupts a track: a frame not after the last one is refused (its instances get no
 ids and no track changes), NaN keypoints count as not found, and an instance with too few joints to
@@ -231,15 +233,11 @@ class CategoryTracker:
         for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
             if len(rows_now) and len(unmatched):
                 unmatched = self._match(rows_now, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
-        lost = np.flatnonzero(t.lost & free_tracks)
-        if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
-            pose, enough = pose_similarity(tdesc.take(lost), desc.take(unmatched), cfg.weights())
-            r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
-            hit = unmatched[c]
-            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
-                      image_size, cfg.min_pairs)
-            ids[hit] = t.ids[lost[r]]
-            unmatched = np.delete(unmatched, c)
+        # re-identification by the chain's shape alone, for every track that has missed a frame (the passes above
+        # leave those they matched at this frame): one back within max_missed, out of the gate, is no new robot
+        missed = np.flatnonzero(free_tracks & (t.lost | (frame - t.last_frame() > 1)))
+        if len(missed) and len(unmatched):
+            unmatched = self._reidentify(missed, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
                  desc.take(unmatched), cfg.confirm_hits if first else 1)
@@ -278,6 +276,20 @@ class CategoryTracker:
         first = np.ones(len(c), bool)
         first[1:] = r[1:] != r[:-1]
         return c[first], r[first]
+
+    def _reidentify(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
+                    unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,
+                    desc: Descriptor) -> np.ndarray:
+        """Give the tracks at ``rows`` the ``unmatched`` instances whose pose alone is at least ``reid_threshold``
+        like theirs (wherever they are), set those ``ids`` and return the instances still unmatched."""
+        cfg = self.cfg
+        pose, enough = pose_similarity(tdesc.take(rows), desc.take(unmatched), cfg.weights())
+        r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
+        hit = unmatched[c]
+        self.tracks.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
+                            image_size, cfg.min_pairs)
+        ids[hit] = self.tracks.ids[rows[r]]
+        return np.delete(unmatched, c)
 
     def _match(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
                unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,

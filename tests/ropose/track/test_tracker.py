@@ -479,3 +479,21 @@ def test_box_overlap_never_matches_a_pose_judged_to_be_another() -> None:
     pose, enough = pose_similarity(d.take([0]), d.take([1]), SimilarityWeights())
     assert enough[0, 0] and pose[0, 0] < 0.6  # judged, and different
     assert t.update(2, with_boxes([other], [box]), SIZE).track_ids[0] not in (first, NO_TRACK)
+
+
+BIG = (1920, 1080)  # wide enough that a return across it lies outside the gate of a small arm
+
+
+def small_arm(origin: tuple[float, float], angles: np.ndarray = ARM_A) -> np.ndarray:
+    return chain(origin, angles, link=15.0)
+
+
+@pytest.mark.parametrize("hidden", [5, 12])
+def test_a_robot_back_elsewhere_gets_its_id_whether_it_was_hidden_briefly_or_long(hidden: int) -> None:
+    t = tracker(max_missed=10, reid_frames=50)
+    first = t.update(0, frame_of([small_arm((200, 500))]), BIG).track_ids[0]
+    t.update(1, frame_of([small_arm((201, 500))]), BIG)
+    for f in range(2, 2 + hidden):
+        t.update(f, frame_of([]), BIG)
+    back = t.update(2 + hidden, frame_of([small_arm((1600, 300))]), BIG).track_ids[0]
+    assert back == first
