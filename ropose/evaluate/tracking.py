@@ -18,7 +18,7 @@ import numpy as np
 from ropose.dataset.frame import SplitReader
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
-from ropose.structures import Category
+from ropose.structures import Category, InstanceLabel, Visibility
 from ropose.track.config import Method, SimilarityWeights, TrackerConfig
 from ropose.track.descriptor import describe, pose_similarity
 from ropose.track.motion import kalman_boxes, kalman_start, kalman_step, predict_boxes
@@ -30,7 +30,7 @@ THESIS_DIAGONAL = 800.0  # the thesis's 640x480 frames: its +-40 px noise scales
 @dataclass(frozen=True)
 class GroundTruth:
     """One camera's stream of a sequence: per frame its number and the category's instances (boxes,
-    keypoints with score 1 where in the image, track ids = the label's instance ids)."""
+    keypoints with score 1 where the camera sees them, track ids = the label's instance ids)."""
 
     name: str
     image_size: tuple[int, int]
@@ -44,11 +44,23 @@ def ground_truth(reader: SplitReader, category: Category, name: str) -> list[Gro
     for camera in reader.cameras:
         intr = reader.metadata.cameras[camera]
         indices = reader.indices(camera)
-        found = [Instances.from_labels(reader.frame(camera, i).label.instances_of(category)) for i in indices]
+        found = [camera_seen(reader.frame(camera, i).label.instances_of(category)) for i in indices]
         k = next((f.keypoints.shape[1] for f in found if f.keypoints is not None), 0)
         found = [f if f.keypoints is not None else f.with_keypoints(np.zeros((len(f), k, 3))) for f in found]
         out.append(GroundTruth(f"{name}/{camera}", (intr.width, intr.height), list(indices), found))
     return out
+
+
+def camera_seen(labels: Sequence[InstanceLabel]) -> Instances:
+    """`Instances.from_labels` with score 1 only for joints the camera sees (visibility 2): an occluded joint's
+    labelled position is no finding, and the trackers compared must see what a camera does."""
+    found = Instances.from_labels(labels)
+    if found.keypoints is None:
+        return found
+    seen = [i.visibility() == Visibility.VISIBLE for i in labels if i.box is not None]  # from_labels' instances
+    kp = found.keypoints.copy()
+    kp[..., 2] = np.stack(seen) if seen else kp[..., 2]
+    return found.with_keypoints(kp)
 
 
 def displace(keypoints: np.ndarray, rng: np.random.Generator, image_size: tuple[int, int], sigma: float = 0.5,

@@ -95,3 +95,22 @@ def test_a_stream_without_ground_truth_still_brings_its_false_tracks() -> None:
     assert alone["mota"] == pytest.approx(1) and pooled["mota"] == pytest.approx(0)  # as many false as true
     assert pooled["idf1"] < alone["idf1"] and pooled["hota"] < alone["hota"]
     assert T.mot_over_streams([(empty, ghosts)]) == {}  # no ground truth anywhere: nothing to score
+
+
+def test_ground_truth_joints_count_as_found_only_where_the_camera_sees_them() -> None:
+    from types import SimpleNamespace
+
+    from ropose.structures import Box, Category, InstanceLabel, KeypointLabel, Visibility
+
+    kps = [KeypointLabel(name=f"j{j}", u=10.0 * j, v=5.0, visibility=v) for j, v in
+           enumerate([Visibility.VISIBLE, Visibility.OCCLUDED, Visibility.OUTSIDE, Visibility.VISIBLE])]
+    box = Box(x0=0.0, y0=0.0, x1=40.0, y1=20.0)
+    labels = [InstanceLabel(instance_id=i, category=Category.ROBOT, model="ur10", skeleton="arm", box=b, keypoints=kps)
+              for i, b in ((1, box), (2, None), (3, box))]
+    label = SimpleNamespace(instances_of=lambda c: labels if c == Category.ROBOT else [])
+    reader = SimpleNamespace(cameras=["cam0"], metadata=SimpleNamespace(cameras={"cam0": SimpleNamespace(
+        width=640, height=480)}), indices=lambda c: [0, 1], frame=lambda c, i: SimpleNamespace(label=label))
+    (gt,) = T.ground_truth(reader, Category.ROBOT, "seq_0")  # type: ignore[arg-type]
+    found = gt.instances[0]
+    assert found.track_ids.tolist() == [1, 3] and found.keypoints[:, :, 2].tolist() == [[1, 0, 0, 1]] * 2
+    assert T.camera_seen([]).keypoints is None
