@@ -144,17 +144,29 @@ def corrupted_detections(gt: T.GroundTruth, bench: TrackBenchConfig, rng: np.ran
 
 
 def trackers(cfg: TrackerConfig, joints: int, category: str, fps: float) -> dict[str, T.TrackFn]:
-    """The kinematic tracker as configured; with method B's corner motion instead of its box filter; matching
-    as the thesis did (greedy, one pass, no IoU second pass); with a Hungarian assignment. The plain IoU
-    tracker (same lifecycle and motion); ByteTrack."""
+    """The kinematic tracker as configured; without re-identification (ByteTrack's lifecycle: a track lost is
+    gone); with method B's corner motion instead of its box filter; matching as the thesis did (greedy, one
+    pass, no IoU second pass); with a Hungarian assignment. The plain IoU tracker (same lifecycle and motion);
+    ByteTrack."""
     one_pass = cfg.model_copy(update={"assignment": Assignment.GREEDY, "iou_fallback": None})
     corners = cfg.model_copy(update={"method": Method.CORNERS})
     hungarian = cfg.model_copy(update={"assignment": Assignment.HUNGARIAN})
+    no_reid = cfg.model_copy(update={"reid_frames": 0})
     return {"kinematic": T.kinematic_tracker(cfg, joints, category),
+            "kinematic_no_reid": T.kinematic_tracker(no_reid, joints, category),
             "kinematic_corners": T.kinematic_tracker(corners, joints, category),
             "kinematic_one_pass": T.kinematic_tracker(one_pass, joints, category),
             "kinematic_hungarian": T.kinematic_tracker(hungarian, joints, category),
             "iou": T.iou_tracker(cfg, category), "bytetrack": T.bytetrack(fps)}
+
+
+def lifecycles(cfg: TrackerConfig, fps: float) -> str:
+    """How long each tracker keeps an unseen track: the IDF1 comparison is like for like only between equal
+    lifecycles."""
+    return (f"Lifecycles: kinematic lost after {cfg.max_missed} frames unseen, then re-identified by pose for "
+            f"{cfg.reid_frames} more (kinematic_no_reid: none; within the {cfg.max_missed} frames it matches by "
+            f"predicted box and pose); ByteTrack keeps a lost track {T.bytetrack_lost_frames(fps)} frames at "
+            f"{fps:g} fps (supervision's lost_track_buffer), matched by its predicted box alone.")
 
 
 def group_of(gt: T.GroundTruth) -> str:
@@ -285,7 +297,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         pred, box_table = prediction_part(robots, cfg, bench, rng, plots)
         metrics |= pred
         mot, gt_table = mot_part(per_category, cfg, bench, rng, params.sim.sequences.fps)
-        metrics |= mot
+        metrics |= mot | {"bytetrack.lost_frames": T.bytetrack_lost_frames(params.sim.sequences.fps)}
         net_table: list[list[str]] = []
         if detector.is_file() and poses:
             net, net_table = network_part(params, root, splits, detector, poses, per_category)
@@ -295,7 +307,7 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
                 "Predicted boxes on ground truth (thesis table 5.7):", "",
                 rows_table(["method", "history", "F1@0.2", "F1@0.5", "F1@0.8", "mIoU"], box_table), "",
                 "Trackers on the same corrupted ground truth (jittered boxes, dropped detections, displaced joints):",
-                "", rows_table(head, gt_table), ""]
+                "", rows_table(head, gt_table), "", lifecycles(cfg, params.sim.sequences.fps), ""]
         if net_table:
             missed, left = int(metrics["net.misses_without_tracking"]), int(metrics["net.misses_with_tracking"])
             text += [f"With the trained networks: robots the detector missed {missed}, after the tracker's boxes "

@@ -244,6 +244,13 @@ def iou_tracker(cfg: TrackerConfig, category: str) -> TrackFn:
     return lambda frame, found, size: tracker.update(frame, found.with_keypoints(np.zeros((len(found), 0, 3))), size)
 
 
+def bytetrack_lost_frames(fps: float) -> int:
+    """Frames ByteTrack (`bytetrack`) keeps a lost track for, as its own instance computes them."""
+    import supervision as sv
+
+    return int(sv.ByteTrack(frame_rate=max(1, round(fps))).max_time_lost)
+
+
 def bytetrack(fps: float) -> TrackFn:
     """supervision's ByteTrack (its defaults, the stream's frame rate)."""
     import supervision as sv

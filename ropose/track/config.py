@@ -54,7 +54,8 @@ class TrackerConfig(Strict):
     max_predicted: int = Field(10, ge=0, description="frames a track lives on poses found in its own predicted "
                                "boxes, without an instance of the detector's")
     reid_threshold: float = Field(0.8, ge=0, le=1, description="pose similarity that gives a lost id back")
-    reid_frames: int = Field(100, ge=0, description="frames a lost track waits for re-identification")
+    reid_frames: int = Field(100, ge=0, description="frames a lost track waits for re-identification (0: no "
+                             "re-identification by pose alone, of lost or missed tracks)")
     history: int = Field(10, ge=1, description="H: motions the prediction weighs")
     decay: float = Field(0.3, description="k of the history weights exp(-k h)")
     method: Method = Method.KALMAN

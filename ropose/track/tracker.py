@@ -9,8 +9,8 @@ unmatched instance, confirmed after ``confirm_hits`` matches (at once on the str
 lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames. What the passes leave
 is offered, before any birth, to every track that has missed a frame, lost or not, so an instance that comes
 back with the same chain shape gets its old id again (re-identification by pose alone: where it comes back
-is not where it left). Box overlap alone matches only where the poses cannot be compared. Ids are unique
-over all categories.
+is not where it left; none where ``reid_frames`` is 0). Box overlap alone matches only where the poses
+cannot be compared. Ids are unique over all categories.
 
 Bad input never corrupts a track: a frame not after the last one is refused (its instances get no
 ids and no track changes), NaN keypoints count as not found, and an instance with too few joints to
@@ -236,7 +236,7 @@ class CategoryTracker:
         # re-identification by the chain's shape alone, for every track that has missed a frame (the passes above
         # leave those they matched at this frame): one back within max_missed, out of the gate, is no new robot
         missed = np.flatnonzero(free_tracks & (t.lost | (frame - t.last_frame() > 1)))
-        if len(missed) and len(unmatched):
+        if cfg.reid_frames and len(missed) and len(unmatched):
             unmatched = self._reidentify(missed, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],

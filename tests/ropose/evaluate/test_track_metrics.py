@@ -114,3 +114,7 @@ def test_ground_truth_joints_count_as_found_only_where_the_camera_sees_them() ->
     found = gt.instances[0]
     assert found.track_ids.tolist() == [1, 3] and found.keypoints[:, :, 2].tolist() == [[1, 0, 0, 1]] * 2
     assert T.camera_seen([]).keypoints is None
+
+
+def test_bytetracks_lost_buffer_is_read_from_its_instance() -> None:
+    assert T.bytetrack_lost_frames(30) == 30 and T.bytetrack_lost_frames(10) == 10

@@ -497,3 +497,11 @@ def test_a_robot_back_elsewhere_gets_its_id_whether_it_was_hidden_briefly_or_lon
         t.update(f, frame_of([]), BIG)
     back = t.update(2 + hidden, frame_of([small_arm((1600, 300))]), BIG).track_ids[0]
     assert back == first
+
+
+def test_no_reidentification_where_reid_frames_is_zero() -> None:
+    t = tracker(max_missed=10, reid_frames=0)
+    first = t.update(0, frame_of([small_arm((200, 500))]), BIG).track_ids[0]
+    for f in range(1, 6):
+        t.update(f, frame_of([]), BIG)
+    assert t.update(6, frame_of([small_arm((1600, 300))]), BIG).track_ids[0] not in (first, NO_TRACK)
