@@ -21,8 +21,8 @@ from ropose.metrics.boxes import iou_matrix
 from ropose.structures import Category, InstanceLabel, Visibility
 from ropose.track.config import Method, SimilarityWeights, TrackerConfig
 from ropose.track.descriptor import describe, pose_similarity
-from ropose.track.motion import kalman_boxes, kalman_start, kalman_step, predict_boxes
-from ropose.track.tracker import Tracker
+from ropose.track.motion import predict_boxes
+from ropose.track.tracker import Tracker, Tracks, predict_tracks
 
 THESIS_DIAGONAL = 800.0  # the thesis's 640x480 frames: its +-40 px noise scales with the image diagonal
 
@@ -130,9 +130,10 @@ def other_instance_similarities(streams: Sequence[GroundTruth], weights: Similar
 
 @dataclass(frozen=True)
 class Windows:
-    """Every (instance, frame t) with at least one earlier observation: its history of up to H earlier
-    observations newest first (keypoints (N, S, K, 2), visible (N, S, K), boxes (N, S, 4), frames (N, S),
-    -1 where empty) and the truth at t (boxes (N, 4), keypoints (N, K, 3))."""
+    """Every (instance, frame t) with at least one earlier observation: its history of up to S = H + 1 earlier
+    observations newest first, as the tracker keeps them (keypoints (N, S, K, 2), visible (N, S, K), boxes
+    (N, S, 4), frames (N, S), -1 where empty), the truth at t (boxes (N, 4), keypoints (N, K, 3)) and the
+    stream's image size (N, 2)."""
 
     keypoints: np.ndarray
     visible: np.ndarray
@@ -141,6 +142,7 @@ class Windows:
     at: np.ndarray
     truth_boxes: np.ndarray
     truth_keypoints: np.ndarray
+    sizes: np.ndarray
 
 
 def corrupted(inst: Instances, corrupt: Callable[[np.ndarray, tuple[int, int]], np.ndarray],
@@ -156,7 +158,8 @@ def corrupted(inst: Instances, corrupt: Callable[[np.ndarray, tuple[int, int]], 
 def history_windows(streams: Sequence[GroundTruth], history: int,
                     corrupt: Callable[[np.ndarray, tuple[int, int]], np.ndarray] | None = None) -> Windows:
     """The prediction task of thesis 5.6.2-5.6.3 over all streams (the history corrupted where asked,
-    the truth never)."""
+    the truth never); ``history``: H, the motions the tracker weighs (`TrackerConfig.history`)."""
+    slots = history + 1  # the tracker's `Tracks`: H motions between H + 1 observations
     rows: list[tuple[np.ndarray, ...]] = []
     for gt in streams:
         observed = [gt.instances[t] if corrupt is None else corrupted(gt.instances[t], corrupt, gt.image_size)
@@ -164,41 +167,52 @@ def history_windows(streams: Sequence[GroundTruth], history: int,
         for t in range(1, len(gt.frames)):
             for i, tid in enumerate(gt.instances[t].track_ids.tolist()):  # type: ignore[union-attr]
                 past = [(gt.frames[u], observed[u], np.flatnonzero(observed[u].track_ids == tid))
-                        for u in range(t - 1, max(-1, t - 1 - history), -1)]
+                        for u in range(t - 1, max(-1, t - 1 - slots), -1)]
                 past = [(f, inst, j[0]) for f, inst, j in past if len(j)]
                 if not past:
                     continue
                 k = gt.instances[t].keypoints.shape[1]  # type: ignore[union-attr]
-                kp, vis = np.zeros((history, k, 2)), np.zeros((history, k), bool)
-                bx, fr = np.zeros((history, 4)), np.full(history, -1, np.int64)
+                kp, vis = np.zeros((slots, k, 2)), np.zeros((slots, k), bool)
+                bx, fr = np.zeros((slots, 4)), np.full(slots, -1, np.int64)
                 for s, (f, inst, j) in enumerate(past):
                     kp[s], vis[s] = inst.keypoints[j, :, :2], inst.keypoints[j, :, 2] >= 0.5
                     bx[s], fr[s] = inst.boxes[j], f
                 rows.append((kp, vis, bx, fr, np.int64(gt.frames[t]), gt.instances[t].boxes[i],
-                             gt.instances[t].keypoints[i]))  # type: ignore[index]
+                             gt.instances[t].keypoints[i], np.array(gt.image_size)))  # type: ignore[index]
     if not rows:
-        return Windows(*(np.zeros((0,)) for _ in range(7)))
+        return Windows(*(np.zeros((0,)) for _ in range(7)), np.zeros((0, 2), np.int64))
     return Windows(*(np.stack(c) for c in zip(*rows, strict=True)))
 
 
 def predict_windows(w: Windows, method: Method, decay: float, enlarge: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4) predicted boxes and (N, K, 2) joints at each window's frame (method C: the Kalman filter run
-    through the window's history, oldest first, then moved on; its joints are method A's)."""
-    boxes, joints = predict_boxes(method, w.keypoints, w.visible, w.boxes, w.frames, w.at, decay, enlarge)
-    if method != Method.KALMAN:
-        return boxes, joints
-    filled = w.frames >= 0
-    oldest = filled.sum(axis=1) - 1
-    rows = np.arange(len(w.at))
-    x, p = kalman_start(w.boxes[rows, oldest])
-    last = w.frames[rows, oldest].astype(np.float64)
-    for slot in range(w.frames.shape[1] - 2, -1, -1):  # newer slots, in time order
-        step = filled[:, slot] & (slot < oldest)
-        if step.any():
-            dt = w.frames[step, slot] - last[step]
-            x[step], p[step] = kalman_step(x[step], p[step], dt, w.boxes[step, slot])
-            last[step] = w.frames[step, slot]
-    return kalman_boxes(x, last, w.at), joints
+    """(N, 4) predicted boxes and (N, K, 2) joints (method A's) at each window's frame, the boxes exactly as the
+    tracker predicts them: its own state after the window's history (`replay`), its own prediction
+    (`tracker.predict_tracks`, clipped to the image; method C's filter restarted where a border cuts a box).
+    Method C's filter starts at the window's oldest observation, the tracker's at the track's birth."""
+    _, joints = predict_boxes(Method.JOINTS, w.keypoints, w.visible, w.boxes, w.frames, w.at, decay, enlarge)
+    cfg = TrackerConfig(method=method, decay=decay, box_enlarge=enlarge, history=max(w.frames.shape[1] - 1, 1))
+    boxes = np.zeros((len(w.at), 4))
+    for size in {tuple(int(v) for v in s) for s in w.sizes.tolist()}:
+        rows = np.flatnonzero((w.sizes == size).all(axis=1))
+        boxes[rows] = predict_tracks(cfg, replay(w, rows, (size[0], size[1])), w.at[rows], (size[0], size[1]))
+    return boxes, joints
+
+
+def replay(w: Windows, rows: np.ndarray, image_size: tuple[int, int]) -> Tracks:
+    """The tracker's tracks after the histories of the windows at ``rows`` (one track each): born from the
+    oldest observation, then every newer one pushed as `Tracks.observe` does, oldest first."""
+    n, slots = len(rows), w.frames.shape[1]
+    kp, vis, boxes, frames = w.keypoints[rows], w.visible[rows], w.boxes[rows], w.frames[rows]
+    oldest, r = (frames >= 0).sum(axis=1) - 1, np.arange(n)
+    scored = np.concatenate([kp[r, oldest], vis[r, oldest][..., None].astype(np.float64)], axis=2)
+    desc = describe(scored, boxes[r, oldest], image_size, 0.5)
+    tracks = Tracks.born(r.astype(np.int64), frames[r, oldest], kp[r, oldest], vis[r, oldest], boxes[r, oldest],
+                         np.ones(n), desc, slots)
+    for slot in range(slots - 2, -1, -1):  # the history's filled slots are 0..oldest: newer ones, in time order
+        step = np.flatnonzero(slot < oldest)
+        if len(step):
+            tracks.push(step, frames[step, slot], kp[step, slot], vis[step, slot], boxes[step, slot], image_size)
+    return tracks
 
 
 def joint_errors(w: Windows, decay: float) -> np.ndarray:

@@ -256,17 +256,18 @@ def _state_box(x: np.ndarray, box: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def push_observations(rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                      width: float, height: float, border: float, min_side: float, hist_kp: np.ndarray,
-                      hist_vis: np.ndarray, hist_boxes: np.ndarray, hist_frames: np.ndarray, kf_x: np.ndarray,
-                      kf_p: np.ndarray) -> None:
-    """Each track at ``rows`` gets a new newest history slot (the oldest falls off) holding its observation, and
+def push_observations(rows: np.ndarray, frames: np.ndarray, keypoints: np.ndarray, visible: np.ndarray,
+                      boxes: np.ndarray, width: float, height: float, border: float, min_side: float,
+                      hist_kp: np.ndarray, hist_vis: np.ndarray, hist_boxes: np.ndarray, hist_frames: np.ndarray,
+                      kf_x: np.ndarray, kf_p: np.ndarray) -> None:
+    """Each track at ``rows`` gets a new newest history slot (the oldest falls off) holding its observation at
+    ``frames`` (one per row), and
     its box filter steps to it, or starts again from it where an image border cuts the box (`Tracks.observe`).
     A degenerate box (`is_degenerate`) measures nothing: the filter only predicts to the frame and the slot
     holds that predicted box beside the observation's joints."""
     for n in range(rows.shape[0]):
         t = rows[n]
-        dt = float(frame - hist_frames[t, 0])
+        dt = float(frames[n] - hist_frames[t, 0])
         degenerate = is_degenerate(boxes[n], min_side)
         if degenerate:
             kalman_predict_row(kf_x[t], kf_p[t], dt)
@@ -282,7 +283,7 @@ def push_observations(rows: np.ndarray, frame: int, keypoints: np.ndarray, visib
             _state_box(kf_x[t], hist_boxes[t, 0])
         else:
             hist_boxes[t, 0] = boxes[n]
-        hist_frames[t, 0] = frame
+        hist_frames[t, 0] = frames[n]
 
 
 @njit(cache=True)

@@ -68,6 +68,19 @@ class Tracks:
     def __len__(self) -> int:
         return len(self.ids)
 
+    @classmethod
+    def born(cls, ids: np.ndarray, frames: np.ndarray, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
+             scores: np.ndarray, desc: Descriptor, slots: int, hits: int = 1) -> Tracks:
+        """New tracks over ``slots`` slots, each with one observation (at its own frame) in its newest slot."""
+        n, joints = visible.shape
+        kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
+        kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
+        hist = np.full((n, slots), -1, np.int64)
+        hist[:, 0] = frames
+        return cls(ids, kp, vis, bx, hist, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
+                   np.array(frames, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)),
+                   desc.angles, desc.lengths, desc.valid, desc.areas, np.full(n, desc.diagonal))
+
     def last_frame(self) -> np.ndarray:
         return self.frames[:, 0]
 
@@ -102,10 +115,7 @@ class Tracks:
         motion: the box filter starts again from it instead of learning that as velocity."""
         if not len(rows):
             return
-        w, h = image_size
-        push_observations(rows, frame, np.asarray(keypoints, np.float64), visible,
-                          np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
-                          MIN_SIDE, self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
+        self.push(rows, np.full(len(rows), frame, np.int64), keypoints, visible, boxes, image_size)
         self._describe_newest(rows, desc, min_pairs)
         self.scores[rows] = scores
         self.hits[rows] += 1
@@ -113,19 +123,22 @@ class Tracks:
         if not predicted:
             self.found[rows] = frame
 
+    def push(self, rows: np.ndarray, frames: np.ndarray, keypoints: np.ndarray, visible: np.ndarray,
+             boxes: np.ndarray, image_size: tuple[int, int]) -> None:
+        """The history and box filter part of `observe`, each row at its own frame (the benchmark replays
+        histories through it)."""
+        w, h = image_size
+        push_observations(rows, np.ascontiguousarray(frames, np.int64), np.asarray(keypoints, np.float64), visible,
+                          np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
+                          MIN_SIDE, self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
+
     def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
                scores: np.ndarray, desc: Descriptor, hits: int = 1) -> None:
         """New tracks, each with one observation in its newest slot (counted as ``hits`` matches)."""
-        n, (slots, joints) = len(ids), self.visible.shape[1:]
+        n, slots = len(ids), self.visible.shape[1]
         if not n:
             return
-        kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
-        kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
-        frames = np.full((n, slots), -1, np.int64)
-        frames[:, 0] = frame
-        born = Tracks(ids, kp, vis, bx, frames, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
-                      np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)),
-                      desc.angles, desc.lengths, desc.valid, desc.areas, np.full(n, desc.diagonal))
+        born = Tracks.born(ids, np.full(n, frame, np.int64), keypoints, visible, boxes, scores, desc, slots, hits)
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
 
@@ -177,6 +190,20 @@ def _others(n: int, taken: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
+def predict_tracks(cfg: TrackerConfig, t: Tracks, at: np.ndarray | int, image_size: tuple[int, int]) -> np.ndarray:
+    """(T, 4) boxes of the tracks ``t`` at frame(s) ``at`` by ``cfg.method``, clipped to the image as found boxes
+    are (what the tracker matches against and shows; the benchmark scores the same)."""
+    if cfg.method == Method.CORNERS:
+        boxes = corner_boxes(t.boxes, t.frames, at, cfg.decay)
+    elif cfg.method == Method.KALMAN:
+        boxes = kalman_boxes(t.kf_x, t.frames[:, 0].astype(np.float64), at)
+    else:
+        boxes, _ = predict_boxes(cfg.method, t.keypoints, t.visible, t.boxes, t.frames, at, cfg.decay,
+                                 cfg.box_enlarge)
+    w, h = image_size
+    return np.clip(boxes, 0, [w, h, w, h])
+
+
 @dataclass
 class CategoryTracker:
     """The tracks of one category (one skeleton of ``joints`` keypoints)."""
@@ -195,16 +222,7 @@ class CategoryTracker:
         and state: `Tracker.predict` and the next `update` ask for the same)."""
         key = (frame, self.version, image_size)
         if self._cache is None or self._cache[0] != key:
-            t = self.tracks
-            if self.cfg.method == Method.CORNERS:
-                boxes = corner_boxes(t.boxes, t.frames, frame, self.cfg.decay)
-            elif self.cfg.method == Method.KALMAN:
-                boxes = kalman_boxes(t.kf_x, t.frames[:, 0].astype(np.float64), frame)
-            else:
-                boxes, _ = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
-                                         self.cfg.decay, self.cfg.box_enlarge)
-            w, h = image_size
-            self._cache = (key, np.clip(boxes, 0, [w, h, w, h]))
+            self._cache = (key, predict_tracks(self.cfg, self.tracks, frame, image_size))
         return self._cache[1]
 
     def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int, first: bool = False

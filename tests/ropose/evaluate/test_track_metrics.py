@@ -118,3 +118,24 @@ def test_ground_truth_joints_count_as_found_only_where_the_camera_sees_them() ->
 
 def test_bytetracks_lost_buffer_is_read_from_its_instance() -> None:
     assert T.bytetrack_lost_frames(30) == 30 and T.bytetrack_lost_frames(10) == 10
+
+
+@pytest.mark.parametrize("method", list(Method))
+def test_the_benchmark_predicts_each_window_as_the_tracker_does(method: Method) -> None:
+    # one robot accelerating right until the image's border cuts its box: H + 1 slots, clipping, filter restarts
+    from ropose.track.tracker import Tracker
+
+    frames = 18
+    poses = [chain((200 + 3 * f + 1.0 * f * f, 240 - 2 * f), ARM_A + 0.02 * f) for f in range(frames)]
+    found = [Instances(box_of(p)[None], np.ones(1), np.array(["robot"]), p[None], np.array([1])) for p in poses]
+    gt = T.GroundTruth("s", SIZE, list(range(frames)), found)
+    cfg = TrackerConfig(method=method, confirm_hits=1)
+    w = T.history_windows([gt], cfg.history)
+    assert w.frames.shape[1] == cfg.history + 1
+    boxes, _ = T.predict_windows(w, method, cfg.decay, cfg.box_enlarge)
+    tracker = Tracker(cfg, {"robot": 7})
+    for f in range(frames - 1):
+        tracker.update(f, found[f].with_track_ids(np.array([-1])), SIZE)  # the truth's id is no claim
+        whole = f < cfg.history + 1 or method != Method.KALMAN  # a filter remembers past H + 1 slots (2.5 px here)
+        assert tracker.predict(f + 1, SIZE).boxes[0] == pytest.approx(boxes[f], abs=1e-9 if whole else 5.0), f
+    assert boxes[-1, 2] == SIZE[0]  # clipped, as the tracker shows it
