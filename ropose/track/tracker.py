@@ -6,9 +6,11 @@ highest similarity as the thesis does or by a Hungarian assignment; only pairs a
 threshold match. Confirmed tracks are matched first and tentative ones only to what they leave (ByteTrack's
 order: a one-frame false positive never takes a confirmed track's instance). A track is born from an
 unmatched instance, confirmed after ``confirm_hits`` matches (at once on the stream's first frame), and
-lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames so
-an instance that comes back with the same chain shape gets its old id again (re-identification by
-pose alone: where it comes back is not where it left). Ids are unique over all categories.
+lost after ``max_missed`` frames unseen; a lost track is kept ``reid_frames`` frames. What the passes leave
+is offered, before any birth, to every track that has missed a frame, lost or not, so an instance that comes
+back with the same chain shape gets its old id again (re-identification by pose alone: where it comes back
+is not where it left; none where ``reid_frames`` is 0). Box overlap alone matches only where the poses
+cannot be compared. Ids are unique over all categories.
 
 Bad input never corrupts a track: a frame not after the last one is refused (its instances get no
 ids and no track changes), NaN keypoints count as not found, and an instance with too few joints to
@@ -28,7 +30,7 @@ from scipy.optimize import linear_sum_assignment
 from ropose.instances import NO_TRACK, Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.track.config import Assignment, Method, TrackerConfig
-from ropose.track.descriptor import Descriptor, describe, describe_visible, pose_similarity, similarity
+from ropose.track.descriptor import Descriptor, describe_visible, pose_similarity, similarity
 from ropose.track.kernels import greedy_pairs, push_observations
 from ropose.track.motion import corner_boxes, kalman_boxes, kalman_start, predict_boxes
 
@@ -66,6 +68,19 @@ class Tracks:
     def __len__(self) -> int:
         return len(self.ids)
 
+    @classmethod
+    def born(cls, ids: np.ndarray, frames: np.ndarray, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
+             scores: np.ndarray, desc: Descriptor, slots: int, hits: int = 1) -> Tracks:
+        """New tracks over ``slots`` slots, each with one observation (at its own frame) in its newest slot."""
+        n, joints = visible.shape
+        kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
+        kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
+        hist = np.full((n, slots), -1, np.int64)
+        hist[:, 0] = frames
+        return cls(ids, kp, vis, bx, hist, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
+                   np.array(frames, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)),
+                   desc.angles, desc.lengths, desc.valid, desc.areas, np.full(n, desc.diagonal))
+
     def last_frame(self) -> np.ndarray:
         return self.frames[:, 0]
 
@@ -73,51 +88,57 @@ class Tracks:
         return Tracks(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
 
     def descriptor(self, image_size: tuple[int, int]) -> Descriptor:
-        """The descriptors of every track's pose as last seen (extrapolating noisy joints amplifies their noise),
-        as `describe` gives them in an image of ``image_size``: the tracks' own arrays, which `observe` rewrites
-        row by row (each pass of an update reads only rows no earlier pass wrote)."""
+        """The descriptors of every track's pose as last described (extrapolating noisy joints amplifies their
+        noise), in an image of ``image_size``: the tracks' own arrays, which `observe` rewrites row by row (each
+        pass of an update reads only rows no earlier pass wrote), or their lengths rescaled to another diagonal."""
         diagonal = float(np.hypot(*image_size))
-        if (self.d_diagonal == diagonal).all():
-            return Descriptor(self.d_angles, self.d_lengths, self.d_valid, self.d_areas, diagonal)
-        last = np.concatenate([self.keypoints[:, 0], self.visible[:, 0, :, None]], axis=2)  # another image size
-        return describe(last, self.boxes[:, 0], image_size, 0.5)
+        lengths = self.d_lengths
+        if not (self.d_diagonal == diagonal).all():  # lengths are in pixels over the diagonal they were found in
+            lengths = self.d_lengths * (self.d_diagonal / diagonal)[:, None]
+        return Descriptor(self.d_angles, lengths, self.d_valid, self.d_areas, diagonal)
 
-    def _describe_newest(self, rows: np.ndarray, desc: Descriptor) -> None:
+    def _describe_newest(self, rows: np.ndarray, desc: Descriptor, min_pairs: int) -> None:
+        """The descriptors of ``rows`` replaced where the new pose has ``min_pairs`` visible joint pairs: a pose
+        found without joints keeps the chain last seen, which re-identification compares."""
+        keep = desc.valid.sum(axis=1) >= min_pairs
+        rows, desc = rows[keep], desc.take(np.flatnonzero(keep))
         self.d_angles[rows], self.d_lengths[rows], self.d_valid[rows] = desc.angles, desc.lengths, desc.valid
-        self.d_areas[rows], self.d_diagonal[rows] = desc.areas, desc.diagonal
+        self.d_areas[rows] = np.prod(self.boxes[rows, 0, 2:] - self.boxes[rows, 0, :2], axis=1)  # the box kept
+        self.d_diagonal[rows] = desc.diagonal
 
     def observe(self, rows: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
-                scores: np.ndarray, desc: Descriptor, image_size: tuple[int, int], predicted: bool = False) -> None:
+                scores: np.ndarray, desc: Descriptor, image_size: tuple[int, int], min_pairs: int,
+                predicted: bool = False) -> None:
         """Push a new newest slot onto the tracks at ``rows`` (``predicted``: found in the tracker's own box;
-        ``desc``: the new slot's descriptors).
+        ``desc``: the new slot's descriptors, kept where they have ``min_pairs`` joint pairs).
         Where an image border cuts the new box, its size and centre change by what the border hides, not by
         motion: the box filter starts again from it instead of learning that as velocity."""
         if not len(rows):
             return
-        w, h = image_size
-        push_observations(rows, frame, np.asarray(keypoints, np.float64), visible,
-                          np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
-                          self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
-        self._describe_newest(rows, desc)
+        self.push(rows, np.full(len(rows), frame, np.int64), keypoints, visible, boxes, image_size)
+        self._describe_newest(rows, desc, min_pairs)
         self.scores[rows] = scores
         self.hits[rows] += 1
         self.lost[rows] = False
         if not predicted:
             self.found[rows] = frame
 
+    def push(self, rows: np.ndarray, frames: np.ndarray, keypoints: np.ndarray, visible: np.ndarray,
+             boxes: np.ndarray, image_size: tuple[int, int]) -> None:
+        """The history and box filter part of `observe`, each row at its own frame (the benchmark replays
+        histories through it)."""
+        w, h = image_size
+        push_observations(rows, np.ascontiguousarray(frames, np.int64), np.asarray(keypoints, np.float64), visible,
+                          np.ascontiguousarray(boxes, np.float64).reshape(-1, 4), float(w), float(h), BORDER_PX,
+                          MIN_SIDE, self.keypoints, self.visible, self.boxes, self.frames, self.kf_x, self.kf_p)
+
     def append(self, ids: np.ndarray, frame: int, keypoints: np.ndarray, visible: np.ndarray, boxes: np.ndarray,
                scores: np.ndarray, desc: Descriptor, hits: int = 1) -> None:
         """New tracks, each with one observation in its newest slot (counted as ``hits`` matches)."""
-        n, (slots, joints) = len(ids), self.visible.shape[1:]
+        n, slots = len(ids), self.visible.shape[1]
         if not n:
             return
-        kp, vis, bx = np.zeros((n, slots, joints, 2)), np.zeros((n, slots, joints), bool), np.zeros((n, slots, 4))
-        kp[:, 0], vis[:, 0], bx[:, 0] = keypoints[..., :2], visible, boxes
-        frames = np.full((n, slots), -1, np.int64)
-        frames[:, 0] = frame
-        born = Tracks(ids, kp, vis, bx, frames, scores, np.full(n, hits, np.int64), np.zeros(n, bool),
-                      np.full(n, frame, np.int64), *kalman_start(np.asarray(boxes, dtype=np.float64).reshape(-1, 4)),
-                      desc.angles, desc.lengths, desc.valid, desc.areas, np.full(n, desc.diagonal))
+        born = Tracks.born(ids, np.full(n, frame, np.int64), keypoints, visible, boxes, scores, desc, slots, hits)
         for name in self.__dataclass_fields__:
             setattr(self, name, np.concatenate([getattr(self, name), getattr(born, name)]))
 
@@ -135,6 +156,7 @@ def assign(sim: np.ndarray, threshold: float, method: Assignment) -> tuple[np.nd
 
 
 BORDER_PX = 2.0  # a box this close to an image border is cut by it
+MIN_SIDE = 2.0  # a box with a side under this many pixels is no box (found boxes are not learnt from, ROIs not shown)
 
 
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -168,6 +190,20 @@ def _others(n: int, taken: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
+def predict_tracks(cfg: TrackerConfig, t: Tracks, at: np.ndarray | int, image_size: tuple[int, int]) -> np.ndarray:
+    """(T, 4) boxes of the tracks ``t`` at frame(s) ``at`` by ``cfg.method``, clipped to the image as found boxes
+    are (what the tracker matches against and shows; the benchmark scores the same)."""
+    if cfg.method == Method.CORNERS:
+        boxes = corner_boxes(t.boxes, t.frames, at, cfg.decay)
+    elif cfg.method == Method.KALMAN:
+        boxes = kalman_boxes(t.kf_x, t.frames[:, 0].astype(np.float64), at)
+    else:
+        boxes, _ = predict_boxes(cfg.method, t.keypoints, t.visible, t.boxes, t.frames, at, cfg.decay,
+                                 cfg.box_enlarge)
+    w, h = image_size
+    return np.clip(boxes, 0, [w, h, w, h])
+
+
 @dataclass
 class CategoryTracker:
     """The tracks of one category (one skeleton of ``joints`` keypoints)."""
@@ -186,16 +222,7 @@ class CategoryTracker:
         and state: `Tracker.predict` and the next `update` ask for the same)."""
         key = (frame, self.version, image_size)
         if self._cache is None or self._cache[0] != key:
-            t = self.tracks
-            if self.cfg.method == Method.CORNERS:
-                boxes = corner_boxes(t.boxes, t.frames, frame, self.cfg.decay)
-            elif self.cfg.method == Method.KALMAN:
-                boxes = kalman_boxes(t.kf_x, t.frames[:, 0].astype(np.float64), frame)
-            else:
-                boxes, _ = predict_boxes(self.cfg.method, t.keypoints, t.visible, t.boxes, t.frames, frame,
-                                         self.cfg.decay, self.cfg.box_enlarge)
-            w, h = image_size
-            self._cache = (key, np.clip(boxes, 0, [w, h, w, h]))
+            self._cache = (key, predict_tracks(self.cfg, self.tracks, frame, image_size))
         return self._cache[1]
 
     def update(self, frame: int, found: Instances, image_size: tuple[int, int], next_id: int, first: bool = False
@@ -204,41 +231,31 @@ class CategoryTracker:
         ``first``: the stream's first frame, whose instances are confirmed at once (nothing to confirm against).
 
         An instance that already carries a track id (the pose found in a box this tracker predicted) updates
-        that track and no other; it never starts a track, and is left without an id if its track is gone."""
+        that track and no other (`_claims`); it never starts a track, and is left without an id if its track is
+        gone."""
         cfg, t = self.cfg, self.tracks
         if not len(t) and not len(found):
             return np.zeros(0, np.int64), next_id
         kp = found.keypoints if found.keypoints is not None else np.zeros((len(found), self.joints, 3))
         desc, vis = describe_visible(kp, found.boxes, image_size, cfg.keypoint_score)  # every descriptor once
         ids = np.full(len(found), NO_TRACK, np.int64)
-        claims = found.track_ids if found.track_ids is not None else ids
-        rows = {int(i): r for r, i in enumerate(t.ids.tolist())}
-        claimed = np.array([c >= 0 and int(c) in rows for c in claims.tolist()], bool).reshape(-1)
-        if claimed.any():
-            c = np.flatnonzero(claimed)
-            r = np.array([rows[int(i)] for i in claims[c]], np.int64)
-            t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size,
-                      predicted=True)
-            ids[c] = claims[c]
+        tdesc = t.descriptor(image_size)  # read before any pass writes a row: each pass takes the rows it compares
+        c, r, unmatched = self._claims(found, desc, tdesc)
+        t.observe(r, frame, kp[c], vis[c], found.boxes[c], found.scores[c], desc.take(c), image_size, cfg.min_pairs,
+                  predicted=True)
+        ids[c] = t.ids[r]
         free_tracks = np.ones(len(t), bool)
-        free_tracks[[rows[int(i)] for i in ids[claimed]]] = False
-        unmatched = np.flatnonzero(claims < 0)
-        if len(t) and len(unmatched):  # the passes below take the rows they compare
-            tdesc = t.descriptor(image_size)
+        free_tracks[r] = False
         active = ~t.lost & free_tracks
         confirmed = t.hits >= cfg.confirm_hits
         for rows_now in (np.flatnonzero(active & confirmed), np.flatnonzero(active & ~confirmed)):
             if len(rows_now) and len(unmatched):
                 unmatched = self._match(rows_now, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
-        lost = np.flatnonzero(t.lost & free_tracks)
-        if len(lost) and len(unmatched):  # re-identification: the chain's shape alone
-            pose, enough = pose_similarity(tdesc.take(lost), desc.take(unmatched), cfg.weights())
-            r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
-            hit = unmatched[c]
-            t.observe(lost[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
-                      image_size)
-            ids[hit] = t.ids[lost[r]]
-            unmatched = np.delete(unmatched, c)
+        # re-identification by the chain's shape alone, for every track that has missed a frame (the passes above
+        # leave those they matched at this frame): one back within max_missed, out of the gate, is no new robot
+        missed = np.flatnonzero(free_tracks & (t.lost | (frame - t.last_frame() > 1)))
+        if cfg.reid_frames and len(missed) and len(unmatched):
+            unmatched = self._reidentify(missed, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
                  desc.take(unmatched), cfg.confirm_hits if first else 1)
@@ -248,6 +265,49 @@ class CategoryTracker:
         confirmed = self.tracks.ids[self.tracks.hits >= cfg.confirm_hits]
         shown = (ids[:, None] == confirmed[None, :]).any(axis=1)  # np.isin, without its overhead at these sizes
         return np.where(shown, ids, NO_TRACK), next_id + len(unmatched)
+
+    def _claims(self, found: Instances, desc: Descriptor, tdesc: Descriptor
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The instances whose claimed track id stands, their track rows, and the instances to match like any
+        detection. A claim stands where its track exists, its pose is not judged another (a pose similarity
+        to the track under the threshold, where both have the joint pairs to compare) and no higher-scored
+        instance claims the same track; the losers of that last rule get no id (their track is taken)."""
+        n = len(found)
+        claims = found.track_ids if found.track_ids is not None else np.full(n, NO_TRACK, np.int64)
+        rows = {int(i): r for r, i in enumerate(self.tracks.ids.tolist())}
+        c = np.array([i for i, k in enumerate(claims.tolist()) if k >= 0 and int(k) in rows], np.int64)
+        r = np.array([rows[int(k)] for k in claims[c]], np.int64)
+        free = claims < 0
+        if len(c):
+            pose, enough = pose_similarity(tdesc.take(r), desc.take(c), self.cfg.weights(), np.eye(len(c), dtype=bool))
+            other = np.diag(enough) & (np.diag(pose) < self.cfg.similarity_threshold)
+            free[c[other]] = True
+            c, r = c[~other], r[~other]
+            c, r = self._best_per_track(c, r, found.scores)
+        return c, r, np.flatnonzero(free)
+
+    @staticmethod
+    def _best_per_track(c: np.ndarray, r: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Of instances ``c`` claiming track rows ``r``, the highest-scored per track (ties: the first)."""
+        order = np.lexsort((-scores[c], r))  # by track, then by falling score; stable
+        c, r = c[order], r[order]
+        first = np.ones(len(c), bool)
+        first[1:] = r[1:] != r[:-1]
+        return c[first], r[first]
+
+    def _reidentify(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
+                    unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,
+                    desc: Descriptor) -> np.ndarray:
+        """Give the tracks at ``rows`` the ``unmatched`` instances whose pose alone is at least ``reid_threshold``
+        like theirs (wherever they are), set those ``ids`` and return the instances still unmatched."""
+        cfg = self.cfg
+        pose, enough = pose_similarity(tdesc.take(rows), desc.take(unmatched), cfg.weights())
+        r, c = assign(np.where(enough, pose, 0.0), max(cfg.reid_threshold, 1e-9), cfg.assignment)
+        hit = unmatched[c]
+        self.tracks.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit),
+                            image_size, cfg.min_pairs)
+        ids[hit] = self.tracks.ids[rows[r]]
+        return np.delete(unmatched, c)
 
     def _match(self, rows: np.ndarray, frame: int, kp: np.ndarray, vis: np.ndarray, found: Instances,
                unmatched: np.ndarray, ids: np.ndarray, image_size: tuple[int, int], tdesc: Descriptor,
@@ -260,18 +320,31 @@ class CategoryTracker:
         sim = similarity(tdesc.take(rows), boxes, desc.take(unmatched), found.boxes[unmatched], cfg.weights(),
                          cfg.gate)
         r, c = assign(sim, cfg.similarity_threshold, cfg.assignment)
-        if cfg.iou_fallback is not None:  # what the chains left, by plain IoU, then by the border rule
-            for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
-                rest_r, rest_c = _others(len(rows), r), _others(len(unmatched), c)
-                if not len(rest_r) or not len(rest_c):
-                    break
-                r2, c2 = assign(overlap(boxes[rest_r], found.boxes[unmatched[rest_c]]), cfg.iou_fallback,
-                                cfg.assignment)
-                r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
+        if cfg.iou_fallback is not None and len(r) < min(len(rows), len(unmatched)):
+            r, c = self._overlap_pass(r, c, boxes, found.boxes[unmatched], tdesc.take(rows), desc.take(unmatched),
+                                      image_size)
         hit = unmatched[c]
-        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size)
+        t.observe(rows[r], frame, kp[hit], vis[hit], found.boxes[hit], found.scores[hit], desc.take(hit), image_size,
+                  cfg.min_pairs)
         ids[hit] = t.ids[rows[r]]
         return np.delete(unmatched, c)
+
+    def _overlap_pass(self, r: np.ndarray, c: np.ndarray, boxes: np.ndarray, found_boxes: np.ndarray,
+                      tdesc: Descriptor, desc: Descriptor, image_size: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs ``r``, ``c`` the chains matched, and what they left matched by box overlap (plain IoU, then
+        the border rule) at ``iou_fallback``, only where the two poses could not be compared (too few joint
+        pairs): overlap never overrules a pose judged to be another chain's."""
+        cfg = self.cfg
+        judged = pose_similarity(tdesc, desc, cfg.weights())[1]
+        for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
+            rest_r, rest_c = _others(len(boxes), r), _others(len(found_boxes), c)
+            if not len(rest_r) or not len(rest_c):
+                break
+            value = np.where(judged[np.ix_(rest_r, rest_c)], -1.0, overlap(boxes[rest_r], found_boxes[rest_c]))
+            r2, c2 = assign(value, cfg.iou_fallback or 0.0, cfg.assignment)  # -1: under any threshold
+            r, c = np.concatenate([r, rest_r[r2]]), np.concatenate([c, rest_c[c2]])
+        return r, c
 
     def _age(self, frame: int) -> None:
         """Tracks unseen for more than max_missed frames are lost, and so are those that lived on their own
@@ -294,7 +367,7 @@ class Tracker:
     cfg: TrackerConfig
     joints: Mapping[str, int]
     last_frame: int | None = None
-    refused_frames: int = 0  # updates refused for coming out of order
+    refused_frames: int = 0  # updates and predictions refused for coming out of order
     next_id: int = 1
     by_category: dict[str, CategoryTracker] = field(default_factory=dict)
 
@@ -342,7 +415,11 @@ class Tracker:
         """Where the tracks still followed (not lost) should be at ``frame``: boxes clipped to the image, the
         track's last score, its id (no keypoints: the pose network finds them in the box). Tentative tracks
         too: a robot the detector finds in one frame and misses in the next is what these boxes recover; a pose
-        found there confirms it."""
+        found there confirms it. A frame before the last update's is refused like an out-of-order update (no
+        boxes, counted in ``refused_frames``): the box filter would extrapolate backwards."""
+        if self.last_frame is not None and frame < self.last_frame:
+            self.refused_frames += 1
+            return Instances.empty()
         parts = []
         for category, tracker in self.by_category.items():
             t = tracker.tracks
@@ -356,7 +433,8 @@ class Tracker:
         return Instances.cat(parts) if parts else Instances.empty()
 
 
-def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_side: float = 2.0) -> Instances:
+def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_side: float = MIN_SIDE
+              ) -> Instances:
     """The predicted boxes no detection of their category covers (IoU below ``iou``) and not too thin: the
     regions of interest the tracker adds where the detector missed (thesis 4.2)."""
     keep = np.ones(len(predicted), bool)

@@ -95,3 +95,47 @@ def test_a_stream_without_ground_truth_still_brings_its_false_tracks() -> None:
     assert alone["mota"] == pytest.approx(1) and pooled["mota"] == pytest.approx(0)  # as many false as true
     assert pooled["idf1"] < alone["idf1"] and pooled["hota"] < alone["hota"]
     assert T.mot_over_streams([(empty, ghosts)]) == {}  # no ground truth anywhere: nothing to score
+
+
+def test_ground_truth_joints_count_as_found_only_where_the_camera_sees_them() -> None:
+    from types import SimpleNamespace
+
+    from ropose.structures import Box, Category, InstanceLabel, KeypointLabel, Visibility
+
+    kps = [KeypointLabel(name=f"j{j}", u=10.0 * j, v=5.0, visibility=v) for j, v in
+           enumerate([Visibility.VISIBLE, Visibility.OCCLUDED, Visibility.OUTSIDE, Visibility.VISIBLE])]
+    box = Box(x0=0.0, y0=0.0, x1=40.0, y1=20.0)
+    labels = [InstanceLabel(instance_id=i, category=Category.ROBOT, model="ur10", skeleton="arm", box=b, keypoints=kps)
+              for i, b in ((1, box), (2, None), (3, box))]
+    label = SimpleNamespace(instances_of=lambda c: labels if c == Category.ROBOT else [])
+    reader = SimpleNamespace(cameras=["cam0"], metadata=SimpleNamespace(cameras={"cam0": SimpleNamespace(
+        width=640, height=480)}), indices=lambda c: [0, 1], frame=lambda c, i: SimpleNamespace(label=label))
+    (gt,) = T.ground_truth(reader, Category.ROBOT, "seq_0")  # type: ignore[arg-type]
+    found = gt.instances[0]
+    assert found.track_ids.tolist() == [1, 3] and found.keypoints[:, :, 2].tolist() == [[1, 0, 0, 1]] * 2
+    assert T.camera_seen([]).keypoints is None
+
+
+def test_bytetracks_lost_buffer_is_read_from_its_instance() -> None:
+    assert T.bytetrack_lost_frames(30) == 30 and T.bytetrack_lost_frames(10) == 10
+
+
+@pytest.mark.parametrize("method", list(Method))
+def test_the_benchmark_predicts_each_window_as_the_tracker_does(method: Method) -> None:
+    # one robot accelerating right until the image's border cuts its box: H + 1 slots, clipping, filter restarts
+    from ropose.track.tracker import Tracker
+
+    frames = 18
+    poses = [chain((200 + 3 * f + 1.0 * f * f, 240 - 2 * f), ARM_A + 0.02 * f) for f in range(frames)]
+    found = [Instances(box_of(p)[None], np.ones(1), np.array(["robot"]), p[None], np.array([1])) for p in poses]
+    gt = T.GroundTruth("s", SIZE, list(range(frames)), found)
+    cfg = TrackerConfig(method=method, confirm_hits=1)
+    w = T.history_windows([gt], cfg.history)
+    assert w.frames.shape[1] == cfg.history + 1
+    boxes, _ = T.predict_windows(w, method, cfg.decay, cfg.box_enlarge)
+    tracker = Tracker(cfg, {"robot": 7})
+    for f in range(frames - 1):
+        tracker.update(f, found[f].with_track_ids(np.array([-1])), SIZE)  # the truth's id is no claim
+        whole = f < cfg.history + 1 or method != Method.KALMAN  # a filter remembers past H + 1 slots (2.5 px here)
+        assert tracker.predict(f + 1, SIZE).boxes[0] == pytest.approx(boxes[f], abs=1e-9 if whole else 5.0), f
+    assert boxes[-1, 2] == SIZE[0]  # clipped, as the tracker shows it

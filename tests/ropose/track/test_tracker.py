@@ -234,8 +234,8 @@ def test_an_instance_found_in_a_predicted_box_updates_its_own_track_and_never_st
     t = tracker()
     a, b = chain((150, 240), ARM_A), chain((450, 240), ARM_B)
     ids = t.update(0, frame_of([a, b]), SIZE).track_ids
-    # the tracker's box for track 0, posed: the chain came out looking like b, beside b; it still updates track 0
-    roi = frame_of([chain((440, 240), ARM_B)]).with_track_ids(ids[:1])
+    # the tracker's box for track 0, posed: its own chain, beside b (and fitting b's box); it still updates track 0
+    roi = frame_of([chain((440, 240), ARM_A)]).with_track_ids(ids[:1])
     out = t.update(1, Instances.cat([roi, frame_of([b]).with_track_ids([NO_TRACK])]), SIZE)
     assert out.track_ids.tolist() == ids.tolist()
     gone = frame_of([a]).with_track_ids([999])  # a track that does not exist
@@ -351,7 +351,8 @@ def _full_kalman_step(x: np.ndarray, p: np.ndarray, dt: float, box: np.ndarray) 
     q = np.diag(np.r_[(np.array([w, h, w, h]) / 20) ** 2, (np.array([w, h, w, h]) / 160) ** 2]) * max(dt, 1)
     x, p = f @ x, f @ p @ f.T + q
     z = np.r_[(box[:2] + box[2:]) / 2, np.maximum(box[2:] - box[:2], 1.0)]
-    r = np.diag((np.r_[z[2:], z[2:]] / 20) ** 2)
+    size = np.maximum(x[2:4], 1.0)  # the predicted state's size, as ByteTrack's project: not the measured box's
+    r = np.diag((np.r_[size, size] / 20) ** 2)
     hm = np.eye(4, 8)
     gain = p @ hm.T @ np.linalg.inv(hm @ p @ hm.T + r)
     return x + gain @ (z - hm @ x), (np.eye(8) - gain @ hm) @ p
@@ -391,3 +392,116 @@ def test_pose_similarity_over_half_the_pairs_is_the_mean_over_every_ordered_pair
         assert enough.all() and np.allclose(mean, every[np.ix_(rows, rows)], rtol=0, atol=1e-12)
     assert not pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=13))[1].any()  # 4 joints: 12
     assert pose_similarity(d.take([1]), d.take([1]), SimilarityWeights(min_pairs=12))[1].all()
+
+
+def test_a_prediction_for_a_frame_before_the_last_is_refused() -> None:
+    t = tracker()
+    for f in range(3):
+        t.update(5 + f, frame_of([chain((200 + 10 * f, 240), ARM_A)]), SIZE)
+    assert len(t.predict(7, SIZE)) == 1 and len(t.predict(8, SIZE)) == 1
+    assert len(t.predict(6, SIZE)) == 0 and t.refused_frames == 1
+
+
+def with_boxes(poses: list[np.ndarray], boxes: list[np.ndarray], scores: list[float] | None = None) -> Instances:
+    n = len(poses)
+    return Instances(np.array(boxes, float).reshape(-1, 4), np.array(scores or [1.0] * n), np.full(n, "robot"),
+                     np.stack(poses))
+
+
+def test_a_zero_area_box_matched_on_its_pose_leaves_the_box_filter_as_it_was() -> None:
+    t = tracker(method=Method.KALMAN)
+    poses = [chain((100 + 5 * f, 240), ARM_A) for f in range(6)]
+    for f in range(4):
+        t.update(f, frame_of([poses[f]]), SIZE)
+    size = np.diff(t.predict(4, SIZE).boxes[0].reshape(2, 2), axis=0)[0]
+    centre = box_of(poses[4])[:2] / 2 + box_of(poses[4])[2:] / 2
+    for bad in ([*centre, *centre], [*centre + 5, *centre - 5]):  # a point; an inverted box
+        t4 = tracker(method=Method.KALMAN)
+        for f in range(4):
+            t4.update(f, frame_of([poses[f]]), SIZE)
+        tid = t4.predict(4, SIZE).track_ids[0]
+        assert t4.update(4, with_boxes([poses[4]], [np.array(bad)]), SIZE).track_ids[0] == tid  # by its pose
+        after = t4.predict(5, SIZE).boxes[0]
+        assert np.diff(after.reshape(2, 2), axis=0)[0] == pytest.approx(size, rel=0.1)
+        assert np.abs(after - box_of(poses[5])).max() < 6.0
+
+
+def test_a_pose_without_joints_keeps_the_tracks_chain_for_reidentification() -> None:
+    t = tracker(max_missed=2, reid_frames=50)
+    a = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    blind = a.copy()
+    blind[:, 2] = 0.0
+    assert t.update(1, frame_of([blind]), SIZE).track_ids[0] == first  # by its box
+    for f in range(2, 10):
+        t.update(f, frame_of([]), SIZE)
+    assert t.update(10, frame_of([chain((420, 100), ARM_A)]), SIZE).track_ids[0] == first
+
+
+def test_track_descriptors_in_another_image_size_are_the_pose_described_there() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    t.update(0, frame_of([a]), SIZE)
+    d, ref = t.by_category["robot"].tracks.descriptor((1280, 960)), describe(a[None], box_of(a)[None], (1280, 960), 0.5)
+    assert d.diagonal == ref.diagonal and np.allclose(d.lengths, ref.lengths) and np.array_equal(d.valid, ref.valid)
+
+
+def test_two_instances_claiming_one_track_update_it_once_with_the_higher_scored() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    tid = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    near = chain((203, 240), ARM_A)
+    claims = with_boxes([a, near], [box_of(a), box_of(near)], [0.4, 0.9]).with_track_ids(np.array([tid, tid]))
+    out = t.update(1, claims, SIZE).track_ids
+    assert out.tolist() == [NO_TRACK, tid]
+    tracks = t.by_category["robot"].tracks
+    assert tracks.frames[0, :3].tolist() == [1, 0, -1] and tracks.boxes[0, 0] == pytest.approx(box_of(near))
+
+
+def test_a_claim_whose_chain_is_another_robots_is_matched_like_any_instance() -> None:
+    t = tracker()
+    a, b = chain((150, 240), ARM_A), chain((450, 240), ARM_B)
+    ids = t.update(0, frame_of([a, b]), SIZE).track_ids
+    # the tracker's box for track a came back with b's chain beside b, and the detector missed b
+    roi = frame_of([chain((445, 240), ARM_B)]).with_track_ids(ids[:1])
+    assert t.update(1, roi, SIZE).track_ids.tolist() == [ids[1]]
+    assert t.by_category["robot"].tracks.frames[0, 0] == 0  # track a saw nothing
+
+
+def test_box_overlap_never_matches_a_pose_judged_to_be_another() -> None:
+    t = tracker()
+    a = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    t.update(1, frame_of([a]), SIZE)
+    other = chain((200, 240), ARM_B)  # another chain, its box half over the arm's
+    box = box_of(a) + np.array([40, 0, 40, 0])
+    d = describe(np.stack([a, other]), np.stack([box_of(a), box]), SIZE, 0.5)
+    pose, enough = pose_similarity(d.take([0]), d.take([1]), SimilarityWeights())
+    assert enough[0, 0] and pose[0, 0] < 0.6  # judged, and different
+    assert t.update(2, with_boxes([other], [box]), SIZE).track_ids[0] not in (first, NO_TRACK)
+
+
+BIG = (1920, 1080)  # wide enough that a return across it lies outside the gate of a small arm
+
+
+def small_arm(origin: tuple[float, float], angles: np.ndarray = ARM_A) -> np.ndarray:
+    return chain(origin, angles, link=15.0)
+
+
+@pytest.mark.parametrize("hidden", [5, 12])
+def test_a_robot_back_elsewhere_gets_its_id_whether_it_was_hidden_briefly_or_long(hidden: int) -> None:
+    t = tracker(max_missed=10, reid_frames=50)
+    first = t.update(0, frame_of([small_arm((200, 500))]), BIG).track_ids[0]
+    t.update(1, frame_of([small_arm((201, 500))]), BIG)
+    for f in range(2, 2 + hidden):
+        t.update(f, frame_of([]), BIG)
+    back = t.update(2 + hidden, frame_of([small_arm((1600, 300))]), BIG).track_ids[0]
+    assert back == first
+
+
+def test_no_reidentification_where_reid_frames_is_zero() -> None:
+    t = tracker(max_missed=10, reid_frames=0)
+    first = t.update(0, frame_of([small_arm((200, 500))]), BIG).track_ids[0]
+    for f in range(1, 6):
+        t.update(f, frame_of([]), BIG)
+    assert t.update(6, frame_of([small_arm((1600, 300))]), BIG).track_ids[0] not in (first, NO_TRACK)
