@@ -11,7 +11,9 @@ the intrinsics' own (OpenCV's coefficient order). Degenerate input is an error, 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -141,6 +143,7 @@ def _matrix(rvec: np.ndarray, tvec: np.ndarray) -> F64:
 
 
 _Pose = tuple[np.ndarray, np.ndarray]  # OpenCV's rvec, tvec
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -179,16 +182,26 @@ def _candidates(p: _Problem, cfg: PnPConfig) -> list[_Pose]:
     so RANSAC's EPnP, RANSAC refitted by SQPnP, SQPnP on all points and, on a plane, both IPPE poses."""
     out: list[_Pose] = []
     for flags in (cv2.SOLVEPNP_EPNP, cv2.SOLVEPNP_SQPNP):
-        ok, rvec, tvec, _ = cv2.solvePnPRansac(p.pts, p.px, p.k, p.dist, iterationsCount=cfg.ransac_iterations,
-                                               reprojectionError=cfg.ransac_px, flags=flags)
-        if ok:
-            out.append((rvec, tvec))
-    ok, rvec, tvec = cv2.solvePnP(p.pts, p.px, p.k, p.dist, flags=cv2.SOLVEPNP_SQPNP)
-    if ok:
-        out.append((rvec, tvec))
+        found = _attempt(lambda f=flags: cv2.solvePnPRansac(p.pts, p.px, p.k, p.dist,  # type: ignore[misc]
+                                                             iterationsCount=cfg.ransac_iterations,
+                                                             reprojectionError=cfg.ransac_px, flags=f))
+        if found is not None and found[0]:
+            out.append((found[1], found[2]))
+    found = _attempt(lambda: cv2.solvePnP(p.pts, p.px, p.k, p.dist, flags=cv2.SOLVEPNP_SQPNP))
+    if found is not None and found[0]:
+        out.append((found[1], found[2]))
     if is_planar(p.pts):
-        out += _ippe(p, np.arange(len(p.pts)))
+        out += _attempt(lambda: _ippe(p, np.arange(len(p.pts)))) or []
     return [c for c in out if np.isfinite(c[0]).all() and np.isfinite(c[1]).all()]
+
+
+def _attempt(solver: Callable[[], _T]) -> _T | None:
+    """A solver's result, or None where OpenCV refuses the points (e.g. SQPnP asserts on points nearly on one
+    spot): the other candidates decide, and with none left `solve` says no pose agrees."""
+    try:
+        return solver()
+    except cv2.error:
+        return None
 
 
 def _ippe(p: _Problem, idx: np.ndarray) -> list[_Pose]:
@@ -236,7 +249,7 @@ def _refined(p: _Problem, pose: _Pose) -> tuple[_Pose, np.ndarray]:
 def _mirror(p: _Problem, pose: _Pose, idx: np.ndarray) -> tuple[_Pose, float]:
     """On planar inliers: the better of the chosen pose and IPPE's two (each refined on ``idx``), and the RMSE
     of the best other pose more than 1 deg away from it (inf where there is none)."""
-    poses = [pose, *(p.refine(c, idx) for c in _ippe(p, idx))]
+    poses = [pose, *(p.refine(c, idx) for c in _attempt(lambda: _ippe(p, idx)) or [])]
     rmse = [p.rmse(c, idx) for c in poses]
     best = int(np.argmin(rmse))
     rot = cv2.Rodrigues(poses[best][0])[0]

@@ -196,3 +196,18 @@ def test_a_turn_about_the_base_moves_the_camera_centre_but_not_the_base_in_the_c
     shifted = truth.copy()
     shifted[2, 3] += 0.003
     assert base_translation_error(shifted, truth) == pytest.approx(3.0)
+
+
+def test_points_opencv_refuses_are_a_calibration_error_or_a_pose_never_a_crash() -> None:
+    """The ci DAG met this: SQPnP asserts on 3D points nearly on one spot (variance under its threshold)."""
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.0015, 0.0015, (12, 3))  # all within 3 mm: SQPnP refuses them
+    k = CameraIntrinsics(width=640, height=480, fx=525.0, fy=525.0, cx=319.5, cy=239.5)
+    pixels = cv2.projectPoints(points, np.zeros(3), np.array([0.0, 0.0, 1.0]), k.matrix(), None)[0].reshape(-1, 2)
+    with pytest.raises(cv2.error):
+        cv2.solvePnP(points, pixels, k.matrix(), None, flags=cv2.SOLVEPNP_SQPNP)
+    corr = Correspondences(points, pixels + rng.normal(0, 0.5, pixels.shape), np.ones(12), np.zeros(12, int))
+    try:
+        solve(corr, k, PnPConfig(bootstrap=0))
+    except CalibrationError:
+        pass
