@@ -62,8 +62,9 @@ def similarity_part(streams: list[T.GroundTruth], cfg: TrackerConfig, bench: Tra
     series = {"ground truth": T.consecutive_similarities(streams, cfg.weights())}
     for name, corrupt in corruptions(bench, rng).items():
         series[name] = T.consecutive_similarities(streams, cfg.weights(), corrupt)
-    series["other instances"] = T.other_instance_similarities(streams, cfg.weights(), bench.negative_pairs, rng)
-    metrics = {}
+    series["other instances"], negatives = T.other_instance_similarities(streams, cfg.weights(),
+                                                                         bench.negative_pairs, rng)
+    metrics = {"similarity.other_instances.same_frame": int(negatives.startswith("same frame"))}
     for name, v in series.items():
         key = name.replace(" + ", "_").replace(" ", "_")
         ok = v[np.isfinite(v)]

@@ -9,6 +9,7 @@ ByteTrack from supervision (MIT), fed exactly the detections the other trackers 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -106,26 +107,47 @@ def consecutive_similarities(streams: Sequence[GroundTruth], weights: Similarity
     return np.array(values)
 
 
+def _same_frame_pairs(streams: Sequence[GroundTruth]) -> list[tuple[int, int, int, int, int]]:
+    """(stream, frame, row, stream, frame, row) of every two instances of different tracks in one frame: the
+    instances a tracker must tell apart (two arms of a `cross_*` stream)."""
+    out = []
+    for s, gt in enumerate(streams):
+        for t, inst in enumerate(gt.instances):
+            ids = inst.track_ids if inst.track_ids is not None else np.arange(len(inst))
+            out += [(s, t, i, s, t, j) for i, j in itertools.combinations(range(len(inst)), 2) if ids[i] != ids[j]]
+    return out
+
+
 def other_instance_similarities(streams: Sequence[GroundTruth], weights: SimilarityWeights, limit: int,
-                                rng: np.random.Generator) -> np.ndarray:
-    """The pose similarity between instances of *different* tracks (another stream, any frame): what the
-    threshold must separate from the consecutive-frame values. ``limit`` random pairs."""
-    pool = [(s, t, i) for s, gt in enumerate(streams) for t, inst in enumerate(gt.instances) for i in range(len(inst))]
-    if len(streams) < 2 or not pool:
-        return np.zeros(0)
+                                rng: np.random.Generator) -> tuple[np.ndarray, str]:
+    """The pose similarity between instances of *different* tracks: what the threshold must separate from the
+    consecutive-frame values; at most ``limit`` pairs, and which pairs they are. Two tracks in one frame where
+    any stream has them (another camera of the same scene can show the very same robot at that moment, so
+    pairs across streams are the fallback: another stream, another frame)."""
+    pairs = _same_frame_pairs(streams)
+    source = "same frame, another track"
+    if pairs:
+        pick = rng.choice(len(pairs), min(limit, len(pairs)), replace=False)
+        chosen = [pairs[k] for k in pick.tolist()]
+    else:
+        source = "another stream, another frame"
+        pool = [(s, t, i) for s, gt in enumerate(streams) for t, inst in enumerate(gt.instances)
+                for i in range(len(inst))]
+        chosen = []
+        for _ in range(limit if len(streams) >= 2 and pool else 0):
+            a, b = pool[rng.integers(len(pool))], pool[rng.integers(len(pool))]
+            if a[0] != b[0] and a[1] != b[1]:
+                chosen.append((*a, *b))
     values = []
-    for _ in range(limit):
-        a, b = pool[rng.integers(len(pool))], pool[rng.integers(len(pool))]
-        if a[0] == b[0]:
-            continue
-        ga, gb = streams[a[0]], streams[b[0]]
-        da = describe(ga.instances[a[1]].keypoints[a[2]][None], ga.instances[a[1]].boxes[a[2]][None],  # type: ignore
+    for sa, ta, ia, sb, tb, ib in chosen:
+        ga, gb = streams[sa], streams[sb]
+        da = describe(ga.instances[ta].keypoints[ia][None], ga.instances[ta].boxes[ia][None],  # type: ignore
                       ga.image_size, 0.5)
-        db = describe(gb.instances[b[1]].keypoints[b[2]][None], gb.instances[b[1]].boxes[b[2]][None],  # type: ignore
+        db = describe(gb.instances[tb].keypoints[ib][None], gb.instances[tb].boxes[ib][None],  # type: ignore
                       gb.image_size, 0.5)
         sim, enough = pose_similarity(da, db, weights)
         values.append(float(sim[0, 0]) if enough[0, 0] else np.nan)
-    return np.array(values)
+    return np.array(values), source
 
 
 @dataclass(frozen=True)

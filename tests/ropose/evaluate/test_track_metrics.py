@@ -38,8 +38,12 @@ def test_consecutive_similarity_is_high_and_drops_with_noise() -> None:
     rng = np.random.default_rng(0)
     noisy = T.consecutive_similarities([stream()], SimilarityWeights(), lambda k, s: T.displace(k, rng, s))
     assert len(clean) == 2 * 11 and clean.min() > 0.99 and noisy.mean() < clean.mean()
-    other = T.other_instance_similarities([stream(), stream()], SimilarityWeights(), 50, rng)
-    assert np.isfinite(other).any()
+    other, source = T.other_instance_similarities([stream(), stream()], SimilarityWeights(), 50, rng)
+    assert np.isfinite(other).any() and source == "same frame, another track" and len(other) == 24  # 2 x 12
+    # one robot per stream: pairs across streams, never the same frame (another camera may show that robot)
+    lone = [T.GroundTruth("s", SIZE, g.frames, [i[np.array([0])] for i in g.instances]) for g in (stream(), stream())]
+    other, source = T.other_instance_similarities(lone, SimilarityWeights(), 50, rng)
+    assert source == "another stream, another frame" and 0 < len(other) <= 50
 
 
 def test_constant_motion_is_predicted_exactly_by_both_methods_and_k_matters_not() -> None:
