@@ -194,39 +194,19 @@ class Audit:
     taught beside them), the ground-truth instances no label holds (taught as background), and the frames with
     any wrong label or unlabelled instance."""
 
-    mined_counts: LabelCounts
+    mined: LabelCounts
     detected: LabelCounts
     unlabelled: int
     wrong_frames: int
 
     @property
-    def mined(self) -> int:
-        return self.mined_counts.labels
-
-    @property
-    def correct(self) -> int:
-        return self.mined_counts.correct
-
-    @property
-    def loose(self) -> int:
-        return self.mined_counts.loose
-
-    @property
-    def ghost(self) -> int:
-        return self.mined_counts.ghost
-
-    @property
-    def precision(self) -> float:
-        return self.mined_counts.precision
-
-    @property
     def labels_precision(self) -> float:
         """Of everything the finetune is taught as an instance, the share that is one."""
-        n = self.mined_counts.labels + self.detected.labels
-        return (self.mined_counts.correct + self.detected.correct) / n if n else math.nan
+        n = self.mined.labels + self.detected.labels
+        return (self.mined.correct + self.detected.correct) / n if n else math.nan
 
     def as_metrics(self) -> dict[str, float]:
-        m, d = self.mined_counts, self.detected
+        m, d = self.mined, self.detected
         out: dict[str, float] = {"mined_boxes": m.labels, "correct": m.correct}
         if m.labels:  # none mined: no precision to state
             out["precision_0.5"] = m.precision

@@ -3,6 +3,8 @@ handled, degenerate input refused by name."""
 
 from __future__ import annotations
 
+import contextlib
+
 import cv2
 import numpy as np
 import pytest
@@ -207,7 +209,5 @@ def test_points_opencv_refuses_are_a_calibration_error_or_a_pose_never_a_crash()
     with pytest.raises(cv2.error):
         cv2.solvePnP(points, pixels, k.matrix(), None, flags=cv2.SOLVEPNP_SQPNP)
     corr = Correspondences(points, pixels + rng.normal(0, 0.5, pixels.shape), np.ones(12), np.zeros(12, int))
-    try:
+    with contextlib.suppress(CalibrationError):  # either is fine; a cv2.error is not
         solve(corr, k, PnPConfig(bootstrap=0))
-    except CalibrationError:
-        pass

@@ -110,11 +110,12 @@ def test_the_audit_tells_right_loose_ghost_and_unlabelled() -> None:
     frames = [MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40), DETECTOR_RULE), _mined((102, 2, 140, 40))]),
               MinedFrame("s", "b", 1, IMAGE, [_mined((0, 0, 80, 80)), _mined((200, 200, 220, 220))])]
     result = audit(frames, truth)
-    assert (result.mined, result.correct, result.loose, result.ghost) == (3, 1, 1, 1)
+    m = result.mined
+    assert (m.labels, m.correct, m.loose, m.ghost) == (3, 1, 1, 1)
     # frame b: the loose box (IoU 0.25) covers its first robot; its second (60..100) no label holds
-    assert result.unlabelled == 1 and result.wrong_frames == 1 and result.precision == pytest.approx(1 / 3)
+    assert result.unlabelled == 1 and result.wrong_frames == 1 and m.precision == pytest.approx(1 / 3)
     missing = audit([MinedFrame("s", "b", 1, IMAGE, [_mined((0, 0, 40, 40))])], truth)
-    assert missing.unlabelled == 1 and missing.correct == 1 and missing.wrong_frames == 1
+    assert missing.unlabelled == 1 and missing.mined.correct == 1 and missing.wrong_frames == 1
 
 
 def test_the_audit_judges_the_detections_taught_beside_the_mined_boxes() -> None:
@@ -122,7 +123,7 @@ def test_the_audit_judges_the_detections_taught_beside_the_mined_boxes() -> None
     # a correct mined box, and a false detection where nothing is: the frame teaches a robot that is not there
     frame = MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40)), _mined((60, 60, 95, 95), DETECTOR_RULE)])
     result = audit([frame], truth)
-    assert (result.correct, result.detected.labels, result.detected.ghost) == (1, 1, 1)
+    assert (result.mined.correct, result.detected.labels, result.detected.ghost) == (1, 1, 1)
     assert result.wrong_frames == 1 and result.labels_precision == pytest.approx(0.5)
     assert result.as_metrics()["detector_ghost"] == 1 and result.as_metrics()["precision_0.5"] == 1.0
 
@@ -132,4 +133,4 @@ def test_a_box_whose_best_match_is_taken_takes_the_next_free_one() -> None:
     truth = {("s", "a"): Instances(np.array([[0, 0, 40, 40], [8, 0, 48, 40]]), np.ones(2), np.array(["robot"] * 2))}
     frame = MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40), DETECTOR_RULE), _mined((2, 0, 42, 40))])
     result = audit([frame], truth)
-    assert (result.correct, result.mined_counts.duplicate, result.wrong_frames) == (1, 0, 0)
+    assert (result.mined.correct, result.mined.duplicate, result.wrong_frames) == (1, 0, 0)
