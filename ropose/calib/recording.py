@@ -49,6 +49,7 @@ from ropose.structures import (
 )
 
 GENERATOR = "ropose.calib.recording"
+TIME_COLUMNS = ("time", "t", "timestamp", "time_s", "stamp")  # a CSV joint log's first header column
 CAMERA = "cam0"
 
 
@@ -99,6 +100,12 @@ def _raw_rows(path: Path) -> list[tuple[str, object]]:
             table = list(csv.reader(f))
     except (ValueError, UnicodeDecodeError) as exc:
         raise DataError(path, f"cannot read the joint log: {exc}") from None
+    if not table:
+        return []
+    header = [c.strip().lower() for c in table[0]]
+    if not header or header[0] not in TIME_COLUMNS:
+        raise DataError(path, f"line 1 should be the header (time, then one column per joint), got {table[0][:3]}: "
+                        "a log without one would lose its first sample", field="line 1")
     return [(f"line {i + 2}", r) for i, r in enumerate(table[1:]) if r]
 
 
@@ -306,6 +313,28 @@ def label_recording(source: Source, log: JointLog, labeller: RecordingLabeller, 
                            config_hash=combine(labeller.cfg.model_dump_json(), str(log.source)),
                            settings={"joint_log": str(log.source), "start_s": start, "fps": fps,
                                      "labels": labeller.cfg.model_dump(mode="json")})
+    try:
+        summary = _write_split(source, log, labeller, tmp, meta, start, fps, intrinsics_file, progress)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)  # an error or Ctrl-C half-way: no half split left behind
+        raise
+    _swap_in(tmp, out)
+    return summary
+
+
+def _swap_in(new: Path, out: Path) -> None:
+    """``new`` becomes ``out``; an existing ``out`` is moved aside first and removed only once ``new`` is in
+    place, so at every moment one complete split is there (or, on a crash, the old one beside it)."""
+    old = out.with_name(out.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if out.exists():
+        out.rename(old)
+    new.rename(out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_split(source: Source, log: JointLog, labeller: RecordingLabeller, tmp: Path, meta: DatasetMetadata,
+                 start: float, fps: float | None, intrinsics_file: Path, progress: bool) -> LabelSummary:
     writer = SplitWriter(tmp, meta)
     writer.write_metadata()
     summary, labels = LabelSummary(), []
@@ -334,7 +363,4 @@ def label_recording(source: Source, log: JointLog, labeller: RecordingLabeller, 
         labels.append(label)
         summary.labelled += 1
     writer.write_manifest(labels)
-    if out.exists():
-        shutil.rmtree(out)
-    tmp.rename(out)
     return summary

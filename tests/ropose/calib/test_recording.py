@@ -5,13 +5,14 @@ input are handled."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from ropose.app.source import open_source
+from ropose.app.source import Source, SourceFrame, open_source
 from ropose.calib.config import CameraCalibration, LabelConfig
 from ropose.calib.recording import (
     RecordingLabeller,
@@ -111,6 +112,30 @@ def test_intrinsics_for_another_image_size_are_refused(recording: Path) -> None:
     log = read_joint_log(recording / "joints.csv", labeller.dof)
     with pytest.raises(DataError, match="320x240 images, the recording's are 160x120"):
         label_recording(open_source(recording / "images"), log, labeller, recording / "bad", progress=False)
+
+
+def test_an_error_half_way_keeps_the_split_there_was_and_leaves_no_partial_one(recording: Path) -> None:
+    labeller = _labeller(recording)
+    log = read_joint_log(recording / "joints.csv", labeller.dof)
+    out = recording / "kept"
+    label_recording(open_source(recording / "images"), log, labeller, out, progress=False)
+    before = sorted(p.name for p in out.rglob("*"))
+
+    def broken() -> Iterator[SourceFrame]:
+        yield from list(open_source(recording / "images"))[:2]
+        raise KeyboardInterrupt  # Ctrl-C on the third frame
+
+    with pytest.raises(KeyboardInterrupt):
+        label_recording(Source("x", broken(), 6, None), log, labeller, out, progress=False)
+    assert sorted(p.name for p in out.rglob("*")) == before and len(open_split(out)) == 6
+    assert not out.with_name("kept.partial").exists() and not out.with_name("kept.old").exists()
+
+
+def test_a_csv_log_without_its_header_line_is_refused(tmp_path: Path) -> None:
+    bare = tmp_path / "bare.csv"
+    bare.write_text("0.0,0,0,0,0,0,0\n0.1,0,0,0,0,0,0\n")  # its first sample would be taken for the header
+    with pytest.raises(DataError, match="line 1 should be the header"):
+        read_joint_log(bare, 6)
 
 
 @pytest.mark.parametrize("n", [1, 3, 6, 9, 13, 15])
