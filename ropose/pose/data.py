@@ -93,8 +93,8 @@ def reference_length(instance: InstanceLabel, category: Category, skeleton: Skel
                      height: int) -> float:
     """PCK's reference length in image pixels: J0-J1 for a robot; for a person the torso, the longer of its
     two diagonals (shoulder to the other side's hip: unlike the shoulder width it keeps its length when the
-    person is seen from the side). The box diagonal where those are missing (outside the image and not known
-    to be in front of the camera)."""
+    person is seen from the side). The box diagonal where either end is not a real projection (`_projected`:
+    outside the image and behind the camera)."""
     names = skeleton.keypoints
     if category == Category.PERSON:
         pairs = [(names.index(a), names.index(b)) for a, b in PERSON_REFERENCE if a in names and b in names]
@@ -111,9 +111,14 @@ def reference_length(instance: InstanceLabel, category: Category, skeleton: Skel
 
 
 def _projected(instance: InstanceLabel, i: int) -> bool:
-    """Whether keypoint i's 2D label is a real projection: in the image, or in front of the camera."""
+    """Whether keypoint i's 2D label is a real projection: in the image, in front of the camera, or, for an
+    instance with no 3D of its own (a robot composite pasted in: only its 2D label is true), a finite one."""
     kp = instance.keypoints[i]
-    return kp.visibility != Visibility.OUTSIDE or (kp.camera is not None and kp.camera[2] > 0)
+    if kp.visibility != Visibility.OUTSIDE:
+        return True
+    if kp.camera is not None:
+        return kp.camera[2] > 0
+    return math.isfinite(kp.u) and math.isfinite(kp.v)
 
 
 def normalise(rgb: np.ndarray) -> torch.Tensor:

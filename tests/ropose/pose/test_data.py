@@ -249,3 +249,21 @@ def test_viewer_sides_swap_the_channels_of_a_person_turned_away_and_keep_the_lab
         expected = x["target"][:k][perm] if back else x["target"][:k]
         assert torch.equal(y["target"][:k], expected) and torch.equal(y["target"][k:], x["target"][k:])
     assert 0 < turned < len(a)
+
+
+def test_a_pasted_robot_with_its_base_off_the_image_is_measured_by_j0_j1_not_its_box() -> None:
+    """A robot composite pasted in has no 3D of its own: its J0-J1 off the image used to fall back to the box
+    diagonal, 5-10x longer, a far looser PCK."""
+    from ropose.pose.data import reference_length
+    from ropose.structures import Box, Category, InstanceLabel, KeypointLabel
+
+    uv = [(-8.0, 100.0), (4.0, 95.0), (40, 80), (70, 60), (90, 50), (100, 45), (105, 44)]  # J0 left of the image
+    keypoints = [KeypointLabel(name=n, u=u, v=v, visibility=Visibility.OUTSIDE if u < 0 else Visibility.VISIBLE)
+                 for n, (u, v) in zip(ARM_7.keypoints, uv, strict=True)]
+    pasted = InstanceLabel(instance_id=2, category=Category.ROBOT, model="ur10", skeleton=ARM_7.name,
+                           keypoints=keypoints, box=Box(x0=0, y0=40, x1=110, y1=110))
+    assert reference_length(pasted, Category.ROBOT, ARM_7, 160, 120) == pytest.approx(np.hypot(12.0, 5.0))
+    behind = [k.model_copy(update={"camera": [0.0, 0.0, -1.0]}) if k.visibility == Visibility.OUTSIDE else k
+              for k in keypoints]  # a real render's joint behind the camera: its 2D label is no projection
+    assert reference_length(pasted.model_copy(update={"keypoints": behind}), Category.ROBOT, ARM_7, 160,
+                            120) == pytest.approx(np.hypot(110, 70))
