@@ -152,7 +152,15 @@ class StreamApp:
     def warming(self) -> bool:
         """Whether the next frame still warms up: the first (exports, kernels chosen) or, with ``int8``, one
         while a network still calibrates (its quantisation runs after such a frame)."""
-        return self.counts["frames"] == 0 or (self.cfg.int8 and self.calibrating != [])
+        return self.counts["frames"] == 0 or (self.cfg.int8 and self._calibrating_now())
+
+    def _calibrating_now(self) -> bool:
+        """int8: whether a network is on its way to int8: the detector's until it has (it runs on every frame),
+        a pose network's once its category has shown up (one whose category never does holds nothing up)."""
+        if self.calibrating is None:
+            return True
+        detector = exported_nets(self.models.detector.model)
+        return any(n in detector or len(n.session.inputs) > 0 for n in self.calibrating)
 
     def process(self, frame: SourceFrame, upcoming: SourceFrame | None = None) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
@@ -177,9 +185,13 @@ class StreamApp:
 
     @property
     def _looks_ahead(self) -> bool:
-        """Whether the detector may run ahead: with ``pipeline``, once no network calibrates for int8 (a
-        network is swapped for its int8 one between two frames, never while it runs)."""
-        return self.cfg.pipeline and not (self.cfg.int8 and self.calibrating != [])
+        """Whether the detector may run ahead: with ``pipeline``, once the detector's network is no longer
+        calibrating for int8 (it is swapped for its int8 one between two frames, never while it runs ahead; the
+        pose networks run on this thread, so theirs may be swapped while it does)."""
+        if not self.cfg.pipeline or not self.cfg.int8:
+            return self.cfg.pipeline
+        detector = exported_nets(self.models.detector.model)
+        return self.calibrating is not None and not any(n in detector for n in self.calibrating)
 
     def _detect(self, image: np.ndarray) -> tuple[Instances, float]:
         t0 = time.perf_counter()

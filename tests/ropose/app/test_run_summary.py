@@ -55,6 +55,18 @@ def test_int8_calibration_frames_count_as_warm_up(files: tuple[Path, Path]) -> N
     assert summary.warmup == 2 and set(summary.steady) == set(summary.seconds)
 
 
+@pytest.mark.parametrize("pipeline", [False, True])
+def test_a_network_whose_category_never_shows_up_holds_neither_warm_up_nor_pipeline(files: tuple[Path, Path],
+                                                                                     pipeline: bool) -> None:
+    cfg = AppConfig(bf16=False, runtime="onnx", int8=True, calibration_frames=2, min_scores={"robot": 1.0},
+                    pipeline=pipeline)  # no robot is ever detected: the robot pose network never gets an input
+    app = StreamApp(Models.load(files[0], [files[1]], cfg, "cpu"), cfg, TrackerConfig(confirm_hits=1))
+    summary = run_stream(stream(5), app, [], progress=False)
+    assert summary.warmup == 2 and set(summary.steady) == set(summary.seconds)  # the detector's two frames
+    assert len(app.int8_files) == 1 and len(app.calibrating or []) == 1  # the pose network stays fp32
+    assert app._looks_ahead == pipeline
+
+
 def test_a_run_of_warm_up_frames_only_reports_no_steady_rate(files: tuple[Path, Path]) -> None:
     summary = _summary(files, AppConfig(bf16=False, runtime="onnx"), 1)
     assert summary.warmup == 1 and summary.steady == {} and summary.steady_fps == 0.0
