@@ -3,7 +3,9 @@ CPU plugin (fp32, or bf16 on its AMX kernels where the CPU has them).
 
 `torch.onnx.export` (the TorchScript exporter: the dynamo one needs onnxscript, and these are plain
 convolutional networks) writes each network's dense part to the user's cache (`export_path`), named and
-stamped with the checkpoint's hash so a retrained model is exported again, never run stale; never beside
+stamped with `export_key`: a hash of the weights exported (not of the file they were read from, which a
+`dvc repro` may replace in between), the layers, the exporter's versions and the code, so a retrained model or
+an upgrade is exported again, never run stale; never beside
 the checkpoint, whose folder is a DVC out (a new file there would make `dvc repro` retrain it) or read-only.
 Everything around the dense part stays the same torch code: the pose network's crops, flips and
 decoding, the detector's resizing, anchors, box decoding and NMS (torchvision's FCOS takes an
@@ -13,6 +15,7 @@ networks' arithmetic, which the tests bound.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import os
 import warnings
@@ -27,7 +30,7 @@ import torch
 from torch import nn
 
 from ropose.errors import RoposeError
-from ropose.fingerprint import file_hash
+from ropose.fingerprint import closure_hash
 from ropose.io import atomic_write_bytes
 from ropose.runtime import ISA_CAP_ENV, auto_threads
 
@@ -43,9 +46,30 @@ def cache_root() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ropose"
 
 
-def export_path(source: Path) -> Path:
-    """Where ``source``'s export lives: one file per checkpoint content (e.g. model-3f2a....onnx)."""
-    return cache_root() / "exported" / f"{source.stem}-{file_hash(source)}.onnx"
+def export_path(source: Path, key: str) -> Path:
+    """Where the export of ``source``'s network with `export_key` ``key`` lives (e.g. model-3f2a....onnx)."""
+    return cache_root() / "exported" / f"{source.stem}-{key}.onnx"
+
+
+def export_key(module: nn.Module, any_size: bool = False) -> str:
+    """What an export is made of, hashed: the weights in ``module`` now, its layers, torch, torchvision and the
+    opset, and the code of this module and of the ropose modules that define its layers."""
+    digest = hashlib.sha256()
+    for name, tensor in module.state_dict().items():
+        t = tensor.detach().cpu().contiguous().reshape(-1)
+        digest.update(f"{name}:{t.dtype}:{tuple(tensor.shape)}".encode())
+        digest.update(t.view(torch.uint8).numpy().tobytes())
+    code = sorted({type(m).__module__ for m in module.modules() if type(m).__module__.startswith("ropose.")})
+    versions = [torch.__version__, _torchvision_version(), str(OPSET), str(any_size), repr(module)]
+    for part in (*versions, *(closure_hash(c) for c in (__name__, *code))):
+        digest.update(part.encode())
+    return digest.hexdigest()[:16]
+
+
+def _torchvision_version() -> str:
+    import torchvision
+
+    return str(torchvision.__version__)
 
 
 def session(path: Path, runtime: str = "onnx", bf16: bool = False) -> Any:
@@ -117,10 +141,10 @@ def write_stamped(model: Any, target: Path, key: str, value: str) -> None:
     atomic_write_bytes(target, model.SerializeToString())
 
 
-def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path, outputs: list[str],
+def export(module: nn.Module, example: torch.Tensor, target: Path, key: str, outputs: list[str],
            any_size: bool = False) -> None:
-    """Export ``module`` to ``target`` atomically, stamped with ``source``'s hash; the batch axis is dynamic
-    and, with ``any_size``, the input's height and width (and the outputs' other axes) too."""
+    """Export ``module`` to ``target`` atomically, stamped with its `export_key` ``key``; the batch axis is
+    dynamic and, with ``any_size``, the input's height and width (and the outputs' other axes) too."""
     import onnx
 
     buffer = io.BytesIO()
@@ -130,7 +154,7 @@ def export(module: nn.Module, example: torch.Tensor, target: Path, source: Path,
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.onnx.export(module.eval().float(), (example,), buffer, input_names=["x"], output_names=outputs,
                           opset_version=OPSET, dynamic_axes=_axes(outputs, any_size), dynamo=False)
-    write_stamped(onnx.load_from_string(buffer.getvalue()), target, SOURCE_KEY, file_hash(source))
+    write_stamped(onnx.load_from_string(buffer.getvalue()), target, SOURCE_KEY, key)
 
 
 def _axes(outputs: list[str], any_size: bool) -> dict[str, dict[int, str]]:
@@ -142,13 +166,14 @@ def _axes(outputs: list[str], any_size: bool) -> dict[str, dict[int, str]]:
 
 def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outputs: list[str],
                     any_size: bool = False) -> Path:
-    """``source``'s ONNX file in the cache, exported now unless one of this very checkpoint is there (a broken
-    one is replaced)."""
-    target = export_path(source)
-    if not (target.is_file() and read_stamp(target, SOURCE_KEY) == file_hash(source)):
+    """``module``'s ONNX file in the cache (named after its checkpoint ``source``), exported now unless one of
+    these very weights, layers, versions and code is there (a broken one is replaced)."""
+    key = export_key(module, any_size)
+    target = export_path(source, key)
+    if not (target.is_file() and read_stamp(target, SOURCE_KEY) == key):
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
-            export(module, example, target, source, outputs, any_size)
+            export(module, example, target, key, outputs, any_size)
         except OSError as exc:
             raise RoposeError(f"{target}: cannot write the ONNX export here ({exc}; set {CACHE_ENV} to a "
                               f"writable folder)") from exc

@@ -11,8 +11,7 @@ import pytest
 import torch
 
 from ropose.detect.predict import Detector
-from ropose.exported import SOURCE_KEY, OpenVinoSession, export_path, read_stamp
-from ropose.fingerprint import file_hash
+from ropose.exported import SOURCE_KEY, OpenVinoSession, read_stamp
 from ropose.pose.predict import PoseEstimator
 from ropose.runtime import auto_threads, resolve_runtime
 from tests.helpers import tiny_model_files
@@ -77,18 +76,40 @@ def test_openvino_gives_what_eager_gives(files: tuple[Path, Path], bf16: bool) -
 def test_a_changed_checkpoint_is_exported_again(files: tuple[Path, Path], tmp_path: Path) -> None:
     pose = tmp_path / "pose.pt"
     shutil.copy(files[1], pose)
-    PoseEstimator.load(pose, runtime="onnx")
-    first = export_path(pose)
-    assert read_stamp(first, SOURCE_KEY) == file_hash(pose)
+    first = PoseEstimator.load(pose, runtime="onnx").model.path  # type: ignore[union-attr]
+    key = read_stamp(first, SOURCE_KEY)
+    assert key and first.name == f"pose-{key}.onnx"
     state = torch.load(pose, weights_only=False)
     next(iter(state["model"].values())).add_(1.0)  # retrained
     torch.save(state, pose)
-    PoseEstimator.load(pose, runtime="onnx")
-    onnx = export_path(pose)
-    assert onnx != first and read_stamp(onnx, SOURCE_KEY) == file_hash(pose)
+    onnx = PoseEstimator.load(pose, runtime="onnx").model.path  # type: ignore[union-attr]
+    assert onnx != first and read_stamp(onnx, SOURCE_KEY) not in (None, key)
     onnx.write_bytes(b"not onnx")  # a broken file is replaced, not run
-    PoseEstimator.load(pose, runtime="onnx")
-    assert read_stamp(onnx, SOURCE_KEY) == file_hash(pose)
+    assert PoseEstimator.load(pose, runtime="onnx").model.path == onnx  # type: ignore[union-attr]
+    assert read_stamp(onnx, SOURCE_KEY) == onnx.stem.split("-")[-1]
+
+
+def test_the_export_is_of_the_weights_loaded_not_of_a_file_replaced_since(files: tuple[Path, Path],
+                                                                           tmp_path: Path) -> None:
+    """A `dvc repro` that replaces model.pt while `ropose run` starts: the old weights were cached under the new
+    file's hash, and every later run of the new checkpoint ran them."""
+    from ropose.exported import onnx_pose_model
+    from ropose.pose.model import load_pose_checkpoint, pose_model_from_state
+
+    pose = tmp_path / "pose.pt"
+    shutil.copy(files[1], pose)
+    model, cfg = pose_model_from_state(load_pose_checkpoint(pose))
+    state = torch.load(pose, weights_only=False)
+    next(iter(state["model"].values())).add_(0.5)
+    torch.save(state, pose)  # replaced after the weights were read, before the export
+    net = onnx_pose_model(model.eval(), cfg.input_size, pose)
+    x = torch.rand(2, 3, *cfg.input_size)
+    with torch.no_grad():
+        assert (net(x) - model(x)).abs().max() < 1e-4  # the export is of the weights in hand
+        fresh = PoseEstimator.load(pose, runtime="onnx", bf16=False)
+        eager = PoseEstimator.load(pose, runtime="torch", bf16=False, device="cpu")
+        assert fresh.model.path != net.path  # type: ignore[union-attr]
+        assert (fresh.model(x) - eager.model(x.contiguous(memory_format=torch.channels_last))).abs().max() < 1e-4
 
 
 def test_the_models_folder_is_never_written(files: tuple[Path, Path], tmp_path: Path) -> None:
@@ -117,13 +138,13 @@ def test_auto_is_an_exported_runtime_on_the_cpu_and_torch_on_cuda(monkeypatch: p
 def test_an_openvino_session_on_fewer_threads_than_the_cores_is_not_pinned(files: tuple[Path, Path]) -> None:
     # the app's pipeline runs two sessions at once on half the threads each: pinned, both sat on one core
     _, pose = files
-    PoseEstimator.load(pose, runtime="onnx")  # the exported file
+    onnx = PoseEstimator.load(pose, runtime="onnx").model.path  # type: ignore[union-attr]  # the exported file
     threads = torch.get_num_threads()
     try:
         pinned = {}
         for count in (auto_threads(), 1):
             torch.set_num_threads(count)
-            pinned[count] = OpenVinoSession(export_path(pose), False).compiled.get_property("ENABLE_CPU_PINNING")
+            pinned[count] = OpenVinoSession(onnx, False).compiled.get_property("ENABLE_CPU_PINNING")
     finally:
         torch.set_num_threads(threads)
     assert pinned == {auto_threads(): True, 1: False}
