@@ -13,6 +13,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ropose.dataset.frame import SplitReader
+from ropose.errors import DataError
 from ropose.evaluate.tracking import mot_over_streams
 from ropose.instances import Instances
 from ropose.metrics.boxes import iou_matrix
@@ -25,7 +26,8 @@ from ropose.structures import Category, Visibility
 def score_records(records: Iterable[Mapping[str, Any]], reader: SplitReader, category: Category = Category.ROBOT,
                   match_iou: float = 0.5) -> dict[str, float]:
     """The run's ``category`` instances against the labels of ``reader``'s frames (matched by the record's
-    name, camera/index), one-to-one at IoU >= ``match_iou``."""
+    name, camera/index), one-to-one at IoU >= ``match_iou``; a frame the run reported unreadable counts its
+    instances as missed."""
     from ropose.app.outputs import records_to_instances
 
     skeleton_name = reader.metadata.skeletons.get(category.value, "arm7")
@@ -35,12 +37,16 @@ def score_records(records: Iterable[Mapping[str, Any]], reader: SplitReader, cat
     found = total = 0
     for rec in records:
         camera, _, index = str(rec["name"]).partition("/")
-        if not index.isdigit() or rec.get("error"):
+        if not index.isdigit():
             continue
-        frame = reader.frame(camera, int(index))
+        try:
+            frame = reader.frame(camera, int(index))
+        except DataError:
+            continue  # the label itself cannot be read: nothing to score against
         w, h = frame.intrinsics.width, frame.intrinsics.height
         labels = [i for i in frame.label.instances_of(category) if i.box is not None]
-        mine = records_to_instances(rec, category.value)
+        # a frame the run could not read still holds its instances: missed, not left out of the count
+        mine = Instances.empty() if rec.get("error") else records_to_instances(rec, category.value)
         truth = Instances.from_labels(labels)
         iou = iou_matrix(truth.boxes, mine.boxes)
         rows, cols = linear_sum_assignment(-iou) if iou.size else (np.zeros(0, int), np.zeros(0, int))

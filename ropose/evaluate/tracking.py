@@ -325,9 +325,10 @@ def _sequence(truth: Sequence[Instances], tracked: Sequence[Instances]) -> dict[
     tr_map: dict[int, int] = {}
     gt_ids, tr_ids, sims = [], [], []
     for gt, tr in zip(truth, tracked, strict=True):
-        keep = tr.track_ids >= 0 if tr.track_ids is not None else np.zeros(len(tr), bool)
+        ids = tr.track_ids if tr.track_ids is not None else np.full(len(tr), -1, np.int64)  # none: untracked
+        keep = ids >= 0
         g = np.array([gt_map.setdefault(int(i), len(gt_map)) for i in gt.track_ids.tolist()], int)  # type: ignore
-        t = np.array([tr_map.setdefault(int(i), len(tr_map)) for i in tr.track_ids[keep].tolist()], int)  # type: ignore
+        t = np.array([tr_map.setdefault(int(i), len(tr_map)) for i in ids[keep].tolist()], int)
         gt_ids.append(g)
         tr_ids.append(t)
         sims.append(iou_matrix(gt.boxes, tr.boxes[keep]))

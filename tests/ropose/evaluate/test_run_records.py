@@ -44,3 +44,13 @@ def test_records_of_the_labels_score_perfectly_and_far_off_ones_do_not(split: Pa
     empty = [{**r, "instances": []} for r in _records(split, 0.0)]
     none = score_records(empty, reader)
     assert none["found_fraction"] == 0.0 and none["pck_0.8"] == 0.0 and np.isfinite(none["pck_0.2"])
+
+
+def test_a_frame_the_run_could_not_read_counts_its_robots_as_missed(split: Path) -> None:
+    reader = open_split(split)
+    records = _records(split, 0.0)
+    records[1] = {"frame": records[1]["frame"], "name": records[1]["name"], "error": "not a readable image",
+                  "instances": []}
+    got = score_records(records, reader)
+    perfect = score_records(_records(split, 0.0), reader)
+    assert got["instances"] == perfect["instances"] and got["found_fraction"] < 1.0 and got["pck_0.2"] < 1.0
