@@ -159,6 +159,13 @@ BORDER_PX = 2.0  # a box this close to an image border is cut by it
 MIN_SIDE = 2.0  # a box with a side under this many pixels is no box (found boxes are not learnt from, ROIs not shown)
 
 
+def is_box(boxes: np.ndarray) -> np.ndarray:
+    """(N,) whether each xyxy box is one: finite, its sides at least `MIN_SIDE`."""
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    sides = np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
+    return np.isfinite(boxes).all(axis=1) & (sides >= MIN_SIDE)
+
+
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     """(N, 4) whether each xyxy box touches the image's left, top, right, bottom border."""
     w, h = image_size
@@ -256,6 +263,7 @@ class CategoryTracker:
         missed = np.flatnonzero(free_tracks & (t.lost | (frame - t.last_frame() > 1)))
         if cfg.reid_frames and len(missed) and len(unmatched):
             unmatched = self._reidentify(missed, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
+        unmatched = unmatched[is_box(found.boxes[unmatched])]  # no track is born of no box: its filter would be 1x1
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
                  desc.take(unmatched), cfg.confirm_hits if first else 1)

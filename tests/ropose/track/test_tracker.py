@@ -426,6 +426,15 @@ def test_a_zero_area_box_matched_on_its_pose_leaves_the_box_filter_as_it_was() -
         assert np.abs(after - box_of(poses[5])).max() < 6.0
 
 
+def test_no_track_is_born_of_a_box_that_is_no_box() -> None:
+    t = tracker(method=Method.KALMAN, confirm_hits=1)
+    pose = chain((200, 240), ARM_A)
+    centre = box_of(pose)[:2] / 2 + box_of(pose)[2:] / 2
+    got = t.update(0, with_boxes([pose], [np.array([*centre, *centre])]), SIZE)  # a point: a filter of 1x1
+    assert got.track_ids[0] == NO_TRACK and len(t.by_category["robot"].tracks) == 0
+    assert t.update(1, frame_of([pose]), SIZE).track_ids[0] > 0  # the same robot with its box starts one
+
+
 def test_a_pose_without_joints_keeps_the_tracks_chain_for_reidentification() -> None:
     t = tracker(max_missed=2, reid_frames=50)
     a = chain((200, 240), ARM_A)
