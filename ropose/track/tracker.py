@@ -159,11 +159,12 @@ BORDER_PX = 2.0  # a box this close to an image border is cut by it
 MIN_SIDE = 2.0  # a box with a side under this many pixels is no box (found boxes are not learnt from, ROIs not shown)
 
 
-def is_box(boxes: np.ndarray) -> np.ndarray:
-    """(N,) whether each xyxy box is one: finite, its sides at least `MIN_SIDE`."""
+def is_box(boxes: np.ndarray, min_side: float = MIN_SIDE) -> np.ndarray:
+    """(N,) whether each xyxy box is one: finite, its sides at least ``min_side`` (`kernels.is_degenerate`, the
+    filter's per-row test, says the same)."""
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
     sides = np.minimum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
-    return np.isfinite(boxes).all(axis=1) & (sides >= MIN_SIDE)
+    return np.isfinite(boxes).all(axis=1) & (sides >= min_side)
 
 
 def border_sides(boxes: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -451,5 +452,4 @@ def uncovered(predicted: Instances, detected: Instances, iou: float = 0.5, min_s
         d = detected.of(str(category)).boxes
         if len(d):
             keep[p] &= iou_matrix(predicted.boxes[p], d).max(axis=1) < iou
-    sides = np.minimum(predicted.boxes[:, 2] - predicted.boxes[:, 0], predicted.boxes[:, 3] - predicted.boxes[:, 1])
-    return predicted[keep & (sides >= min_side)]
+    return predicted[keep & is_box(predicted.boxes, min_side)]
