@@ -169,8 +169,9 @@ def main() -> None:
     def to_image(maps: torch.Tensor) -> np.ndarray:
         return input_to_image(to_input(maps), crops.matrix).numpy()
 
-    _, scores, _ = decode_heatmaps(crops.maps, decode, est.cfg.input_size, crop_sizes=crops.crop_size)
-    scores = scores.numpy()
+    plain_coords, plain_scores, _ = decode_heatmaps(crops.maps, decode, est.cfg.input_size,
+                                                    crop_sizes=crops.crop_size)  # once: points and scores
+    scores, plain_input = plain_scores.numpy(), plain_coords.numpy()
 
     def row(name: str, pred: np.ndarray) -> str:
         errors = KeypointErrors.compute(pred, crops.gt, crops.valid, crops.ref)
@@ -181,7 +182,7 @@ def main() -> None:
         return (f"| {name} | {errors.pck(0.2)[1]:.3f} | {errors.pck(0.5)[1]:.3f} | {errors.pck(0.8)[1]:.3f} | "
                 f"{oks['AP']:.3f} | {oks['AP75']:.3f} | {lr['lr.collapsed']:.3f} | {lr['lr.swapped']:.3f} |")
 
-    plain = to_image(crops.maps)
+    plain = input_to_image(plain_coords, crops.matrix).numpy()
     rows = [row("plain decode (what `evaluate` reports)", plain)]
     rows.append(row("plain, each pair's sides by the oracle", best_of([plain, plain[:, est.flip_permutation]],
                                                                       crops, pairs)))
@@ -199,7 +200,6 @@ def main() -> None:
     front_clear = crops.clear & crops.front
     front_side = 1.0 if np.mean(label_side[front_clear] > 0) > 0.5 else -1.0
     agree = float(np.mean(np.where(crops.front, front_side, -front_side)[crops.clear] == label_side[crops.clear]))
-    plain_input = to_input(crops.maps).numpy()
     up = plain_input[:, neck] - plain_input[:, pelvis]
     h, w = crops.maps.shape[-2:]
     peaks_input = peaks * np.array([est.cfg.input_size[1] / w, est.cfg.input_size[0] / h])  # offsets only
