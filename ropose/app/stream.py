@@ -122,9 +122,11 @@ class StreamApp:
     int8_files: list[Path] = field(default_factory=list)
     _ahead: tuple[SourceFrame, Future[tuple[Instances, float]]] | None = None  # pipeline: the next detection
     _worker: ThreadPoolExecutor | None = None
+    _detector_nets: list[ExportedNet] = field(default_factory=list)  # int8: the detector's, found once
 
     def _start_calibration(self) -> None:
         """int8: every exported network not quantised before (models reused by another app stay) records."""
+        self._detector_nets = exported_nets(self.models.detector.model)
         self.calibrating = [n for n in self.models.exported() if not n.int8]
         for net in self.calibrating:
             net.record(self.cfg.calibration_frames)
@@ -159,8 +161,11 @@ class StreamApp:
         a pose network's once its category has shown up (one whose category never does holds nothing up)."""
         if self.calibrating is None:
             return True
-        detector = exported_nets(self.models.detector.model)
-        return any(n in detector or len(n.session.inputs) > 0 for n in self.calibrating)
+        return self._detector_calibrating() or any(len(n.session.inputs) > 0 for n in self.calibrating)
+
+    def _detector_calibrating(self) -> bool:
+        """int8: whether the detector's network still records (asked twice a frame: no module walk)."""
+        return self.calibrating is None or any(n in self._detector_nets for n in self.calibrating)
 
     def process(self, frame: SourceFrame, upcoming: SourceFrame | None = None) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
@@ -190,8 +195,7 @@ class StreamApp:
         pose networks run on this thread, so theirs may be swapped while it does)."""
         if not self.cfg.pipeline or not self.cfg.int8:
             return self.cfg.pipeline
-        detector = exported_nets(self.models.detector.model)
-        return self.calibrating is not None and not any(n in detector for n in self.calibrating)
+        return not self._detector_calibrating()
 
     def _detect(self, image: np.ndarray) -> tuple[Instances, float]:
         t0 = time.perf_counter()
