@@ -85,7 +85,7 @@ def check_geometry(points: F64) -> None:
     (`solve` tries both of a plane's poses and reports whether they fit about equally)."""
     if len(points) < 4:
         raise CalibrationError(f"{len(points)} usable correspondences: a camera pose needs at least 4")
-    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    spread = _extents(points)
     if spread[1] < 1e-3 * max(spread[0], 1e-12):
         raise CalibrationError("the correspondences' 3D points lie on one line: the pose is not determined "
                                "(move the arm between frames)")
@@ -98,8 +98,13 @@ SAME_PLACE_M = 1e-3  # correspondences closer in the base frame are one place se
 
 def is_planar(points: F64) -> bool:
     """Whether the points lie (nearly) on one plane, where IPPE's two poses both need trying."""
-    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    spread = _extents(points)
     return bool(spread[2] < PLANAR_RATIO * max(spread[0], 1e-12))
+
+
+def _extents(points: F64) -> np.ndarray:
+    """The points' spread along their principal axes, largest first (singular values of the centred points)."""
+    return np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
 
 
 def distinct_places(points: F64, tol: float = SAME_PLACE_M) -> np.ndarray:
