@@ -389,6 +389,9 @@ app:
   runtime: auto
   int8: false
   calibration_frames: 16
+  int8_check_every: 64
+  int8_drift: 0.025
+  int8_recalibrations: 2
   pipeline: false
 track_bench:
   noise_sigma: 0.5

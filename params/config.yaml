@@ -264,6 +264,9 @@ app:                    # `ropose run`, the streaming application (each has a CL
   runtime: auto                     # auto (OpenVINO on a CPU, torch on CUDA) | torch | onnx | openvino
   int8: false                       # onnx / openvino: the networks in int8, calibrated on the stream (docs/app.md)
   calibration_frames: 16            # int8: inputs each network records (in fp32) before it is quantised
+  int8_check_every: 64              # int8: inputs 1, 2, 4 ... then every N also run in fp32 to compare (docs/app.md)
+  int8_drift: 0.025                 # int8: peaks or box edges this fraction of the box off fp32 twice: recalibrate
+  int8_recalibrations: 2            # int8: then fp32 for good
   pipeline: false                   # the detector on the next frame while this one is posed (docs/app.md)
 
 track_bench:            # the tracking benchmark (reports/track; thesis 5.6)

@@ -345,6 +345,12 @@ def run_app(
                                                   "first inputs of the stream (run in fp32)")] = None,
     calibration_frames: Annotated[int | None, typer.Option(min=1, help="int8: inputs each network calibrates on")
                                   ] = None,
+    int8_check_every: Annotated[int | None, typer.Option(min=0, help="int8: compare with fp32 on inputs 1, 2, "
+                                                                 "4 ... then every N (0: never)")] = None,
+    int8_drift: Annotated[float | None, typer.Option(min=0, max=1, help="int8: drift from fp32 (a fraction of the "
+                                                                   "box) that recalibrates a network")] = None,
+    int8_recalibrations: Annotated[int | None, typer.Option(min=0, help="int8: recalibrations before a network "
+                                                                    "runs fp32 for good")] = None,
     pipeline: Annotated[bool | None, typer.Option(help="run the detector on the next frame while this one is "
                                                       "posed and tracked (two workers, half the threads each)")
                         ] = None,
@@ -363,7 +369,9 @@ def run_app(
     overrides = {k: v for k, v in {"tracking": tracking, "tracking_first": tracking_first,
                                    "redetect_every": redetect_every, "detector_views": detector_views,
                                    "pose_views": pose_views, "runtime": runtime, "int8": int8,
-                                   "calibration_frames": calibration_frames, "pipeline": pipeline,
+                                   "calibration_frames": calibration_frames, "int8_check_every": int8_check_every,
+                                   "int8_drift": int8_drift, "int8_recalibrations": int8_recalibrations,
+                                   "pipeline": pipeline,
                                    "min_scores": _class_scores(min_score)}.items()
                  if v is not None}
     track = {} if keypoint_score is None else {"keypoint_score": keypoint_score}

@@ -35,6 +35,9 @@ from ropose.io import atomic_write_bytes
 from ropose.runtime import ISA_CAP_ENV, auto_threads
 
 OPSET = 17
+PEAK_MIN = 0.1  # int8 check: a heatmap whose fp32 maximum is below this has no peak to compare
+PEAK_TIE = 0.9  # int8 check: measured, a tie's other mode reads 0.96-1.0 of the peak, a drifted peak 0.10-0.73
+BOX_MIN, TOP_ANCHORS = 0.1, 20  # int8 check: the detector's anchors compared (fp32's score, else its best)
 SOURCE_KEY = "ropose.source_sha256"
 CACHE_ENV = "ROPOSE_CACHE_DIR"
 
@@ -181,50 +184,81 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
 
 
 class RecordingSession:
-    """A session that keeps a copy of the first ``limit`` inputs it runs, for calibration."""
+    """A session that keeps a copy of its inputs until it holds ``limit`` (those given first included)."""
 
-    def __init__(self, inner: Any, limit: int) -> None:
-        self.inner, self.limit, self.inputs = inner, limit, []  # type: list[np.ndarray]
+    def __init__(self, inner: Any, limit: int, inputs: list[np.ndarray] | None = None) -> None:
+        self.inner, self.limit, self.inputs = inner, limit, list(inputs or [])
+        self.given = len(self.inputs)
+
+    @property
+    def full(self) -> bool:
+        return len(self.inputs) >= self.limit
+
+    @property
+    def recorded(self) -> int:
+        """Inputs this session recorded itself."""
+        return len(self.inputs) - self.given
 
     def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
-        if len(self.inputs) < self.limit:
+        if not self.full:
             self.inputs.append(np.array(feeds["x"], dtype=np.float32, copy=True))
         return self.inner.run(names, feeds)
 
 
 class ExportedNet(nn.Module):
     """An exported network's session, which can record its inputs and then run the int8 file calibrated on them
-    (`ropose.quantize.to_int8`)."""
+    (`ropose.quantize.to_int8`), and go back to its fp32 file."""
 
     def __init__(self, path: Path, runtime: str, bf16: bool) -> None:
         super().__init__()
-        self.path, self.int8 = path, False
-        self.session: Any = session(path, runtime, bf16)
+        self.path, self.fp32_path, self.int8 = path, path, False
+        self.fp32: Any = session(path, runtime, bf16)
+        self.session: Any = self.fp32
+        self.calibration: list[np.ndarray] = []  # the inputs the int8 file now running was calibrated on
 
     def record(self, limit: int) -> None:
-        """Keep the next ``limit`` inputs (running them as before)."""
-        self.session = RecordingSession(self.session, limit)
+        """Run fp32 and keep the next ``limit`` inputs, after those the int8 file was calibrated on (none the
+        first time): a recalibration covers the stream so far and what it became."""
+        self.path, self.int8 = self.fp32_path, False
+        self.session = RecordingSession(self.fp32, len(self.calibration) + limit, self.calibration)
 
-    def run_int8(self, path: Path) -> None:
-        """Run the int8 file ``path`` from now on."""
+    def run_int8(self, path: Path, inputs: list[np.ndarray], session_of: Any = None) -> None:
+        """Run the int8 file ``path``, calibrated on ``inputs``, from now on; ``session_of``: what wraps its
+        session (the int8 check), given it and the fp32 session."""
         # ONNX Runtime whatever ran fp32: OpenVINO on the QDQ file made later torch work segfault (docs/app.md)
-        self.path, self.session, self.int8 = path, session(path, "onnx", False), True
+        int8 = session(path, "onnx", False)
+        self.path, self.int8, self.calibration = path, True, list(inputs)
+        self.session = int8 if session_of is None else session_of(int8, self.fp32)
+
+    def run_fp32(self) -> None:
+        """Run the fp32 file from now on."""
+        self.path, self.session, self.int8 = self.fp32_path, self.fp32, False
+
+    def int8_error(self, int8: list[np.ndarray], fp32: list[np.ndarray]) -> float:
+        """How far the int8 outputs of one input are from fp32's, as a fraction of the box the network sees."""
+        raise NotImplementedError
 
 
 class OnnxNet(ExportedNet):
-    """A single-input, single-output exported network, called like the torch module it replaces."""
+    """A single-input, single-output exported network, called like the torch module it replaces: the pose
+    network, whose output is its maps, the first ``joints`` of them the joints' heatmaps."""
 
-    def __init__(self, path: Path, runtime: str = "onnx", bf16: bool = False) -> None:
+    def __init__(self, path: Path, runtime: str = "onnx", bf16: bool = False, joints: int | None = None) -> None:
         super().__init__(path, runtime, bf16)
+        self.joints = joints
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.session.run(None, {"x": x.float().contiguous().numpy()})[0]
         return torch.from_numpy(out)
 
+    def int8_error(self, int8: list[np.ndarray], fp32: list[np.ndarray]) -> float:
+        return peak_shift(int8[0], fp32[0], self.joints)
+
 
 def onnx_pose_model(model: nn.Module, input_size: tuple[int, int], source: Path, runtime: str = "onnx",
-                    bf16: bool = False) -> OnnxNet:
-    return OnnxNet(ensure_exported(model, torch.zeros(1, 3, *input_size), source, ["maps"]), runtime, bf16)
+                    bf16: bool = False, joints: int | None = None) -> OnnxNet:
+    """``joints``: how many of the maps are the joints' heatmaps (the first; the rest: background, facing)."""
+    return OnnxNet(ensure_exported(model, torch.zeros(1, 3, *input_size), source, ["maps"]), runtime, bf16, joints)
 
 
 class _Dense(nn.Module):
@@ -256,6 +290,9 @@ class _OnnxBackbone(ExportedNet):
         shell = x.new_zeros(())
         return OrderedDict((str(i), shell.expand(x.shape[0], 1, int(h), int(w))) for i, (h, w) in enumerate(sizes))
 
+    def int8_error(self, int8: list[np.ndarray], fp32: list[np.ndarray]) -> float:
+        return box_shift(int8, fp32)
+
 
 class _StashedHead(nn.Module):
     def __init__(self, backbone: _OnnxBackbone) -> None:
@@ -279,6 +316,42 @@ def onnx_detector(model: nn.Module, input_size: tuple[int, int], source: Path, r
     backbone = _OnnxBackbone(path, model.backbone.out_channels, runtime, bf16)
     model.backbone, model.head = backbone, _StashedHead(backbone)
     return model
+
+
+def peak_shift(maps: np.ndarray, reference: np.ndarray, joints: int | None = None) -> float:
+    """How far ``maps`` move the peaks of ``reference`` (both (N, C, H, W); the first ``joints`` channels are
+    heatmaps): the median over the heatmaps with a peak (a maximum of at least `PEAK_MIN`) of the distance
+    between the two maxima, as a fraction of the map's diagonal, which is about the box's (the crop is the box).
+    Where ``reference`` is as high at ``maps``' maximum as `PEAK_TIE` x its own, the two chose between modes of
+    one height (a symmetric part: int8's rounding flips such ties on any calibration), which counts as 0."""
+    a, b = maps[:, :joints], reference[:, :joints]
+    n, c, h, w = b.shape
+    a, b = a.reshape(n, c, -1), b.reshape(n, c, -1)
+    top = b.max(axis=-1)
+    peaked = top >= PEAK_MIN
+    if not peaked.any():
+        return 0.0
+    ia, ib = a.argmax(axis=-1), b.argmax(axis=-1)
+    tie = np.take_along_axis(b, ia[..., None], axis=-1)[..., 0] >= PEAK_TIE * top
+    shift = np.where(tie, 0.0, np.hypot(ia // w - ib // w, ia % w - ib % w))[peaked]
+    return float(np.median(shift)) / float(np.hypot(h, w))
+
+
+def box_shift(head: list[np.ndarray], reference: list[np.ndarray]) -> float:
+    """How far ``head`` (an FCOS head's class logits, box regression, centredness) moves the boxes of
+    ``reference``: the median over the anchors ``reference`` scores at least `BOX_MIN` (else its `TOP_ANCHORS`
+    best) of the change of the four edges over their sum (FCOS regresses them in anchor sizes): a fraction of
+    the box."""
+    score = np.sqrt(_sigmoid(reference[0]).max(axis=-1) * _sigmoid(reference[2][..., 0]))
+    kept = score >= BOX_MIN
+    if not kept.any():
+        kept = score >= np.sort(score, axis=None)[-min(TOP_ANCHORS, score.size)]
+    edges = np.abs(head[1] - reference[1]).sum(axis=-1) / np.maximum(np.abs(reference[1]).sum(axis=-1), 1e-6)
+    return float(np.median(edges[kept]))
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # exp(-x) would overflow on a strongly negative logit
 
 
 def exported_nets(module: nn.Module) -> list[ExportedNet]:

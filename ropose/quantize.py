@@ -12,9 +12,10 @@ from __future__ import annotations
 import hashlib
 import logging
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +23,10 @@ from ropose.errors import RoposeError
 from ropose.exported import ExportedNet, RecordingSession, read_stamp, write_stamped
 
 CALIBRATION_KEY = "ropose.calibration_sha256"
+# the int8 check's limit: at least this x the network's int8 error on its own calibration inputs (measured, ci
+# detector: up to 0.039 of the box on diverse val frames where it was calibrated, 0.047 on the val frames after;
+# a dark start: 0.006 where calibrated, 0.039-0.067 after), on that many of them
+OWN_RATIO, OWN_INPUTS = 2.0, 16
 
 
 def calibration_digest(inputs: list[np.ndarray]) -> str:
@@ -91,10 +96,58 @@ def _quiet_onnxruntime() -> Iterator[None]:
         root.removeFilter(note)
 
 
-def to_int8(net: ExportedNet) -> Path:
-    """Quantise ``net`` on the inputs its `ExportedNet.record` kept and run the int8 file from now on; the file."""
+class CheckedSession:
+    """An int8 session that also runs fp32 on some of its inputs and compares the two by ``error`` (e.g.
+    `ExportedNet.int8_error`): `drifted` once two checks in a row are over ``tolerance``. It checks often just
+    after the calibration, where a stream that starts unlike it shows (the 1st, 2nd, 4th, 8th ... input), then
+    on every ``every``-th. A calibration is of the inputs seen first; a stream that changes after them (a dark
+    start, a light switched on) leaves int8's ranges behind, and its boxes and keypoints with them."""
+
+    def __init__(self, int8: Any, fp32: Any, error: Callable[[list[Any], list[Any]], float], every: int,
+                 tolerance: float) -> None:
+        self.inner, self.fp32, self.error, self.every, self.tolerance = int8, fp32, error, every, tolerance
+        self.calls, self.over = 0, 0
+        self.errors: list[float] = []
+
+    def _checks(self) -> bool:
+        n = self.calls
+        return n % self.every == 0 or (n < self.every and n & (n - 1) == 0)
+
+    def run(self, names: list[str] | None, feeds: dict[str, Any]) -> list[Any]:
+        out = self.inner.run(names, feeds)
+        self.calls += 1
+        if self._checks():  # in the same call: a network shared by threads is compared on what it ran
+            error = self.error(out, self.fp32.run(names, feeds))
+            self.errors.append(error)
+            self.over = self.over + 1 if error > self.tolerance else 0
+        return out
+
+    @property
+    def drifted(self) -> bool:
+        return self.over >= 2
+
+
+def own_error(int8: Any, fp32: Any, error: Callable[[list[Any], list[Any]], float],
+              inputs: list[np.ndarray]) -> float:
+    """The largest ``error`` of the int8 session against fp32 on (up to `OWN_INPUTS`, evenly spread of) the
+    inputs it was calibrated on: what int8 costs this network where its ranges fit."""
+    picked = [inputs[int(i)] for i in np.unique(np.linspace(0, len(inputs) - 1, min(OWN_INPUTS, len(inputs))))]
+    return max(error(int8.run(None, {"x": x}), fp32.run(None, {"x": x})) for x in picked)
+
+
+def to_int8(net: ExportedNet, check_every: int = 0, tolerance: float = 0.025) -> Path:
+    """Quantise ``net`` on the inputs its `ExportedNet.record` kept and run the int8 file from now on; the file.
+    ``check_every``: compared with fp32 at least every that many inputs (`CheckedSession`; 0: never), drifted
+    where off by more than ``tolerance`` or by `OWN_RATIO` x its `own_error`, whichever is more (a network
+    whose int8 already differs that much where it was calibrated is not drifting there)."""
     if not isinstance(net.session, RecordingSession):
         raise RoposeError(f"{net.path}: nothing recorded to calibrate the int8 network on")
-    path = quantize(net.path, net.session.inputs)
-    net.run_int8(path)
+    inputs = net.session.inputs
+    path = quantize(net.fp32_path, inputs)
+
+    def checked(int8: Any, fp32: Any) -> CheckedSession:
+        own = own_error(int8, fp32, net.int8_error, inputs)
+        return CheckedSession(int8, fp32, net.int8_error, check_every, max(tolerance, OWN_RATIO * own))
+
+    net.run_int8(path, inputs, checked if check_every else None)
     return path

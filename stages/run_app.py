@@ -165,11 +165,14 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
     if finetuner is not None:
         found.append(finetuner)
     summary = run_stream(stream, app, found, progress, limit)
-    for path in app.int8_files:
-        say(f"int8: calibrated on the stream's first {app_cfg.calibration_frames} inputs: {path}")
+    for event in app.int8_events:
+        say(event)
     if app.calibrating:
         say(f"int8: still fp32 (fewer than {app_cfg.calibration_frames} inputs seen): "
             + ", ".join(str(n.path) for n in app.calibrating))
+    if app.recalibrating:
+        say("int8: still fp32, recording again after a drift: "
+            + ", ".join(str(n.fp32_path) for n in app.recalibrating))
     return summary
 
 

@@ -47,6 +47,14 @@ class AppConfig(Strict):
     int8: bool = Field(False, description="the exported networks (runtime onnx or openvino) in int8, each "
                        "calibrated on its first calibration_frames inputs of the stream, which run in fp32")
     calibration_frames: int = Field(16, ge=1, description="int8: inputs each network records to calibrate on")
+    int8_check_every: int = Field(64, ge=0, description="int8: a network also runs in fp32 on its 1st, 2nd, "
+                                  "4th ... input after a calibration, then on every this many, to compare "
+                                  "(0: never)")
+    int8_drift: float = Field(0.025, gt=0, lt=1, description="int8: keypoint peaks or box edges moved this "
+                              "fraction of their box from fp32's, in two checks in a row, recalibrate the network "
+                              "(on its inputs so far and the next calibration_frames)")
+    int8_recalibrations: int = Field(2, ge=0, description="int8: recalibrations of a network before it runs "
+                                     "fp32 for good")
     pipeline: bool = Field(False, description="the detector runs on the next frame while this frame's poses and "
                            "tracks are found: two workers, each with half the threads (not with tracking_first, "
                            "which decides per frame whether the detector runs)")

@@ -20,6 +20,7 @@ are those of the sequential loop.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -36,7 +37,7 @@ from ropose.instances import Instances
 from ropose.pose.config import DecodeConfig
 from ropose.pose.crop import joints_boxes
 from ropose.pose.predict import PoseEstimator
-from ropose.quantize import to_int8
+from ropose.quantize import CheckedSession, to_int8
 from ropose.runtime import EXPORTED_RUNTIMES, resolve_runtime
 from ropose.track.config import TrackerConfig
 from ropose.track.descriptor import visible_joints
@@ -119,24 +120,51 @@ class StreamApp:
     resets: int = 0  # trackers restarted on a new stream or image size
     counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0})
     calibrating: list[ExportedNet] | None = None  # int8: the networks still recording their calibration inputs
+    recalibrating: list[ExportedNet] = field(default_factory=list)  # int8: drifted from fp32, recording again
     int8_files: list[Path] = field(default_factory=list)
+    int8_events: list[str] = field(default_factory=list)  # int8: each calibration and drift, said at the end
     _ahead: tuple[SourceFrame, Future[tuple[Instances, float]]] | None = None  # pipeline: the next detection
     _worker: ThreadPoolExecutor | None = None
     _detector_nets: list[ExportedNet] = field(default_factory=list)  # int8: the detector's, found once
+    _nets: list[ExportedNet] = field(default_factory=list)  # int8: every exported network, found once
+    _recalibrations: Counter[ExportedNet] = field(default_factory=Counter)
 
     def _start_calibration(self) -> None:
         """int8: every exported network not quantised before (models reused by another app stay) records."""
-        self._detector_nets = exported_nets(self.models.detector.model)
-        self.calibrating = [n for n in self.models.exported() if not n.int8]
+        self._detector_nets, self._nets = exported_nets(self.models.detector.model), self.models.exported()
+        self.calibrating = [n for n in self._nets if not n.int8]
         for net in self.calibrating:
             net.record(self.cfg.calibration_frames)
 
     def _quantise_calibrated(self) -> None:
         """int8: quantise each network that has recorded enough inputs."""
         assert self.calibrating is not None
-        for net in [n for n in self.calibrating if len(n.session.inputs) >= self.cfg.calibration_frames]:
-            self.int8_files.append(to_int8(net))
-            self.calibrating.remove(net)
+        for waiting in (self.calibrating, self.recalibrating):
+            for net in [n for n in waiting if n.session.full]:
+                inputs = len(net.session.inputs)
+                self.int8_files.append(to_int8(net, self.cfg.int8_check_every, self.cfg.int8_drift))
+                self.int8_events.append(f"int8: {net.fp32_path.name} calibrated on {inputs} inputs: {net.path}")
+                waiting.remove(net)
+
+    def _check_int8(self) -> None:
+        """int8: a network whose int8 outputs drifted from fp32's (`CheckedSession`) records again, after the
+        inputs it was calibrated on, and is quantised anew on all of them; one that has been recalibrated
+        ``int8_recalibrations`` times runs fp32 from then on."""
+        for net in self._nets:
+            checked = net.session
+            if not isinstance(checked, CheckedSession) or not checked.drifted:
+                continue
+            said = f"int8: {net.path.name} drifted from fp32 ({checked.errors[-1]:.3f} of the box, limit " \
+                   f"{checked.tolerance:.3f})"
+            if self._recalibrations[net] < self.cfg.int8_recalibrations:
+                self._recalibrations[net] += 1
+                net.record(self.cfg.calibration_frames)
+                self.recalibrating.append(net)
+                self.int8_events.append(f"{said}: calibrating again, on its {len(net.calibration)} inputs and "
+                                        f"the next {self.cfg.calibration_frames}")
+            else:
+                net.run_fp32()
+                self.int8_events.append(f"{said} after {self._recalibrations[net]} recalibrations: fp32 from now on")
 
     def _tracker_for(self, frame: SourceFrame, size: tuple[int, int]) -> Tracker | None:
         if not self.cfg.tracking:
@@ -161,21 +189,24 @@ class StreamApp:
         a pose network's once its category has shown up (one whose category never does holds nothing up)."""
         if self.calibrating is None:
             return True
-        return self._detector_calibrating() or any(len(n.session.inputs) > 0 for n in self.calibrating)
+        return self._detector_calibrating() or any(n.session.recorded > 0 for n in self.calibrating)
 
     def _detector_calibrating(self) -> bool:
-        """int8: whether the detector's network still records (asked twice a frame: no module walk)."""
-        return self.calibrating is None or any(n in self._detector_nets for n in self.calibrating)
+        """int8: whether the detector's network still records, or records again (asked twice a frame: no module
+        walk)."""
+        return self.calibrating is None or any(n in self._detector_nets
+                                               for n in (*self.calibrating, *self.recalibrating))
 
     def process(self, frame: SourceFrame, upcoming: SourceFrame | None = None) -> FrameResult:
         """One frame's instances; an unreadable frame gives an empty result (counted, the tracks kept). With
-        ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised.
-        ``upcoming``: the frame the next call will get; with ``pipeline`` its detector starts as soon as this
-        frame's detections are in."""
+        ``int8``, the networks run in fp32 and record their inputs until each has enough to be quantised, and
+        then are checked against fp32 (`_check_int8`). ``upcoming``: the frame the next call will get; with
+        ``pipeline`` its detector starts as soon as this frame's detections are in."""
         if self.cfg.int8 and self.calibrating is None:
             self._start_calibration()
         result = self._process(frame, upcoming)
-        if self.calibrating:
+        if self.cfg.int8:
+            self._check_int8()
             self._quantise_calibrated()
         return result
 

@@ -180,7 +180,7 @@ class PoseEstimator:
             from ropose.exported import onnx_pose_model
 
             low = bf16 and bf16_supported(torch.device("cpu"))
-            return cls(onnx_pose_model(model.eval(), cfg.input_size, path, runtime, low), cfg, card,
+            return cls(onnx_pose_model(model.eval(), cfg.input_size, path, runtime, low, cfg.num_joints), cfg, card,
                        torch.device("cpu"), False, batch_size)
         return cls.of(model, cfg, card, device, bf16, batch_size)
 

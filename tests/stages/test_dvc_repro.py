@@ -234,6 +234,41 @@ def test_ropose_run_on_a_sequence_writes_what_the_evaluation_scores(ci_repro: Pa
     assert len(unconfirmed) <= 0.2 * len(robots) and all(i["source"] == "detector" for i in unconfirmed), unconfirmed
 
 
+def test_int8_recalibrates_a_detector_that_calibrated_on_a_dark_start(ci_repro: Path) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from ropose.app.config import AppConfig
+    from ropose.app.source import open_source
+    from ropose.app.stream import Models, StreamApp
+    from ropose.exported import exported_nets
+    from ropose.track.config import TrackerConfig
+
+    frames = [f for f in open_source(str(ci_repro / "data/composite/seq_0")) if f.image is not None]
+    cfg = AppConfig(bf16=False, runtime="onnx", int8=True, int8_check_every=1, tracking=False)
+
+    def run(stream: list) -> StreamApp:  # type: ignore[type-arg]
+        models = Models.load(ci_repro / "models/detector/model.pt", [ci_repro / "models/pose_robot/model.pt"], cfg,
+                             "cpu")
+        app = StreamApp(models, cfg, TrackerConfig())
+        for frame in stream:
+            app.process(frame)
+        return app
+
+    # calibrated on the stream's first 16 frames as they are: every later input checked, none drifts (measured
+    # on the ci networks, Zen 3: the detector's checks 0.005-0.011 of the box, the pose network's 0)
+    normal = run(frames)
+    assert len(frames) > cfg.calibration_frames + 2 and not any("drifted" in e for e in normal.int8_events)
+    # calibrated on them at a quarter of their brightness: the detector's boxes on the normal frames after move
+    # by 4-7 % of their size (measured), and it calibrates again
+    dark = [dataclasses.replace(f, image=(f.image * 0.25).astype(np.uint8)) for f in frames[:16]]
+    darkened = run(dark + frames[16:])
+    (detector,) = exported_nets(darkened.models.detector.model)
+    assert detector in darkened.recalibrating, darkened.int8_events
+    assert any("drifted" in e and "calibrating again, on its 16 inputs" in e for e in darkened.int8_events)
+
+
 def _runs(root: Path, stage: str) -> list:  # type: ignore[type-arg]
     import mlflow
 
