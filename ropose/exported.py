@@ -18,10 +18,11 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from ropose.io import atomic_write_bytes
 from ropose.runtime import ISA_CAP_ENV, auto_threads
 
 OPSET = 17
+CACHE_DAYS = 30.0  # a cached export or int8 file unused this long is removed when another is written
 PEAK_MIN = 0.1  # int8 check: a heatmap whose fp32 maximum is below this has no peak to compare
 PEAK_TIE = 0.9  # int8 check: measured, a tie's other mode reads 0.96-1.0 of the peak, a drifted peak 0.10-0.73
 BOX_MIN, TOP_ANCHORS = 0.1, 20  # int8 check: the detector's anchors compared (fp32's score, else its best)
@@ -173,14 +175,40 @@ def ensure_exported(module: nn.Module, example: torch.Tensor, source: Path, outp
     these very weights, layers, versions and code is there (a broken one is replaced)."""
     key = export_key(module, any_size)
     target = export_path(source, key)
-    if not (target.is_file() and read_stamp(target, SOURCE_KEY) == key):
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            export(module, example, target, key, outputs, any_size)
-        except OSError as exc:
-            raise RoposeError(f"{target}: cannot write the ONNX export here ({exc}; set {CACHE_ENV} to a "
-                              f"writable folder)") from exc
+    if target.is_file() and read_stamp(target, SOURCE_KEY) == key:
+        mark_used(target)
+        return target
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        export(module, example, target, key, outputs, any_size)
+    except OSError as exc:
+        raise RoposeError(f"{target}: cannot write the ONNX export here ({exc}; set {CACHE_ENV} to a "
+                          f"writable folder)") from exc
+    prune_cache(target.parent)
     return target
+
+
+def mark_used(path: Path) -> None:
+    """Record that ``path`` (a cached file) was used now: its access time (its modification time, which says
+    when it was written, stays)."""
+    with suppress(OSError):  # a read-only cache: still used, only not pruned by its use
+        os.utime(path, ns=(time.time_ns(), path.stat().st_mtime_ns))
+
+
+def prune_cache(folder: Path, days: float = CACHE_DAYS) -> list[Path]:
+    """Remove the ONNX files in ``folder`` neither written nor used (`mark_used`) for ``days``: every retrained
+    model, upgrade and int8 calibration leaves a file behind. A process still running one read it when its
+    session was made. Returns the files removed."""
+    cutoff, removed = time.time() - days * 86400, []
+    for path in folder.glob("*.onnx"):
+        try:
+            st = path.stat()
+            if max(st.st_atime, st.st_mtime) < cutoff:
+                path.unlink()
+                removed.append(path)
+        except OSError:  # gone already (another process pruned it), or not ours to remove
+            continue
+    return removed
 
 
 class RecordingSession:

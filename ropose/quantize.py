@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ropose.errors import RoposeError
-from ropose.exported import ExportedNet, RecordingSession, read_stamp, write_stamped
+from ropose.exported import ExportedNet, RecordingSession, mark_used, prune_cache, read_stamp, write_stamped
 
 CALIBRATION_KEY = "ropose.calibration_sha256"
 # the int8 check's limit: at least this x the network's int8 error on its own calibration inputs (measured, ci
@@ -65,6 +65,7 @@ def quantize(fp32: Path, inputs: list[np.ndarray]) -> Path:
         raise RoposeError(f"{fp32}: a calibration input holds NaN or infinite values")
     target, digest = int8_path(fp32, inputs), calibration_digest(inputs)
     if target.is_file() and read_stamp(target, CALIBRATION_KEY) == digest:
+        mark_used(target)
         return target
     with tempfile.TemporaryDirectory(dir=fp32.parent) as tmp:
         pre, out = Path(tmp) / "pre.onnx", Path(tmp) / "int8.onnx"
@@ -76,6 +77,7 @@ def quantize(fp32: Path, inputs: list[np.ndarray]) -> Path:
                             activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                             calibrate_method=CalibrationMethod.MinMax)
         write_stamped(onnx.load(str(out)), target, CALIBRATION_KEY, digest)
+    prune_cache(target.parent)
     return target
 
 

@@ -148,3 +148,27 @@ def test_an_openvino_session_on_fewer_threads_than_the_cores_is_not_pinned(files
     finally:
         torch.set_num_threads(threads)
     assert pinned == {auto_threads(): True, 1: False}
+
+
+def test_the_cache_drops_files_unused_for_a_month_when_it_writes_one(files: tuple[Path, Path], tmp_path: Path) -> None:
+    import os
+    import time
+
+    pose = tmp_path / "pose.pt"
+    shutil.copy(files[1], pose)
+    used = PoseEstimator.load(pose, runtime="onnx").model.path  # type: ignore[union-attr]
+    folder, month = used.parent, 31 * 86400
+    stale, recent = folder / "old-model-0.onnx", folder / "other-model-1.onnx"
+    for path in (stale, recent):
+        path.write_bytes(b"an export of an earlier model")
+    os.utime(stale, (time.time() - month, time.time() - month))
+    os.utime(recent, (time.time() - 3600, time.time() - month))  # written a month ago, used an hour ago
+    os.utime(used, (time.time() - month, time.time() - month))
+    assert PoseEstimator.load(pose, runtime="onnx").model.path == used  # type: ignore[union-attr]
+    assert used.stat().st_atime > time.time() - 60  # its use recorded, its write time kept
+    assert used.stat().st_mtime < time.time() - month + 60
+    state = torch.load(pose, weights_only=False)
+    next(iter(state["model"].values())).add_(0.25)  # retrained (unlike elsewhere here): a new export, the cache pruned
+    torch.save(state, pose)
+    PoseEstimator.load(pose, runtime="onnx")
+    assert not stale.exists() and recent.exists() and used.exists()
