@@ -260,9 +260,9 @@ def test_int8_recalibrates_a_detector_that_calibrated_on_a_dark_start(ci_repro: 
     # on the ci networks, Zen 3: the detector's checks 0.005-0.011 of the box, the pose network's 0)
     normal = run(frames)
     assert len(frames) > cfg.calibration_frames + 2 and not any("drifted" in e for e in normal.int8_events)
-    # calibrated on them at a quarter of their brightness: the detector's boxes on the normal frames after move
-    # by 4-7 % of their size (measured), and it calibrates again
-    dark = [dataclasses.replace(f, image=(f.image * 0.25).astype(np.uint8)) for f in frames[:16]]
+    # calibrated on them at a tenth of their brightness: the detector's boxes on the normal frames after move by
+    # 4.6-7.1 % of their size (measured; 3.9-6.7 % at a quarter), over its limit of 2.5 %, and it calibrates again
+    dark = [dataclasses.replace(f, image=(f.image * 0.1).astype(np.uint8)) for f in frames[:16]]
     darkened = run(dark + frames[16:])
     (detector,) = exported_nets(darkened.models.detector.model)
     assert detector in darkened.recalibrating, darkened.int8_events
