@@ -370,16 +370,14 @@ def box_shift(head: list[np.ndarray], reference: list[np.ndarray]) -> float:
     ``reference``: the median over the anchors ``reference`` scores at least `BOX_MIN` (else its `TOP_ANCHORS`
     best) of the change of the four edges over their sum (FCOS regresses them in anchor sizes): a fraction of
     the box."""
-    score = np.sqrt(_sigmoid(reference[0]).max(axis=-1) * _sigmoid(reference[2][..., 0]))
+    cls, ctr = (torch.sigmoid(torch.from_numpy(np.asarray(x))).numpy() for x in (reference[0], reference[2]))
+    score = np.sqrt(cls.max(axis=-1) * ctr[..., 0])
     kept = score >= BOX_MIN
     if not kept.any():
-        kept = score >= np.sort(score, axis=None)[-min(TOP_ANCHORS, score.size)]
+        k = min(TOP_ANCHORS, score.size)
+        kept = score >= np.partition(score, score.size - k, axis=None)[score.size - k]
     edges = np.abs(head[1] - reference[1]).sum(axis=-1) / np.maximum(np.abs(reference[1]).sum(axis=-1), 1e-6)
     return float(np.median(edges[kept]))
-
-
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))  # exp(-x) would overflow on a strongly negative logit
 
 
 def exported_nets(module: nn.Module) -> list[ExportedNet]:
