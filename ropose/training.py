@@ -6,9 +6,11 @@ parameters, per-step learning rates from the schedule registry with a linear war
 and channels_last (in the task's loss), the NaN guard, DDP under torchrun (rank 0 validates and
 writes), a progress bar per epoch with a one-line summary, and atomic checkpoints every epoch: last.pt
 (resumable, with the optimiser, the step and the whole history) and best.pt (the best epoch's weights).
+last.pt is also written within an epoch every ``checkpoint_minutes``, with the batches the epoch has done.
 
 A run resumes from last.pt only when the checkpoint's fingerprint (settings and data) is this run's, so
-an interrupted run ends with the weights an uninterrupted one would have had.
+an interrupted run ends with the weights an uninterrupted one would have had, from the epoch's end or
+from the batch it reached.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import torch.distributed as dist
 from pydantic import BaseModel
 from torch import nn
 from torch.profiler import record_function
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler, Sampler
 from tqdm import tqdm
 
 from ropose.errors import RoposeError
@@ -66,11 +68,14 @@ def learning_rate(cfg: TrainConfig, epoch: int, step: int) -> float:
     return lr
 
 
+RUN_ONLY = frozenset({"checkpoint_minutes"})  # how often the run saves, not what it computes
+
+
 def resumable_settings(cfg: TrainConfig) -> str:
-    """What a checkpoint must share with ``cfg`` to be continued: everything but the worker count, what acts
-    only after training and, where the schedule ignores it (the exponential one), the epoch count, so a run
-    may be extended and still match the same run trained from scratch."""
-    return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule) | cfg.after_training)
+    """What a checkpoint must share with ``cfg`` to be continued: everything but the worker count, how often it
+    is saved, what acts only after training and, where the schedule ignores it (the exponential one), the epoch
+    count, so a run may be extended and still match the same run trained from scratch."""
+    return cfg.model_dump_json(exclude=not_resumed_on(cfg.lr_schedule) | cfg.after_training | RUN_ONLY)
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,17 @@ class TrainResult:
     epochs: list[EpochResult] = field(default_factory=list)
     best_epoch: int = -1
     checkpoint: Path | None = None
+
+
+@dataclass
+class EpochProgress:
+    """How far an epoch has got: what a checkpoint within it keeps, and where its resumed run goes on."""
+
+    epoch: int
+    batches: int = 0
+    images: int = 0
+    seconds: float = 0.0
+    sums: dict[str, float] = field(default_factory=dict)  # loss parts summed over the images so far
 
 
 class TrainingTask(Protocol):
@@ -146,13 +162,32 @@ def load_checkpoint(path: Path, kind: str, expected: BaseModel | None = None, ke
 
 
 # --- the loop -------------------------------------------------------------------------------------
+class SkipFirst(Sampler[int]):
+    """``inner``'s order with its first ``skip`` indices left out, once: drawn all the same, so the random state
+    moves as in an uninterrupted epoch, and a resumed epoch goes on from the batch its checkpoint reached."""
+
+    def __init__(self, inner: Sampler[int]) -> None:
+        self.inner, self.skip = inner, 0
+
+    def __iter__(self) -> Iterator[int]:
+        order, skip, self.skip = iter(self.inner), self.skip, 0
+        for _ in range(skip):
+            next(order, None)
+        yield from order
+
+    def __len__(self) -> int:
+        return len(self.inner)  # type: ignore[arg-type]
+
+
 def _loader(dataset: Dataset, cfg: TrainConfig, collate: Callable[[list[Any]], Any] | None,
             sampler: DistributedSampler | None, world: int) -> DataLoader:
     n = len(dataset)  # type: ignore[arg-type]
+    generator = torch.Generator().manual_seed(cfg.seed)
+    # the sampler DataLoader(shuffle=True) would make, on the same generator: the same order, now skippable
+    order = SkipFirst(sampler if sampler is not None else RandomSampler(dataset, generator=generator))  # type: ignore[arg-type]
     # not persistent: each epoch's workers must see the dataset's new epoch (augmentation)
-    return DataLoader(dataset, batch_size=cfg.batch_size, shuffle=sampler is None, sampler=sampler,
-                      num_workers=cfg.workers, collate_fn=collate, drop_last=n >= 2 * cfg.batch_size * world,
-                      generator=torch.Generator().manual_seed(cfg.seed))
+    return DataLoader(dataset, batch_size=cfg.batch_size, sampler=order, num_workers=cfg.workers,
+                      collate_fn=collate, drop_last=n >= 2 * cfg.batch_size * world, generator=generator)
 
 
 def replay_shuffles(loader: DataLoader, epochs: int) -> None:
@@ -184,12 +219,14 @@ def train_step(model: nn.Module, task: TrainingTask, batch: Any, optimizer: torc
     return loss, parts, n
 
 
-def _progress(loader: DataLoader, images: int, desc: str, show: bool) -> Iterator[Any]:
-    """The loader's batches behind a bar of images/s and ETA (rank 0; a no-op when ``show`` is off)."""
+def _progress(loader: DataLoader, images: int, desc: str, show: bool, done: int = 0) -> Iterator[Any]:
+    """The loader's batches behind a bar of images/s and ETA (rank 0; a no-op when ``show`` is off); ``done``:
+    the images a resumed epoch had already seen."""
     if not show:
         yield from loader
         return
-    with tqdm(total=images, desc=desc, unit="img", dynamic_ncols=True, mininterval=1.0, leave=False) as bar:
+    with tqdm(total=images, initial=done, desc=desc, unit="img", dynamic_ncols=True, mininterval=1.0,
+              leave=False) as bar:
         for batch in loader:
             yield batch
             bar.update(_batch_images(batch))
@@ -202,24 +239,28 @@ def _batch_images(batch: Any) -> int:
 
 
 def _resume(task: TrainingTask, last: Path, fingerprint: str, epochs: int, model: nn.Module,
-            optimizer: torch.optim.Optimizer, result: TrainResult) -> tuple[int, float, int]:
-    """Continue last.pt when it is this run's (same fingerprint) and not past its ``epochs``: (next epoch, best
-    score, step). Another run's checkpoint (other settings, maybe another architecture) is ignored: the
-    fingerprint is compared before the architecture check, which would refuse it. So is a longer run's (the
-    exponential schedule's fingerprint leaves the epoch count out): its best epoch may lie past this run's end."""
+            optimizer: torch.optim.Optimizer, result: TrainResult) -> tuple[EpochProgress, float, int]:
+    """Continue last.pt when it is this run's (same fingerprint) and not past its ``epochs``: (where the next
+    epoch starts, best score, step). Another run's checkpoint (other settings, maybe another architecture) is
+    ignored: the fingerprint is compared before the architecture check, which would refuse it. So is a longer
+    run's (the exponential schedule's fingerprint leaves the epoch count out): its best epoch may lie past this
+    run's end."""
     state = load_checkpoint(last, task.kind)
+    afresh = EpochProgress(0), -math.inf, 0
     if state.get("fingerprint") != fingerprint or int(state.get("epoch", -1)) >= epochs:
-        return 0, -math.inf, 0
+        return afresh
     best = last.with_name(CHECKPOINT_BEST)
     if best.is_file() and load_checkpoint(best, task.kind).get("fingerprint", fingerprint) != fingerprint:
-        return 0, -math.inf, 0  # best.pt is another run's (one killed between its two writes): nothing to trust
+        return afresh  # best.pt is another run's (one killed between its two writes): nothing to trust
     task.check_compatible(last, state)
     model.load_state_dict(state["model"])
     if state.get("optimizer"):
         optimizer.load_state_dict(state["optimizer"])
     result.best_epoch = int(state.get("best_epoch", -1))
     result.epochs = [EpochResult(**h) for h in state.get("history", [])]
-    return int(state["epoch"]) + 1, float(state.get("best_score", -math.inf)), int(state.get("step", 0))
+    partial = state.get("partial")  # written within an epoch: its weights are that far into the next one
+    start = EpochProgress(**partial) if partial else EpochProgress(int(state["epoch"]) + 1)
+    return start, float(state.get("best_score", -math.inf)), int(state.get("step", 0))
 
 
 def fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, train_set: Dataset, out_dir: Path,
@@ -256,23 +297,32 @@ def _fit(build: Callable[[], nn.Module], task: TrainingTask, cfg: TrainConfig, t
     optimizer = build_optimizer(params, cfg)
     result = TrainResult()
     last = out_dir / CHECKPOINT_LAST
-    start_epoch, best, step = (_resume(task, last, fingerprint, cfg.epochs, model, optimizer, result)
-                               if resume and last.is_file() else (0, -math.inf, 0))
+    start, best, step = (_resume(task, last, fingerprint, cfg.epochs, model, optimizer, result)
+                         if resume and last.is_file() else (EpochProgress(0), -math.inf, 0))
     if world > 1:
         ids = [torch.cuda.current_device()] if device.type == "cuda" else None  # init_distributed set it
         model = nn.parallel.DistributedDataParallel(model, device_ids=ids)
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, seed=cfg.seed) if world > 1 else None
     loader = _loader(train_set, cfg, task.collate, sampler, world)
-    replay_shuffles(loader, start_epoch)
+    replay_shuffles(loader, start.epoch)
+    loader.sampler.skip = start.batches * cfg.batch_size  # type: ignore[attr-defined]
     images = len(loader) * cfg.batch_size if loader.drop_last else len(sampler or train_set)  # type: ignore[arg-type]
-    for epoch in range(start_epoch, cfg.epochs):
+
+    def save_within(done: EpochProgress, step: int) -> None:
+        save_checkpoint(last, model, optimizer, done.epoch - 1, task.kind, task.model_config(), {
+            "best_score": best, "best_epoch": result.best_epoch, "step": step, "fingerprint": fingerprint,
+            "history": [asdict(e) for e in result.epochs], "partial": asdict(done)})
+
+    for epoch in range(start.epoch, cfg.epochs):
         if hasattr(train_set, "set_epoch"):
             train_set.set_epoch(epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
-        batches = _progress(loader, images, f"epoch {epoch + 1}/{cfg.epochs}", progress and rank == 0)
-        losses, seconds, seen, step = _train_epoch(model, task, batches, optimizer, params, device, cfg, epoch, step,
-                                                   last)
+        done = start if epoch == start.epoch else EpochProgress(epoch)
+        batches = _progress(loader, images, f"epoch {epoch + 1}/{cfg.epochs}", progress and rank == 0, done.images)
+        done, step = _train_epoch(model, task, batches, optimizer, params, device, cfg, done, step, last,
+                                  save_within if rank == 0 else None)
+        losses, seconds, seen = {k: v / max(done.images, 1) for k, v in done.sums.items()}, done.seconds, done.images
         if rank == 0:
             model.eval()
             val = task.validate(unwrap(model))
@@ -305,14 +355,16 @@ def summary_line(e: EpochResult, epochs: int, score_key: str, best: bool) -> str
 
 
 def _train_epoch(model: nn.Module, task: TrainingTask, batches: Iterable[Any], optimizer: torch.optim.Optimizer,
-                 params: list[nn.Parameter], device: torch.device, cfg: TrainConfig, epoch: int, step: int,
-                 last: Path) -> tuple[dict[str, float], float, int, int]:
-    """One pass over the batches: (mean loss and parts per image, seconds, images, the run's step after it)."""
+                 params: list[nn.Parameter], device: torch.device, cfg: TrainConfig, done: EpochProgress, step: int,
+                 last: Path, save: Callable[[EpochProgress, int], None] | None
+                 ) -> tuple[EpochProgress, int]:
+    """The rest of an epoch's batches after ``done``: (the epoch's progress at its end, the run's step after it).
+    ``save`` sees the progress every ``cfg.checkpoint_minutes``."""
     task.train_mode(model)
-    start = time.perf_counter()
-    sums: dict[str, float] = {}
-    seen = 0
-    for batch_step, batch in enumerate(batches):
+    epoch, batch_step = done.epoch, done.batches
+    start = saved = time.perf_counter()
+    seconds_before, sums = done.seconds, dict(done.sums)
+    for batch in batches:
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(cfg, epoch, step)
 
@@ -322,6 +374,9 @@ def _train_epoch(model: nn.Module, task: TrainingTask, batches: Iterable[Any], o
         loss, parts, n = train_step(model, task, batch, optimizer, params, device, cfg, finite)
         for k, v in {"total": loss, **parts}.items():
             sums[k] = sums.get(k, 0.0) + float(v.detach()) * n
-        seen += n
-        step += 1
-    return {k: v / max(seen, 1) for k, v in sums.items()}, time.perf_counter() - start, seen, step
+        batch_step, step = batch_step + 1, step + 1
+        done = EpochProgress(epoch, batch_step, done.images + n, seconds_before + time.perf_counter() - start, sums)
+        if save is not None and cfg.checkpoint_minutes and time.perf_counter() - saved >= 60 * cfg.checkpoint_minutes:
+            save(done, step)
+            saved = time.perf_counter()
+    return EpochProgress(epoch, batch_step, done.images, seconds_before + time.perf_counter() - start, sums), step

@@ -33,6 +33,8 @@ class TrainConfig(Strict):
     weight_decay: float = Field(default=0.0, ge=0)
     grad_clip: float | None = Field(default=None, gt=0)
     workers: int = Field(default=2, ge=0, description="DataLoader worker processes")
+    checkpoint_minutes: float = Field(
+        default=10.0, ge=0, description="also write last.pt within an epoch this often (0: at epoch ends only)")
     device: Literal["auto", "cpu", "cuda"] = "auto"
     bf16: bool = Field(default=True, description="bf16 autocast where the device supports it")
     channels_last: bool = True

@@ -43,6 +43,26 @@ def stop_after_first_epoch(epoch: object) -> None:
     raise Interrupted
 
 
+class KilledAtItem:
+    """A training set that raises `Interrupted` at its ``calls``-th item: a kill in the middle of an epoch (load
+    with ``workers: 0``, so the count is the loop's)."""
+
+    def __init__(self, base: Any, calls: int) -> None:
+        self.base, self.left = base, calls
+
+    def set_epoch(self, epoch: int) -> None:
+        self.base.set_epoch(epoch)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> Any:
+        self.left -= 1
+        if self.left <= 0:
+            raise Interrupted
+        return self.base[i]
+
+
 def assert_resume_is_exact(train: Any, weights: Any, tmp_path: Path) -> None:
     """``train(out, resume, on_epoch)`` run through, and stopped after its first checkpoint then resumed: the same
     last.pt weights (``weights(path)``, tensor for tensor) and every epoch's validation metrics."""

@@ -81,10 +81,22 @@ def shipped_card(name: str, folder: Path | None = None) -> ShippedCard | None:
     return read_model(card, ShippedCard) if card.is_file() else None
 
 
+def checked_file(card_file: Path, card: ShippedCard) -> Path:
+    """The file ``card`` (read from ``card_file``) ships, beside it and with its sha256; else an error naming it."""
+    if Path(card.file).name != card.file or card.file in ("", ".", ".."):
+        raise DataError(card_file, f"{card.file!r} is not a file name beside the card", field="file")
+    file = card_file.parent / card.file
+    if not file.is_file():
+        raise DataError(file, f"missing: its card {card_file.name} ships it")
+    if (found := file_sha256(file)) != card.sha256:
+        raise DataError(file, f"sha256 {found}, its card says {card.sha256}", field="sha256")
+    return file
+
+
 def shipped(name: str, folder: Path | None = None) -> tuple[Path, ShippedCard] | None:
-    """The shipped file of ``name`` and its card, where one ships."""
+    """The shipped file of ``name`` and its card, where one ships; a file that is not the card's is an error."""
     card = shipped_card(name, folder)
-    return None if card is None else (card_path(name, folder).parent / card.file, card)
+    return None if card is None else (checked_file(card_path(name, folder), card), card)
 
 
 def shipped_model(name: str, folder: Path | None = None) -> Path:
@@ -118,11 +130,7 @@ def verify(folder: Path | None = None) -> list[ShippedCard]:
         if not path.is_file():
             continue
         card = read_model(path, ShippedCard)
-        file = folder / card.file
-        if not file.is_file():
-            raise DataError(file, f"missing: its card {path.name} ships it")
-        if (found := file_sha256(file)) != card.sha256:
-            raise DataError(file, f"sha256 {found}, its card says {card.sha256}", field="sha256")
+        checked_file(path, card)
         cards.append(card)
     return cards
 

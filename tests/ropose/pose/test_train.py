@@ -31,7 +31,13 @@ from ropose.training import (
     runtime_fingerprint,
     save_checkpoint,
 )
-from tests.helpers import Interrupted, assert_resume_is_exact, small_sim_config, stop_after_first_epoch
+from tests.helpers import (
+    Interrupted,
+    KilledAtItem,
+    assert_resume_is_exact,
+    small_sim_config,
+    stop_after_first_epoch,
+)
 
 MODEL = PoseModelConfig(input_size=(64, 64))
 DATA = PoseDataConfig(input_size=(64, 64), augment=AugmentConfig(enabled=False))
@@ -91,7 +97,8 @@ def test_the_learning_rate_follows_the_configured_schedule() -> None:
 
 def test_an_extended_run_resumes_only_where_the_schedule_ignores_the_epoch_count() -> None:
     exp = TrainConfig(epochs=13, lr_decay=0.1)
-    assert resumable_settings(exp) == resumable_settings(exp.model_copy(update={"epochs": 20, "workers": 0}))
+    assert resumable_settings(exp) == resumable_settings(exp.model_copy(update={"epochs": 20, "workers": 0,
+                                                                               "checkpoint_minutes": 0.0}))
     cos = TrainConfig(epochs=13, lr_schedule="cosine")
     assert resumable_settings(cos) != resumable_settings(cos.model_copy(update={"epochs": 20}))
     assert resumable_settings(cos) == resumable_settings(cos.model_copy(update={"workers": 0}))
@@ -195,6 +202,22 @@ def test_an_interrupted_run_resumes_to_the_weights_of_an_uninterrupted_one(split
         return train_pose(MODEL, cfg, ds, ds, out, resume=resume, fingerprint="f", on_epoch=on_epoch)
 
     assert_resume_is_exact(train, lambda path: load_pose_checkpoint(path)["model"], tmp_path)
+
+
+def test_a_run_killed_within_an_epoch_resumes_from_the_batch_it_reached(split: Path, tmp_path: Path) -> None:
+    ds = PoseDataset([open_split(split)], DATA.model_copy(update={"augment": AugmentConfig()}), ARM_7, train=True,
+                     seed=0)
+    cfg = _cfg(epochs=2, lr_decay=0.1, checkpoint_minutes=1e-9)  # last.pt after every batch: 3 batches of 4 a epoch
+    full = train_pose(MODEL, cfg, ds, ds, tmp_path / "full", fingerprint="f")
+    with pytest.raises(Interrupted):  # killed while loading epoch 1's second batch
+        train_pose(MODEL, cfg, KilledAtItem(ds, len(ds) + 5), ds, tmp_path / "cut", fingerprint="f")
+    partial = load_pose_checkpoint(tmp_path / "cut" / CHECKPOINT_LAST)
+    assert partial["epoch"] == 0 and partial["partial"]["epoch"] == 1 and partial["partial"]["batches"] == 1
+    resumed = train_pose(MODEL, cfg, ds, ds, tmp_path / "cut", resume=True, fingerprint="f")
+    a, b = (load_pose_checkpoint(tmp_path / run / CHECKPOINT_LAST)["model"] for run in ("full", "cut"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [(e.train_loss, e.val) for e in resumed.epochs] == [(e.train_loss, e.val) for e in full.epochs]
+    assert "partial" not in load_pose_checkpoint(tmp_path / "cut" / CHECKPOINT_LAST)  # an epoch's end clears it
 
 
 def test_a_best_checkpoint_of_another_run_makes_the_resume_start_afresh(split: Path, tmp_path: Path) -> None:

@@ -25,6 +25,7 @@ from ropose.shipped import (
     SampleCard,
     card_path,
     ship,
+    shipped,
     shipped_card,
     shipped_model,
     verify,
@@ -96,6 +97,19 @@ def test_verify_names_a_file_whose_bytes_changed_or_that_is_missing(models: tupl
     file.unlink()
     with pytest.raises(DataError, match="missing"):
         verify(tmp_path)
+
+
+def test_a_shipped_model_whose_file_is_not_its_cards_is_refused_where_it_is_used(models: tuple[Path, Path],
+                                                                                 tmp_path: Path) -> None:
+    card = ship(DETECTOR, models[0], tmp_path, ORIGIN, {})
+    assert shipped_model(DETECTOR, tmp_path) == tmp_path / card.file
+    (tmp_path / card.file).write_bytes(b"not the model")
+    with pytest.raises(DataError, match=r"detector\.pt.*sha256"):
+        shipped_model(DETECTOR, tmp_path)
+    outside = card.model_copy(update={"file": "../elsewhere.pt"})
+    (tmp_path / "detector.json").write_text(outside.model_dump_json())
+    with pytest.raises(DataError, match="not a file name"):
+        shipped(DETECTOR, tmp_path)
 
 
 def test_without_a_card_there_is_no_shipped_model_and_the_error_says_how_to_get_one(tmp_path: Path) -> None:
