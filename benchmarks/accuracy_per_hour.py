@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 from mlflow.tracking import MlflowClient
 
 from benchmarks.report import publish
@@ -36,8 +37,11 @@ def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, 
     if not runs:
         raise SystemExit(f"no MLflow run of stage {stage!r} (profile {profile})")
     rows: dict[int, tuple[float, float, float]] = {}
+    firsts: dict[int, float] = {}  # a run's first epoch -> its training seconds, where logged
+    validation: list[float] = []  # hours between an epoch's training and its log, over the whole epochs
     for run in runs:
         rates = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "images_per_second")}
+        trained = {m.step: m.value / 3600 for m in client.get_metric_history(run.info.run_id, "train_seconds")}
         # an epoch is a step with a training rate: the stage's summary, logged at step 0 after the last epoch,
         # has none (a rerun of a finished training logs only that)
         history = sorted((m for m in client.get_metric_history(run.info.run_id, metric) if m.step in rates),
@@ -46,10 +50,20 @@ def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, 
             continue
         first = history[0].step
         rows = {e: r for e, r in rows.items() if e < first}
+        firsts = {e: h for e, h in firsts.items() if e < first}
         last = run.info.start_time
         for m in history:
             rows[m.step] = ((m.timestamp - last) / 3.6e6, m.value, rates[m.step])
+            if m.step in trained and m is history[0]:
+                firsts[m.step] = trained[m.step]
+            elif m.step in trained:
+                validation.append(rows[m.step][0] - trained[m.step])
             last = m.timestamp
+    # a run resumed within an epoch trained part of its first epoch before it started: that epoch counts its
+    # training seconds (the part before the resume included) and a validation as long as the others' median
+    val = float(np.median(validation)) if validation else 0.0
+    for e, hours in firsts.items():
+        rows[e] = (max(rows[e][0], hours + val), *rows[e][1:])
     tags = {k: v for k, v in runs[-1].data.tags.items() if not k.startswith("mlflow.")}
     return [(e, *rows[e]) for e in sorted(rows)], tags
 
@@ -74,7 +88,9 @@ def main() -> None:
              f"{tags.get('torch.threads', '?')} torch threads; from its MLflow runs ({args.tracking}). Hours are wall "
              "clock from the previous epoch's log (or the run's start: its dataset loading before the run is not "
              "counted) to the epoch's, validation included; pauses between resumed runs and a partial epoch lost "
-             "to an interruption are not counted, and an epoch trained twice counts its later time. The "
+             "to an interruption are not counted, an epoch resumed from a checkpoint within it counts its "
+             "training seconds before and after and the other epochs' median validation, and an epoch trained "
+             "twice counts its later time. The "
              "training's own schedule (a shorter run's schedule ends sooner, so it scores more at its end than "
              "this run does at the same epoch).", "",
              f"| epoch | hours | hours in all | {metric} | train img/s |", "|---|---|---|---|---|"]

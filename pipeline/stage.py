@@ -28,8 +28,10 @@ def write_metrics(mlf: Any, metrics: Mapping[str, float], path: Path) -> None:
 
 
 def epoch_metrics(e: EpochResult) -> dict[str, float]:
-    """One epoch's curve points: train_loss, lr, images_per_second, train_<part>, val_<metric>."""
+    """One epoch's curve points: train_loss, lr, images_per_second, train_seconds (its training, a part before a
+    resume included), train_<part>, val_<metric>."""
     return {"train_loss": e.train_loss, "lr": e.lr, "images_per_second": e.images_per_second,
+            "train_seconds": e.seconds,
             **{f"train_{k}": v for k, v in e.losses.items()}, **{f"val_{k}": v for k, v in e.val.items()}}
 
 

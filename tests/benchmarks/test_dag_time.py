@@ -14,11 +14,15 @@ T0 = 1_800_000_000_000
 
 
 def run(client: MlflowClient, exp: str, stage: str, profile: str, start: float, end: float, status: str,
-        epochs: dict[int, float] | None = None, summary_at: float | None = None) -> None:
-    """A stage's run from hour ``start`` to ``end``; ``epochs``: epoch -> the hour it was logged at."""
+        epochs: dict[int, float] | None = None, summary_at: float | None = None, trained: float | None = None
+        ) -> None:
+    """A stage's run from hour ``start`` to ``end``; ``epochs``: epoch -> the hour it was logged at; ``trained``:
+    the hours of training each epoch logs (`train_seconds`)."""
     r = client.create_run(exp, start_time=T0 + int(start * H), tags={"profile": profile}, run_name=stage)
     for epoch, at in (epochs or {}).items():
         client.log_metric(r.info.run_id, "images_per_second", 10.0, timestamp=T0 + int(at * H), step=epoch)
+        if trained is not None:
+            client.log_metric(r.info.run_id, "train_seconds", trained * 3600, timestamp=T0 + int(at * H), step=epoch)
         client.log_metric(r.info.run_id, "val_robot.ap_50", 0.1 * epoch, timestamp=T0 + int(at * H), step=epoch)
     if summary_at is not None:  # the summary: the metric again at step 0, with no training rate
         client.log_metric(r.info.run_id, "val_robot.ap_50", 0.5, timestamp=T0 + int(summary_at * H), step=0)
@@ -37,13 +41,18 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[MlflowClient, str]:
     run(client, exp, "train_detector", "default", 3.0, 5.6, "FINISHED", {1: 4.0, 2: 5.0}, summary_at=5.5)
     run(client, exp, "train_detector", "ci", 6.0, 6.1, "FINISHED", {0: 6.05})  # another profile: not counted
     run(client, exp, "train_pose@robot", "default", 6.0, 7.0, "KILLED", {0: 6.5})  # never finished
+    # epochs of 0.9 h training and 0.1 h validation; killed 0.5 h into epoch 1 after a checkpoint within it,
+    # resumed at hour 9: 0.4 h more of epoch 1's training
+    run(client, exp, "train_pose@person", "default", 7.0, 8.5, "KILLED", {0: 8.0}, trained=0.9)
+    run(client, exp, "train_pose@person", "default", 9.0, 10.5, "FINISHED", {1: 9.5, 2: 10.5}, trained=0.9)
     return client, "ropose"
 
 
 def test_a_stage_run_once_counts_its_run(store: tuple[MlflowClient, str]) -> None:
     client, exp = store
     runs = runs_by_stage(client, exp, "default")
-    assert list(runs) == ["sim", "train_detector", "train_pose@robot"] and len(runs["train_detector"]) == 2
+    assert list(runs) == ["sim", "train_detector", "train_pose@robot", "train_pose@person"]
+    assert len(runs["train_detector"]) == 2
     assert stage_hours(client, exp, "sim", runs["sim"], "default") == pytest.approx((0.5, "one run"))
 
 
@@ -54,6 +63,12 @@ def test_a_resumed_training_counts_each_epoch_once_and_its_tail(store: tuple[Mlf
     hours, how = stage_hours(client, exp, "train_detector", runs_by_stage(client, exp, "default")["train_detector"],
                              "default")  # type: ignore[misc]
     assert hours == pytest.approx(3.6) and how == "3 epochs over 2 runs"
+
+
+def test_an_epoch_resumed_within_counts_its_training_before_the_resume(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    rows, _ = epoch_hours(client, exp, "train_pose@person", "val_robot.ap_50", "default")
+    assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 1.0), (2, 1.0)]  # not 0.5 for epoch 1
 
 
 def test_a_stage_that_never_finished_has_no_time(store: tuple[MlflowClient, str]) -> None:
