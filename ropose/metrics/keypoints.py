@@ -40,8 +40,10 @@ class KeypointErrors:
     def pck(self, alpha: float) -> tuple[NDArray[np.float64], float]:
         """PCK per joint (K,) and combined over all counted joints."""
         c = self.correct(alpha)
-        with np.errstate(invalid="ignore"):
-            per_joint = np.nanmean(c, axis=0) if np.isfinite(c).any() else np.full(c.shape[1], np.nan)
+        counted = np.isfinite(c)
+        n = counted.sum(axis=0)
+        # nanmean's own arithmetic (NaN as 0, summed, over the count), without its warning for a joint never counted
+        per_joint = np.where(n > 0, np.where(counted, c, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
         combined = float(np.nanmean(c)) if np.isfinite(c).any() else float("nan")
         return per_joint, combined
 
