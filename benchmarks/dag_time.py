@@ -5,17 +5,19 @@ run did after the last epoch (test, export). Not counted: process start and data
 DVC's own work between stages, pauses between sessions. Not a test; writes reports/bench/dag_time_<profile>.md.
 
     python -m benchmarks.dag_time --cpu "AMD EPYC ..." [--tracking sqlite:///mlflow.db] [--profile default]
+        [--pauses pauses.txt]
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 from mlflow.entities import Run
 from mlflow.tracking import MlflowClient
 
-from benchmarks.accuracy_per_hour import DEFAULT_METRIC, epoch_hours
+from benchmarks.accuracy_per_hour import DEFAULT_METRIC, Pause, epoch_hours, paused_hours, read_pauses
 from benchmarks.report import publish
 
 COUNTED = ("A stage run once counts its last finished run; a training interrupted and resumed counts its epochs "
@@ -36,21 +38,24 @@ def runs_by_stage(client: MlflowClient, experiment: str, profile: str) -> dict[s
     return out
 
 
-def stage_hours(client: MlflowClient, experiment: str, stage: str, runs: list[Run], profile: str
-                ) -> tuple[float, str] | None:
-    """(hours, how they were counted) for one stage; None where it never finished."""
+def stage_hours(client: MlflowClient, experiment: str, stage: str, runs: list[Run], profile: str,
+                pauses: Sequence[Pause] = ()) -> tuple[float, str] | None:
+    """(hours, how they were counted) for one stage, less the hours inside ``pauses``; None where it never
+    finished."""
     finished = [r for r in runs if r.info.status == "FINISHED" and r.info.end_time]
     if not finished:
         return None
     last = finished[-1]
     resumed = [r for r in runs if r.info.start_time < last.info.start_time and r.info.status != "FINISHED"]
     if not resumed:
-        return (last.info.end_time - last.info.start_time) / 3.6e6, "one run"
+        span = (last.info.start_time, last.info.end_time)
+        return (span[1] - span[0]) / 3.6e6 - paused_hours([span], pauses), "one run"
     metric = DEFAULT_METRIC.get(stage, "val_loss")
-    rows, _ = epoch_hours(client, experiment, stage, metric, profile)
+    rows, _ = epoch_hours(client, experiment, stage, metric, profile, pauses)
     # from the last epoch's log: only epochs log a training rate (the summary after them logs the metric again)
     epochs = client.get_metric_history(last.info.run_id, "images_per_second")
-    after = (last.info.end_time - max((m.timestamp for m in epochs), default=last.info.start_time)) / 3.6e6
+    tail = (max((m.timestamp for m in epochs), default=last.info.start_time), last.info.end_time)
+    after = (tail[1] - tail[0]) / 3.6e6 - paused_hours([tail], pauses)
     return sum(h for _, h, _, _ in rows) + after, f"{len(rows)} epochs over {len(resumed) + 1} runs"
 
 
@@ -61,15 +66,18 @@ def main() -> None:
     ap.add_argument("--profile", default="default")
     ap.add_argument("--cpu", required=True, help="the CPU the runs ran on, as the report names it (MLflow does "
                                                  "not record it)")
+    ap.add_argument("--pauses", type=Path, default=None, help="START END lines (ISO 8601): times not to count, "
+                                                              "as in benchmarks.accuracy_per_hour")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     client = MlflowClient(args.tracking)
+    pauses = read_pauses(args.pauses) if args.pauses else []
     lines = [f"# The `{args.profile}` DAG's time ({args.cpu})", "",
              f"From the stages' MLflow runs ({args.tracking}). {COUNTED}", "",
              "| stage | hours | counted from | commit |", "|---|---|---|---|"]
     total = 0.0
     for stage, runs in runs_by_stage(client, args.experiment, args.profile).items():
-        got = stage_hours(client, args.experiment, stage, runs, args.profile)
+        got = stage_hours(client, args.experiment, stage, runs, args.profile, pauses)
         if got is None:
             lines.append(f"| {stage} | not finished | {len(runs)} runs | |")
             continue

@@ -3,10 +3,13 @@ epochs join as `accuracy_per_hour` joins them (an epoch trained twice counts onc
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+from pathlib import Path
+
 import pytest
 from mlflow.tracking import MlflowClient
 
-from benchmarks.accuracy_per_hour import epoch_hours
+from benchmarks.accuracy_per_hour import epoch_hours, read_pauses
 from benchmarks.dag_time import runs_by_stage, stage_hours
 
 H = 3_600_000  # one hour in MLflow's milliseconds
@@ -69,6 +72,36 @@ def test_an_epoch_resumed_within_counts_its_training_before_the_resume(store: tu
     client, exp = store
     rows, _ = epoch_hours(client, exp, "train_pose@person", "val_robot.ap_50", "default")
     assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 1.0), (2, 1.0)]  # not 0.5 for epoch 1
+
+
+def at(hour: float) -> int:
+    return T0 + int(hour * H)
+
+
+def test_pauses_are_not_counted_in_an_epoch_a_resumed_one_or_a_stage(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    # inside epoch 2 of the detector; in the killed run's part of the person network's epoch 1; inside sim
+    pauses = [(at(4.5), at(4.75)), (at(8.2), at(8.3)), (at(0.1), at(0.2))]
+    rows, _ = epoch_hours(client, exp, "train_detector", "val_robot.ap_50", "default", pauses)
+    assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 1.0), (2, 0.75)]
+    rows, _ = epoch_hours(client, exp, "train_pose@person", "val_robot.ap_50", "default", pauses)
+    assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 0.9), (2, 1.0)]
+    runs = runs_by_stage(client, exp, "default")
+    assert stage_hours(client, exp, "sim", runs["sim"], "default", pauses) == pytest.approx((0.4, "one run"))
+
+
+def test_a_pauses_file_is_iso_times_and_a_bad_line_is_named(tmp_path: Path) -> None:
+    good = tmp_path / "pauses.txt"
+    good.write_text("# stopped for the suite\n2026-12-24T16:17:25 2026-12-24T16:47:11\n\n")
+    start = int(datetime(2026, 12, 24, 16, 17, 25, tzinfo=UTC).timestamp() * 1000)
+    assert read_pauses(good) == [(start, start + (29 * 60 + 46) * 1000)]
+    bad = tmp_path / "bad.txt"
+    bad.write_text("2026-12-24T16:17:25 2026-12-24T16:00:00\n")
+    with pytest.raises(SystemExit, match=r"bad\.txt:1: the pause ends before it starts"):
+        read_pauses(bad)
+    bad.write_text("yesterday\n")
+    with pytest.raises(SystemExit, match=r"bad\.txt:1: want START END"):
+        read_pauses(bad)
 
 
 def test_a_stage_that_never_finished_has_no_time(store: tuple[MlflowClient, str]) -> None:
