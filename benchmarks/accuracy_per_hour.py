@@ -74,9 +74,10 @@ def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, 
     rows: dict[int, tuple[float, float, float]] = {}
     spans: dict[int, list[tuple[int, int]]] = {}  # the wall-clock stretches each epoch's hours cover
     firsts: dict[int, float] = {}  # a run's first epoch -> its training seconds, where logged
-    before: dict[int, tuple[int, int]] = {}  # ... and the previous run's time after its last epoch, killed in it
+    before: dict[int, list[tuple[int, int]]] = {}  # ... and the stretches of earlier runs killed within it
     validation: list[float] = []  # hours between an epoch's training and its log, over the whole epochs
-    tail: tuple[int, int, int] | None = None  # the previous run's last epoch, its log and the run's end
+    pending: list[tuple[int, int]] = []  # time since the last logged epoch, in runs killed before the next
+    last_epoch = -1
     for run in runs:
         rates = {m.step: m.value for m in client.get_metric_history(run.info.run_id, "images_per_second")}
         trained = {m.step: m.value / 3600 for m in client.get_metric_history(run.info.run_id, "train_seconds")}
@@ -84,9 +85,11 @@ def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, 
         # has none (a rerun of a finished training logs only that)
         history = sorted((m for m in client.get_metric_history(run.info.run_id, metric) if m.step in rates),
                          key=lambda m: m.step)
-        if not history:
+        if not history:  # killed within its first epoch: that time belongs to the next run's first epoch
+            pending.append((run.info.start_time, run.info.end_time or run.info.start_time))
             continue
         first = history[0].step
+        pending = pending if first == last_epoch + 1 else []
         rows = {e: r for e, r in rows.items() if e < first}
         firsts = {e: h for e, h in firsts.items() if e < first}
         last = run.info.start_time
@@ -95,19 +98,18 @@ def epoch_hours(client: MlflowClient, experiment: str, stage: str, metric: str, 
             spans[m.step] = [(last, m.timestamp)]
             if m.step in trained and m is history[0]:
                 firsts[m.step] = trained[m.step]
-                if tail is not None and tail[0] == m.step - 1:
-                    before[m.step] = tail[1:]
+                before[m.step] = pending
             elif m.step in trained:
                 validation.append(rows[m.step][0] - trained[m.step])
             last = m.timestamp
-        tail = (history[-1].step, last, run.info.end_time or last)
+        pending, last_epoch = [(last, run.info.end_time or last)], history[-1].step
     # a run resumed within an epoch trained part of its first epoch before it started: that epoch counts its
     # training seconds (the part before the resume included) and a validation as long as the others' median
     val = float(np.median(validation)) if validation else 0.0
     for e, hours in firsts.items():
         if hours + val > rows[e][0]:
             rows[e] = (hours + val, *rows[e][1:])
-            spans[e] += [before[e]] if e in before else []
+            spans[e] += before.get(e, [])
     rows = {e: (r[0] - paused_hours(spans[e], pauses), *r[1:]) for e, r in rows.items()}
     tags = {k: v for k, v in runs[-1].data.tags.items() if not k.startswith("mlflow.")}
     return [(e, *rows[e]) for e in sorted(rows)], tags

@@ -48,6 +48,11 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[MlflowClient, str]:
     # resumed at hour 9: 0.4 h more of epoch 1's training
     run(client, exp, "train_pose@person", "default", 7.0, 8.5, "KILLED", {0: 8.0}, trained=0.9)
     run(client, exp, "train_pose@person", "default", 9.0, 10.5, "FINISHED", {1: 9.5, 2: 10.5}, trained=0.9)
+    # another profile: epoch 1 trained 0.2 h after epoch 0's log, 0.4 h in a run killed before its first log,
+    # 0.3 h in the run that logs it (train_seconds 0.9 h, the pauses inside included, as perf_counter counts)
+    run(client, exp, "train_detector", "avx2", 0.0, 1.2, "KILLED", {0: 1.0}, trained=0.9)
+    run(client, exp, "train_detector", "avx2", 1.5, 1.9, "KILLED")
+    run(client, exp, "train_detector", "avx2", 3.0, 4.4, "FINISHED", {1: 3.4, 2: 4.4}, trained=0.9)
     return client, "ropose"
 
 
@@ -88,6 +93,9 @@ def test_pauses_are_not_counted_in_an_epoch_a_resumed_one_or_a_stage(store: tupl
     assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 0.9), (2, 1.0)]
     runs = runs_by_stage(client, exp, "default")
     assert stage_hours(client, exp, "sim", runs["sim"], "default", pauses) == pytest.approx((0.4, "one run"))
+    # a pause in the run killed before its first log still falls inside the epoch the next run logs
+    rows, _ = epoch_hours(client, exp, "train_detector", "val_robot.ap_50", "avx2", [(at(1.6), at(1.7))])
+    assert [(e, round(h, 6)) for e, h, _, _ in rows] == [(0, 1.0), (1, 0.9), (2, 1.0)]
 
 
 def test_a_pauses_file_is_iso_times_and_a_bad_line_is_named(tmp_path: Path) -> None:
