@@ -247,7 +247,9 @@ def _resume(task: TrainingTask, last: Path, fingerprint: str, epochs: int, model
     run's end."""
     state = load_checkpoint(last, task.kind)
     afresh = EpochProgress(0), -math.inf, 0
-    if state.get("fingerprint") != fingerprint or int(state.get("epoch", -1)) >= epochs:
+    partial = state.get("partial")  # written within an epoch: its weights are that far into the next one
+    reached = int(partial["epoch"]) if partial else int(state.get("epoch", -1))
+    if state.get("fingerprint") != fingerprint or reached >= epochs:
         return afresh
     best = last.with_name(CHECKPOINT_BEST)
     if best.is_file() and load_checkpoint(best, task.kind).get("fingerprint", fingerprint) != fingerprint:
@@ -258,7 +260,6 @@ def _resume(task: TrainingTask, last: Path, fingerprint: str, epochs: int, model
         optimizer.load_state_dict(state["optimizer"])
     result.best_epoch = int(state.get("best_epoch", -1))
     result.epochs = [EpochResult(**h) for h in state.get("history", [])]
-    partial = state.get("partial")  # written within an epoch: its weights are that far into the next one
     start = EpochProgress(**partial) if partial else EpochProgress(int(state["epoch"]) + 1)
     return start, float(state.get("best_score", -math.inf)), int(state.get("step", 0))
 

@@ -220,6 +220,19 @@ def test_a_run_killed_within_an_epoch_resumes_from_the_batch_it_reached(split: P
     assert "partial" not in load_pose_checkpoint(tmp_path / "cut" / CHECKPOINT_LAST)  # an epoch's end clears it
 
 
+def test_a_longer_runs_checkpoint_within_an_epoch_past_this_runs_end_is_not_continued(split: Path,
+                                                                                      tmp_path: Path) -> None:
+    ds = _data(split)
+    cfg = _cfg(epochs=3, checkpoint_minutes=1e-9)  # exponential: the epoch count is not in the fingerprint
+    with pytest.raises(Interrupted):  # killed within epoch 1, past the end of a 1-epoch run
+        train_pose(MODEL, cfg, KilledAtItem(ds, len(ds) + 5), ds, tmp_path / "cut", fingerprint="f")
+    short = cfg.model_copy(update={"epochs": 1})
+    resumed = train_pose(MODEL, short, ds, ds, tmp_path / "cut", resume=True, fingerprint="f")
+    train_pose(MODEL, short, ds, ds, tmp_path / "fresh", fingerprint="f")
+    a, b = (load_pose_checkpoint(tmp_path / run / CHECKPOINT_LAST)["model"] for run in ("fresh", "cut"))
+    assert [e.epoch for e in resumed.epochs] == [0] and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_a_best_checkpoint_of_another_run_makes_the_resume_start_afresh(split: Path, tmp_path: Path) -> None:
     # a run of other settings killed between writing best.pt and last.pt: its best.pt beside this run's last.pt
     ds = PoseDataset([open_split(split)], DATA, ARM_7, train=True, seed=0)
