@@ -1,6 +1,7 @@
 """Training img/s per arithmetic path on this CPU, model alone (synthetic tensors, the default profile's
 sizes and batches): fp32 in NCHW and channels_last, torch.compile (inductor's CPU backend), bf16 where the CPU
-has it, and the lighter variants (the pose network at a smaller input, the SSDlite MobileNetV3 detector).
+has it, and the lighter variants (the pose network at a smaller input; the detector on MobileNetV3, as FCOS and
+as SSDlite, and at a smaller input).
 For choosing the path per CPU class (bf16 / AVX-512 without bf16 / AVX2); run it under
 `ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2` to stand in for an AVX2-only CPU. Measured in this one run;
 not a test. Writes reports/bench/paths.md (or --out).
@@ -28,6 +29,8 @@ from pipeline.params import load_params
 from ropose.detect.config import DetectorConfig
 from ropose.pose.config import PoseModelConfig
 from ropose.runtime import bf16_supported, resolve_device
+
+LIGHTER_DETECTORS = ("fcos_mobilenet_v3", "ssdlite_mobilenet_v3")
 
 
 def _one(spec: dict[str, Any]) -> float:
@@ -79,8 +82,13 @@ def main() -> None:
     pose_rows = [(f"{p.name}, {h}x{w}", pose_cfg, p) for p in paths]
     pose_rows += [(f"{FP32_CL.name}, {small.input_size[0]}x{small.input_size[1]} (lighter)", small, FP32_CL)]
     det_rows = [(f"{det_cfg.family}, {p.name}", det_cfg, p) for p in paths if not p.compile]
-    lite = det_cfg.model_copy(update={"family": "ssdlite_mobilenet_v3"})
-    det_rows += [(f"ssdlite_mobilenet_v3, {p.name} (lighter)", lite, p) for p in (FP32, FP32_CL)]
+    for family in LIGHTER_DETECTORS:
+        lite = det_cfg.model_copy(update={"family": family})
+        det_rows += [(f"{family}, {p.name} (lighter)", lite, p) for p in (FP32, FP32_CL)]
+    dh, dw = det_cfg.input_size
+    det_small = det_cfg.model_copy(update={"input_size": (round(dh * 0.75 / 32) * 32, round(dw * 0.75 / 32) * 32)})
+    det_rows += [(f"{det_cfg.family}, {FP32_CL.name}, {det_small.input_size[0]}x{det_small.input_size[1]} (lighter)",
+                  det_small, FP32_CL)]
     dev = params.run.device
     pose = best_of(args.rounds, [lambda c=c, p=p: _measure(_spec("pose", c, p, pose_train.batch_size, args.steps,
                                                                  dev)) for _, c, p in pose_rows])

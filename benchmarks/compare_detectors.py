@@ -1,8 +1,10 @@
 """Which detector family trains best from scratch on this CPU: each candidate trains on the same
-frames for the same wall-clock budget, then all are scored on the same validation frames.
-Writes reports/bench/detectors.md; not a test.
+frames for the same wall-clock budget, then all are scored on the same validation frames, in one view (no
+test-time views: they would cost each epoch's validation six passes and favour no family). Writes
+reports/bench/detectors.md; not a test.
 
     python -m benchmarks.compare_detectors [--data data/composite] [--minutes 6] [--frames 1500]
+        [--families fcos_resnet18 fcos_mobilenet_v3]
 """
 
 from __future__ import annotations
@@ -12,15 +14,22 @@ import tempfile
 import time
 from pathlib import Path
 
+import torch
+
+from benchmarks.machine import cpu_name
 from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
+from ropose.detect.config import DetectorConfig, DetectTrainConfig
 from ropose.detect.data import DetectionDataset
 from ropose.detect.thresholds import evaluate_boxes
 from ropose.detect.train import train_detector
+from ropose.runtime import bf16_supported, resolve_device
+from ropose.training import EpochResult
 
 CANDIDATES = {
     "fcos_resnet18": {"family": "fcos_resnet18"},
+    "fcos_mobilenet_v3": {"family": "fcos_mobilenet_v3"},
     "ssdlite_mobilenet_v3": {"family": "ssdlite_mobilenet_v3"},
 }
 
@@ -31,43 +40,59 @@ def main() -> None:
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--minutes", type=float, default=6.0, help="training budget per candidate")
     ap.add_argument("--frames", type=int, default=1500, help="training frames (an epoch)")
+    ap.add_argument("--families", nargs="+", choices=sorted(CANDIDATES), default=sorted(CANDIDATES))
     ap.add_argument("--out", type=Path, default=Path("reports/bench/detectors.md"))
     args = ap.parse_args()
     params = load_params(args.params)
     base_model, data_cfg, train_cfg = params.detector_configs()
+    # lr0 exp(-k epoch) does not depend on the run's length, so the budget may end a run after any epoch
+    train_cfg = train_cfg.model_copy(update={"lr_schedule": "exponential"})
     train = DetectionDataset([open_split(args.data / "train")], data_cfg, base_model.input_size, True, 0)
     val = DetectionDataset([open_split(args.data / "val")], data_cfg, base_model.input_size, False, 0)
     train.keys, train.targets, train.sizes = train.keys[: args.frames], train.targets[: args.frames], \
         train.sizes[: args.frames]
     train.preload(params.cache_bytes)
     val.preload(params.cache_bytes)
-    rows = []
-    for name, update in CANDIDATES.items():
-        cfg = base_model.model_copy(update=update)
-
-        def validate(model, threshold=cfg.score_threshold):  # type: ignore[no-untyped-def]
-            return evaluate_boxes(model, val, threshold, train_cfg.device, train_cfg.bf16, 8)
-
-        with tempfile.TemporaryDirectory() as tmp:
-            start, epochs, result = time.perf_counter(), 0, None
-            while time.perf_counter() - start < args.minutes * 60:
-                epochs += 1
-                tc = train_cfg.model_copy(update={"epochs": epochs})
-                result = train_detector(cfg, tc, train, Path(tmp), resume=True, fingerprint=name, validator=validate)
-                e = result.epochs[-1]
-                print(f"{name} epoch {e.epoch}: loss {e.train_loss:.3f} robot AP50 {e.val['robot.ap_50']:.3f} "
-                      f"({e.images_per_second:.1f} img/s)", flush=True)
-            assert result is not None
-            e = result.epochs[-1]
-            rows.append((name, epochs, e.images_per_second, e.val))
+    curves = {name: _train_for(name, base_model.model_copy(update=CANDIDATES[name]).single_view(), train_cfg, train,
+                               val, args.minutes) for name in args.families}
     lines = [f"# Detector candidates: {args.minutes:g} min of training each on {len(train)} frames of "
-             f"{args.data}, scored on {len(val)} val frames (`python -m benchmarks.compare_detectors`)\n",
+             f"{args.data}, scored on {len(val)} val frames in one view (`python -m benchmarks.compare_detectors`)\n",
+             f"cpu: {cpu_name()}, {torch.get_num_threads()} torch threads, bf16 "
+             f"{'on' if train_cfg.bf16 and bf16_supported(resolve_device(train_cfg.device)) else 'off'}; input "
+             f"{base_model.input_size[0]}x{base_model.input_size[1]}, batch {train_cfg.batch_size}, lr "
+             f"{train_cfg.lr:g} exp(-{train_cfg.lr_decay:g} epoch) (the run's length does not change it).\n",
              "| family | epochs | train img/s | robot AP50 | robot F1@0.5 | robot mIoU | person AP50 | person F1@0.5 |",
              "|---|---|---|---|---|---|---|---|"]
-    for name, epochs, ips, v in rows:
-        lines.append(f"| {name} | {epochs} | {ips:.1f} | {v['robot.ap_50']:.3f} | {v['robot.f1_0.5']:.3f} | "
-                     f"{v['robot.miou']:.3f} | {v['person.ap_50']:.3f} | {v['person.f1_0.5']:.3f} |")
+    for name, curve in curves.items():
+        e, v = curve[-1][1], curve[-1][1].val
+        lines.append(f"| {name} | {e.epoch + 1} | {e.images_per_second:.1f} | {v['robot.ap_50']:.3f} | "
+                     f"{v['robot.f1_0.5']:.3f} | {v['robot.miou']:.3f} | {v['person.ap_50']:.3f} | "
+                     f"{v['person.f1_0.5']:.3f} |")
+    lines += ["", "Val robot AP50 after each epoch, and the minutes of training and validation to there:\n",
+              "| family | " + " | ".join(f"epoch {i + 1}" for i in range(max(len(c) for c in curves.values()))) + " |",
+              "|---|" + "---|" * max(len(c) for c in curves.values())]
+    for name, curve in curves.items():
+        lines.append(f"| {name} | " + " | ".join(f"{e.val['robot.ap_50']:.3f} ({m:.1f} min)" for m, e in curve) + " |")
     publish(args.out, lines)
+
+
+def _train_for(name: str, cfg: DetectorConfig, train_cfg: DetectTrainConfig, train: DetectionDataset,
+               val: DetectionDataset, minutes: float) -> list[tuple[float, EpochResult]]:
+    """Epochs of one candidate until its budget is spent: (minutes to the end of each, its result)."""
+
+    def validate(model, threshold=cfg.score_threshold):  # type: ignore[no-untyped-def]
+        return evaluate_boxes(model, val, threshold, train_cfg.device, train_cfg.bf16, 8)
+
+    curve: list[tuple[float, EpochResult]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        while not curve or time.perf_counter() - start < minutes * 60:
+            tc = train_cfg.model_copy(update={"epochs": len(curve) + 1})
+            e = train_detector(cfg, tc, train, Path(tmp), resume=True, fingerprint=name, validator=validate).epochs[-1]
+            curve.append(((time.perf_counter() - start) / 60, e))
+            print(f"{name} epoch {e.epoch + 1}: loss {e.train_loss:.3f} robot AP50 {e.val['robot.ap_50']:.3f} "
+                  f"({e.images_per_second:.1f} img/s, {curve[-1][0]:.1f} min)", flush=True)
+    return curve
 
 
 if __name__ == "__main__":

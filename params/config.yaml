@@ -156,7 +156,7 @@ pose_person:            # the person keypoint network (ColRoPose, thesis 4.1): t
                  [right_hip, left_hip], [right_knee, left_knee], [right_ankle, left_ankle]]
 detector:               # the robot and person pre-detector (thesis 3.3.5)
   model:
-    family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | ssdlite_mobilenet_v3
+    family: fcos_resnet18           # fcos_resnet18 | fcos_resnet34 | fcos_mobilenet_v3 | ssdlite_mobilenet_v3
     input_size: [288, 384]          # (H, W), frames scaled to fit, aspect kept
     fpn_channels: 128
     head_convs: 2

@@ -10,7 +10,7 @@ from pydantic import Field, ValidationInfo, field_validator
 from ropose.structures import Category, Strict
 from ropose.training_config import OptimizerName, TrainConfig
 
-DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "ssdlite_mobilenet_v3"]
+DetectorFamily = Literal["fcos_resnet18", "fcos_resnet34", "fcos_mobilenet_v3", "ssdlite_mobilenet_v3"]
 # Label 0 is the background in torchvision's detection models.
 CLASSES: tuple[Category, ...] = (Category.ROBOT, Category.PERSON)
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import torch
 from torch import nn
-from torchvision.models import resnet18, resnet34
+from torchvision.models import mobilenet_v3_large, resnet18, resnet34
 from torchvision.models.detection import FCOS, ssdlite320_mobilenet_v3_large
 from torchvision.models.detection.backbone_utils import BackboneWithFPN
 from torchvision.models.detection.fcos import FCOSHead
@@ -43,10 +43,26 @@ def _fcos(depth: Callable[..., nn.Module], cfg: DetectorConfig) -> nn.Module:
     in_channels = [body.inplanes // 4, body.inplanes // 2, body.inplanes]  # C3, C4, C5
     backbone = BackboneWithFPN(body, {"layer2": "0", "layer3": "1", "layer4": "2"}, in_channels, cfg.fpn_channels,
                                extra_blocks=LastLevelP6P7(cfg.fpn_channels, cfg.fpn_channels))
+    return _fcos_on(backbone, cfg)
+
+
+def _fcos_on(backbone: nn.Module, cfg: DetectorConfig) -> nn.Module:
     head = FCOSHead(cfg.fpn_channels, num_anchors=1, num_classes=cfg.num_classes, num_convs=cfg.head_convs)
     h, w = cfg.input_size
     return FCOS(backbone, cfg.num_classes, min_size=min(h, w), max_size=max(h, w), head=head,
                 score_thresh=cfg.score_threshold, nms_thresh=cfg.nms_iou, detections_per_img=cfg.max_detections)
+
+
+def _fcos_mobilenet(cfg: DetectorConfig) -> nn.Module:
+    """FCOS on MobileNetV3-Large: its C3-C5 are the last blocks at strides 8, 16 and 32."""
+    body = mobilenet_v3_large(weights=None, norm_layer=partial(nn.BatchNorm2d, eps=0.001)).features
+    strided = [i for i, b in enumerate(body) if getattr(b, "_is_cn", False)]
+    ends = [i - 1 for i in strided[1:]] + [len(body) - 1]  # the last block of each stride, 4 to 32
+    c3_c5 = ends[-3:]
+    in_channels = [body[i].out_channels for i in c3_c5]
+    backbone = BackboneWithFPN(body, {str(i): str(k) for k, i in enumerate(c3_c5)}, in_channels, cfg.fpn_channels,
+                               extra_blocks=LastLevelP6P7(cfg.fpn_channels, cfg.fpn_channels))
+    return _fcos_on(backbone, cfg)
 
 
 def _ssdlite(cfg: DetectorConfig) -> nn.Module:
@@ -62,6 +78,7 @@ def _ssdlite(cfg: DetectorConfig) -> nn.Module:
 FAMILIES: dict[str, Family] = {
     "fcos_resnet18": Family(partial(_fcos, resnet18), ("head.",), "backbone.body"),
     "fcos_resnet34": Family(partial(_fcos, resnet34), ("head.",), "backbone.body"),
+    "fcos_mobilenet_v3": Family(_fcos_mobilenet, ("head.",), "backbone.body"),
     "ssdlite_mobilenet_v3": Family(_ssdlite, ("head.",), "backbone.features"),
 }
 

@@ -32,7 +32,7 @@ def test_every_family_trains_and_predicts(family: str) -> None:
     assert head_parameter_names(model, cfg), "every family names its detection heads"
 
 
-@pytest.mark.parametrize("family", ["fcos_resnet18", "ssdlite_mobilenet_v3"])
+@pytest.mark.parametrize("family", ["fcos_resnet18", "fcos_mobilenet_v3", "ssdlite_mobilenet_v3"])
 def test_frozen_parameters_and_statistics_stay_bit_identical(family: str) -> None:
     cfg = DetectorConfig(family=family, input_size=(192, 256))
     model = build_detector(cfg)
