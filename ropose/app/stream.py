@@ -33,7 +33,7 @@ from ropose.app.source import SourceFrame
 from ropose.detect.config import CLASSES
 from ropose.detect.predict import Detector
 from ropose.exported import ExportedNet, exported_nets
-from ropose.instances import Instances
+from ropose.instances import NO_TRACK, Instances
 from ropose.pose.config import DecodeConfig
 from ropose.pose.crop import joints_boxes
 from ropose.pose.predict import PoseEstimator
@@ -336,7 +336,11 @@ class StreamApp:
         t0 = time.perf_counter()
         if tracker is not None and frame.image is not None:
             size = (frame.image.shape[1], frame.image.shape[0])
-            tracked = tracker.update(frame.index, list(posed.values()), size)
-            posed = dict(zip(posed, tracked, strict=True))
+            tracked = dict(zip(posed, tracker.update(frame.index, list(posed.values()), size), strict=True))
+            # a tracker's box that no track took back (its pose another chain's, or its track claimed by a better
+            # pose) is nothing the detector found and no track follows: it is not shown
+            kept = {c: ~(extra[c] & (inst.track_ids == NO_TRACK)) for c, inst in tracked.items()}  # type: ignore[operator]
+            posed = {c: inst[kept[c]] for c, inst in tracked.items()}
+            extra = {c: extra[c][kept[c]] for c in extra}
         seconds["track"] = time.perf_counter() - t0
         return FrameResult(frame, posed, extra, detected, seconds, weak or {})

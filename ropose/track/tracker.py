@@ -264,7 +264,10 @@ class CategoryTracker:
         missed = np.flatnonzero(free_tracks & (t.lost | (frame - t.last_frame() > 1)))
         if cfg.reid_frames and len(missed) and len(unmatched):
             unmatched = self._reidentify(missed, frame, kp, vis, found, unmatched, ids, image_size, tdesc, desc)
-        unmatched = unmatched[is_box(found.boxes[unmatched])]  # no track is born of no box: its filter would be 1x1
+        # no track is born of no box (its filter would be 1x1), nor of a tracker's own box (a claim): only the
+        # detector's finds start tracks, or a track's box judged another chain would breed a ghost where it was
+        claimed = found.track_ids[unmatched] >= 0 if found.track_ids is not None else np.zeros(len(unmatched), bool)
+        unmatched = unmatched[is_box(found.boxes[unmatched]) & ~claimed]
         new_ids = np.arange(next_id, next_id + len(unmatched), dtype=np.int64)
         t.append(new_ids, frame, kp[unmatched], vis[unmatched], found.boxes[unmatched], found.scores[unmatched],
                  desc.take(unmatched), cfg.confirm_hits if first else 1)

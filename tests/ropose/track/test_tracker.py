@@ -477,6 +477,15 @@ def test_a_claim_whose_chain_is_another_robots_is_matched_like_any_instance() ->
     assert t.by_category["robot"].tracks.frames[0, 0] == 0  # track a saw nothing
 
 
+def test_a_claim_judged_another_chain_that_no_track_takes_starts_none() -> None:
+    t = tracker()
+    ids = t.update(0, frame_of([chain((150, 240), ARM_A)]), SIZE).track_ids
+    # the tracker's box for a came back with another chain in it, and no track is that chain's: no id, no new track
+    roi = frame_of([chain((150, 240), ARM_B)]).with_track_ids(ids)
+    assert t.update(1, roi, SIZE).track_ids.tolist() == [NO_TRACK]
+    assert t.by_category["robot"].tracks.ids.tolist() == ids.tolist()
+
+
 def test_box_overlap_never_matches_a_pose_judged_to_be_another() -> None:
     t = tracker()
     a = chain((200, 240), ARM_A)
