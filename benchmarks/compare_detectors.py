@@ -4,12 +4,13 @@ test-time views: they would cost each epoch's validation six passes and favour n
 reports/bench/detectors.md; not a test.
 
     python -m benchmarks.compare_detectors [--data data/composite] [--minutes 6] [--frames 1500]
-        [--families fcos_resnet18 fcos_mobilenet_v3]
+        [--families fcos_resnet18 fcos_mobilenet_v3 fcos_resnet18_224x288]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import tempfile
 import time
 from pathlib import Path
@@ -30,6 +31,7 @@ from ropose.training import EpochResult
 CANDIDATES = {
     "fcos_resnet18": {"family": "fcos_resnet18"},
     "fcos_mobilenet_v3": {"family": "fcos_mobilenet_v3"},
+    "fcos_resnet18_224x288": {"family": "fcos_resnet18", "input_size": (224, 288)},  # 0.75 of the default's sides
     "ssdlite_mobilenet_v3": {"family": "ssdlite_mobilenet_v3"},
 }
 
@@ -53,27 +55,39 @@ def main() -> None:
         train.sizes[: args.frames]
     train.preload(params.cache_bytes)
     val.preload(params.cache_bytes)
-    curves = {name: _train_for(name, base_model.model_copy(update=CANDIDATES[name]).single_view(), train_cfg, train,
-                               val, args.minutes) for name in args.families}
+    models = {name: base_model.model_copy(update=CANDIDATES[name]).single_view() for name in args.families}
+    curves = {name: _train_for(name, cfg, train_cfg, _at(train, cfg.input_size), _at(val, cfg.input_size),
+                               args.minutes) for name, cfg in models.items()}
     lines = [f"# Detector candidates: {args.minutes:g} min of training each on {len(train)} frames of "
              f"{args.data}, scored on {len(val)} val frames in one view (`python -m benchmarks.compare_detectors`)\n",
              f"cpu: {cpu_name()}, {torch.get_num_threads()} torch threads, bf16 "
-             f"{'on' if train_cfg.bf16 and bf16_supported(resolve_device(train_cfg.device)) else 'off'}; input "
-             f"{base_model.input_size[0]}x{base_model.input_size[1]}, batch {train_cfg.batch_size}, lr "
+             f"{'on' if train_cfg.bf16 and bf16_supported(resolve_device(train_cfg.device)) else 'off'}; batch "
+             f"{train_cfg.batch_size}, lr "
              f"{train_cfg.lr:g} exp(-{train_cfg.lr_decay:g} epoch) (the run's length does not change it).\n",
-             "| family | epochs | train img/s | robot AP50 | robot F1@0.5 | robot mIoU | person AP50 | person F1@0.5 |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| candidate | input | epochs | train img/s | robot AP50 | robot F1@0.5 | robot mIoU | person AP50 | "
+             "person F1@0.5 |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, curve in curves.items():
-        e, v = curve[-1][1], curve[-1][1].val
-        lines.append(f"| {name} | {e.epoch + 1} | {e.images_per_second:.1f} | {v['robot.ap_50']:.3f} | "
+        e, v, (h, w) = curve[-1][1], curve[-1][1].val, models[name].input_size
+        lines.append(f"| {name} | {h}x{w} | {e.epoch + 1} | {e.images_per_second:.1f} | {v['robot.ap_50']:.3f} | "
                      f"{v['robot.f1_0.5']:.3f} | {v['robot.miou']:.3f} | {v['person.ap_50']:.3f} | "
                      f"{v['person.f1_0.5']:.3f} |")
+    longest = max(len(c) for c in curves.values())
     lines += ["", "Val robot AP50 after each epoch, and the minutes of training and validation to there:\n",
-              "| family | " + " | ".join(f"epoch {i + 1}" for i in range(max(len(c) for c in curves.values()))) + " |",
-              "|---|" + "---|" * max(len(c) for c in curves.values())]
+              "| candidate | " + " | ".join(f"epoch {i + 1}" for i in range(longest)) + " |",
+              "|---|" + "---|" * longest]
     for name, curve in curves.items():
         lines.append(f"| {name} | " + " | ".join(f"{e.val['robot.ap_50']:.3f} ({m:.1f} min)" for m, e in curve) + " |")
     publish(args.out, lines)
+
+
+def _at(data: DetectionDataset, size: tuple[int, int]) -> DetectionDataset:
+    """``data`` at network input ``size`` (its frames are cached as read, and resized per item)."""
+    if tuple(data.input_size) == tuple(size):
+        return data
+    other = copy.copy(data)
+    other.input_size = size
+    return other
 
 
 def _train_for(name: str, cfg: DetectorConfig, train_cfg: DetectTrainConfig, train: DetectionDataset,
