@@ -23,7 +23,7 @@ from typing import Any
 import torch
 
 from benchmarks.machine import cpu_name
-from benchmarks.rates import BF16, COMPILED, FP32, FP32_CL, TrainPath, best_of, detector_rate, pose_rate
+from benchmarks.rates import BF16, COMPILED, FP32, FP32_CL, TrainPath, best_of, detector_rate, pose_rate, smaller_input
 from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.detect.config import DetectorConfig
@@ -78,15 +78,14 @@ def main() -> None:
     det_cfg, _, det_train = params.detector_configs()
     paths = [FP32, FP32_CL, COMPILED] + ([BF16] if bf16_supported(device) else [])
     h, w = pose_cfg.input_size
-    small = pose_cfg.model_copy(update={"input_size": (round(h * 0.75 / 32) * 32, round(w * 0.75 / 32) * 32)})
+    small = pose_cfg.model_copy(update={"input_size": smaller_input(pose_cfg.input_size)})
     pose_rows = [(f"{p.name}, {h}x{w}", pose_cfg, p) for p in paths]
     pose_rows += [(f"{FP32_CL.name}, {small.input_size[0]}x{small.input_size[1]} (lighter)", small, FP32_CL)]
     det_rows = [(f"{det_cfg.family}, {p.name}", det_cfg, p) for p in paths if not p.compile]
     for family in LIGHTER_DETECTORS:
         lite = det_cfg.model_copy(update={"family": family})
         det_rows += [(f"{family}, {p.name} (lighter)", lite, p) for p in (FP32, FP32_CL)]
-    dh, dw = det_cfg.input_size
-    det_small = det_cfg.model_copy(update={"input_size": (round(dh * 0.75 / 32) * 32, round(dw * 0.75 / 32) * 32)})
+    det_small = det_cfg.model_copy(update={"input_size": smaller_input(det_cfg.input_size)})
     det_rows += [(f"{det_cfg.family}, {FP32_CL.name}, {det_small.input_size[0]}x{det_small.input_size[1]} (lighter)",
                   det_small, FP32_CL)]
     dev = params.run.device

@@ -4,7 +4,7 @@ test-time views: they would cost each epoch's validation six passes and favour n
 reports/bench/detectors.md; not a test.
 
     python -m benchmarks.compare_detectors [--data data/composite] [--minutes 6] [--frames 1500]
-        [--families fcos_resnet18 fcos_mobilenet_v3 fcos_resnet18_224x288]
+        [--families fcos_resnet18 fcos_mobilenet_v3 fcos_resnet18_small]
 """
 
 from __future__ import annotations
@@ -13,11 +13,13 @@ import argparse
 import copy
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 
 from benchmarks.machine import cpu_name
+from benchmarks.rates import smaller_input
 from benchmarks.report import publish
 from pipeline.params import load_params
 from ropose.dataset import open_split
@@ -28,11 +30,13 @@ from ropose.detect.train import train_detector
 from ropose.runtime import bf16_supported, resolve_device
 from ropose.training import EpochResult
 
-CANDIDATES = {
-    "fcos_resnet18": {"family": "fcos_resnet18"},
-    "fcos_mobilenet_v3": {"family": "fcos_mobilenet_v3"},
-    "fcos_resnet18_224x288": {"family": "fcos_resnet18", "input_size": (224, 288)},  # 0.75 of the default's sides
-    "ssdlite_mobilenet_v3": {"family": "ssdlite_mobilenet_v3"},
+CANDIDATES: dict[str, Callable[[DetectorConfig], DetectorConfig]] = {
+    "fcos_resnet18": lambda cfg: cfg.model_copy(update={"family": "fcos_resnet18"}),
+    "fcos_mobilenet_v3": lambda cfg: cfg.model_copy(update={"family": "fcos_mobilenet_v3"}),
+    # the default family at bench_paths' smaller input (0.75 of the sides: 224x288 for the default's 288x384)
+    "fcos_resnet18_small": lambda cfg: cfg.model_copy(update={"family": "fcos_resnet18",
+                                                              "input_size": smaller_input(cfg.input_size)}),
+    "ssdlite_mobilenet_v3": lambda cfg: cfg.model_copy(update={"family": "ssdlite_mobilenet_v3"}),
 }
 
 
@@ -55,7 +59,7 @@ def main() -> None:
         train.sizes[: args.frames]
     train.preload(params.cache_bytes)
     val.preload(params.cache_bytes)
-    models = {name: base_model.model_copy(update=CANDIDATES[name]).single_view() for name in args.families}
+    models = {name: CANDIDATES[name](base_model).single_view() for name in args.families}
     curves = {name: _train_for(name, cfg, train_cfg, _at(train, cfg.input_size), _at(val, cfg.input_size),
                                args.minutes) for name, cfg in models.items()}
     lines = [f"# Detector candidates: {args.minutes:g} min of training each on {len(train)} frames of "

@@ -16,6 +16,11 @@ from ropose.pose.model import build_pose_model
 from ropose.runtime import autocast
 
 
+def smaller_input(size: tuple[int, int], scale: float = 0.75) -> tuple[int, int]:
+    """``size`` (height, width) times ``scale``, each side rounded to a multiple of 32 (the networks' stride)."""
+    return round(size[0] * scale / 32) * 32, round(size[1] * scale / 32) * 32
+
+
 def steps_per_second(step: Callable[[], None], steps: int) -> float:
     step()  # warm-up: oneDNN picks kernels on the first call
     start = time.perf_counter()
