@@ -337,8 +337,8 @@ class StreamApp:
         if tracker is not None and frame.image is not None:
             size = (frame.image.shape[1], frame.image.shape[0])
             tracked = dict(zip(posed, tracker.update(frame.index, list(posed.values()), size), strict=True))
-            # a tracker's box that no track took back (its pose another chain's, or its track claimed by a better
-            # pose) is nothing the detector found and no track follows: it is not shown
+            # a tracker's box that comes back without an id is not shown: no track took it back (its pose another
+            # chain's, or its track claimed by a better pose) or its track is not confirmed yet (confirm_hits > 2)
             kept = {c: ~(extra[c] & (inst.track_ids == NO_TRACK)) for c, inst in tracked.items()}  # type: ignore[operator]
             posed = {c: inst[kept[c]] for c, inst in tracked.items()}
             extra = {c: extra[c][kept[c]] for c in extra}
