@@ -281,9 +281,10 @@ class CategoryTracker:
     def _claims(self, found: Instances, desc: Descriptor, tdesc: Descriptor
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The instances whose claimed track id stands, their track rows, and the instances to match like any
-        detection (a freed claim may match another track, never start one: `update`). A claim stands where its track exists, its pose is not judged another (a pose similarity
-        to the track under the threshold, where both have the joint pairs to compare) and no higher-scored
-        instance claims the same track; the losers of that last rule get no id (their track is taken)."""
+        detection (a freed claim may match another track, never start one: `update`). A claim stands where its
+        track exists, its pose is not judged another (a pose similarity to the track under the threshold, where
+        both have the joint pairs to compare) and no higher-scored instance claims the same track; the losers of
+        that last rule get no id (their track is taken)."""
         n = len(found)
         claims = found.track_ids if found.track_ids is not None else np.full(n, NO_TRACK, np.int64)
         rows = {int(i): r for r, i in enumerate(self.tracks.ids.tolist())}
