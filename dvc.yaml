@@ -54,6 +54,7 @@ stages:
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/photometric.py
+      - ropose/composite/photos.py
       - ropose/composite/runner.py
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
@@ -450,14 +451,7 @@ stages:
       - pipeline/stage.py
       - pipeline/tracking.py
       - ropose/__init__.py
-      - ropose/composite/__init__.py
-      - ropose/composite/backgrounds.py
-      - ropose/composite/camera_effects.py
-      - ropose/composite/chroma.py
-      - ropose/composite/clutter.py
-      - ropose/composite/crossing.py
-      - ropose/composite/photometric.py
-      - ropose/composite/runner.py
+      - ropose/composite
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py
       - ropose/dataset/original.py
@@ -589,6 +583,7 @@ stages:
       - ropose/composite/chroma.py
       - ropose/composite/clutter.py
       - ropose/composite/photometric.py
+      - ropose/composite/photos.py
       - ropose/composite/runner.py
       - ropose/dataset/__init__.py
       - ropose/dataset/frame.py

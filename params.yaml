@@ -109,6 +109,9 @@ sim:
     face: true
     textures: 8
     texture_probability: 0.25
+    mesh_materials: 0.3
+    material_jitter: 0.15
+    shadows: 0.5
     light_direction:
     - 0.4
     - -0.3
@@ -129,6 +132,12 @@ sim:
     excluded_hue_deg:
     - 60.0
     - 180.0
+  distractors:
+    count:
+    - 0
+    - 3
+  mounts:
+    probability: 0.5
   occlusion_tolerance_m: 0.12
   occlusion_window_px: 2
   floor_clearance_m: 0.02
@@ -153,6 +162,7 @@ composite:
     folder: null
     procedural: true
     folder_weight: 0.5
+    package_photos: 0.5
     scale:
     - 1.0
     - 1.6

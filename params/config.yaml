@@ -64,6 +64,11 @@ sim:
     face: true                        # dark eyes and a nose: a front whatever the hair and skin colours
     textures: 8                       # procedural texture pool
     texture_probability: 0.25
+    # the looks toward real cameras (issue 29): the robot's own materials, shadows; a small A/B: the pose
+    # network 0.06 PCK@0.5 better on the look-shift split (docs/experiments.md)
+    mesh_materials: 0.3
+    material_jitter: 0.15
+    shadows: 0.5
     light_direction: [0.4, -0.3, 1.0]
     light_ambient_default: 0.6
     light_diffuse_default: 0.35
@@ -73,6 +78,8 @@ sim:
     light_diffuse: [0.2, 0.6]
     light_specular: [0.0, 0.3]
     excluded_hue_deg: [60.0, 180.0]   # the key takes OpenCV H 35..85 (70..170 deg); keep a margin
+  distractors: {count: [0, 3]}  # boxes and cylinders on the floor that hide parts of the arm and the people
+  mounts: {probability: 0.5}    # a pedestal under the base: J0 hidden from below, as in real cells
   occlusion_tolerance_m: 0.12
   occlusion_window_px: 2
   floor_clearance_m: 0.02
@@ -87,6 +94,9 @@ composite:
     folder: null        # a folder of your own jpg/png images (relative to the repo root), mixed with...
     procedural: true    # ...built-in gradients, noise, shapes, tiles and clutter (no downloads needed)
     folder_weight: 0.5
+    # photos of real scenes that scikit-image ships (never the shift split's): the detector's look-shift
+    # AP50 0.16 -> 0.39 in a small A/B (docs/experiments.md); with a folder, procedural takes what is left
+    package_photos: 0.5
     scale: [1.0, 1.6]
   # chance of pasted robots per frame; split_probability overrides it per split (val/test keep 0.3 so
   # their figures compare across runs; why train 0.7: docs/experiments.md)

@@ -150,7 +150,8 @@ class Params(Strict):
         composite = merged(composite, self.shift.composite, "shift.composite")
         if photos is not None and self.shift.photos:
             composite = merged(composite, {"backgrounds": {"folder": str(photos), "procedural": False,
-                                                           "folder_weight": 1.0}}, "shift.photos")
+                                                           "folder_weight": 1.0, "package_photos": 0.0}},
+                               "shift.photos")
         return merged(sim, self.shift.sim, "shift.sim"), composite
 
     def pose_params(self, category: str = "robot") -> PoseParams:

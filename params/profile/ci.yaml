@@ -15,6 +15,10 @@ sim:
     # found none of seq_0's robot (test AP50 0.33 as before) and the run test needs some (docs/experiments.md)
     hair: 0.0
     face: false
+    mesh_materials: 0.0           # the default's looks and photos off too: the ci frames stay as they were
+    shadows: 0.0
+  distractors: {count: [0, 0]}
+  mounts: {probability: 0.0}
   sequences:
     count: 1
     frames: 30
@@ -49,6 +53,7 @@ detector:
     warmup_steps: 20
     keep: last
 composite:
+  backgrounds: {package_photos: 0.0}
   clutter:
     split_probability: {train: 0.3}  # what the ci suite's thresholds were measured with
 finetune:

@@ -12,8 +12,9 @@ from typing import Protocol
 
 import cv2
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
+from ropose.composite.photos import TRAINING_PACKAGE, training_photos
 from ropose.errors import ConfigError, RoposeError
 from ropose.io import read_rgb
 from ropose.structures import Interval, Strict
@@ -28,6 +29,9 @@ class BackgroundConfig(Strict):
     folder: str | None = Field(default=None, description="folder of jpg/jpeg/png images, searched recursively")
     procedural: bool = True
     folder_weight: float = Field(default=0.5, ge=0, le=1, description="chance of the folder when both are on")
+    package_photos: float = Field(default=0.0, ge=0, le=1, description="chance of one of scikit-image's photos "
+                                  "(ropose.composite.photos.TRAINING_PHOTOS): real scenes beside the procedural "
+                                  "images; the folder, if set, keeps folder_weight and procedural takes the rest")
     scale: Interval = Field(default=(1.0, 1.6), description="random zoom of the covering size before the crop")
 
     @field_validator("scale")
@@ -36,6 +40,14 @@ class BackgroundConfig(Strict):
         if v[0] <= 0:
             raise ValueError(f"scale must be positive, got {v[0]}")
         return v
+
+    @model_validator(mode="after")
+    def _shares_fit(self) -> BackgroundConfig:
+        folder = self.folder_weight if self.folder is not None else 0.0
+        if self.package_photos > 0 and self.procedural and folder + self.package_photos > 1 + 1e-9:
+            raise ValueError(f"folder_weight {self.folder_weight} + package_photos {self.package_photos} > 1: "
+                             "nothing would be left for the procedural backgrounds")
+        return self
 
 
 class BackgroundSource(Protocol):
@@ -50,11 +62,16 @@ class BackgroundSource(Protocol):
 class FolderBackgrounds:
     """Random images of a folder (recursive), randomly zoomed and cropped to the frame size."""
 
-    def __init__(self, folder: Path, scale: tuple[float, float] = (1.0, 1.6)) -> None:
+    def __init__(self, folder: Path, scale: tuple[float, float] = (1.0, 1.6), files: Sequence[str] | None = None,
+                 source: str = "folder") -> None:
         self.folder = Path(folder)
         self.scale = scale
+        self.source = source  # the record's name for it: the user's folder, or a package's photos
         if not self.folder.is_dir():
             raise RoposeError(f"background folder {self.folder} does not exist (composite.backgrounds.folder)")
+        if files is not None:  # chosen files of a folder that holds other things too (a package's data)
+            self.files = sorted(files)
+            return
         # Sorted relative paths: the same seed draws the same file on every machine. Dot files are
         # skipped: macOS leaves '._name.jpg' companions that are not images.
         self.files = sorted(
@@ -72,7 +89,7 @@ class FolderBackgrounds:
         zoom = float(rng.uniform(*self.scale))
         out, crop = _zoom_crop(image, rng, width, height, zoom)
         h, w = image.shape[:2]
-        return out, {"source": "folder", "file": name, "image_size": [w, h], "scale": zoom, "crop": crop}
+        return out, {"source": self.source, "file": name, "image_size": [w, h], "scale": zoom, "crop": crop}
 
 
 def _zoom_crop(
@@ -321,7 +338,8 @@ class MixedBackgrounds:
 
 
 def make_backgrounds(cfg: BackgroundConfig, root: Path | None = None) -> BackgroundSource:
-    """The configured source: the folder (relative to root unless absolute), procedural, or both mixed."""
+    """The configured source: the folder (relative to root unless absolute), scikit-image's photos, procedural
+    images, or a mix."""
     sources: list[BackgroundSource] = []
     weights: list[float] = []
     if cfg.folder is not None:
@@ -330,9 +348,13 @@ def make_backgrounds(cfg: BackgroundConfig, root: Path | None = None) -> Backgro
             folder = root / folder
         sources.append(FolderBackgrounds(folder, cfg.scale))
         weights.append(cfg.folder_weight)
+    if cfg.package_photos > 0:
+        photo_dir, names = training_photos()
+        sources.append(FolderBackgrounds(photo_dir, cfg.scale, files=names, source=TRAINING_PACKAGE))
+        weights.append(cfg.package_photos)
     if cfg.procedural:
         sources.append(ProceduralBackgrounds())
-        weights.append(1.0 - cfg.folder_weight)
+        weights.append(max(0.0, 1.0 - sum(weights)))  # the rest; never below 0 by rounding
     if not sources:
         raise ConfigError("composite.backgrounds: neither a folder nor procedural backgrounds are enabled")
     return sources[0] if len(sources) == 1 else MixedBackgrounds(sources, weights)

@@ -132,8 +132,9 @@ def test_the_shift_split_is_the_test_split_with_other_looks(repo_root: Path, tmp
     sim, composite = params.shift_configs(tmp_path / "photos")
     assert sim.splits == {"test": params.sim.splits["test"]} and sim.sequences.count == 0
     assert sim.seed == params.run.seed and sim.camera == params.sim.camera  # the same geometry...
-    assert sim.appearance.mesh_materials == 1.0 and params.sim.appearance.mesh_materials == 0.0  # ...other looks
+    assert sim.appearance.mesh_materials == 1.0 > params.sim.appearance.mesh_materials  # ...other looks
     assert composite.backgrounds.folder == str(tmp_path / "photos") and not composite.backgrounds.procedural
+    assert composite.backgrounds.package_photos == 0.0  # never the training's photos
     assert composite.clutter.split_probability == {}  # the test split's clutter: it is not in split_probability
 
 

@@ -127,6 +127,24 @@ def test_make_backgrounds(photo_folder: Path) -> None:
     assert isinstance(only_folder, FolderBackgrounds)
 
 
+def test_package_photos_take_their_share_beside_the_folder_and_procedural(photo_folder: Path) -> None:
+    cfg = BackgroundConfig(folder=str(photo_folder), folder_weight=0.3, package_photos=0.4)
+    mixed = make_backgrounds(cfg)
+    assert isinstance(mixed, MixedBackgrounds) and np.allclose(mixed.p, [0.3, 0.4, 0.3])
+    rng = np.random.default_rng(0)
+    records = [mixed.sample(rng, W, H)[1] for _ in range(300)]
+    counts = {k: sum(r["source"] == k for r in records) for k in ("folder", "skimage", "procedural")}
+    assert all(60 <= n <= 150 for n in counts.values()), counts
+    assert {r["file"] for r in records if r["source"] == "skimage"} <= {"astronaut.png", "brick.png", "camera.png",
+        "chelsea.png", "coffee.png", "grass.png", "gravel.png", "motorcycle_left.png", "rocket.jpg"}
+    # off (the default): the same draws as before the option existed
+    plain = make_backgrounds(BackgroundConfig(folder=str(photo_folder)))
+    assert isinstance(plain, MixedBackgrounds) and np.allclose(plain.p, [0.5, 0.5])
+    with pytest.raises(ValidationError, match="nothing would be left"):
+        BackgroundConfig(folder=str(photo_folder), folder_weight=0.7, package_photos=0.4)
+    assert BackgroundConfig(package_photos=0.4, folder_weight=0.9).package_photos == 0.4  # no folder: no share
+
+
 def test_config_validation() -> None:
     for bad in ({"scale": (1.5, 1.0)}, {"scale": (0.0, 1.0)}, {"folder_weight": 1.5}, {"extra": 1}):
         with pytest.raises(ValidationError):

@@ -26,3 +26,15 @@ def test_a_photo_a_package_no_longer_ships_is_named(monkeypatch: pytest.MonkeyPa
         photos.copy_package_photos(tmp_path)
     with pytest.raises(RoposeError, match="not installed"):
         photos.package_photo("no_such_package_xyz", "a.jpg")
+
+
+def test_the_training_photos_are_scenes_that_scikit_image_ships() -> None:
+    from ropose.io import read_rgb
+
+    folder, names = photos.training_photos()
+    assert len(names) == len(photos.TRAINING_PHOTOS) >= 8
+    for name in names:
+        image = read_rgb(folder / name)
+        assert image.ndim == 3 and image.shape[2] == 3 and min(image.shape[:2]) >= 256 and image.std() > 10
+    shift = {Path(relative).name for _, relative in photos.PACKAGE_PHOTOS}
+    assert not shift & set(names)  # the look-shift split's photos are never training's
