@@ -64,8 +64,7 @@ sim:
     face: true                        # dark eyes and a nose: a front whatever the hair and skin colours
     textures: 8                       # procedural texture pool
     texture_probability: 0.25
-    # the looks toward real cameras (issue 29): the robot's own materials, shadows; a small A/B: the pose
-    # network 0.06 PCK@0.5 better on the look-shift split (docs/experiments.md)
+    # the looks toward real cameras (issue 29): the robot's own materials, shadows (why: docs/experiments.md)
     mesh_materials: 0.3
     material_jitter: 0.15
     shadows: 0.5
@@ -94,8 +93,8 @@ composite:
     folder: null        # a folder of your own jpg/png images (relative to the repo root), mixed with...
     procedural: true    # ...built-in gradients, noise, shapes, tiles and clutter (no downloads needed)
     folder_weight: 0.5
-    # photos of real scenes that scikit-image ships (never the shift split's): the detector's look-shift
-    # AP50 0.16 -> 0.39 in a small A/B (docs/experiments.md); with a folder, procedural takes what is left
+    # photos of real scenes that scikit-image ships, never the shift split's (why: docs/experiments.md);
+    # with a folder, procedural takes what is left
     package_photos: 0.5
     scale: [1.0, 1.6]
   # chance of pasted robots per frame; split_probability overrides it per split (val/test keep 0.3 so

@@ -36,5 +36,7 @@ def test_the_training_photos_are_scenes_that_scikit_image_ships() -> None:
     for name in names:
         image = read_rgb(folder / name)
         assert image.ndim == 3 and image.shape[2] == 3 and min(image.shape[:2]) >= 256 and image.std() > 10
-    shift = {Path(relative).name for _, relative in photos.PACKAGE_PHOTOS}
-    assert not shift & set(names)  # the look-shift split's photos are never training's
+    from ropose.fingerprint import file_sha256
+
+    shift = {file_sha256(photos.package_photo(package, relative)) for package, relative in photos.PACKAGE_PHOTOS}
+    assert not shift & {file_sha256(folder / name) for name in names}  # the shift split's photos are never training's
