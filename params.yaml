@@ -254,6 +254,7 @@ pose_person:
   model:
     num_joints: 15
     facing_map: true
+    sides: viewer
   data:
     min_visible: 4
     facing_joints:

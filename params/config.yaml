@@ -157,6 +157,7 @@ pose_person:            # the person keypoint network (ColRoPose, thesis 4.1): t
   model:
     num_joints: 15      # humanoid15
     facing_map: true    # one more map: facing the camera or not (docs/stages/train_pose.md)
+    sides: viewer       # a pair's channels are the viewer's sides, the facing map turns them (docs/experiments.md)
   data:
     min_visible: 4      # a person with fewer joints in the image is skipped (and counted)
     facing_joints: [pelvis, neck, right_shoulder, left_shoulder]  # (lower, upper, right, left): the torso's normal

@@ -36,6 +36,7 @@ pose:
 pose_person:
   model:
     facing_map: false   # the ci people have no face (sim.appearance.face) and 6 epochs learn no front and back
+    sides: body         # viewer sides need the facing map
   train:
     epochs: 6
 detector:
