@@ -146,10 +146,10 @@ def test_a_cross_field_refusal_names_the_params_file(repo_root: Path) -> None:
 def test_the_facing_map_needs_four_joints_of_the_person_skeleton(repo_root: Path) -> None:
     params = validate_params(compose(repo_root / "params", "default"))
     model, data, _ = params.pose_configs("person")
-    assert model.facing_map and data.facing_map and model.sides == data.sides == "body"
+    assert model.facing_map and data.facing_map and model.sides == data.sides == "viewer"
     with pytest.raises(ConfigError, match=r"pose_person.data.facing_joints: .*not found: \['left_hand'\]"):
         validate_params(compose(repo_root / "params", "default",
                                 ["pose_person.data.facing_joints=[pelvis,neck,right_shoulder,left_hand]"]))
     with pytest.raises(ConfigError, match="sides: viewer needs facing_map"):
         validate_params(compose(repo_root / "params", "default", ["pose_person.model.facing_map=false",
-                                                                  "+pose_person.model.sides=viewer"]))
+                                                                  "pose_person.model.sides=viewer"]))
