@@ -151,5 +151,4 @@ def test_the_facing_map_needs_four_joints_of_the_person_skeleton(repo_root: Path
         validate_params(compose(repo_root / "params", "default",
                                 ["pose_person.data.facing_joints=[pelvis,neck,right_shoulder,left_hand]"]))
     with pytest.raises(ConfigError, match="sides: viewer needs facing_map"):
-        validate_params(compose(repo_root / "params", "default", ["pose_person.model.facing_map=false",
-                                                                  "pose_person.model.sides=viewer"]))
+        validate_params(compose(repo_root / "params", "default", ["pose_person.model.facing_map=false"]))
