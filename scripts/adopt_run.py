@@ -5,6 +5,7 @@ store, and with --ship the compact models in ropose/shipped/. Commit what it cha
 the run's DAG is not complete (`dvc status` there lists a stage) or its profile is not the one asked for.
 
     python -m scripts.adopt_run RUN --cpu-label zen3 [--cpu "AMD EPYC ..."] [--ship] [--profile default]
+        [--pauses PAUSES.txt]
 """
 
 from __future__ import annotations
@@ -53,6 +54,17 @@ def copy_reports(run: Path, root: Path) -> list[str]:
     return copied
 
 
+def bench_commands(store: Path, profile: str, cpu: str, label: str, pauses: Path | None) -> list[list[str]]:
+    """The benchmark modules and their arguments that time the run from its MLflow store ``store``."""
+    common = ["--tracking", f"sqlite:///{store}", "--profile", profile, "--cpu", cpu]
+    common += ["--pauses", str(pauses.resolve())] if pauses else []
+    commands = [["benchmarks.dag_time", *common, "--out", f"reports/bench/dag_time_{profile}_{label}.md"]]
+    for stage in TRAININGS:
+        out = f"reports/bench/accuracy_per_hour_{stage.replace('@', '_')}_{label}.md"
+        commands.append(["benchmarks.accuracy_per_hour", *common, "--stage", stage, "--out", out])
+    return commands
+
+
 def module(name: str, *args: str) -> None:
     print("+ python -m", name, *args, flush=True)
     subprocess.run([sys.executable, "-m", name, *args], check=True)
@@ -65,6 +77,8 @@ def main() -> None:
     ap.add_argument("--cpu", default=None, help="the CPU the run ran on (default: this machine's)")
     ap.add_argument("--profile", default="default")
     ap.add_argument("--ship", action="store_true", help="also ship its models (scripts.ship_models)")
+    ap.add_argument("--pauses", type=Path, default=None,
+                    help="spans when other work shared the run's cores (benchmarks.dag_time --pauses)")
     args = ap.parse_args()
     run, root = args.run.resolve(), Path.cwd()
     if run_profile(run) != args.profile:
@@ -74,13 +88,9 @@ def main() -> None:
         sys.exit(f"error: {run}: the DAG is not complete, `dvc status` lists {', '.join(stale)}")
     print("copied:", ", ".join(copy_reports(run, root)))
     cpu = args.cpu or cpu_name()
-    tracking = f"sqlite:///{run / 'mlflow.db'}"
     module("scripts.results_table")
-    module("benchmarks.dag_time", "--tracking", tracking, "--profile", args.profile, "--cpu", cpu,
-           "--out", f"reports/bench/dag_time_{args.profile}_{args.cpu_label}.md")
-    for stage in TRAININGS:
-        module("benchmarks.accuracy_per_hour", "--tracking", tracking, "--stage", stage, "--profile", args.profile,
-               "--cpu", cpu, "--out", f"reports/bench/accuracy_per_hour_{stage.replace('@', '_')}_{args.cpu_label}.md")
+    for name, *rest in bench_commands(run / "mlflow.db", args.profile, cpu, args.cpu_label, args.pauses):
+        module(name, *rest)
     if args.ship:
         module("scripts.ship_models", "--root", str(run))
 

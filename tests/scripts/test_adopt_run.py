@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from scripts.adopt_run import copy_reports, run_profile, stale_stages
+from scripts.adopt_run import bench_commands, copy_reports, run_profile, stale_stages
 
 DVC = str(Path(sys.executable).with_name("dvc"))
 
@@ -46,3 +46,15 @@ def test_reports_are_replaced_but_the_benchmarks_kept(tmp_path: Path) -> None:
     assert (root / "reports" / "bench" / "x.md").read_text() == "old"
     assert (root / "dvc.lock").read_text() == "run"
     assert run_profile(run) == "default"
+
+
+def test_the_pauses_reach_every_timing_and_each_writes_its_own_report(tmp_path: Path) -> None:
+    pauses = tmp_path / "pauses.txt"
+    commands = bench_commands(tmp_path / "mlflow.db", "default", "AMD EPYC", "zen5", pauses)
+    assert [c[0] for c in commands] == ["benchmarks.dag_time"] + ["benchmarks.accuracy_per_hour"] * 3
+    for command in commands:
+        assert command[command.index("--pauses") + 1] == str(pauses.resolve())
+        assert command[command.index("--tracking") + 1] == f"sqlite:///{tmp_path / 'mlflow.db'}"
+    outs = [c[c.index("--out") + 1] for c in commands]
+    assert len(set(outs)) == 4 and all(o.endswith("_zen5.md") for o in outs)
+    assert all("--pauses" not in c for c in bench_commands(tmp_path / "m.db", "default", "x", "y", None))
