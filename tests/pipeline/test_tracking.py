@@ -216,3 +216,24 @@ def test_a_killed_stages_run_is_closed_by_its_next_run(root: Path) -> None:
         exp = _client(root).get_experiment_by_name("ropose").experiment_id
         assert close_stale_runs(_client(root), exp, "sim") == []
     assert _client(root).get_run(dead.info.run_id).info.status == "KILLED"
+
+
+def test_a_store_opened_in_the_tests_has_the_schema_mlflows_migrations_built(root: Path,
+                                                                            mlflow_schema: Path) -> None:
+    """The suite copies new stores' tables from one migrated store (tests/conftest.py); the copy is whole."""
+    import sqlite3
+    from contextlib import closing
+
+    from mlflow.store.db.utils import _get_latest_schema_revision
+
+    with stage_run("sim", root, "ropose", "ci", {}):
+        pass
+
+    def tables(path: Path) -> list[tuple[str, str]]:
+        with closing(sqlite3.connect(path)) as db:
+            return db.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table' ORDER BY name").fetchall()
+
+    assert tables(root / "mlflow.db") == tables(mlflow_schema) and len(tables(mlflow_schema)) > 20
+    with closing(sqlite3.connect(root / "mlflow.db")) as db:
+        assert db.execute("SELECT version_num FROM alembic_version").fetchall() == [(_get_latest_schema_revision(),)]
+        assert {n for (n,) in db.execute("SELECT name FROM experiments")} == {"Default", "ropose"}
