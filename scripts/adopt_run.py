@@ -1,5 +1,6 @@
 """Bring a finished `dvc repro` of another checkout (a long default-profile run kept apart from development)
-into this one, with every table generated from it: its dvc.lock and the reports DVC writes, the README's
+into this one, with every table generated from it: its dvc.lock (less the entries of stages dvc.yaml no longer
+defines) and the reports DVC writes, the README's
 results table and docs/results.md, the DAG's time and the three trainings' accuracy per hour from its MLflow
 store, and with --ship the compact models in ropose/shipped/. Commit what it changes together. Refused when
 the run's DAG is not complete (`dvc status` there lists a stage) or its profile is not the one asked for.
@@ -11,6 +12,8 @@ the run's DAG is not complete (`dvc status` there lists a stage) or its profile 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -65,6 +68,34 @@ def bench_commands(store: Path, profile: str, cpu: str, label: str, pauses: Path
     return commands
 
 
+def defined_stages(root: Path) -> set[str]:
+    """The stage names `dvc stage list` gives at ``root`` (a foreach stage as one name per item)."""
+    out = subprocess.run([str(Path(sys.executable).with_name("dvc")), "stage", "list", "--name-only"], cwd=root,
+                         capture_output=True, text=True, check=True)
+    return set(out.stdout.split())
+
+
+def prune_lock(lock: Path, stages: set[str]) -> list[str]:
+    """Drop the lock's entries of stages not in ``stages`` (DVC keeps an entry after its stage was renamed or
+    became a foreach one), leaving every other line as DVC wrote it; returns the names dropped."""
+    kept: list[str] = []
+    dropped: list[str] = []
+    keep = True
+    for line in lock.read_text().splitlines(keepends=True):
+        entry = re.match(r"^  ([^\s:]+):\s*$", line)
+        if entry:
+            keep = entry.group(1) in stages
+            dropped += [] if keep else [entry.group(1)]
+        elif not line.startswith(" "):
+            keep = True  # a top-level key (schema, stages)
+        kept += [line] if keep else []
+    if dropped:
+        tmp = lock.with_name(lock.name + ".tmp")
+        tmp.write_text("".join(kept))
+        os.replace(tmp, lock)
+    return dropped
+
+
 def module(name: str, *args: str) -> None:
     print("+ python -m", name, *args, flush=True)
     subprocess.run([sys.executable, "-m", name, *args], check=True)
@@ -87,6 +118,8 @@ def main() -> None:
     if stale:
         sys.exit(f"error: {run}: the DAG is not complete, `dvc status` lists {', '.join(stale)}")
     print("copied:", ", ".join(copy_reports(run, root)))
+    print("dvc.lock entries of stages no longer defined, dropped:",
+          ", ".join(prune_lock(root / "dvc.lock", defined_stages(root))) or "none")
     cpu = args.cpu or cpu_name()
     module("scripts.results_table")
     for name, *rest in bench_commands(run / "mlflow.db", args.profile, cpu, args.cpu_label, args.pauses):

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from scripts.adopt_run import bench_commands, copy_reports, run_profile, stale_stages
+from scripts.adopt_run import bench_commands, copy_reports, defined_stages, prune_lock, run_profile, stale_stages
 
 DVC = str(Path(sys.executable).with_name("dvc"))
 
@@ -58,3 +58,15 @@ def test_the_pauses_reach_every_timing_and_each_writes_its_own_report(tmp_path: 
     outs = [c[c.index("--out") + 1] for c in commands]
     assert len(set(outs)) == 4 and all(o.endswith("_zen5.md") for o in outs)
     assert all("--pauses" not in c for c in bench_commands(tmp_path / "m.db", "default", "x", "y", None))
+
+
+def test_the_lock_loses_the_entries_of_stages_no_longer_defined_and_keeps_the_rest_as_written(tmp_path: Path) -> None:
+    project = dvc_project(tmp_path / "p")
+    subprocess.run([DVC, "repro", "-q"], cwd=project, check=True)
+    lock = project / "dvc.lock"
+    current = lock.read_text()
+    stale = current.split("stages:\n")[1].replace("  copy:", "  old:")  # as a renamed stage leaves it
+    lock.write_text(current.replace("stages:\n", "stages:\n" + stale))
+    assert prune_lock(lock, defined_stages(project)) == ["old"]
+    assert lock.read_text() == current and stale_stages(project) == []
+    assert prune_lock(lock, defined_stages(project)) == [] and lock.read_text() == current
