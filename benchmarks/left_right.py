@@ -120,6 +120,21 @@ def by_body_axis(peaks: np.ndarray, up: np.ndarray, right_side: np.ndarray) -> n
     return (first_side != right_side[:, None]).astype(int)
 
 
+def chained(plain: np.ndarray, first: np.ndarray, second: np.ndarray,
+            chain: list[tuple[tuple[int, int], tuple[int, int]]]) -> np.ndarray:
+    """The plain decode (N, K, 2) with each chained pair ((right, left) child, (right, left) parent: the knees
+    after the hips, then the ankles after the knees) taken from its two peaks as in ``first`` or in ``second``
+    (the same peaks swapped), whichever puts the children nearer their parents as already decided."""
+    out = plain.copy()
+    for (ra, la), (rp, lp) in chain:
+        reach = [np.linalg.norm(c[:, ra] - out[:, rp], axis=-1) + np.linalg.norm(c[:, la] - out[:, lp], axis=-1)
+                 for c in (first, second)]
+        take = (reach[1] < reach[0])[:, None]
+        for j in (ra, la):
+            out[:, j] = np.where(take, second[:, j], first[:, j])
+    return out
+
+
 def best_of(candidates: list[np.ndarray], crops: Crops, pairs: list[tuple[int, int]]) -> np.ndarray:
     """Per instance and pair, the candidate prediction (N, K, 2) nearest the truth: the oracle's choice."""
     out = candidates[0].copy()
@@ -191,6 +206,24 @@ def main() -> None:
     first = to_image(with_sides(crops.maps, pairs, parts, np.zeros((n, len(pairs)), dtype=int)))
     second = to_image(with_sides(crops.maps, pairs, parts, np.ones((n, len(pairs)), dtype=int)))
     rows.append(row("two peaks, sides by the oracle (the ceiling)", best_of([first, second], crops, pairs)))
+    # the limbs' far joints from their two peaks, each following the joint above it on its limb
+    def pair(joint: str) -> tuple[int, int]:
+        return skeleton.index(f"right_{joint}"), skeleton.index(f"left_{joint}")
+
+    limbs = {"legs": [("knee", "hip"), ("ankle", "knee")], "limbs": [("knee", "hip"), ("ankle", "knee"),
+                                                                    ("elbow", "shoulder"), ("wrist", "elbow")]}
+    for name, links in limbs.items():
+        chain = [(pair(child), pair(parent)) for child, parent in links]
+        far = [p for p, _ in chain]
+        mixed = []
+        for c in (first, second):
+            m = plain.copy()
+            for j in (i for p in far for i in p):
+                m[:, j] = c[:, j]
+            mixed.append(m)
+        rows.append(row(f"two peaks on the {name}, sides by the oracle", best_of(mixed, crops, far)))
+        rows.append(row(f"two peaks on the {name}, each joint after the one above it", chained(plain, first, second,
+                                                                                               chain)))
     # which side of the body's up axis (pelvis -> neck) the right joints lie on when a person faces the camera,
     # from the labels; the plain decode's pelvis and neck (no pair) give the axis of each prediction
     pelvis, neck = skeleton.index("pelvis"), skeleton.index("neck")

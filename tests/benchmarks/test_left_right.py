@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from benchmarks.left_right import by_body_axis, union_peaks, with_sides
+from benchmarks.left_right import by_body_axis, chained, union_peaks, with_sides
 from ropose.pose.targets import gaussian_heatmaps
 
 
@@ -39,3 +39,15 @@ def test_the_side_of_the_body_axis_picks_the_right_joint() -> None:
     # right joints on side -1 of the axis (up x offset < 0 for an offset to the image-left): peak 0 is right
     assert by_body_axis(peaks, up, np.array([-1.0])).tolist() == [[0]]
     assert by_body_axis(peaks, up, np.array([1.0])).tolist() == [[1]]
+
+
+def test_a_limbs_joints_follow_the_joint_above_them_on_their_own_limb() -> None:
+    # joints: 0 right hip, 1 left hip, 2 right knee, 3 left knee, 4 right ankle, 5 left ankle
+    plain = np.array([[[10, 0], [20, 0], [15, 10], [15, 10], [15, 20], [15, 20]]], dtype=float)  # collapsed legs
+    first = plain.copy()
+    first[0, 2:] = [[21, 10], [9, 10], [8, 20], [22, 20]]  # the knees' peaks the wrong way round, the ankles right
+    second = first.copy()
+    second[0, 2:] = first[0, [3, 2, 5, 4]]
+    out = chained(plain, first, second, [((2, 3), (0, 1)), ((4, 5), (2, 3))])
+    assert out[0, 2:].tolist() == [[9, 10], [21, 10], [8, 20], [22, 20]]
+    assert out[0, :2].tolist() == plain[0, :2].tolist()
