@@ -25,7 +25,7 @@ def export_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 @pytest.fixture(scope="session", autouse=True)
 def mlflow_schema(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     """A new in-process MLflow store gets its tables copied from one that MLflow's own migrations built
-    once this session: the ~50 migrations cost 1.7-3 s a store, paid by every test that opens a fresh root.
+    once this session: its 70 migrations cost about 1.5 s a store (Zen 5), paid by every test that opens a fresh root.
     Stages the tests run in subprocesses (the ci DAG, the CLI) still migrate their stores themselves."""
     import sqlalchemy
     from mlflow.store.db import utils
