@@ -215,12 +215,10 @@ def main() -> None:
     for name, links in limbs.items():
         chain = [(pair(child), pair(parent)) for child, parent in links]
         far = [p for p, _ in chain]
-        mixed = []
-        for c in (first, second):
-            m = plain.copy()
-            for j in (i for p in far for i in p):
-                m[:, j] = c[:, j]
-            mixed.append(m)
+        joints = [j for p in far for j in p]
+        mixed = [plain.copy() for _ in range(2)]
+        for m, c in zip(mixed, (first, second), strict=True):
+            m[:, joints] = c[:, joints]
         rows.append(row(f"two peaks on the {name}, sides by the oracle", best_of(mixed, crops, far)))
         rows.append(row(f"two peaks on the {name}, each joint after the one above it", chained(plain, first, second,
                                                                                                chain)))

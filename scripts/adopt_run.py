@@ -12,7 +12,6 @@ the run's DAG is not complete (`dvc status` there lists a stage) or its profile 
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shutil
 import subprocess
@@ -22,7 +21,9 @@ from pathlib import Path
 import yaml
 
 from benchmarks.machine import cpu_name
+from ropose.io import atomic_write_text
 
+DVC = str(Path(sys.executable).with_name("dvc"))  # the dvc of this interpreter's environment
 TRAININGS = ("train_detector", "train_pose@robot", "train_pose@person")
 KEPT = ("bench",)  # reports/ folders of this checkout the run does not write (benchmark reports)
 
@@ -33,7 +34,7 @@ def run_profile(run: Path) -> str:
 
 def stale_stages(run: Path) -> list[str]:
     """The stages `dvc status` lists in the run's checkout (empty: its DAG is complete and up to date)."""
-    out = subprocess.run([str(Path(sys.executable).with_name("dvc")), "status"], cwd=run, capture_output=True,
+    out = subprocess.run([DVC, "status"], cwd=run, capture_output=True,
                          text=True)
     if out.returncode != 0:
         return ["(dvc status failed: " + (out.stderr.strip().splitlines() or ["?"])[-1] + ")"]
@@ -70,7 +71,7 @@ def bench_commands(store: Path, profile: str, cpu: str, label: str, pauses: Path
 
 def defined_stages(root: Path) -> set[str]:
     """The stage names `dvc stage list` gives at ``root`` (a foreach stage as one name per item)."""
-    out = subprocess.run([str(Path(sys.executable).with_name("dvc")), "stage", "list", "--name-only"], cwd=root,
+    out = subprocess.run([DVC, "stage", "list", "--name-only"], cwd=root,
                          capture_output=True, text=True, check=True)
     return set(out.stdout.split())
 
@@ -90,9 +91,7 @@ def prune_lock(lock: Path, stages: set[str]) -> list[str]:
             keep = True  # a top-level key (schema, stages)
         kept += [line] if keep else []
     if dropped:
-        tmp = lock.with_name(lock.name + ".tmp")
-        tmp.write_text("".join(kept))
-        os.replace(tmp, lock)
+        atomic_write_text(lock, "".join(kept))
     return dropped
 
 

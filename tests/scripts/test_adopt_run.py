@@ -4,12 +4,9 @@ checkout's except the benchmark reports."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
-from scripts.adopt_run import bench_commands, copy_reports, defined_stages, prune_lock, run_profile, stale_stages
-
-DVC = str(Path(sys.executable).with_name("dvc"))
+from scripts.adopt_run import DVC, bench_commands, copy_reports, defined_stages, prune_lock, run_profile, stale_stages
 
 
 def dvc_project(tmp: Path) -> Path:
