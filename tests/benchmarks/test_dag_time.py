@@ -48,6 +48,9 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[MlflowClient, str]:
     # resumed at hour 9: 0.4 h more of epoch 1's training
     run(client, exp, "train_pose@person", "default", 7.0, 8.5, "KILLED", {0: 8.0}, trained=0.9)
     run(client, exp, "train_pose@person", "default", 9.0, 10.5, "FINISHED", {1: 9.5, 2: 10.5}, trained=0.9)
+    # a stage that never resumes (the finetune): killed in epoch 2, then run again from its start
+    run(client, exp, "finetune", "default", 11.0, 11.5, "KILLED", {0: 11.2, 1: 11.4})
+    run(client, exp, "finetune", "default", 12.0, 12.8, "FINISHED", {0: 12.3, 1: 12.5, 2: 12.7})
     # another profile: epoch 1 trained 0.2 h after epoch 0's log, 0.4 h in a run killed before its first log,
     # 0.3 h in the run that logs it (train_seconds 0.9 h, the pauses inside included, as perf_counter counts)
     run(client, exp, "train_detector", "avx2", 0.0, 1.2, "KILLED", {0: 1.0}, trained=0.9)
@@ -59,7 +62,7 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[MlflowClient, str]:
 def test_a_stage_run_once_counts_its_run(store: tuple[MlflowClient, str]) -> None:
     client, exp = store
     runs = runs_by_stage(client, exp, "default")
-    assert list(runs) == ["sim", "train_detector", "train_pose@robot", "train_pose@person"]
+    assert list(runs) == ["sim", "train_detector", "train_pose@robot", "train_pose@person", "finetune"]
     assert len(runs["train_detector"]) == 2
     assert stage_hours(client, exp, "sim", runs["sim"], "default") == pytest.approx((0.5, "one run"))
 
@@ -71,6 +74,12 @@ def test_a_resumed_training_counts_each_epoch_once_and_its_tail(store: tuple[Mlf
     hours, how = stage_hours(client, exp, "train_detector", runs_by_stage(client, exp, "default")["train_detector"],
                              "default")  # type: ignore[misc]
     assert hours == pytest.approx(3.6) and how == "3 epochs over 2 runs"
+
+
+def test_a_stage_that_starts_again_counts_its_last_run_alone(store: tuple[MlflowClient, str]) -> None:
+    client, exp = store
+    runs = runs_by_stage(client, exp, "default")["finetune"]
+    assert stage_hours(client, exp, "finetune", runs, "default") == pytest.approx((0.8, "one run (after 1 interrupted)"))
 
 
 def test_an_epoch_resumed_within_counts_its_training_before_the_resume(store: tuple[MlflowClient, str]) -> None:
