@@ -79,7 +79,8 @@ def test_a_resumed_training_counts_each_epoch_once_and_its_tail(store: tuple[Mlf
 def test_a_stage_that_starts_again_counts_its_last_run_alone(store: tuple[MlflowClient, str]) -> None:
     client, exp = store
     runs = runs_by_stage(client, exp, "default")["finetune"]
-    assert stage_hours(client, exp, "finetune", runs, "default") == pytest.approx((0.8, "one run (after 1 interrupted)"))
+    hours = stage_hours(client, exp, "finetune", runs, "default")
+    assert hours == pytest.approx((0.8, "one run (after 1 interrupted)"))
 
 
 def test_an_epoch_resumed_within_counts_its_training_before_the_resume(store: tuple[MlflowClient, str]) -> None:
