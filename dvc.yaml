@@ -624,6 +624,7 @@ stages:
       - data/composite/test         # the original test split, before and after
       - models/detector/model.pt    # the parent
       - models/pose_robot/model.pt
+      - models/pose_person/model.pt # the referee: a person taken for a robot is not mined
       - pipeline/__init__.py
       - pipeline/params.py
       - pipeline/paths.py

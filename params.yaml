@@ -462,6 +462,8 @@ finetune:
     min_box_side: 8.0
     max_inside: 0.5
     every: 1
+    referee_joints: 12
+    referee_margin: 0.1
   original_share: 1.0
   curve_epochs: 5
   train:

@@ -317,6 +317,10 @@ finetune:               # self-supervised detector finetune on a new domain (the
     min_box_side: 8.0
     max_inside: 0.5                 # a mined box this much inside a detection is a part of it, not a miss
     every: 1
+    # the person network referees each robot: with this many joints found (and a mean score within the margin
+    # of the robot network's) it is a far, dark person the detector took for a robot (docs/stages/finetune.md)
+    referee_joints: 12              # null: no referee
+    referee_margin: 0.1
   original_share: 1.0               # original training frames mixed in per mined frame
   curve_epochs: 5                   # epochs measured on the held-out part (thesis fig. 5.14)
   train:

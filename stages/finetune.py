@@ -21,13 +21,14 @@ from pipeline.paths import (
     FINETUNED_MODEL,
     MINED_DATA,
     MODEL_FILE,
+    PERSON_MODEL,
     POSE_MODEL,
     report_dir,
 )
 from pipeline.stage import log_epoch, write_headline, write_metrics
 from pipeline.tracking import log_registered_model, stage_run
 from ropose.app.source import SourceFrame, open_source
-from ropose.app.stream import Models, StreamApp
+from ropose.app.stream import Models, StreamApp, load_pose_network
 from ropose.dataset import open_split
 from ropose.detect.data import DetectionDataset
 from ropose.detect.model import load_detector
@@ -35,7 +36,7 @@ from ropose.detect.thresholds import export_detector
 from ropose.errors import DataError
 from ropose.evaluate.tables import rows_table
 from ropose.finetune.evaluate import detector_report, single_view_cuts
-from ropose.finetune.mine import Audit, MinedFrame, MiningCounts, audit, mine_stream
+from ropose.finetune.mine import Audit, MinedFrame, MiningCounts, Referee, audit, mine_stream
 from ropose.finetune.plots import curve_plot, mined_sheet
 from ropose.finetune.samples import write_mined
 from ropose.finetune.train import MixedDataset, finetune_detector, original_share, parent_config
@@ -64,7 +65,8 @@ def domain_splits(root: Path, mining: int) -> tuple[list[Path], list[Path]]:
     return splits[:mining], splits[mining:]
 
 
-def mine(params: Params, models: Models, splits: list[Path]) -> tuple[list[MinedFrame], MiningCounts, Audit]:
+def mine(params: Params, models: Models, splits: list[Path], referee: Referee | None = None
+         ) -> tuple[list[MinedFrame], MiningCounts, Audit]:
     """Every mining split streamed through the application (a fresh tracker each), the admitted frames named
     by split and camera; and, where the splits are labelled (simulated), how right the mined boxes are."""
     cfg = params.app.model_copy(update={"tracking": True, "tracking_first": False})
@@ -77,7 +79,7 @@ def mine(params: Params, models: Models, splits: list[Path]) -> tuple[list[Mined
                     truth[(f"{split.name}/{f.stream}", f.name)] = _truth(f.label)
                 yield f
 
-        found = mine_stream(StreamApp(models, cfg, params.track), frames(), params.finetune.mining, counts)
+        found = mine_stream(StreamApp(models, cfg, params.track), frames(), params.finetune.mining, counts, referee)
         mined += [replace(f, stream=f"{split.name}/{f.stream}") for f in found]
         print(f"mined {split.name}: {len(found)} frames admitted ({counts.admitted} of {counts.frames} so far)")
     return mined, counts, audit(mined, truth)
@@ -119,14 +121,16 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
     train_cfg = ft.train.model_copy(update={"seed": params.run.seed, "device": params.run.device})
     ft = ft.model_copy(update={"train": train_cfg})
     parent = root / DETECTOR_MODEL / MODEL_FILE
-    pose = root / POSE_MODEL / MODEL_FILE
-    for path in (parent, pose):
+    pose, person = root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE
+    for path in (parent, pose, *([person] if ft.mining.referee_joints is not None else [])):
         if not path.is_file():
-            raise DataError(path, "not found (the finetune mines with the pipeline's detector and pose network)")
+            raise DataError(path, "not found (the finetune mines with the pipeline's detector and pose networks; "
+                            "finetune.mining.referee_joints null mines without the person network)")
     parent_cfg = parent_config(parent, model_cfg)
     mining_splits, held_out = domain_splits(root, ft.domain.mining_sequences)
     out, report, mined_dir = root / FINETUNED_MODEL, report_dir(STAGE, root), root / MINED_DATA
-    lineage = {"parent_model": file_hash(parent), "pose_model": file_hash(pose)}
+    lineage = {"parent_model": file_hash(parent), "pose_model": file_hash(pose),
+               **({"referee_model": file_hash(person)} if ft.mining.referee_joints is not None else {})}
     logged: dict[str, Any] = {"finetune": ft.model_dump(mode="json"), **lineage,
                               "mining_splits": [p.name for p in mining_splits],
                               "held_out_splits": [p.name for p in held_out]}
@@ -134,10 +138,13 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
             folder_lock(out, STAGE):
         start = time.perf_counter()
         # torch, whatever app.runtime says: its figures must not depend on the runtime a CPU picks
-        models = Models.load(parent, [pose], params.app.model_copy(update={"runtime": "torch"}), params.run.device)
-        mined, counts, checked = mine(params, models, mining_splits)
+        app_cfg = params.app.model_copy(update={"runtime": "torch"})
+        models = Models.load(parent, [pose], app_cfg, params.run.device)
+        referee = Referee.from_config(load_pose_network(person, app_cfg, params.run.device), ft.mining) \
+            if ft.mining.referee_joints is not None else None
+        mined, counts, checked = mine(params, models, mining_splits, referee)
         # what decides the mined labels: the models, the mining rules, and the application and tracker around them
-        config_hash = combine(lineage["parent_model"], lineage["pose_model"], ft.mining.model_dump_json(),
+        config_hash = combine(*lineage.values(), ft.mining.model_dump_json(),
                               params.app.model_dump_json(), params.track.model_dump_json(),
                               *(open_split(s).metadata.config_hash or s.name for s in mining_splits))
         # every category's skeleton as the domain names it; a pose network's own where one runs

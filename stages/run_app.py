@@ -25,6 +25,7 @@ from ropose.app.stream import Models, StreamApp
 from ropose.calib.config import CameraCalibration
 from ropose.errors import ConfigError, DataError
 from ropose.finetune.config import FinetuneConfig
+from ropose.finetune.mine import Referee
 from ropose.finetune.online import OnlineFinetuner
 from ropose.io import read_model
 from ropose.runtime import configure_threads
@@ -134,8 +135,10 @@ def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -
     cfg = load_params(params_file).finetune if params_file.is_file() else FinetuneConfig()
     skeletons = {Category.ROBOT.value: ARM_7.name, Category.PERSON.value: HUMANOID_15.name,
                  **{c: est.card.skeleton for c, est in models.poses.items()}}
-    return OnlineFinetuner(models.detector, FinetuneConfig.model_validate(cfg.model_dump(include=set(
-        FinetuneConfig.model_fields))), every, out / FINETUNE_DIR, skeletons)
+    ft = FinetuneConfig.model_validate(cfg.model_dump(include=set(FinetuneConfig.model_fields)))
+    # the person network, where the run has one, referees the robots mined
+    return OnlineFinetuner(models.detector, ft, every, out / FINETUNE_DIR, skeletons,
+                           referee=Referee.from_config(models.poses.get(Category.PERSON.value), ft.mining))
 
 
 def run(source: str, params_file: Path, root: Path, detector: Path | None, poses: list[Path], out: Path,

@@ -83,9 +83,7 @@ class Models:
                             runtime=cfg.runtime).with_min_scores(cfg.min_scores)
         found: dict[str, PoseEstimator] = {}
         for path in poses:
-            est = PoseEstimator.load(path, device, cfg.bf16, runtime=cfg.runtime)
-            if cfg.pose_views == Views.SINGLE:
-                est.card = est.card.model_copy(update={"decode": single_view(est.card.decode)})
+            est = load_pose_network(path, cfg, device)
             if est.category in found:
                 raise ValueError(f"{path}: a second pose network for '{est.category}'")
             found[est.category] = est
@@ -105,6 +103,14 @@ class Models:
 
 def single_view(decode: DecodeConfig) -> DecodeConfig:
     return decode.model_copy(update={"flip_test": False, "rotate_test": False})
+
+
+def load_pose_network(path: Path, cfg: AppConfig, device: str = "auto") -> PoseEstimator:
+    """A pose network as the application runs it: its runtime, precision and views from ``cfg``."""
+    est = PoseEstimator.load(path, device, cfg.bf16, runtime=cfg.runtime)
+    if cfg.pose_views == Views.SINGLE:
+        est.card = est.card.model_copy(update={"decode": single_view(est.card.decode)})
+    return est
 
 
 @dataclass

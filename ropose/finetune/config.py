@@ -22,6 +22,10 @@ class MiningConfig(Strict):
     max_inside: float = Field(0.5, ge=0, le=1, description="a mined box lying this much (its own area's share) "
                               "inside a detection of its category is that detection's, not a miss")
     every: int = Field(1, ge=1, description="keep every n-th admitted frame of a sequence (near-duplicates)")
+    referee_joints: int | None = Field(12, ge=1, description="a robot the person network poses with this many joints "
+                                       "at keypoint_score or more is a person taken for one (None: no referee)")
+    referee_margin: float = Field(0.1, ge=0, le=1, description="... where the person network's mean joint score is "
+                                  "at least the robot network's less this")
 
 
 class FinetuneTrainConfig(DetectTrainConfig):

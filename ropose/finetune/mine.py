@@ -8,15 +8,18 @@ the mined ones with the box of their joints, grown and clipped to the image as a
 A frame with a tracker box whose pose was too weak to admit is rejected as a whole (also where the
 application already left that box out for a pose under its own ``min_joints``): that instance would
 otherwise be taught as background. A tracker box lying inside a detection of its category is a part of
-that instance (a ghost of its track), not a miss, and is left out. Every label records where it came
-from (`provenance`).
+that instance (a ghost of its track), not a miss, and is left out; so is one inside a detection of another
+category (a robot's track gone onto a person). A `Referee` asks the person network about every robot: one it
+poses as confidently as the robot network does is a person taken for a robot (far, dark people are: docs/stages/
+finetune.md), so a tracker box on one is left out and a detection of one rejects the frame. Every label records
+where it came from (`provenance`).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +30,7 @@ from ropose.finetune.config import MiningConfig
 from ropose.instances import Instances
 from ropose.metrics.boxes import iou_matrix
 from ropose.pose.crop import joints_boxes
+from ropose.pose.predict import PoseEstimator
 from ropose.structures import Box
 from ropose.track.descriptor import visible_joints
 
@@ -91,24 +95,63 @@ def inside(box: Box, others: np.ndarray) -> float:
     return float((wh[:, 0] * wh[:, 1]).max() / box.area)
 
 
+@dataclass(frozen=True)
+class Referee:
+    """Another category's pose network asked about each instance of ``judged``: one it poses with at least
+    ``joints`` joints scoring ``keypoint_score`` or more, and a mean joint score (a joint not found counts 0) at
+    least the instance's own less ``margin``, is of its category, mistaken for ``judged``."""
+
+    judged: str
+    estimator: PoseEstimator
+    joints: int
+    margin: float
+    keypoint_score: float
+
+    @classmethod
+    def from_config(cls, estimator: PoseEstimator | None, cfg: MiningConfig, judged: str = "robot"
+                    ) -> Referee | None:
+        """The referee ``cfg`` asks for; None where it asks for none or no network is there to ask."""
+        if estimator is None or cfg.referee_joints is None or estimator.category == judged:
+            return None
+        return cls(judged, estimator, cfg.referee_joints, cfg.referee_margin, cfg.keypoint_score)
+
+    def mistaken(self, result: FrameResult) -> dict[str, np.ndarray]:
+        """Per judged category, which of the frame's instances (rows of ``result.instances``) are mistaken."""
+        inst = result.instances.get(self.judged)
+        if inst is None or not len(inst) or inst.keypoints is None or result.frame.image is None:
+            return {}
+        asked = Instances(inst.boxes, inst.scores, np.full(len(inst), self.estimator.category))
+        theirs = np.nan_to_num(self.estimator.predict([result.frame.image], [asked])[0].keypoints[..., 2])  # type: ignore[index]
+        own = np.nan_to_num(inst.keypoints[..., 2]).mean(axis=1)
+        sure = (theirs >= self.keypoint_score).sum(axis=1) >= self.joints
+        return {self.judged: sure & (theirs.mean(axis=1) >= own - self.margin)}
+
+
+def _detected_boxes(result: FrameResult) -> np.ndarray:
+    """The (N, 4) boxes of the frame's detections, every category (no tracker box)."""
+    parts = [inst.boxes[~result.from_tracker.get(c, np.zeros(len(inst), bool))] for c, inst in result.instances.items()]
+    return np.concatenate(parts) if parts else np.zeros((0, 4))
+
+
 def _mean_score(keypoints: np.ndarray, seen: np.ndarray) -> float:
     return float(keypoints[seen, 2].mean()) if seen.any() else 0.0
 
 
 def _weak_miss(result: FrameResult, cfg: MiningConfig) -> bool:
     """Whether the application left out a tracker box for its weak pose (under ``app.min_joints``) that is no
-    part of a detection: an instance may be there, and the frame would teach it as background."""
-    for category, boxes in result.weak.items():
-        inst = result.instances.get(category, Instances.empty())
-        detected = inst.boxes[~result.from_tracker.get(category, np.zeros(len(inst), bool))]
+    part of a detection (of any category): an instance may be there, and the frame would teach it as background."""
+    detected = _detected_boxes(result)
+    for boxes in result.weak.values():
         for b in boxes.tolist():
             if inside(Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), detected) < cfg.max_inside:
                 return True
     return False
 
 
-def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] | None, str]:
-    """The frame's instances if mining admits it, else None; and the reason (``admitted`` or why not)."""
+def admit(result: FrameResult, cfg: MiningConfig, mistaken: Mapping[str, np.ndarray] | None = None
+          ) -> tuple[list[MinedInstance] | None, str]:
+    """The frame's instances if mining admits it, else None; and the reason (``admitted`` or why not).
+    ``mistaken``: per category, its instances a `Referee` found to be of another category."""
     if result.frame.image is None:
         return None, "unreadable"
     if not result.detected:
@@ -118,21 +161,25 @@ def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] |
         return None, "weak_pose"
     out: list[MinedInstance] = []
     mined = 0
+    detected = _detected_boxes(result)
     for category, inst in result.instances.items():
         flags = result.from_tracker.get(category, np.zeros(len(inst), bool))
+        wrong = (mistaken or {}).get(category, np.zeros(len(inst), bool))
         kp = inst.keypoints if inst.keypoints is not None else np.zeros((len(inst), 0, 3))
         seen = visible_joints(kp, cfg.keypoint_score) if kp.shape[1] else np.zeros((len(inst), 0), bool)
         for row in range(len(inst)):
             joints = int(seen[row].sum())
             if not flags[row]:
+                if wrong[row]:
+                    return None, "mistaken"  # its label would teach another category's object as this one
                 box = Box(x0=inst.boxes[row, 0], y0=inst.boxes[row, 1], x1=inst.boxes[row, 2], y1=inst.boxes[row, 3])
                 out.append(MinedInstance(category, box.clip(*size), DETECTOR_RULE, float(inst.scores[row]), joints,
                                          kp[row]))
                 continue
             tracker_box = Box(x0=inst.boxes[row, 0], y0=inst.boxes[row, 1], x1=inst.boxes[row, 2],
                               y1=inst.boxes[row, 3])
-            if inside(tracker_box, inst.boxes[~flags]) >= cfg.max_inside:
-                continue  # a part of a detected instance (a ghost of its track): no miss, and no reason to reject
+            if inside(tracker_box, detected) >= cfg.max_inside or wrong[row]:
+                continue  # a part of a detected instance, or another category's (a ghost of its track): no miss
             if joints < cfg.min_joints:
                 return None, "weak_pose"
             box = joints_box(kp[row], seen[row], cfg.box_enlarge, size)
@@ -145,15 +192,15 @@ def admit(result: FrameResult, cfg: MiningConfig) -> tuple[list[MinedInstance] |
     return out, "admitted"
 
 
-def mine_stream(app: StreamApp, frames: Iterable[SourceFrame], cfg: MiningConfig, counts: MiningCounts
-                ) -> list[MinedFrame]:
+def mine_stream(app: StreamApp, frames: Iterable[SourceFrame], cfg: MiningConfig, counts: MiningCounts,
+                referee: Referee | None = None) -> list[MinedFrame]:
     """Run the application over one stream's frames; the admitted ones (every ``cfg.every``-th)."""
     out: list[MinedFrame] = []
     streak = 0
     for frame in frames:
         result = app.process(frame)
         counts.frames += 1
-        instances, reason = admit(result, cfg)
+        instances, reason = admit(result, cfg, referee.mistaken(result) if referee is not None else None)
         if instances is None:
             counts.reasons[reason] += 1
             continue

@@ -31,7 +31,7 @@ from ropose.detect.predict import Detector
 from ropose.detect.thresholds import export_detector
 from ropose.errors import RoposeError
 from ropose.finetune.config import FinetuneConfig
-from ropose.finetune.mine import MinedFrame, MiningCounts, admit
+from ropose.finetune.mine import MinedFrame, MiningCounts, Referee, admit
 from ropose.finetune.samples import write_mined
 from ropose.finetune.train import finetune_detector
 from ropose.io import atomic_write_json
@@ -56,13 +56,14 @@ class OnlineFinetuner:
 
     def __init__(self, detector: Detector, cfg: FinetuneConfig, every: int, work_dir: Path,
                  skeletons: dict[str, str], data_cfg: DetectDataConfig | None = None, robot_type: str = "robot",
-                 background: bool = True) -> None:
+                 background: bool = True, referee: Referee | None = None) -> None:
         if not isinstance(detector.model, torch.nn.Module) or not hasattr(detector.model, "head"):
             raise RoposeError("online finetuning needs the torch detector (runtime torch), not an exported one")
         if every < 1:
             raise RoposeError(f"online finetuning: every must be at least 1 sample, got {every}")
         self.detector, self.cfg, self.every, self.work_dir = detector, cfg, every, work_dir
         self.skeletons, self.robot_type, self.background = skeletons, robot_type, background
+        self.referee = referee
         self.data_cfg = data_cfg or DetectDataConfig()
         # a thread shares the process's cores with inference: no DataLoader workers
         self.train_cfg = cfg.model_copy(update={"curve_epochs": cfg.train.epochs,
@@ -84,7 +85,8 @@ class OnlineFinetuner:
             self._start()
 
     def _mine(self, result: FrameResult) -> None:
-        instances, reason = admit(result, self.cfg.mining)
+        instances, reason = admit(result, self.cfg.mining,
+                                  self.referee.mistaken(result) if self.referee is not None else None)
         if instances is None:
             self.counts.reasons[reason] += 1
             return

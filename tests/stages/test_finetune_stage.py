@@ -26,6 +26,7 @@ def root(tmp_path_factory: pytest.TempPathFactory, repo_root_module: Path) -> Pa
     params["sim"]["workers"] = params["composite"]["workers"] = 1
     params["finetune"]["domain"]["sim"]["sequences"] = {"count": 2, "frames": 4}
     params["finetune"]["domain"]["mining_sequences"] = 1
+    params["finetune"]["mining"]["referee_joints"] = None  # no person network here (the ci DAG's has one)
     (work / "params.yaml").write_text(yaml.safe_dump(params))
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(work)

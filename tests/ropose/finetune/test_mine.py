@@ -8,7 +8,16 @@ import pytest
 from ropose.app.source import SourceFrame
 from ropose.app.stream import FrameResult
 from ropose.finetune.config import MiningConfig
-from ropose.finetune.mine import DETECTOR_RULE, MINED_RULE, MinedFrame, MinedInstance, admit, audit, joints_box
+from ropose.finetune.mine import (
+    DETECTOR_RULE,
+    MINED_RULE,
+    MinedFrame,
+    MinedInstance,
+    Referee,
+    admit,
+    audit,
+    joints_box,
+)
 from ropose.instances import Instances
 from ropose.structures import Box
 
@@ -134,3 +143,52 @@ def test_a_box_whose_best_match_is_taken_takes_the_next_free_one() -> None:
     frame = MinedFrame("s", "a", 0, IMAGE, [_mined((0, 0, 40, 40), DETECTOR_RULE), _mined((2, 0, 42, 40))])
     result = audit([frame], truth)
     assert (result.mined.correct, result.mined.duplicate, result.wrong_frames) == (1, 0, 0)
+
+
+def _with(result: FrameResult, category: str, boxes: list[tuple[float, float, float, float]]) -> FrameResult:
+    """``result`` with ``category`` detections (box only) added."""
+    from dataclasses import replace
+    found = Instances(np.array(boxes, dtype=np.float64), np.full(len(boxes), 0.7), np.array([category] * len(boxes)),
+                      np.zeros((len(boxes), 0, 3)))
+    return replace(result, instances={**result.instances, category: found},
+                   from_tracker={**result.from_tracker, category: np.zeros(len(boxes), bool)})
+
+
+def test_a_tracker_box_inside_a_detection_of_another_category_is_no_miss() -> None:
+    rows = [((10, 10, 60, 50), _pose(12, 12, 7), False), ((100, 60, 150, 100), _pose(105, 65, 6), True)]
+    assert admit(_with(_result(rows), "person", [(95, 55, 155, 110)]), CFG) == (None, "no_miss")
+    # the same person elsewhere leaves the miss a miss
+    assert admit(_with(_result(rows), "person", [(0, 60, 40, 110)]), CFG)[1] == "admitted"
+
+
+def test_what_the_referee_calls_mistaken_is_no_miss_and_a_mistaken_detection_rejects_the_frame() -> None:
+    rows = [((10, 10, 60, 50), _pose(12, 12, 7), False), ((100, 60, 150, 100), _pose(105, 65, 6), True)]
+    assert admit(_result(rows), CFG, {"robot": np.array([False, True])}) == (None, "no_miss")
+    assert admit(_result(rows), CFG, {"robot": np.array([True, False])}) == (None, "mistaken")
+    assert admit(_result(rows), CFG, {"robot": np.array([False, False])})[1] == "admitted"
+
+
+def test_the_shipped_person_network_calls_people_posed_as_robots_mistaken_and_robots_not() -> None:
+    from ropose.dataset import open_split
+    from ropose.pose.predict import PoseEstimator
+    from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, card_path, shipped, shipped_model
+
+    if shipped(POSE_PERSON) is None or shipped(POSE_ROBOT) is None:
+        pytest.skip("no person and robot networks ship in this checkout")
+    robot_net = PoseEstimator.load(None, "cpu", bf16=False)
+    referee = Referee.from_config(PoseEstimator.load(shipped_model(POSE_PERSON), "cpu", bf16=False), MiningConfig())
+    assert referee is not None and referee.judged == "robot"
+    called: dict[str, list[bool]] = {"robot": [], "person": []}
+    for frame in open_split(card_path(DETECTOR).parent / "sample"):
+        image = frame.rgb()
+        for category in called:
+            boxes = np.array([i.box.as_xyxy() for i in frame.label.instances if i.category == category and i.box])
+            if not len(boxes):
+                continue
+            asked = Instances(boxes, np.ones(len(boxes)), np.full(len(boxes), "robot"))
+            posed = robot_net.predict([image], [asked])[0]
+            result = FrameResult(SourceFrame(frame.label.frame, "cam0", image, "cam0"), {"robot": posed},
+                                 {"robot": np.zeros(len(boxes), bool)}, True, {})
+            called[category] += referee.mistaken(result)["robot"].tolist()
+    # the sample's 40 people and 20 robots: all 40 and none of the 20 when this was written
+    assert np.mean(called["person"]) >= 0.9 and np.mean(called["robot"]) <= 0.05, called
