@@ -440,8 +440,8 @@ finetune:
     sim:
       splits: {}
       sequences:
-        count: 6
-        frames: 100
+        count: 12
+        frames: 50
       camera:
         radius:
         - 6.0
@@ -454,7 +454,7 @@ finetune:
       clutter:
         probability: 0.0
         split_probability: {}
-    mining_sequences: 4
+    mining_sequences: 8
   mining:
     min_joints: 5
     keypoint_score: 0.5

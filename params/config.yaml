@@ -304,12 +304,12 @@ finetune:               # self-supervised detector finetune on a new domain (the
   domain:                           # the new cell: these keys over sim and composite, sequences only
     sim:
       splits: {}
-      sequences: {count: 6, frames: 100}
+      sequences: {count: 12, frames: 50}  # many cameras: mined and held-out parts alike (docs/experiments.md)
       camera: {radius: [6.0, 9.0]}  # further away than any training camera (2-6 m)
       appearance: {light_ambient: [0.3, 0.5]}
     composite:
       clutter: {probability: 0.0, split_probability: {}}
-    mining_sequences: 4             # seq_0..3 mined, the rest held out
+    mining_sequences: 8             # seq_0..7 mined, the rest held out
   mining:
     min_joints: 5                   # joints scoring keypoint_score or more in a tracker-predicted box's pose
     keypoint_score: 0.5

@@ -9,10 +9,10 @@ A frame with a tracker box whose pose was too weak to admit is rejected as a who
 application already left that box out for a pose under its own ``min_joints``): that instance would
 otherwise be taught as background. A tracker box lying inside a detection of its category is a part of
 that instance (a ghost of its track), not a miss, and is left out; so is one inside a detection of another
-category (a robot's track gone onto a person). A `Referee` asks the person network about every robot: one it
-poses as confidently as the robot network does is a person taken for a robot (far, dark people are: docs/stages/
-finetune.md), so a tracker box on one is left out and a detection of one rejects the frame. Every label records
-where it came from (`provenance`).
+category (a robot's track gone onto a person), and one whose found joints' box lies inside a detection. A
+`Referee` asks the person network about every robot: one it poses as confidently as the robot network does
+is a person taken for a robot (far, dark people are: docs/stages/finetune.md), so a tracker box on one is
+left out and a detection of one rejects the frame. Every label records where it came from (`provenance`).
 """
 
 from __future__ import annotations
@@ -183,6 +183,8 @@ def admit(result: FrameResult, cfg: MiningConfig, mistaken: Mapping[str, np.ndar
             if joints < cfg.min_joints:
                 return None, "weak_pose"
             box = joints_box(kp[row], seen[row], cfg.box_enlarge, size)
+            if inside(box, detected) >= cfg.max_inside:
+                continue  # the pose it found lies on a detected instance: that one, posed again
             if min(box.width, box.height) < cfg.min_box_side:
                 return None, "thin_box"
             out.append(MinedInstance(category, box, MINED_RULE, _mean_score(kp[row], seen[row]), joints, kp[row]))

@@ -161,6 +161,13 @@ def test_a_tracker_box_inside_a_detection_of_another_category_is_no_miss() -> No
     assert admit(_with(_result(rows), "person", [(0, 60, 40, 110)]), CFG)[1] == "admitted"
 
 
+def test_a_tracker_box_whose_joints_lie_inside_a_detection_is_no_miss() -> None:
+    # the tracker's box reaches far beyond the person, but the joints it found are on it
+    rows = [((10, 10, 60, 50), _pose(12, 12, 7), False), ((100, 40, 159, 119), _pose(105, 65, 6), True)]
+    assert admit(_with(_result(rows), "person", [(100, 60, 145, 95)]), CFG) == (None, "no_miss")
+    assert admit(_result(rows), CFG)[1] == "admitted"
+
+
 def test_what_the_referee_calls_mistaken_is_no_miss_and_a_mistaken_detection_rejects_the_frame() -> None:
     rows = [((10, 10, 60, 50), _pose(12, 12, 7), False), ((100, 60, 150, 100), _pose(105, 65, 6), True)]
     assert admit(_result(rows), CFG, {"robot": np.array([False, True])}) == (None, "no_miss")
