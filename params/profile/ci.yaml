@@ -4,7 +4,9 @@ run:
   profile: ci
 sim:
   intrinsics: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5, distortion: []}
-  splits: {train: 400, val: 48, test: 60}  # val 48, not 16: the detector's score cut is tuned on it
+  # train 300 (was 400): the ci DAG 12 % shorter under the AVX2 cap, every assertion held (docs/experiments.md);
+  # val 48, not 16: the detector's score cut is tuned on it
+  splits: {train: 300, val: 48, test: 60}
   camera:
     radius: [2.0, 4.0]
   humans:

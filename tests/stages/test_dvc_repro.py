@@ -302,7 +302,7 @@ def test_repro_logged_an_mlflow_run_per_stage(ci_repro: Path) -> None:
     (sim,) = _runs(ci_repro, "sim")
     assert sim.data.tags["profile"] == "ci" and len(sim.data.tags["git.commit"]) == 40
     assert sim.data.params["sim.robot"] == "ur10"
-    assert sim.data.metrics["train.images"] == 400
+    assert sim.data.metrics["train.images"] == 300
     (composite,) = _runs(ci_repro, "composite")
     assert composite.data.metrics["chroma_key_iou"] >= 0.98
     assert composite.data.params["composite.foreground"] == "mask"
