@@ -47,12 +47,11 @@ def stage_hours(client: MlflowClient, experiment: str, stage: str, runs: list[Ru
         return None
     last = finished[-1]
     resumed = [r for r in runs if r.info.start_time < last.info.start_time and r.info.status != "FINISHED"]
-    if not resumed or stage not in DEFAULT_METRIC:  # only the trainings resume; any other stage starts again
+    if not resumed or stage not in DEFAULT_METRIC:  # only the trainings (its keys) resume; the rest start again
         span = (last.info.start_time, last.info.end_time)
         how = f"one run (after {len(resumed)} interrupted)" if resumed else "one run"
         return (span[1] - span[0]) / 3.6e6 - paused_hours([span], pauses), how
-    metric = DEFAULT_METRIC.get(stage, "val_loss")
-    rows, _ = epoch_hours(client, experiment, stage, metric, profile, pauses)
+    rows, _ = epoch_hours(client, experiment, stage, DEFAULT_METRIC[stage], profile, pauses)
     # from the last epoch's log: only epochs log a training rate (the summary after them logs the metric again)
     epochs = client.get_metric_history(last.info.run_id, "images_per_second")
     tail = (max((m.timestamp for m in epochs), default=last.info.start_time), last.info.end_time)

@@ -121,8 +121,9 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
     train_cfg = ft.train.model_copy(update={"seed": params.run.seed, "device": params.run.device})
     ft = ft.model_copy(update={"train": train_cfg})
     parent = root / DETECTOR_MODEL / MODEL_FILE
-    pose, person = root / POSE_MODEL / MODEL_FILE, root / PERSON_MODEL / MODEL_FILE
-    for path in (parent, pose, *([person] if ft.mining.referee_joints is not None else [])):
+    pose = root / POSE_MODEL / MODEL_FILE
+    person = root / PERSON_MODEL / MODEL_FILE if ft.mining.referee_joints is not None else None  # the referee
+    for path in (parent, pose, *([person] if person is not None else [])):
         if not path.is_file():
             raise DataError(path, "not found (the finetune mines with the pipeline's detector and pose networks; "
                             "finetune.mining.referee_joints null mines without the person network)")
@@ -130,7 +131,7 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
     mining_splits, held_out = domain_splits(root, ft.domain.mining_sequences)
     out, report, mined_dir = root / FINETUNED_MODEL, report_dir(STAGE, root), root / MINED_DATA
     lineage = {"parent_model": file_hash(parent), "pose_model": file_hash(pose),
-               **({"referee_model": file_hash(person)} if ft.mining.referee_joints is not None else {})}
+               **({"referee_model": file_hash(person)} if person is not None else {})}
     logged: dict[str, Any] = {"finetune": ft.model_dump(mode="json"), **lineage,
                               "mining_splits": [p.name for p in mining_splits],
                               "held_out_splits": [p.name for p in held_out]}
@@ -141,7 +142,7 @@ def run(params_file: Path, root: Path) -> dict[str, float]:
         app_cfg = params.app.model_copy(update={"runtime": "torch"})
         models = Models.load(parent, [pose], app_cfg, params.run.device)
         referee = Referee.from_config(load_pose_network(person, app_cfg, params.run.device), ft.mining) \
-            if ft.mining.referee_joints is not None else None
+            if person is not None else None
         mined, counts, checked = mine(params, models, mining_splits, referee)
         # what decides the mined labels: the models, the mining rules, and the application and tracker around them
         config_hash = combine(*lineage.values(), ft.mining.model_dump_json(),

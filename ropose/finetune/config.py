@@ -20,7 +20,7 @@ class MiningConfig(Strict):
                                "(the labels' boxes hold the links' pixels too: reports/bench/mined_box.md)")
     min_box_side: float = Field(8.0, ge=0, description="px; a mined box thinner than this is not admitted")
     max_inside: float = Field(0.5, ge=0, le=1, description="a mined box lying this much (its own area's share) "
-                              "inside a detection of its category is that detection's, not a miss")
+                              "inside a detection (of any category) is that detection's, not a miss")
     every: int = Field(1, ge=1, description="keep every n-th admitted frame of a sequence (near-duplicates)")
     referee_joints: int | None = Field(12, ge=1, description="a robot the person network poses with this many joints "
                                        "at keypoint_score or more is a person taken for one (None: no referee)")

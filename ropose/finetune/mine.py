@@ -120,6 +120,8 @@ class Referee:
         inst = result.instances.get(self.judged)
         if inst is None or not len(inst) or inst.keypoints is None or result.frame.image is None:
             return {}
+        if not result.detected or not any(f.any() for f in result.from_tracker.values()):
+            return {}  # no tracker box: nothing to mine, the frame is turned away whatever the verdict
         asked = Instances(inst.boxes, inst.scores, np.full(len(inst), self.estimator.category))
         theirs = np.nan_to_num(self.estimator.predict([result.frame.image], [asked])[0].keypoints[..., 2])  # type: ignore[index]
         own = np.nan_to_num(inst.keypoints[..., 2]).mean(axis=1)
@@ -137,10 +139,10 @@ def _mean_score(keypoints: np.ndarray, seen: np.ndarray) -> float:
     return float(keypoints[seen, 2].mean()) if seen.any() else 0.0
 
 
-def _weak_miss(result: FrameResult, cfg: MiningConfig) -> bool:
+def _weak_miss(result: FrameResult, detected: np.ndarray, cfg: MiningConfig) -> bool:
     """Whether the application left out a tracker box for its weak pose (under ``app.min_joints``) that is no
-    part of a detection (of any category): an instance may be there, and the frame would teach it as background."""
-    detected = _detected_boxes(result)
+    part of a ``detected`` box (any category's): an instance may be there, and the frame would teach it as
+    background."""
     for boxes in result.weak.values():
         for b in boxes.tolist():
             if inside(Box(x0=b[0], y0=b[1], x1=b[2], y1=b[3]), detected) < cfg.max_inside:
@@ -157,11 +159,11 @@ def admit(result: FrameResult, cfg: MiningConfig, mistaken: Mapping[str, np.ndar
     if not result.detected:
         return None, "not_detected"  # tracking-first skipped the detector: a miss cannot be told
     size = (result.frame.image.shape[1], result.frame.image.shape[0])
-    if _weak_miss(result, cfg):
+    detected = _detected_boxes(result)
+    if _weak_miss(result, detected, cfg):
         return None, "weak_pose"
     out: list[MinedInstance] = []
     mined = 0
-    detected = _detected_boxes(result)
     for category, inst in result.instances.items():
         flags = result.from_tracker.get(category, np.zeros(len(inst), bool))
         wrong = (mistaken or {}).get(category, np.zeros(len(inst), bool))

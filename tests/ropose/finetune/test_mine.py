@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -65,8 +67,6 @@ def test_a_weak_pose_rejects_the_whole_frame() -> None:
 
 
 def test_a_tracker_box_the_app_left_out_for_its_weak_pose_rejects_the_frame_too() -> None:
-    from dataclasses import replace
-
     rows = [((0, 0, 60, 50), _pose(5, 5, 7), False), ((100, 60, 150, 100), _pose(105, 65, 6), True)]
     assert admit(_result(rows), CFG)[1] == "admitted"
     dropped = replace(_result(rows), weak={"robot": np.array([[70.0, 0.0, 95.0, 40.0]])})  # 0-2 joints: not kept
@@ -147,7 +147,6 @@ def test_a_box_whose_best_match_is_taken_takes_the_next_free_one() -> None:
 
 def _with(result: FrameResult, category: str, boxes: list[tuple[float, float, float, float]]) -> FrameResult:
     """``result`` with ``category`` detections (box only) added."""
-    from dataclasses import replace
     found = Instances(np.array(boxes, dtype=np.float64), np.full(len(boxes), 0.7), np.array([category] * len(boxes)),
                       np.zeros((len(boxes), 0, 3)))
     return replace(result, instances={**result.instances, category: found},
@@ -178,7 +177,7 @@ def test_what_the_referee_calls_mistaken_is_no_miss_and_a_mistaken_detection_rej
 def test_the_shipped_person_network_calls_people_posed_as_robots_mistaken_and_robots_not() -> None:
     from ropose.dataset import open_split
     from ropose.pose.predict import PoseEstimator
-    from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, card_path, shipped, shipped_model
+    from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, SAMPLE_DIR, card_path, shipped, shipped_model
 
     if shipped(POSE_PERSON) is None or shipped(POSE_ROBOT) is None:
         pytest.skip("no person and robot networks ship in this checkout")
@@ -186,7 +185,7 @@ def test_the_shipped_person_network_calls_people_posed_as_robots_mistaken_and_ro
     referee = Referee.from_config(PoseEstimator.load(shipped_model(POSE_PERSON), "cpu", bf16=False), MiningConfig())
     assert referee is not None and referee.judged == "robot"
     called: dict[str, list[bool]] = {"robot": [], "person": []}
-    for frame in open_split(card_path(DETECTOR).parent / "sample"):
+    for frame in open_split(card_path(DETECTOR).parent / SAMPLE_DIR):
         image = frame.rgb()
         for category in called:
             boxes = np.array([i.box.as_xyxy() for i in frame.label.instances if i.category == category and i.box])
@@ -195,7 +194,9 @@ def test_the_shipped_person_network_calls_people_posed_as_robots_mistaken_and_ro
             asked = Instances(boxes, np.ones(len(boxes)), np.full(len(boxes), "robot"))
             posed = robot_net.predict([image], [asked])[0]
             result = FrameResult(SourceFrame(frame.label.frame, "cam0", image, "cam0"), {"robot": posed},
-                                 {"robot": np.zeros(len(boxes), bool)}, True, {})
+                                 {"robot": np.ones(len(boxes), bool)}, True, {})  # as the tracker's boxes
             called[category] += referee.mistaken(result)["robot"].tolist()
+            # a frame with no tracker box can mine nothing: the person network is not asked
+            assert referee.mistaken(replace(result, from_tracker={"robot": np.zeros(len(boxes), bool)})) == {}
     # the sample's 40 people and 20 robots: all 40 and none of the 20 when this was written
     assert np.mean(called["person"]) >= 0.9 and np.mean(called["robot"]) <= 0.05, called
