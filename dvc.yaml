@@ -492,6 +492,7 @@ stages:
       - ropose/__init__.py
       - ropose/app/__init__.py
       - ropose/app/config.py
+      - ropose/app/referee.py
       - ropose/app/source.py
       - ropose/app/stream.py
       - ropose/composite/__init__.py
@@ -635,6 +636,7 @@ stages:
       - ropose/app/config.py
       - ropose/app/outputs.py
       - ropose/app/overlay.py
+      - ropose/app/referee.py
       - ropose/app/source.py
       - ropose/app/stream.py
       - ropose/composite/__init__.py

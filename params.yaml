@@ -323,6 +323,7 @@ calibrate:
     min_confidence: 0.0
     ransac_px: 8.0
     ransac_iterations: 500
+    confidence_bands: 4
     bootstrap: 50
   frames:
   - 1
@@ -336,7 +337,7 @@ calibrate:
   - 1.0
   - 2.0
   - 4.0
-  trials: 5
+  trials: 20
   flag_rmse_px: 5.0
   flag_position_std_m: 0.05
   tag:
@@ -376,6 +377,7 @@ track:
   keypoint_score: 0.5
   assignment: greedy
   iou_fallback: 0.2
+  overlap_veto: null
   confirm_hits: 2
   max_missed: 10
   max_predicted: 10
@@ -394,6 +396,9 @@ app:
   redetect_every: 10
   track_confidence: 0.5
   min_joints: 3
+  min_pose_score: 0.7
+  referee_joints: 12
+  referee_margin: 0.1
   cover_iou: 0.5
   refit_enlarge: null
   bf16: true

@@ -21,7 +21,7 @@ from pipeline.params import load_params
 from pipeline.paths import DETECTOR_MODEL, MODEL_FILE, POSE_MODEL
 from ropose.calib.camera import network_finder
 from ropose.calib.evaluate import sequences
-from ropose.calib.pnp import Calibration, Correspondences, pose_errors, solve
+from ropose.calib.pnp import Calibration, Correspondences, base_translation_error, pose_errors, solve
 from ropose.dataset import open_split
 from ropose.detect.predict import Detector
 from ropose.pose.predict import PoseEstimator
@@ -56,11 +56,16 @@ def main() -> None:
               for p, i in zip(seq.pixels[:n], seq.in_image[:n], strict=True)]
     corr = Correspondences.of_frames(seq.points[:n], pixels)
     rows = []
-    for name, cfg in (("solve, bootstrap 50", pnp), ("solve, no bootstrap", pnp.model_copy(update={"bootstrap": 0}))):
-        seconds, cal = timed(lambda cfg=cfg: solve(corr, seq.intrinsics, cfg), args.repeats)
+
+    def row(name: str, seconds: float, cal: Calibration) -> str:
         mm, deg = pose_errors(cal.camera_from_base, seq.truth)
-        rows.append(f"| {name} (ground truth + 1 px) | {seconds * 1000:.1f} | {1 / seconds:.1f} | {mm:.1f} | "
-                    f"{deg:.3f} |")
+        base = base_translation_error(cal.camera_from_base, seq.truth)
+        return f"| {name} | {seconds * 1000:.1f} | {1 / seconds:.2f} | {mm:.1f} | {base:.1f} | {deg:.3f} |"
+
+    solves = (("bootstrap 50", pnp), ("no bootstrap", pnp.model_copy(update={"bootstrap": 0})))
+    for name, cfg in solves:
+        rows.append(row(f"solve, {name} (ground truth + 1 px)",
+                        *timed(lambda cfg=cfg: solve(corr, seq.intrinsics, cfg), args.repeats)))
     det_file, pose_file = Path(DETECTOR_MODEL) / MODEL_FILE, Path(POSE_MODEL) / MODEL_FILE
     if det_file.is_file() and pose_file.is_file():
         est = PoseEstimator.load(pose_file, params.run.device)
@@ -74,14 +79,20 @@ def main() -> None:
             kp = [k if k is not None else np.full((len(seq.points[0]), 3), np.nan) for k in found]
             return solve(Correspondences.of_frames(seq.points[:n], kp), seq.intrinsics, pnp)
 
-        seconds, cal = timed(whole, max(1, args.repeats // 2))
-        mm, deg = pose_errors(cal.camera_from_base, seq.truth)
-        rows.append(f"| the networks on {n} frames, then the solve (bootstrap 50) | {seconds * 1000:.1f} | "
-                    f"{1 / seconds:.2f} | {mm:.1f} | {deg:.3f} |")
+        rows.append(row(f"the networks on {n} frames, then the solve (bootstrap 50)",
+                        *timed(whole, max(1, args.repeats // 2))))
+        found = [find(im) for im in images]
+        net = Correspondences.of_frames(seq.points[:n], [k if k is not None else np.full((len(seq.points[0]), 3),
+                                                                                        np.nan) for k in found])
+        for name, cfg in (*solves, ("no bootstrap, unweighted", pnp.model_copy(update={"bootstrap": 0,
+                                                                                       "confidence_bands": 1}))):
+            rows.append(row(f"solve of the networks' keypoints, {name}",
+                            *timed(lambda cfg=cfg: solve(net, seq.intrinsics, cfg), args.repeats)))
     lines = [f"# Calibration speed ({describe(torch.device('cpu'))}, profile {params.run.profile}, {args.split}, "
              f"{n} frames, best of {args.repeats})", "",
-             "| what | ms per calibration | calibrations/s | translation error (mm) | rotation error (deg) |",
-             "|---|---|---|---|---|", *rows]
+             "| what | ms per calibration | calibrations/s | camera centre error (mm) | base-in-camera error (mm) "
+             "| rotation error (deg) |",
+             "|---|---|---|---|---|---|", *rows]
     publish(args.out, lines)
 
 

@@ -207,10 +207,11 @@ calibrate:              # the camera from robot keypoints (thesis 3.4; ropose/ca
     min_confidence: 0.0
     ransac_px: 8.0
     ransac_iterations: 500
+    confidence_bands: 4             # refinement weights: 1 / the residual spread of the point's confidence band
     bootstrap: 50                   # refits on resampled inliers for the uncertainty
   frames: [1, 5, 10, 20, 50, 100]
   noise_px: [0.5, 1.0, 2.0, 4.0]    # ground-truth pixels plus this Gaussian noise
-  trials: 5                         # random frame subsets per setting
+  trials: 20                        # random frame subsets per setting (with 5, other frame draws moved a median 37 -> 49 mm)
   flag_rmse_px: 5.0
   flag_position_std_m: 0.05        # bootstrap spread of the camera position above this: flagged
   tag:                              # an AprilTag on a plate on the flange (the marker baseline; ropose/calib/tag.py)
@@ -247,6 +248,7 @@ track:                  # kinematic-chain tracking (thesis 4.2; ropose/track/)
   assignment: greedy                # greedy (the thesis) | hungarian
   iou_fallback: 0.2                 # then what is left by box IoU alone, at ByteTrack's 0.2 (null: the thesis's one pass;
                                     # why: docs/experiments.md)
+  overlap_veto: null                # that pass leaves pairs whose poses compare (0.4: only those under 0.4; docs/experiments.md)
   confirm_hits: 2                   # matches before an id is shown; confirmed tracks match first (ByteTrack's order;
                                     # why: docs/experiments.md); the first frame confirms at once
   max_missed: 10                    # frames unseen before a track is lost
@@ -268,6 +270,10 @@ app:                    # `ropose run`, the streaming application (each has a CL
   redetect_every: 10
   track_confidence: 0.5
   min_joints: 3                     # a tracker-predicted box is kept where its pose has this many joints
+  min_pose_score: 0.7               # and this mean joint score (one not found: 0); 0: 90 % of the added boxes were
+                                    # on no robot (docs/stages/track_bench.md)
+  referee_joints: 12                # a robot the person network poses with 12 of 15 joints at 0.5 is a person: left out
+  referee_margin: 0.1               # ... if its mean joint score is the robot network's less 0.1 or more (docs/app.md)
   cover_iou: 0.5
   refit_enlarge: null               # 0.075: a pose found in a tracker box takes its joints' box, so grown (docs/app.md)
   bf16: true                        # the device: run.device

@@ -41,7 +41,7 @@ REPORT = "track"  # reports/track
 HEADLINE = ("gt.method_a.f1_0.5", "gt.method_b.f1_0.5", "gt.method_b.displaced.f1_0.5",
             "robot.gt.cross.kinematic.idf1", "robot.gt.cross.bytetrack.idf1", "robot.gt.cross.kinematic.id_switches",
             "robot.gt.cross.bytetrack.id_switches", "net.misses_without_tracking", "net.misses_with_tracking",
-            "net.recovered_fraction")
+            "net.recovered_fraction", "net.tracker_box_precision")
 
 
 def sequence_splits(data: Path) -> list[Path]:
@@ -231,7 +231,7 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
     for split in splits:
         results += list(map(StreamApp(models, app_cfg, params.track).process, open_source(split)))
     metrics: dict[str, float] = {}
-    robots_seen = misses = recovered = 0
+    robots_seen = misses = recovered = added = added_right = 0
     recovered_iou: list[float] = []
     for r in results:
         truth = [i for i in (r.frame.label.instances_of(Category.ROBOT) if r.frame.label else []) if i.box]
@@ -242,13 +242,18 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
         missed = det_iou < params.track_bench.recover_iou
         found = missed & (trk_iou >= params.track_bench.recover_iou)
         robots_seen += len(gt)
+        added += int(extra.sum())
+        on_robot = iou_matrix(robots.boxes[extra], gt).max(axis=1, initial=0.0) >= params.track_bench.recover_iou
+        added_right += int(on_robot.sum())
         misses += int(missed.sum())
         recovered += int(found.sum())
         recovered_iou += trk_iou[found].tolist()
     metrics |= {"net.robots": robots_seen, "net.misses_without_tracking": misses,
                 "net.misses_with_tracking": misses - recovered,
                 "net.recovered_fraction": round(recovered / misses, 5) if misses else 1.0,
-                "net.recovered_miou": round(float(np.mean(recovered_iou)), 5) if recovered_iou else 0.0}
+                "net.recovered_miou": round(float(np.mean(recovered_iou)), 5) if recovered_iou else 0.0,
+                "net.tracker_boxes": added,  # the boxes the tracker added, and the share of them on a robot
+                "net.tracker_box_precision": round(added_right / added, 5) if added else 1.0}
     table = []
     fps = params.sim.sequences.fps
     for category, streams in per_category.items():
@@ -312,7 +317,10 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
         if net_table:
             missed, left = int(metrics["net.misses_without_tracking"]), int(metrics["net.misses_with_tracking"])
             text += [f"With the trained networks: robots the detector missed {missed}, after the tracker's boxes "
-                     f"{left} (recovered mIoU {metrics['net.recovered_miou']:.3f}).", "",
+                     f"{left} (recovered mIoU {metrics['net.recovered_miou']:.3f}); of the "
+                     f"{int(metrics['net.tracker_boxes'])} boxes the tracker added, "
+                     f"{metrics['net.tracker_box_precision']:.3f} lie on a robot (IoU "
+                     f"{params.track_bench.recover_iou:g}).", "",
                      rows_table(head, net_table), ""]
         atomic_write_text(report / "report.md", "\n".join(text))
         atomic_write_json(plots / "prediction_error.json", [

@@ -69,3 +69,5 @@ finetune:
       appearance: {light_ambient: [0.3, 0.5]}
     mining_sequences: 3
   curve_epochs: 3                   # the curve to the kept epoch only: epochs 4-5 and their evaluations cost ~22 s
+app:
+  referee_joints: null              # the ci person network, trained for minutes, calls robots people (docs/app.md)

@@ -37,6 +37,13 @@ class AppConfig(Strict):
     track_confidence: float = Field(0.5, ge=0, le=1, description="tracking-first: a track's mean keypoint "
                                     "score over all its joints (one not found: 0) under this runs the detector")
     min_joints: int = Field(3, ge=1, description="joints a tracker-predicted box's pose needs to be kept")
+    min_pose_score: float = Field(0.0, ge=0, le=1, description="and the mean keypoint score over all its joints "
+                                  "(one not found: 0) it needs")
+    referee_joints: int | None = Field(None, ge=1, description="a robot the person network poses with this many "
+                                       "joints at track.keypoint_score or more is a person taken for one, and left "
+                                       "out (None: no referee; `ropose.app.referee`)")
+    referee_margin: float = Field(0.1, ge=0, le=1, description="... where the person network's mean joint score is "
+                                  "at least the robot network's less this")
     cover_iou: float = Field(0.5, ge=0, le=1, description="a detection overlapping a predicted box this much "
                              "covers it")
     refit_enlarge: float | None = Field(None, ge=0, le=1, description="a pose found in a tracker-predicted box "

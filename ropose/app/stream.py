@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ropose.app.config import AppConfig, Views
+from ropose.app.referee import taken_for
 from ropose.app.source import SourceFrame
 from ropose.detect.config import CLASSES
 from ropose.detect.predict import Detector
@@ -39,6 +40,7 @@ from ropose.pose.crop import joints_boxes
 from ropose.pose.predict import PoseEstimator
 from ropose.quantize import CheckedSession, to_int8
 from ropose.runtime import EXPORTED_RUNTIMES, resolve_runtime
+from ropose.structures import Category
 from ropose.track.config import TrackerConfig
 from ropose.track.descriptor import visible_joints
 from ropose.track.tracker import Tracker, uncovered
@@ -124,7 +126,8 @@ class StreamApp:
     stream: tuple[str, tuple[int, int]] | None = None  # the current stream and image size: tracks live in it
     since_detect: int = 0
     resets: int = 0  # trackers restarted on a new stream or image size
-    counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0})
+    counts: dict[str, int] = field(default_factory=lambda: {"frames": 0, "detector_runs": 0, "failed": 0,
+                                                            "refereed": 0})
     calibrating: list[ExportedNet] | None = None  # int8: the networks still recording their calibration inputs
     recalibrating: list[ExportedNet] = field(default_factory=list)  # int8: drifted from fp32, recording again
     int8_files: list[Path] = field(default_factory=list)
@@ -304,12 +307,27 @@ class StreamApp:
                 both = Instances.cat([both, done[np.isin(done.track_ids, roi.track_ids)]])  # type: ignore[arg-type]
             from_tracker = np.arange(len(both)) >= len(det)
             seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score)  # type: ignore[arg-type]
-            keep = ~from_tracker | (seen.sum(axis=1) >= self.cfg.min_joints)
+            keep = ~from_tracker | ((seen.sum(axis=1) >= self.cfg.min_joints) & (
+                np.nan_to_num(both.keypoints[..., 2], nan=0.0).mean(axis=1) >= self.cfg.min_pose_score))  # type: ignore[index]
             both = self._refit(both, from_tracker & keep, seen, image)
             posed[category], extra[category] = both[keep], from_tracker[keep]
             weak[category] = both.boxes[from_tracker & ~keep]
+        self._referee(image, posed, extra)
         seconds["pose"] += time.perf_counter() - t0
         return posed, extra, weak
+
+    def _referee(self, image: np.ndarray, posed: dict[str, Instances], extra: dict[str, np.ndarray]) -> None:
+        """With ``referee_joints`` set and a person network loaded, leave out the robots it calls people (in place):
+        their detections start no track, their tracker boxes keep none alive."""
+        judge, robot = self.models.poses.get(Category.PERSON.value), posed.get(Category.ROBOT.value)
+        if self.cfg.referee_joints is None or judge is None or robot is None or not len(robot):
+            return
+        wrong = taken_for(judge, image, robot, self.cfg.referee_joints, self.cfg.referee_margin,
+                          self.track_cfg.keypoint_score)
+        if wrong.any():
+            posed[Category.ROBOT.value] = robot[~wrong]
+            extra[Category.ROBOT.value] = extra[Category.ROBOT.value][~wrong]
+            self.counts["refereed"] += int(wrong.sum())
 
     def _refit(self, posed: Instances, rows: np.ndarray, seen: np.ndarray, image: np.ndarray) -> Instances:
         """With ``refit_enlarge`` set, the ``rows`` (poses found in the tracker's boxes) take the box of their found

@@ -22,6 +22,8 @@ class PnPConfig(Strict):
     min_spacing_m: float = Field(0.0, ge=0, description="kept points at least this far apart in 3D (the thesis: 0.05)")
     min_confidence: float = Field(0.0, ge=0, le=1, description="correspondences rated under this are dropped")
     ransac_px: float = Field(8.0, gt=0, description="RANSAC's reprojection threshold")
+    confidence_bands: int = Field(4, ge=1, description="the refinement weights each correspondence by 1 / the "
+                                  "residual spread of its confidence band (quantiles of the inliers'); 1: unweighted")
     ransac_iterations: int = Field(500, ge=1)
     bootstrap: int = Field(50, ge=0, description="refits on inliers resampled by distinct 3D place for the "
                            "uncertainty (0: none)")

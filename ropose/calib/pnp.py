@@ -4,19 +4,21 @@ Correspondences from any number of frames of a static camera: the keypoints' pix
 network with its heatmap confidences, hand-clicked, or a marker) and their 3D positions in the base
 frame (forward kinematics of the recorded joint angles). The best-rated are kept with a minimum 3D
 spacing (thesis: 50, at least 0.05 m apart); of several candidate poses (RANSAC EPnP, SQPnP, and on a plane
-both of IPPE's) the one with the most inliers wins, Levenberg-Marquardt refines on them (OpenCV), and a
-bootstrap over the inliers' distinct 3D places gives the uncertainty. Lens distortion is
+both of IPPE's) the one with the most inliers wins, Levenberg-Marquardt refines on them, each weighted by the
+residual spread of its confidence band, and a bootstrap over the inliers' distinct 3D places gives the
+uncertainty. Lens distortion is
 the intrinsics' own (OpenCV's coefficient order). Degenerate input is an error, never a silent pose.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TypeVar
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -160,6 +162,7 @@ class _Problem:
     k: F64
     dist: np.ndarray
     ransac_px: float
+    weights: F64 | None = None  # (N,) per correspondence, 1 / its band's residual spread; None: all alike
 
     def residuals(self, pose: _Pose) -> F64:
         """(N,) reprojection error (px); infinite for points not in front of the camera."""
@@ -177,9 +180,40 @@ class _Problem:
         return float(np.sqrt(np.mean(err ** 2))) if len(idx) else float("inf")
 
     def refine(self, pose: _Pose, idx: np.ndarray) -> _Pose:
-        rvec, tvec = cv2.solvePnPRefineLM(self.pts[idx], self.px[idx], self.k, self.dist,
-                                          pose[0].reshape(3, 1).copy(), pose[1].reshape(3, 1).copy())
-        return rvec, tvec
+        """Levenberg-Marquardt on the points ``idx``, each residual times its weight (OpenCV's projection
+        Jacobian; OpenCV's own refinement takes no weights)."""
+        if self.weights is None:
+            rvec, tvec = cv2.solvePnPRefineLM(self.pts[idx], self.px[idx], self.k, self.dist,
+                                              pose[0].reshape(3, 1).copy(), pose[1].reshape(3, 1).copy())
+            return rvec, tvec
+        pts, px, w = self.pts[idx], self.px[idx], np.repeat(self.weights[idx], 2)
+
+        def residuals(x: np.ndarray) -> np.ndarray:
+            projected = cv2.projectPoints(pts, x[:3], x[3:], self.k, self.dist)[0].reshape(-1)
+            return (projected - px.reshape(-1)) * w
+
+        def jacobian(x: np.ndarray) -> np.ndarray:
+            return cv2.projectPoints(pts, x[:3], x[3:], self.k, self.dist)[1][:, :6] * w[:, None]
+
+        x0 = np.concatenate([np.ravel(pose[0]), np.ravel(pose[1])]).astype(np.float64)
+        x = least_squares(residuals, x0, jac=jacobian, method="lm").x
+        return x[:3].reshape(3, 1), x[3:].reshape(3, 1)
+
+    def weighted(self, confidence: F64, pose: _Pose, idx: np.ndarray, bands: int) -> _Problem:
+        """This problem with each correspondence weighted by 1 / the median residual of the inliers in its
+        confidence band (``bands`` quantile bands of the inliers' confidences): the network's error at 0.95 is a
+        third of that at 0.75, and the residuals say so without a ground truth. Equal confidences (given
+        pixels, a tag): unweighted."""
+        if np.ptp(confidence[idx]) == 0:
+            return self
+        edges = np.quantile(confidence[idx], np.linspace(0, 1, bands + 1)[1:-1])
+        band = np.searchsorted(edges, confidence)
+        err = self.residuals(pose)
+        overall = float(np.median(err[idx]))
+        spread = np.array([np.median(err[idx][band[idx] == b]) if np.any(band[idx] == b) else overall
+                           for b in range(bands)])
+        floor = max(0.1 * overall, 1e-6)  # exact pixels: no weight unbounded
+        return replace(self, weights=1.0 / np.maximum(spread, floor)[band])
 
 
 def _candidates(p: _Problem, cfg: PnPConfig) -> list[_Pose]:
@@ -263,6 +297,9 @@ def _mirror(p: _Problem, pose: _Pose, idx: np.ndarray) -> tuple[_Pose, float]:
     return poses[best], min(others, default=float("inf"))
 
 
+WEIGHT_ROUNDS = 2  # weights from the unweighted fit's residuals, then once more from the weighted fit's
+
+
 def solve(corr: Correspondences, intrinsics: CameraIntrinsics, cfg: PnPConfig) -> Calibration:
     """The refined pose of the selected correspondences (`select`), with its error and uncertainty."""
     chosen = select(corr, cfg)
@@ -274,6 +311,12 @@ def solve(corr: Correspondences, intrinsics: CameraIntrinsics, cfg: PnPConfig) -
     if pose is None or len(idx) < 4:
         raise CalibrationError(f"no pose agrees with 4 or more of the {len(chosen)} correspondences within "
                                f"{cfg.ransac_px} px, in front of the camera")
+    for _ in range(WEIGHT_ROUNDS if cfg.confidence_bands > 1 else 0):
+        weighted = p.weighted(chosen.confidence, pose, idx, cfg.confidence_bands)
+        if weighted is p:  # all rated alike
+            break
+        p = weighted
+        pose, idx = _refined(p, pose)
     alternative = float("nan")
     if is_planar(p.pts[idx]):
         pose, alternative = _mirror(p, pose, idx)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ropose.app.referee import taken_for
 from ropose.app.source import SourceFrame
 from ropose.app.stream import FrameResult, StreamApp
 from ropose.finetune.config import MiningConfig
@@ -122,11 +123,8 @@ class Referee:
             return {}
         if not result.detected or not any(f.any() for f in result.from_tracker.values()):
             return {}  # no tracker box: nothing to mine, the frame is turned away whatever the verdict
-        asked = Instances(inst.boxes, inst.scores, np.full(len(inst), self.estimator.category))
-        theirs = np.nan_to_num(self.estimator.predict([result.frame.image], [asked])[0].keypoints[..., 2])  # type: ignore[index]
-        own = np.nan_to_num(inst.keypoints[..., 2]).mean(axis=1)
-        sure = (theirs >= self.keypoint_score).sum(axis=1) >= self.joints
-        return {self.judged: sure & (theirs.mean(axis=1) >= own - self.margin)}
+        return {self.judged: taken_for(self.estimator, result.frame.image, inst, self.joints, self.margin,
+                                       self.keypoint_score)}
 
 
 def _detected_boxes(result: FrameResult) -> np.ndarray:

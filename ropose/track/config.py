@@ -48,6 +48,8 @@ class TrackerConfig(Strict):
     assignment: Assignment = Assignment.GREEDY
     iou_fallback: float | None = Field(0.2, ge=0, le=1, description="a second pass matches what the chains "
                                        "left by box overlap alone at this IoU (null: the thesis's one pass)")
+    overlap_veto: float | None = Field(None, ge=0, le=1, description="the overlap pass leaves a pair whose poses "
+                                       "compare under this similarity (null: any pair whose poses compare)")
     confirm_hits: int = Field(2, ge=1, description="matches before a track reports its id (the stream's first "
                               "frame confirms at once)")
     max_missed: int = Field(10, ge=0, description="frames unseen before a track is lost")

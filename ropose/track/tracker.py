@@ -349,7 +349,9 @@ class CategoryTracker:
         the border rule) at ``iou_fallback``, only where the two poses could not be compared (too few joint
         pairs): overlap never overrules a pose judged to be another chain's."""
         cfg = self.cfg
-        judged = pose_similarity(tdesc, desc, cfg.weights())[1]
+        pose, judged = pose_similarity(tdesc, desc, cfg.weights())
+        if cfg.overlap_veto is not None:
+            judged &= pose < cfg.overlap_veto
         for overlap in (iou_matrix, partial(border_overlap, image_size=image_size)):
             rest_r, rest_c = _others(len(boxes), r), _others(len(found_boxes), c)
             if not len(rest_r) or not len(rest_c):

@@ -181,3 +181,14 @@ def test_a_frame_announced_but_not_processed_leaves_no_detections_behind(models:
 def test_the_pipeline_and_tracking_first_are_refused_together() -> None:
     with pytest.raises(ValueError, match="choose one"):
         AppConfig(pipeline=True, tracking_first=True)
+
+
+def test_a_tracker_box_is_kept_only_for_a_pose_scoring_min_pose_score(models: Models) -> None:
+    # tracking-first with every track confident (the 0.0 case above: the detector on 3 of 12 frames), but no
+    # tracker box's pose reaches a mean score of 1: none is kept, so none is trusted, and the detector runs on all
+    cfg = AppConfig(bf16=False, tracking_first=True, redetect_every=5, track_confidence=0.0, min_joints=1,
+                    min_pose_score=1.0)
+    app = StreamApp(models, cfg, TrackerConfig(keypoint_score=0.0))
+    results = [app.process(f) for f in frames(12)]
+    assert app.counts["detector_runs"] == 12
+    assert not any(r.from_tracker["robot"].any() for r in results)

@@ -211,3 +211,35 @@ def test_points_opencv_refuses_are_a_calibration_error_or_a_pose_never_a_crash()
     corr = Correspondences(points, pixels + rng.normal(0, 0.5, pixels.shape), np.ones(12), np.zeros(12, int))
     with contextlib.suppress(CalibrationError):  # either is fine; a cv2.error is not
         solve(corr, k, PnPConfig(bootstrap=0))
+
+
+def banded_correspondences(arm_points: list[np.ndarray], pose: np.ndarray, seed: int) -> Correspondences:
+    """The arm's points with the pose network's kind of noise: confidence 0.75 points 4 px off, 0.95 points 0.5 px."""
+    corr = correspondences(arm_points, pose, K, seed=seed)
+    rng = np.random.default_rng(seed)
+    sure = rng.random(len(corr)) < 0.5
+    confidence = np.where(sure, 0.95, 0.75)
+    pixels = corr.pixels + rng.normal(0, 1, corr.pixels.shape) * np.where(sure, 0.5, 4.0)[:, None]
+    return Correspondences(corr.points, pixels, confidence, corr.frame)
+
+
+def test_confidence_bands_weight_the_sure_points_up(arm_points: list[np.ndarray]) -> None:
+    """Half the points 8x as precise, and rated so: weighting by each band's residual spread (no truth needed) beats
+    the unweighted refinement, over 12 draws."""
+    truth = camera_from_base((4.0, 2.0, 1.5))
+    weighted, plain = [], []
+    for seed in range(12):
+        corr = banded_correspondences(arm_points, truth, seed)
+        weighted.append(pose_errors(solve(corr, K, PnPConfig(bootstrap=0)).camera_from_base, truth)[0])
+        plain.append(pose_errors(solve(corr, K, PnPConfig(bootstrap=0, confidence_bands=1)).camera_from_base,
+                                 truth)[0])
+    assert np.median(weighted) < 0.7 * np.median(plain), (weighted, plain)
+
+
+def test_equal_confidences_are_not_reweighted(arm_points: list[np.ndarray]) -> None:
+    """Given pixels (all rated 1): the same pose with the bands as without."""
+    truth = camera_from_base((3.0, -2.0, 1.0))
+    corr = correspondences(arm_points, truth, K, noise=1.0, seed=3)
+    a = solve(corr, K, PnPConfig(bootstrap=0)).camera_from_base
+    b = solve(corr, K, PnPConfig(bootstrap=0, confidence_bands=1)).camera_from_base
+    np.testing.assert_array_equal(a, b)

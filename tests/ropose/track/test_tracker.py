@@ -523,3 +523,16 @@ def test_no_reidentification_where_reid_frames_is_zero() -> None:
     for f in range(1, 6):
         t.update(f, frame_of([]), BIG)
     assert t.update(6, frame_of([small_arm((1600, 300))]), BIG).track_ids[0] not in (first, NO_TRACK)
+
+
+@pytest.mark.parametrize(("veto", "same"), [(0.0, True), (0.6, False)])
+def test_overlap_veto_lets_the_overlap_pass_match_poses_judged_only_weakly_other(veto: float, same: bool) -> None:
+    """The pair above (pose similarity 0.50): with `overlap_veto` 0 the box overlap matches it to the arm's track
+    (the joints of a detection may be that noisy), with 0.6 it is vetoed as with the default."""
+    t = tracker(overlap_veto=veto)
+    a = chain((200, 240), ARM_A)
+    first = t.update(0, frame_of([a]), SIZE).track_ids[0]
+    t.update(1, frame_of([a]), SIZE)
+    box = box_of(a) + np.array([40, 0, 40, 0])
+    got = t.update(2, with_boxes([chain((200, 240), ARM_B)], [box]), SIZE).track_ids[0]
+    assert bool(got == first) == same, (got, first)
