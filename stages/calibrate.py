@@ -74,9 +74,11 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
                    {"calibrate": cfg.model_dump(mode="json"), "sequences": len(flat)}, params_file=params_file) as mlf:
         curves: Curves = {}
         for noise in cfg.noise_px:
-            curves[f"gt_{noise:g}px"] = errors_over_frames(flat, ground_truth_source(noise), cfg, params.run.seed)
+            curves[f"gt_{noise:g}px"] = errors_over_frames(flat, ground_truth_source(noise), cfg, params.run.seed,
+                                                          f"gt_{noise:g}px")
         thesis = cfg.model_copy(update={"pnp": pnp.model_copy(update=THESIS_SELECTION)})
-        curves["gt_1px_n50_5cm"] = errors_over_frames(flat, ground_truth_source(1.0), thesis, params.run.seed)
+        curves["gt_1px_n50_5cm"] = errors_over_frames(flat, ground_truth_source(1.0), thesis, params.run.seed,
+                                                      "gt_1px_n50_5cm")
         find: Finder | None = None
         if detector.is_file() and pose.is_file():
             det = Detector.load(detector, params.run.device, single_view=True)
@@ -84,8 +86,9 @@ def run(params_file: Path, root: Path, data: Path | None = None, detector_file: 
             find = network_finder(det, est, est.card.decode.threshold)
             table = {s.name: network_keypoints(readers[s.name.split("/")[0]], s, find, est.card.decode.threshold)
                      for s in flat}
-            curves["network"] = errors_over_frames(flat, fixed_source(table), cfg, params.run.seed)
-            curves["network_n50_5cm"] = errors_over_frames(flat, fixed_source(table), thesis, params.run.seed)
+            curves["network"] = errors_over_frames(flat, fixed_source(table), cfg, params.run.seed, "network")
+            curves["network_n50_5cm"] = errors_over_frames(flat, fixed_source(table), thesis, params.run.seed,
+                                                           "network_n50_5cm")
         metrics: dict[str, float] = {"sequences": len(flat), "frames": sum(len(s.points) for s in flat)}
         view_curves, rates, examples = _views(readers, flat, cfg, find, params.run.seed)
         curves |= view_curves

@@ -142,15 +142,17 @@ def ground_truth_source(noise_px: float) -> Source:
     return keypoints
 
 
-def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg: CalibrateConfig, seed: int
-                       ) -> dict[int, dict[str, float]]:
+def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg: CalibrateConfig, seed: int,
+                       desc: str = "calibrations") -> dict[int, dict[str, float]]:
     """Per frame count: median camera-centre translation (mm), the base's translation in the camera frame (mm,
     `base_translation_error`), rotation (deg) and reprojection (px) errors over sequences and trials, and the
     share of attempts that failed (fewer than 4 usable points, no consensus); and, where
     there are several cameras, the median error of the camera-to-camera poses that follow from each trial's
-    calibrations (`pair_errors`)."""
+    calibrations (`pair_errors`). ``desc`` names the progress bar."""
     rng = np.random.default_rng(seed)
     out = {}
+    solves = sum(cfg.trials for n in cfg.frames for seq in seqs if n <= len(seq.points))
+    bar = tqdm(total=solves, desc=desc, unit="solve", leave=False)
     for n in cfg.frames:
         mm, deg, base_mm, rmse, failed, tries = [], [], [], [], 0, 0
         found: dict[str, list[np.ndarray | None]] = {}
@@ -163,6 +165,7 @@ def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg:
                 kps = source(seq, frames, rng)
                 corr = Correspondences.of_frames([seq.points[f] for f in frames], kps)
                 tries += 1
+                bar.update()
                 try:
                     cal = solve(corr, seq.intrinsics, cfg.pnp.model_copy(update={"bootstrap": 0}))
                 except CalibrationError:
@@ -185,6 +188,7 @@ def errors_over_frames(seqs: Sequence[CalibrationSequence], source: Source, cfg:
             if pairs:
                 out[n] |= {"pair_translation_mm": float(np.median([p[0] for p in pairs])),
                            "pair_rotation_deg": float(np.median([p[1] for p in pairs])), "pairs": len(pairs)}
+    bar.close()
     return out
 
 
