@@ -129,16 +129,19 @@ def base_frame(calibration: Path, intrinsics: Path | None) -> BaseFrame:
     return BaseFrame(cal.matrix(calibration), k)
 
 
-def online_finetuner(params_file: Path, models: Models, every: int, out: Path) -> OnlineFinetuner:
+def online_finetuner(params_file: Path, models: Models, every: int, out: Path, app_cfg: AppConfig
+                     ) -> OnlineFinetuner:
     """`--finetune-every N`: mining and finetune settings from params.yaml's `finetune` (the library's
     defaults without one); each round's detector in out/finetune."""
     cfg = load_params(params_file).finetune if params_file.is_file() else FinetuneConfig()
     skeletons = {Category.ROBOT.value: ARM_7.name, Category.PERSON.value: HUMANOID_15.name,
                  **{c: est.card.skeleton for c, est in models.poses.items()}}
     ft = FinetuneConfig.model_validate(cfg.model_dump(include=set(FinetuneConfig.model_fields)))
-    # the person network, where the run has one, referees the robots mined
+    # the person network, where the run has one, referees the robots mined, unless the application has already
+    # left out every robot it calls a person (asking again would be a second pass that finds none)
+    person = None if app_cfg.referee_joints is not None else models.poses.get(Category.PERSON.value)
     return OnlineFinetuner(models.detector, ft, every, out / FINETUNE_DIR, skeletons,
-                           referee=Referee.from_config(models.poses.get(Category.PERSON.value), ft.mining))
+                           referee=Referee.from_config(person, ft.mining))
 
 
 def run(source: str, params_file: Path, root: Path, detector: Path | None, poses: list[Path], out: Path,
@@ -163,7 +166,7 @@ def run(source: str, params_file: Path, root: Path, detector: Path | None, poses
     app = StreamApp(models, app_cfg, track_cfg)
     overlay = base_frame(calibration, intrinsics) if calibration is not None else None
     # the finetuner first: it can refuse the models, and the sinks would already have replaced earlier outputs
-    finetuner = online_finetuner(params_file, models, finetune_every, out) if finetune_every else None
+    finetuner = online_finetuner(params_file, models, finetune_every, out, app_cfg) if finetune_every else None
     found = sinks(out, outputs, models, stream.fps, track_cfg.keypoint_score, overlay)
     if finetuner is not None:
         found.append(finetuner)

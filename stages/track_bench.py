@@ -238,13 +238,13 @@ def network_part(params: Params, root: Path, splits: list[Path], detector: Path,
         gt = np.array([i.box.as_xyxy() for i in truth]).reshape(-1, 4)  # type: ignore[union-attr]
         robots, extra = r.instances.get("robot", Instances.empty()), r.from_tracker.get("robot", np.zeros(0, bool))
         det_iou = iou_matrix(gt, robots.boxes[~extra]).max(axis=1, initial=0.0)
-        trk_iou = iou_matrix(gt, robots.boxes[extra]).max(axis=1, initial=0.0)
+        to_tracker = iou_matrix(gt, robots.boxes[extra])
+        trk_iou = to_tracker.max(axis=1, initial=0.0)
         missed = det_iou < params.track_bench.recover_iou
         found = missed & (trk_iou >= params.track_bench.recover_iou)
         robots_seen += len(gt)
         added += int(extra.sum())
-        on_robot = iou_matrix(robots.boxes[extra], gt).max(axis=1, initial=0.0) >= params.track_bench.recover_iou
-        added_right += int(on_robot.sum())
+        added_right += int((to_tracker.max(axis=0, initial=0.0) >= params.track_bench.recover_iou).sum())
         misses += int(missed.sum())
         recovered += int(found.sum())
         recovered_iou += trk_iou[found].tolist()

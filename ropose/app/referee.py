@@ -8,6 +8,7 @@ import numpy as np
 
 from ropose.instances import Instances
 from ropose.pose.predict import PoseEstimator
+from ropose.track.descriptor import mean_scores, visible_joints
 
 
 def taken_for(judge: PoseEstimator, image: np.ndarray, posed: Instances, joints: int, margin: float,
@@ -18,7 +19,6 @@ def taken_for(judge: PoseEstimator, image: np.ndarray, posed: Instances, joints:
     if not len(posed) or posed.keypoints is None:
         return np.zeros(len(posed), bool)
     asked = Instances(posed.boxes, posed.scores, np.full(len(posed), judge.category))
-    theirs = np.nan_to_num(judge.predict([image], [asked])[0].keypoints[..., 2])  # type: ignore[index]
-    own = np.nan_to_num(posed.keypoints[..., 2]).mean(axis=1)
-    sure = (theirs >= keypoint_score).sum(axis=1) >= joints
-    return sure & (theirs.mean(axis=1) >= own - margin)
+    theirs = judge.predict([image], [asked])[0].keypoints
+    sure = visible_joints(theirs, keypoint_score).sum(axis=1) >= joints  # type: ignore[arg-type]
+    return sure & (mean_scores(theirs) >= mean_scores(posed.keypoints) - margin)  # type: ignore[arg-type]

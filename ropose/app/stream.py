@@ -42,7 +42,7 @@ from ropose.quantize import CheckedSession, to_int8
 from ropose.runtime import EXPORTED_RUNTIMES, resolve_runtime
 from ropose.structures import Category
 from ropose.track.config import TrackerConfig
-from ropose.track.descriptor import visible_joints
+from ropose.track.descriptor import mean_scores, visible_joints
 from ropose.track.tracker import Tracker, uncovered
 
 STAGES = ("detect", "pose", "track")
@@ -307,8 +307,8 @@ class StreamApp:
                 both = Instances.cat([both, done[np.isin(done.track_ids, roi.track_ids)]])  # type: ignore[arg-type]
             from_tracker = np.arange(len(both)) >= len(det)
             seen = visible_joints(both.keypoints, self.track_cfg.keypoint_score)  # type: ignore[arg-type]
-            keep = ~from_tracker | ((seen.sum(axis=1) >= self.cfg.min_joints) & (
-                np.nan_to_num(both.keypoints[..., 2], nan=0.0).mean(axis=1) >= self.cfg.min_pose_score))  # type: ignore[index]
+            keep = ~from_tracker | ((seen.sum(axis=1) >= self.cfg.min_joints)
+                                    & (mean_scores(both.keypoints) >= self.cfg.min_pose_score))  # type: ignore[arg-type]
             both = self._refit(both, from_tracker & keep, seen, image)
             posed[category], extra[category] = both[keep], from_tracker[keep]
             weak[category] = both.boxes[from_tracker & ~keep]
@@ -348,10 +348,9 @@ class StreamApp:
         if sum(int(e.sum()) for e in extra.values()) < len(predicted):
             return False
         for inst in posed.values():
-            if len(inst) and inst.keypoints is not None and inst.keypoints.shape[1]:
-                score = np.nan_to_num(inst.keypoints[..., 2], nan=0.0).mean(axis=1)
-                if np.any(score < self.cfg.track_confidence):
-                    return False
+            if len(inst) and inst.keypoints is not None and inst.keypoints.shape[1] and \
+                    np.any(mean_scores(inst.keypoints) < self.cfg.track_confidence):
+                return False
         return True
 
     def _track(self, frame: SourceFrame, tracker: Tracker | None, posed: dict[str, Instances],

@@ -63,6 +63,12 @@ def forward_pairs(num_pairs: int) -> np.ndarray:
     return np.flatnonzero(base < target)
 
 
+def mean_scores(keypoints: np.ndarray) -> np.ndarray:
+    """(N,) each pose's mean keypoint score over all its joints, a joint not found (NaN) counting 0: what a pose
+    is trusted by (tracking-first's confidence, a tracker box kept, the referee's comparison)."""
+    return np.nan_to_num(keypoints[..., 2], nan=0.0).mean(axis=1)
+
+
 def visible_joints(keypoints: np.ndarray, min_score: float) -> np.ndarray:
     """(N, K) bool: a joint counts where its score reaches ``min_score`` and its coordinates are finite
     (a NaN keypoint is treated as not found, never as a number)."""

@@ -144,3 +144,20 @@ def test_a_bad_cut_is_one_line(files: tuple[Path, Path, Path], tmp_path: Path, a
     result = _run([str(files[2]), "--out", str(tmp_path / "o"), *args], files, tmp_path)
     assert result.exit_code == 2, result.output  # type: ignore[attr-defined]
     assert message in result.output and "Traceback" not in result.output  # type: ignore[attr-defined]
+
+
+def test_the_online_finetuner_referees_only_what_the_application_did_not(tmp_path: Path) -> None:
+    """With the application's referee on, the robots it calls people are gone before mining: the mining's
+    referee (a second person-network pass per frame) is left out; with it off, the mining asks."""
+    from ropose.app.config import AppConfig
+    from ropose.app.stream import Models
+    from ropose.shipped import DETECTOR, POSE_PERSON, POSE_ROBOT, shipped, shipped_model
+    from stages.run_app import online_finetuner
+
+    if any(shipped(n) is None for n in (DETECTOR, POSE_PERSON, POSE_ROBOT)):
+        pytest.skip("the networks do not ship in this checkout")
+    models = Models.load(shipped_model(DETECTOR), [shipped_model(POSE_ROBOT), shipped_model(POSE_PERSON)],
+                         AppConfig(bf16=False), "cpu")
+    missing = tmp_path / "none.yaml"  # no params file: the library's finetune defaults (referee_joints 12)
+    assert online_finetuner(missing, models, 5, tmp_path, AppConfig(referee_joints=12)).referee is None
+    assert online_finetuner(missing, models, 5, tmp_path, AppConfig(referee_joints=None)).referee is not None
